@@ -1,0 +1,164 @@
+//! The kinematic car of the paper (eqs. Car_Eq_1-3):
+//! `x' = v cos(theta)`, `y' = v sin(theta)`, `theta' = (v / L) tan(phi)`.
+//! With constant controls the motion is a circular arc (a straight line when
+//! `phi = 0`), integrated here in closed form, not by Euler steps.
+
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+
+use crate::geometry::Vec2;
+
+/// Below this yaw rate (rad/s) the arc is treated as a straight line.
+const STRAIGHT_YAW_RATE: f64 = 1e-12;
+
+/// Position in m and heading in rad, wrapped to `(-pi, pi]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+impl Pose {
+    pub fn new(x: f64, y: f64, theta: f64) -> Self {
+        Pose {
+            x,
+            y,
+            theta: wrap_angle(theta),
+        }
+    }
+
+    pub fn position(&self) -> Vec2 {
+        Vec2::new(self.x, self.y)
+    }
+}
+
+/// Speed and steering angle, held constant over an arc.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Control {
+    pub v: f64,
+    pub phi: f64,
+}
+
+/// Wraps an angle to `(-pi, pi]`.
+pub fn wrap_angle(a: f64) -> f64 {
+    let mut w = a.rem_euclid(TAU);
+    if w > PI {
+        w -= TAU;
+    }
+    w
+}
+
+/// Yaw rate `v tan(phi) / L` in rad/s.
+pub fn yaw_rate(control: Control, wheelbase: f64) -> f64 {
+    control.v * control.phi.tan() / wheelbase
+}
+
+/// The pose after driving `duration` seconds from `start` with constant `control`.
+pub fn integrate(start: Pose, control: Control, duration: f64, wheelbase: f64) -> Pose {
+    let omega = yaw_rate(control, wheelbase);
+    let (s0, c0) = start.theta.sin_cos();
+    if omega.abs() < STRAIGHT_YAW_RATE {
+        let d = control.v * duration;
+        return Pose::new(start.x + d * c0, start.y + d * s0, start.theta);
+    }
+    let theta = start.theta + omega * duration;
+    let (s1, c1) = theta.sin_cos();
+    let radius = control.v / omega;
+    Pose::new(
+        start.x + radius * (s1 - s0),
+        start.y - radius * (c1 - c0),
+        theta,
+    )
+}
+
+/// Turning radius `L / tan(phi)` (infinite when going straight).
+pub fn turning_radius(phi: f64, wheelbase: f64) -> f64 {
+    wheelbase / phi.tan().abs()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f64, b: f64, tol: f64) -> bool {
+        (a - b).abs() <= tol
+    }
+
+    #[test]
+    fn straight_line_matches_closed_form() {
+        let start = Pose::new(1.0, 2.0, 0.5);
+        let end = integrate(start, Control { v: 3.0, phi: 0.0 }, 2.0, 2.5);
+        assert!(close(end.x, 1.0 + 6.0 * 0.5f64.cos(), 1e-12));
+        assert!(close(end.y, 2.0 + 6.0 * 0.5f64.sin(), 1e-12));
+        assert_eq!(end.theta, 0.5);
+    }
+
+    #[test]
+    fn full_circle_returns_to_start() {
+        let (l, phi, v) = (2.5, 0.4, 4.0);
+        let radius = turning_radius(phi, l);
+        let period = std::f64::consts::TAU * radius / v;
+        let start = Pose::new(10.0, 20.0, 1.0);
+        let end = integrate(start, Control { v, phi }, period, l);
+        assert!(
+            close(end.x, start.x, 1e-9) && close(end.y, start.y, 1e-9),
+            "{end:?}"
+        );
+        assert!(close(wrap_angle(end.theta - start.theta), 0.0, 1e-9));
+    }
+
+    #[test]
+    fn half_circle_is_a_diameter_away() {
+        // Heading east, turning left: the centre is radius north of the start.
+        let (l, phi, v) = (2.5, 0.6, 5.0);
+        let radius = turning_radius(phi, l);
+        let half = std::f64::consts::PI * radius / v;
+        let end = integrate(Pose::new(0.0, 0.0, 0.0), Control { v, phi }, half, l);
+        assert!(
+            close(end.x, 0.0, 1e-9) && close(end.y, 2.0 * radius, 1e-9),
+            "{end:?}"
+        );
+        assert!(close(end.theta.abs(), std::f64::consts::PI, 1e-9));
+    }
+
+    #[test]
+    fn matches_fine_euler_integration() {
+        let start = Pose::new(0.0, 0.0, -2.0);
+        let control = Control { v: 4.0, phi: -0.3 };
+        let exact = integrate(start, control, 1.7, 2.5);
+        let (mut x, mut y, mut th) = (start.x, start.y, start.theta);
+        let n = 200_000;
+        let h = 1.7 / n as f64;
+        for _ in 0..n {
+            x += h * control.v * th.cos();
+            y += h * control.v * th.sin();
+            th += h * yaw_rate(control, 2.5);
+        }
+        assert!(close(exact.x, x, 1e-4) && close(exact.y, y, 1e-4));
+        assert!(close(wrap_angle(exact.theta - th), 0.0, 1e-9));
+    }
+
+    #[test]
+    fn composition_of_two_half_steps_equals_one_step() {
+        let c = Control { v: 2.0, phi: 0.25 };
+        let s = Pose::new(3.0, 4.0, 2.9);
+        let one = integrate(s, c, 1.0, 2.5);
+        let two = integrate(integrate(s, c, 0.5, 2.5), c, 0.5, 2.5);
+        assert!(close(one.x, two.x, 1e-12) && close(one.y, two.y, 1e-12));
+        assert!(close(wrap_angle(one.theta - two.theta), 0.0, 1e-12));
+    }
+
+    #[test]
+    fn wrap_angle_range() {
+        for a in [-10.0, -PI, 0.0, PI, 3.5, 100.0] {
+            let w = wrap_angle(a);
+            assert!(w > -PI - 1e-12 && w <= PI);
+            assert!(close(
+                (a - w).rem_euclid(TAU).min(TAU - (a - w).rem_euclid(TAU)),
+                0.0,
+                1e-9
+            ));
+        }
+    }
+}

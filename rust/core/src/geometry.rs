@@ -1,0 +1,215 @@
+//! Obstacles: circles and convex polygons (axis-aligned rectangles are polygons).
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+pub type Vec2 = Vector2<f64>;
+
+/// One obstacle, as written in the config: `{"type": "circle", "center": [x, y], "radius": r}`,
+/// `{"type": "polygon", "vertices": [[x, y], ...]}` (convex, either orientation) or
+/// `{"type": "rect", "min": [x0, y0], "max": [x1, y1]}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Obstacle {
+    Circle { center: [f64; 2], radius: f64 },
+    Polygon { vertices: Vec<[f64; 2]> },
+    Rect { min: [f64; 2], max: [f64; 2] },
+}
+
+impl Obstacle {
+    pub fn circle(center: [f64; 2], radius: f64) -> Self {
+        Obstacle::Circle { center, radius }
+    }
+
+    pub fn polygon(vertices: Vec<[f64; 2]>) -> Self {
+        Obstacle::Polygon { vertices }
+    }
+
+    pub fn rect(min: [f64; 2], max: [f64; 2]) -> Self {
+        Obstacle::Rect { min, max }
+    }
+
+    /// `Err` with the reason when the shape is degenerate, non-finite or not convex.
+    pub fn validate(&self) -> Result<(), String> {
+        match self {
+            Obstacle::Circle { center, radius } => {
+                if !(center.iter().all(|v| v.is_finite()) && radius.is_finite() && *radius > 0.0) {
+                    return Err(format!("circle centre {center:?} radius {radius}"));
+                }
+            }
+            Obstacle::Rect { min, max } => {
+                let finite = min.iter().chain(max.iter()).all(|v| v.is_finite());
+                if !(finite && min[0] < max[0] && min[1] < max[1]) {
+                    return Err(format!("rect min {min:?} max {max:?}"));
+                }
+            }
+            Obstacle::Polygon { vertices } => {
+                if vertices.len() < 3 || !vertices.iter().flatten().all(|v| v.is_finite()) {
+                    return Err(format!("polygon {vertices:?}"));
+                }
+                let signs: Vec<f64> = edge_turns(vertices).collect();
+                let all_left = signs.iter().all(|&s| s >= 0.0);
+                let all_right = signs.iter().all(|&s| s <= 0.0);
+                if !(all_left || all_right) || polygon_area(vertices) <= 0.0 {
+                    return Err(format!("polygon {vertices:?} is not convex"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// True when `p` is inside or on the boundary.
+    pub fn contains(&self, p: Vec2) -> bool {
+        match self {
+            Obstacle::Circle { center, radius } => {
+                (p - Vec2::new(center[0], center[1])).norm_squared() <= radius * radius
+            }
+            Obstacle::Rect { min, max } => {
+                p.x >= min[0] && p.x <= max[0] && p.y >= min[1] && p.y <= max[1]
+            }
+            Obstacle::Polygon { vertices } => {
+                let n = vertices.len();
+                let mut sign = 0.0;
+                for k in 0..n {
+                    let a = vertices[k];
+                    let b = vertices[(k + 1) % n];
+                    let cross = (b[0] - a[0]) * (p.y - a[1]) - (b[1] - a[1]) * (p.x - a[0]);
+                    if cross != 0.0 {
+                        if sign == 0.0 {
+                            sign = cross.signum();
+                        } else if cross.signum() != sign {
+                            return false;
+                        }
+                    }
+                }
+                true
+            }
+        }
+    }
+
+    /// A circle `(centre, radius)` that holds the whole obstacle, used to skip
+    /// exact checks for arcs that cannot reach it.
+    pub fn bounding_circle(&self) -> (Vec2, f64) {
+        match self {
+            Obstacle::Circle { center, radius } => (Vec2::new(center[0], center[1]), *radius),
+            Obstacle::Rect { min, max } => {
+                let c = Vec2::new(0.5 * (min[0] + max[0]), 0.5 * (min[1] + max[1]));
+                (c, (Vec2::new(max[0], max[1]) - c).norm())
+            }
+            Obstacle::Polygon { vertices } => {
+                let n = vertices.len() as f64;
+                let c = vertices
+                    .iter()
+                    .fold(Vec2::zeros(), |acc, v| acc + Vec2::new(v[0], v[1]))
+                    / n;
+                let r = vertices
+                    .iter()
+                    .map(|v| (Vec2::new(v[0], v[1]) - c).norm())
+                    .fold(0.0, f64::max);
+                (c, r)
+            }
+        }
+    }
+
+    /// The outline as a polygon (circles as `segments`-gons), for drawing.
+    pub fn outline(&self, segments: usize) -> Vec<[f64; 2]> {
+        match self {
+            Obstacle::Circle { center, radius } => (0..segments)
+                .map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / segments as f64;
+                    [center[0] + radius * a.cos(), center[1] + radius * a.sin()]
+                })
+                .collect(),
+            Obstacle::Rect { min, max } => {
+                vec![
+                    [min[0], min[1]],
+                    [max[0], min[1]],
+                    [max[0], max[1]],
+                    [min[0], max[1]],
+                ]
+            }
+            Obstacle::Polygon { vertices } => vertices.clone(),
+        }
+    }
+}
+
+/// Cross product of consecutive edges at each vertex.
+fn edge_turns(vertices: &[[f64; 2]]) -> impl Iterator<Item = f64> + '_ {
+    let n = vertices.len();
+    (0..n).map(move |k| {
+        let a = vertices[k];
+        let b = vertices[(k + 1) % n];
+        let c = vertices[(k + 2) % n];
+        (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+    })
+}
+
+/// Unsigned area of a simple polygon (shoelace formula).
+pub fn polygon_area(vertices: &[[f64; 2]]) -> f64 {
+    let n = vertices.len();
+    let twice: f64 = (0..n)
+        .map(|k| {
+            let a = vertices[k];
+            let b = vertices[(k + 1) % n];
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum();
+    0.5 * twice.abs()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn circle_contains_boundary_and_not_outside() {
+        let c = Obstacle::circle([0.0, 0.0], 2.0);
+        assert!(c.contains(Vec2::new(2.0, 0.0)));
+        assert!(c.contains(Vec2::new(1.0, 1.0)));
+        assert!(!c.contains(Vec2::new(1.5, 1.5)));
+    }
+
+    #[test]
+    fn polygon_contains_either_orientation() {
+        let ccw = vec![[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]];
+        let cw: Vec<[f64; 2]> = ccw.iter().rev().copied().collect();
+        for vertices in [ccw, cw] {
+            let p = Obstacle::polygon(vertices);
+            p.validate().unwrap();
+            assert!(p.contains(Vec2::new(1.0, 1.0)));
+            assert!(p.contains(Vec2::new(2.0, 2.0))); // on the hypotenuse
+            assert!(!p.contains(Vec2::new(2.1, 2.1)));
+            assert!(!p.contains(Vec2::new(-0.1, 1.0)));
+        }
+    }
+
+    #[test]
+    fn non_convex_and_degenerate_shapes_are_rejected() {
+        let dart = Obstacle::polygon(vec![[0.0, 0.0], [4.0, 2.0], [0.0, 4.0], [1.0, 2.0]]);
+        assert!(dart.validate().is_err());
+        let line = Obstacle::polygon(vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]);
+        assert!(line.validate().is_err());
+        assert!(Obstacle::circle([0.0, 0.0], 0.0).validate().is_err());
+        assert!(Obstacle::rect([1.0, 0.0], [0.0, 1.0]).validate().is_err());
+    }
+
+    #[test]
+    fn shoelace_area_of_known_polygons() {
+        assert_eq!(polygon_area(&[[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]]), 6.0);
+        assert_eq!(
+            polygon_area(&[[0.0, 0.0], [0.0, 2.0], [5.0, 2.0], [5.0, 0.0]]),
+            10.0
+        );
+    }
+
+    #[test]
+    fn serde_tagged_form() {
+        let o: Obstacle =
+            serde_json::from_str(r#"{"type":"rect","min":[0,0],"max":[1,2]}"#).unwrap();
+        assert_eq!(o, Obstacle::rect([0.0, 0.0], [1.0, 2.0]));
+        assert!(serde_json::from_str::<Obstacle>(
+            r#"{"type":"circle","center":[0,0],"radius":1,"x":2}"#
+        )
+        .is_err());
+    }
+}

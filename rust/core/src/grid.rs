@@ -1,0 +1,126 @@
+//! The uncertainty grid (the paper's cells Xi_ij) and which cells a sensor sees.
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Vec2;
+
+/// `nx x ny` cells over `[0, width] x [0, height]`; cell `(ix, iy)` has index `iy * nx + ix`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Grid {
+    pub nx: usize,
+    pub ny: usize,
+    pub cell_w: f64,
+    pub cell_h: f64,
+}
+
+impl Grid {
+    pub fn new(width: f64, height: f64, nx: usize, ny: usize) -> Self {
+        Grid {
+            nx,
+            ny,
+            cell_w: width / nx as f64,
+            cell_h: height / ny as f64,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.nx * self.ny
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn centre(&self, cell: usize) -> Vec2 {
+        let (ix, iy) = (cell % self.nx, cell / self.nx);
+        Vec2::new(
+            (ix as f64 + 0.5) * self.cell_w,
+            (iy as f64 + 0.5) * self.cell_h,
+        )
+    }
+
+    /// The cell holding `p` (points on the far walls belong to the last cells).
+    pub fn cell_of(&self, p: Vec2) -> usize {
+        let ix = ((p.x / self.cell_w).floor().max(0.0) as usize).min(self.nx - 1);
+        let iy = ((p.y / self.cell_h).floor().max(0.0) as usize).min(self.ny - 1);
+        iy * self.nx + ix
+    }
+
+    /// Calls `visit` with every cell whose centre is within `radius` of `p`.
+    pub fn for_cells_within(&self, p: Vec2, radius: f64, mut visit: impl FnMut(usize)) {
+        let range = |centre: f64, size: f64, count: usize| {
+            // Centres are at (i + 0.5) * size; keep those in [centre - r, centre + r].
+            let lo = ((centre - radius) / size - 0.5).ceil().max(0.0);
+            let hi = ((centre + radius) / size - 0.5)
+                .floor()
+                .min(count as f64 - 1.0);
+            (lo as i64, hi as i64)
+        };
+        let (x0, x1) = range(p.x, self.cell_w, self.nx);
+        let (y0, y1) = range(p.y, self.cell_h, self.ny);
+        let r2 = radius * radius;
+        for iy in y0..=y1 {
+            let dy = (iy as f64 + 0.5) * self.cell_h - p.y;
+            for ix in x0..=x1 {
+                let dx = (ix as f64 + 0.5) * self.cell_w - p.x;
+                if dx * dx + dy * dy <= r2 {
+                    visit(iy as usize * self.nx + ix as usize);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cells_within(g: &Grid, p: Vec2, r: f64) -> Vec<usize> {
+        let mut v = Vec::new();
+        g.for_cells_within(p, r, |c| v.push(c));
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn scanned_cells_match_hand_computed_sets() {
+        // 150 x 100 m in 20 x 10 cells: 7.5 x 10 m, centres at (3.75 + 7.5 i, 5 + 10 j).
+        let g = Grid::new(150.0, 100.0, 20, 10);
+        // At a corner centre with r = 5: only that cell.
+        assert_eq!(cells_within(&g, Vec2::new(3.75, 5.0), 5.0), vec![0]);
+        // r = 7.5 reaches the right neighbour (distance 7.5) but not the upper one (10).
+        assert_eq!(cells_within(&g, Vec2::new(3.75, 5.0), 7.5), vec![0, 1]);
+        // From (7.5, 10), the corner shared by cells 0, 1, 20, 21: each centre is
+        // sqrt(3.75^2 + 5^2) = 6.25 m away.
+        assert_eq!(
+            cells_within(&g, Vec2::new(7.5, 10.0), 6.25),
+            vec![0, 1, 20, 21]
+        );
+        assert!(cells_within(&g, Vec2::new(7.5, 10.0), 6.24).is_empty());
+    }
+
+    #[test]
+    fn scanned_cells_match_brute_force() {
+        let g = Grid::new(150.0, 100.0, 20, 10);
+        for (x, y, r) in [
+            (0.0, 0.0, 20.0),
+            (75.0, 50.0, 20.0),
+            (149.0, 99.0, 33.0),
+            (-10.0, 50.0, 15.0),
+        ] {
+            let p = Vec2::new(x, y);
+            let brute: Vec<usize> = (0..g.len())
+                .filter(|&c| (g.centre(c) - p).norm() <= r)
+                .collect();
+            assert_eq!(cells_within(&g, p, r), brute, "at {p:?} r {r}");
+        }
+    }
+
+    #[test]
+    fn cell_of_points() {
+        let g = Grid::new(150.0, 100.0, 20, 10);
+        assert_eq!(g.cell_of(Vec2::new(0.0, 0.0)), 0);
+        assert_eq!(g.cell_of(Vec2::new(150.0, 100.0)), 199);
+        assert_eq!(g.cell_of(Vec2::new(8.0, 12.0)), 21);
+    }
+}

@@ -1,0 +1,202 @@
+//! The paper's metrics (SPEC section 5), accumulated exactly: the time average
+//! and time variance of each cell's `eta` are integrals of the closed-form
+//! `eta(t)` between scans, not sums over sampled steps.
+
+use serde::{Deserialize, Serialize};
+
+use crate::uncertainty::eta_integrals;
+
+/// Per-cell integrals of `eta` and `eta^2`, plus the other episode counters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// `int_0^t eta_c` per cell.
+    eta_integral: Vec<f64>,
+    /// `int_0^t eta_c^2` per cell.
+    eta_sq_integral: Vec<f64>,
+    /// Time up to which each cell has been integrated.
+    integrated_until: Vec<f64>,
+    ever_scanned: Vec<bool>,
+    pub elapsed: f64,
+    pub agent_collisions: u64,
+    pub obstacle_collisions: u64,
+    /// Time of the first detection of each target, `None` until then.
+    pub first_detection: Vec<Option<f64>>,
+    /// Distance driven by each agent, m.
+    pub distance: Vec<f64>,
+    /// Steps in which each agent's action came from the planner.
+    pub planner_steps: Vec<u64>,
+    pub steps: u64,
+    /// One entry per step end.
+    pub series: TimeSeries,
+}
+
+/// Values at the end of every step.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TimeSeries {
+    pub time: Vec<f64>,
+    /// `mean_c eta_c(t)` of the global map.
+    pub mean_uncertainty: Vec<f64>,
+    /// `T(t) = sum_k T_k(t)`.
+    pub total_target_strength: Vec<f64>,
+    /// Share of cells scanned at least once.
+    pub coverage: Vec<f64>,
+    /// Agent-agent contacts so far.
+    pub agent_collisions: Vec<f64>,
+}
+
+impl Metrics {
+    pub fn new(cells: usize, agents: usize, targets: usize) -> Self {
+        Metrics {
+            eta_integral: vec![0.0; cells],
+            eta_sq_integral: vec![0.0; cells],
+            integrated_until: vec![0.0; cells],
+            ever_scanned: vec![false; cells],
+            elapsed: 0.0,
+            agent_collisions: 0,
+            obstacle_collisions: 0,
+            first_detection: vec![None; targets],
+            distance: vec![0.0; agents],
+            planner_steps: vec![0; agents],
+            steps: 0,
+            series: TimeSeries::default(),
+        }
+    }
+
+    /// Integrates cell `c` up to `t` under its last scan time `last`.
+    pub fn integrate_cell(&mut self, cell: usize, t: f64, last: f64, tau: f64) {
+        let t0 = self.integrated_until[cell];
+        if t > t0 {
+            let (a, b) = eta_integrals(t0, t, last, tau);
+            self.eta_integral[cell] += a;
+            self.eta_sq_integral[cell] += b;
+            self.integrated_until[cell] = t;
+        }
+    }
+
+    pub fn mark_scanned(&mut self, cell: usize) {
+        self.ever_scanned[cell] = true;
+    }
+
+    pub fn coverage(&self) -> f64 {
+        self.ever_scanned.iter().filter(|&&s| s).count() as f64 / self.ever_scanned.len() as f64
+    }
+
+    /// Per-cell time averages `M[eta_c]` (needs every cell integrated to `elapsed`).
+    pub fn cell_means(&self) -> Vec<f64> {
+        if self.elapsed <= 0.0 {
+            return vec![1.0; self.eta_integral.len()];
+        }
+        self.eta_integral.iter().map(|i| i / self.elapsed).collect()
+    }
+
+    /// Per-cell time variances `Var[eta_c] = M[eta_c^2] - M[eta_c]^2`.
+    pub fn cell_variances(&self) -> Vec<f64> {
+        if self.elapsed <= 0.0 {
+            return vec![0.0; self.eta_integral.len()];
+        }
+        self.eta_integral
+            .iter()
+            .zip(&self.eta_sq_integral)
+            .map(|(i1, i2)| {
+                let m = i1 / self.elapsed;
+                (i2 / self.elapsed - m * m).max(0.0)
+            })
+            .collect()
+    }
+
+    /// The episode summary so far, as `(name, value)` pairs.
+    pub fn summary(&self) -> Vec<(&'static str, f64)> {
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let detected: Vec<f64> = self.first_detection.iter().flatten().copied().collect();
+        let all_detected = detected.len() == self.first_detection.len();
+        let last = |v: &Vec<f64>| v.last().copied().unwrap_or(f64::NAN);
+        let planner_share = if self.steps == 0 {
+            0.0
+        } else {
+            self.planner_steps.iter().sum::<u64>() as f64
+                / (self.steps as f64 * self.planner_steps.len() as f64)
+        };
+        vec![
+            ("steps", self.steps as f64),
+            ("time", self.elapsed),
+            ("mean_uncertainty", mean(&self.cell_means())),
+            ("uncertainty_variance", mean(&self.cell_variances())),
+            (
+                "final_mean_uncertainty",
+                last(&self.series.mean_uncertainty),
+            ),
+            (
+                "mean_total_target_strength",
+                mean(&self.series.total_target_strength),
+            ),
+            (
+                "final_total_target_strength",
+                last(&self.series.total_target_strength),
+            ),
+            ("coverage", self.coverage()),
+            ("agent_collisions", self.agent_collisions as f64),
+            ("obstacle_collisions", self.obstacle_collisions as f64),
+            ("targets_detected", detected.len() as f64),
+            (
+                "mean_time_to_first_detection",
+                if detected.is_empty() {
+                    f64::NAN
+                } else {
+                    mean(&detected)
+                },
+            ),
+            (
+                "time_to_all_detected",
+                if all_detected {
+                    detected.iter().copied().fold(0.0, f64::max)
+                } else {
+                    f64::NAN
+                },
+            ),
+            ("mean_distance_travelled", mean(&self.distance)),
+            ("planner_share", planner_share),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::uncertainty::NEVER;
+
+    #[test]
+    fn hand_built_trajectory_of_one_cell() {
+        // One cell, tau = 1: never scanned on [0, 1] (eta = 1), scanned at t = 1,
+        // then eta = 1 - exp(-(t - 1)) on [1, 3].
+        let mut m = Metrics::new(1, 1, 0);
+        m.integrate_cell(0, 1.0, NEVER, 1.0);
+        m.integrate_cell(0, 3.0, 1.0, 1.0);
+        m.elapsed = 3.0;
+        let e2 = (-2.0f64).exp();
+        let int1 = 1.0 + (2.0 - (1.0 - e2));
+        let int2 = 1.0 + (2.0 - 2.0 * (1.0 - e2) + 0.5 * (1.0 - e2 * e2));
+        let mean = int1 / 3.0;
+        assert!((m.cell_means()[0] - mean).abs() < 1e-14);
+        assert!((m.cell_variances()[0] - (int2 / 3.0 - mean * mean)).abs() < 1e-14);
+    }
+
+    #[test]
+    fn constant_eta_has_zero_variance() {
+        let mut m = Metrics::new(2, 1, 0);
+        m.integrate_cell(0, 4.0, NEVER, 1.0);
+        m.integrate_cell(1, 4.0, NEVER, 1.0);
+        m.elapsed = 4.0;
+        assert_eq!(m.cell_means(), vec![1.0, 1.0]);
+        assert_eq!(m.cell_variances(), vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn summary_counts_detections() {
+        let mut m = Metrics::new(1, 2, 2);
+        m.first_detection[1] = Some(2.5);
+        let s: std::collections::HashMap<_, _> = m.summary().into_iter().collect();
+        assert_eq!(s["targets_detected"], 1.0);
+        assert_eq!(s["mean_time_to_first_detection"], 2.5);
+        assert!(s["time_to_all_detected"].is_nan());
+    }
+}

@@ -1,0 +1,223 @@
+//! Per-agent observations and the global state, as flat float32 vectors with a
+//! documented layout (SPEC section 7). All parts are normalised:
+//!
+//! | part | length | content |
+//! |---|---|---|
+//! | `own_pose` | 6 | `x / W`, `y / H`, `cos theta`, `sin theta`, `v / v_max`, `phi / phi_max` (last controls) |
+//! | `own_map` | `nx * ny` | `eta` of each cell of the agent's own map `U_i`, row-major from the bottom-left cell |
+//! | `neighbors` | `6 K` | per slot, nearest perceived first: `present`, `dx / R`, `dy / R`, `cos theta_j`, `sin theta_j`, `v_j / v_max`; relative offsets in the world frame, clipped to `[-3, 3]`; empty slots are 0 |
+//! | `targets` | `4 m` | per target: `known` (the agent has detected it), `dx / W`, `dy / H`, strength `T_k` as the agent knows it; unknown targets are 0 |
+//! | `time_left` | 1 | `1 - step / max_steps` |
+//!
+//! The state is `6 n` agent poses (as `own_pose`), the global map (`nx * ny`),
+//! `4 m` targets (`x / W`, `y / H`, `ever detected`, global strength) and `time_left`.
+
+use crate::sim::Simulator;
+
+pub const POSE_LEN: usize = 6;
+pub const NEIGHBOR_LEN: usize = 6;
+pub const TARGET_LEN: usize = 4;
+/// Clip of the relative neighbour offsets (in units of `R`) and speeds (of `v_max`).
+pub const NEIGHBOR_CLIP: f32 = 3.0;
+
+/// A named slice of a flat vector.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Part {
+    pub name: &'static str,
+    pub start: usize,
+    pub len: usize,
+}
+
+fn layout_of(parts: &[(&'static str, usize)]) -> Vec<Part> {
+    let mut start = 0;
+    parts
+        .iter()
+        .map(|&(name, len)| {
+            let part = Part { name, start, len };
+            start += len;
+            part
+        })
+        .collect()
+}
+
+/// Layout of one agent's observation.
+pub fn obs_layout(sim: &Simulator) -> Vec<Part> {
+    let c = sim.config();
+    layout_of(&[
+        ("own_pose", POSE_LEN),
+        ("own_map", c.n_cells()),
+        ("neighbors", NEIGHBOR_LEN * c.obs_neighbors),
+        ("targets", TARGET_LEN * c.n_targets),
+        ("time_left", 1),
+    ])
+}
+
+/// Layout of the global state.
+pub fn state_layout(sim: &Simulator) -> Vec<Part> {
+    let c = sim.config();
+    layout_of(&[
+        ("agents", POSE_LEN * c.n_agents),
+        ("global_map", c.n_cells()),
+        ("targets", TARGET_LEN * c.n_targets),
+        ("time_left", 1),
+    ])
+}
+
+fn total(layout: &[Part]) -> usize {
+    layout.last().map_or(0, |p| p.start + p.len)
+}
+
+pub fn obs_dim(sim: &Simulator) -> usize {
+    total(&obs_layout(sim))
+}
+
+pub fn state_dim(sim: &Simulator) -> usize {
+    total(&state_layout(sim))
+}
+
+/// `(low, high)` of every observation entry.
+pub fn obs_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
+    let c = sim.config();
+    let mut low = Vec::with_capacity(obs_dim(sim));
+    low.extend([0.0, 0.0, -1.0, -1.0, 0.0, -1.0]);
+    low.extend(std::iter::repeat_n(0.0, c.n_cells()));
+    for _ in 0..c.obs_neighbors {
+        low.extend([
+            0.0,
+            -NEIGHBOR_CLIP,
+            -NEIGHBOR_CLIP,
+            -1.0,
+            -1.0,
+            -NEIGHBOR_CLIP,
+        ]);
+    }
+    for _ in 0..c.n_targets {
+        low.extend([0.0, -1.0, -1.0, 0.0]);
+    }
+    low.push(0.0);
+    let high = low
+        .iter()
+        .map(|&l| if l < 0.0 { -l } else { 1.0 })
+        .collect();
+    (low, high)
+}
+
+/// `(low, high)` of every state entry.
+pub fn state_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
+    let c = sim.config();
+    let mut low = Vec::with_capacity(state_dim(sim));
+    for _ in 0..c.n_agents {
+        low.extend([0.0, 0.0, -1.0, -1.0, 0.0, -1.0]);
+    }
+    low.extend(std::iter::repeat_n(
+        0.0,
+        c.n_cells() + TARGET_LEN * c.n_targets + 1,
+    ));
+    let high = low
+        .iter()
+        .map(|&l| if l < 0.0 { -l } else { 1.0 })
+        .collect();
+    (low, high)
+}
+
+fn push_pose(sim: &Simulator, agent: usize, out: &mut Vec<f32>) {
+    let c = sim.config();
+    let pose = sim.poses()[agent];
+    let control = sim.controls()[agent];
+    let phi = if c.phi_max > 0.0 {
+        control.phi / c.phi_max
+    } else {
+        0.0
+    };
+    out.extend([
+        (pose.x / c.width).clamp(0.0, 1.0) as f32,
+        (pose.y / c.height).clamp(0.0, 1.0) as f32,
+        pose.theta.cos() as f32,
+        pose.theta.sin() as f32,
+        (control.v / c.v_max) as f32,
+        phi as f32,
+    ]);
+}
+
+fn time_left(sim: &Simulator) -> f32 {
+    let c = sim.config();
+    (1.0 - sim.step_count() as f64 / c.max_steps as f64).max(0.0) as f32
+}
+
+/// Appends agent `agent`'s observation to `out`.
+pub fn write_observation(sim: &Simulator, agent: usize, out: &mut Vec<f32>) {
+    let c = sim.config();
+    let t = sim.time();
+    push_pose(sim, agent, out);
+    let map = sim.agent_map(agent);
+    out.extend(
+        map.last_scan
+            .iter()
+            .map(|&last| crate::uncertainty::eta(t, last, c.tau) as f32),
+    );
+    let me = sim.poses()[agent];
+    let radius = c.perception_radius().max(f64::MIN_POSITIVE);
+    let clip = |v: f64| (v as f32).clamp(-NEIGHBOR_CLIP, NEIGHBOR_CLIP);
+    let seen = sim.perceived(agent);
+    for slot in 0..c.obs_neighbors {
+        match seen.get(slot) {
+            Some(p) => out.extend([
+                1.0,
+                clip((p.pose.x - me.x) / radius),
+                clip((p.pose.y - me.y) / radius),
+                p.pose.theta.cos() as f32,
+                p.pose.theta.sin() as f32,
+                clip(p.speed / c.v_max),
+            ]),
+            None => out.extend([0.0; NEIGHBOR_LEN]),
+        }
+    }
+    for (k, target) in sim.targets().iter().enumerate() {
+        match sim.known_target(agent, k) {
+            Some(strength) => out.extend([
+                1.0,
+                ((target.x - me.x) / c.width) as f32,
+                ((target.y - me.y) / c.height) as f32,
+                strength as f32,
+            ]),
+            None => out.extend([0.0; TARGET_LEN]),
+        }
+    }
+    out.push(time_left(sim));
+}
+
+/// Every agent's observation, row after row.
+pub fn observations(sim: &Simulator) -> Vec<f32> {
+    let n = sim.config().n_agents;
+    let mut out = Vec::with_capacity(n * obs_dim(sim));
+    for i in 0..n {
+        write_observation(sim, i, &mut out);
+    }
+    out
+}
+
+/// The global state for centralised critics.
+pub fn state(sim: &Simulator) -> Vec<f32> {
+    let c = sim.config();
+    let t = sim.time();
+    let mut out = Vec::with_capacity(state_dim(sim));
+    for i in 0..c.n_agents {
+        push_pose(sim, i, &mut out);
+    }
+    let map = sim.global_map();
+    out.extend(
+        map.last_scan
+            .iter()
+            .map(|&last| crate::uncertainty::eta(t, last, c.tau) as f32),
+    );
+    for (k, target) in sim.targets().iter().enumerate() {
+        out.extend([
+            (target.x / c.width) as f32,
+            (target.y / c.height) as f32,
+            if sim.ever_detected(k) { 1.0 } else { 0.0 },
+            sim.target_strength(k) as f32,
+        ]);
+    }
+    out.push(time_left(sim));
+    out
+}

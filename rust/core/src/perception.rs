@@ -1,0 +1,141 @@
+//! What an agent knows of its neighbours (SPEC section 3): for every agent
+//! within the perception radius, a noisy estimate of its position, heading and
+//! speed. Nothing else passes between agents.
+
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::{wrap_angle, Pose};
+
+/// One neighbour as agent `i` perceives it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Perceived {
+    /// Index of the perceived agent.
+    pub agent: usize,
+    /// Estimated pose.
+    pub pose: Pose,
+    /// Estimated speed.
+    pub speed: f64,
+    /// Distance from the perceiver to the estimated position.
+    pub distance: f64,
+}
+
+/// Noise levels: standard deviations of position (m), heading (rad) and speed (m/s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    pub position: f64,
+    pub heading: f64,
+    pub speed: f64,
+}
+
+/// Every agent's perceived neighbours, nearest first (ties by index).
+/// Draws happen in a fixed order (perceiver, then perceived) from `rng`.
+pub fn perceive<R: Rng>(
+    poses: &[Pose],
+    speeds: &[f64],
+    radius: f64,
+    noise: Noise,
+    rng: &mut R,
+) -> Vec<Vec<Perceived>> {
+    let mut draw = |sd: f64| -> f64 {
+        if sd > 0.0 {
+            sd * rng.sample::<f64, _>(StandardNormal)
+        } else {
+            0.0
+        }
+    };
+    poses
+        .iter()
+        .enumerate()
+        .map(|(i, me)| {
+            let mut seen: Vec<Perceived> = Vec::new();
+            for (j, other) in poses.iter().enumerate() {
+                if i == j || (other.position() - me.position()).norm() > radius {
+                    continue;
+                }
+                let x = other.x + draw(noise.position);
+                let y = other.y + draw(noise.position);
+                let theta = wrap_angle(other.theta + draw(noise.heading));
+                let speed = speeds[j] + draw(noise.speed);
+                let pose = Pose { x, y, theta };
+                let distance = (pose.position() - me.position()).norm();
+                seen.push(Perceived {
+                    agent: j,
+                    pose,
+                    speed,
+                    distance,
+                });
+            }
+            seen.sort_by(|a, b| {
+                a.distance
+                    .total_cmp(&b.distance)
+                    .then(a.agent.cmp(&b.agent))
+            });
+            seen
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{stream, Stream};
+
+    #[test]
+    fn only_agents_within_radius_are_perceived_nearest_first() {
+        let poses = [
+            Pose::new(0.0, 0.0, 0.0),
+            Pose::new(15.0, 0.0, 0.0),
+            Pose::new(5.0, 0.0, 0.0),
+            Pose::new(30.0, 0.0, 0.0),
+        ];
+        let none = Noise {
+            position: 0.0,
+            heading: 0.0,
+            speed: 0.0,
+        };
+        let seen = perceive(
+            &poses,
+            &[1.0; 4],
+            20.0,
+            none,
+            &mut stream(1, Stream::Perception),
+        );
+        let agents: Vec<usize> = seen[0].iter().map(|p| p.agent).collect();
+        assert_eq!(agents, vec![2, 1]);
+        assert_eq!(seen[0][0].pose, poses[2]);
+        assert_eq!(seen[3].iter().map(|p| p.agent).collect::<Vec<_>>(), vec![1]);
+    }
+
+    #[test]
+    fn noise_has_the_configured_mean_and_spread() {
+        let poses = [Pose::new(50.0, 50.0, 0.0), Pose::new(52.0, 51.0, 1.0)];
+        let noise = Noise {
+            position: 4.0,
+            heading: 0.2,
+            speed: 0.5,
+        };
+        let mut rng = stream(3, Stream::Perception);
+        let n = 20_000;
+        let (mut sx, mut sxx, mut sh, mut shh, mut sv) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for _ in 0..n {
+            let seen = perceive(&poses, &[2.0, 3.0], 1e9, noise, &mut rng);
+            let p = seen[0][0];
+            let (dx, dh) = (p.pose.x - 52.0, wrap_angle(p.pose.theta - 1.0));
+            sx += dx;
+            sxx += dx * dx;
+            sh += dh;
+            shh += dh * dh;
+            sv += p.speed - 3.0;
+        }
+        let nf = n as f64;
+        let (mx, mh) = (sx / nf, sh / nf);
+        // Mean within ~4 standard errors, spread within 3 %.
+        assert!(mx.abs() < 4.0 * 4.0 / nf.sqrt(), "mean {mx}");
+        assert!(((sxx / nf - mx * mx).sqrt() - 4.0).abs() < 0.12);
+        assert!(mh.abs() < 4.0 * 0.2 / nf.sqrt());
+        assert!(((shh / nf - mh * mh).sqrt() - 0.2).abs() < 0.006);
+        assert!((sv / nf).abs() < 4.0 * 0.5 / nf.sqrt());
+    }
+}

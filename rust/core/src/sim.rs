@@ -1,0 +1,598 @@
+//! The stepping core: all agents advance in one call, then sensing, targets,
+//! contacts, maps, rewards and metrics are updated (SPEC sections 1-6).
+//!
+//! Within a step each agent's arc is sampled at `scan_substeps` instants evenly
+//! spaced in time; scans, detections and contacts happen at those instants, in
+//! time order, so a fast agent does not skip cells and a cell scanned twice in
+//! a step is rewarded for the uncertainty that regrew in between.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Config, MapSharing, RewardMode};
+use crate::dynamics::{integrate, Control, Pose};
+use crate::error::{CoreError, Result};
+use crate::geometry::Vec2;
+use crate::grid::Grid;
+use crate::metrics::Metrics;
+use crate::perception::{perceive, Noise, Perceived};
+use crate::rng::{stream, Stream};
+use crate::spawn::{start_poses, target_positions};
+use crate::uncertainty::{eta, ScanMap, NEVER};
+use crate::world::World;
+
+/// Controls may exceed their range by this (relative) rounding slack; they are clamped.
+const CONTROL_SLACK: f64 = 1e-9;
+
+/// The reward terms of one agent in one step, weighted (penalties negative).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RewardTerms {
+    pub uncertainty: f64,
+    pub target: f64,
+    pub agent_collision: f64,
+    pub obstacle_collision: f64,
+}
+
+impl RewardTerms {
+    pub fn total(&self) -> f64 {
+        self.uncertainty + self.target + self.agent_collision + self.obstacle_collision
+    }
+
+    pub fn as_array(&self) -> [f64; 4] {
+        [
+            self.uncertainty,
+            self.target,
+            self.agent_collision,
+            self.obstacle_collision,
+        ]
+    }
+}
+
+/// What one step produced.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepOutcome {
+    /// Per agent, after `reward_mode`.
+    pub rewards: Vec<f64>,
+    /// Per agent, the agent's own terms.
+    pub terms: Vec<RewardTerms>,
+    /// New agent-agent contacts of each agent.
+    pub agent_collisions: Vec<u32>,
+    /// 1 when the agent's arc ran into a wall or obstacle.
+    pub obstacle_collisions: Vec<u32>,
+    /// `(agent, target)` pairs detected in this step, each once.
+    pub detections: Vec<(usize, usize)>,
+}
+
+/// Reused buffers of the step (not part of the state).
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// `(cell, agent)` scans of the current instant.
+    scans: Vec<(usize, usize)>,
+    scanners_of_cell: Vec<u32>,
+    removed_of_cell: Vec<f64>,
+    /// `(target, agent)` detections of the current instant.
+    hits: Vec<(usize, usize)>,
+    detectors_of_target: Vec<u32>,
+    detected_this_step: Vec<bool>,
+    positions: Vec<Vec2>,
+}
+
+/// The whole state of an episode.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Simulator {
+    config: Config,
+    world: World,
+    grid: Grid,
+    started: bool,
+    seed: u64,
+    step: usize,
+    poses: Vec<Pose>,
+    /// The controls applied in the last step.
+    controls: Vec<Control>,
+    targets: Vec<Vec2>,
+    global: ScanMap,
+    /// `U_i`; unused (empty) under `map_sharing = "global"`.
+    agent_maps: Vec<ScanMap>,
+    /// Last detection time of each target by anyone.
+    target_last: Vec<f64>,
+    /// `[i * m + k]`: last detection of target `k` by agent `i`.
+    agent_target_last: Vec<f64>,
+    /// `[i * n + j]`, `i < j`: the pair is in contact.
+    contacts: Vec<bool>,
+    perceived: Vec<Vec<Perceived>>,
+    metrics: Metrics,
+    perception_rng: ChaCha8Rng,
+    detection_rng: ChaCha8Rng,
+    #[serde(skip)]
+    scratch: Scratch,
+}
+
+impl Simulator {
+    /// Builds a simulator; the config is validated and a trial placement checks
+    /// that agents and targets fit. `reset` must be called before `step`.
+    pub fn new(config: Config) -> Result<Self> {
+        config.validate()?;
+        let world = World::new(config.width, config.height, config.obstacles.clone());
+        let grid = Grid::new(config.width, config.height, config.grid[0], config.grid[1]);
+        let (n, m, cells) = (config.n_agents, config.n_targets, grid.len());
+        let agent_maps = match config.map_sharing {
+            MapSharing::Global => Vec::new(),
+            _ => vec![ScanMap::new(cells); n],
+        };
+        let mut sim = Simulator {
+            world,
+            grid,
+            started: false,
+            seed: 0,
+            step: 0,
+            poses: Vec::new(),
+            controls: vec![Control::default(); n],
+            targets: Vec::new(),
+            global: ScanMap::new(cells),
+            agent_maps,
+            target_last: vec![NEVER; m],
+            agent_target_last: vec![NEVER; n * m],
+            contacts: vec![false; n * n],
+            perceived: vec![Vec::new(); n],
+            metrics: Metrics::new(cells, n, m),
+            perception_rng: stream(0, Stream::Perception),
+            detection_rng: stream(0, Stream::Detection),
+            scratch: Scratch::default(),
+            config,
+        };
+        sim.reset(0)?;
+        sim.started = false;
+        Ok(sim)
+    }
+
+    /// Starts a new episode; `seed` alone determines everything random in it.
+    pub fn reset(&mut self, seed: u64) -> Result<()> {
+        let poses = start_poses(&self.config, &self.world, &mut stream(seed, Stream::Spawn))?;
+        let targets = target_positions(
+            &self.config,
+            &self.world,
+            &mut stream(seed, Stream::Targets),
+        )?;
+        let n = self.config.n_agents;
+        self.seed = seed;
+        self.started = true;
+        self.step = 0;
+        self.poses = poses;
+        self.targets = targets;
+        self.controls.fill(Control::default());
+        self.global.reset();
+        self.agent_maps.iter_mut().for_each(ScanMap::reset);
+        self.target_last.fill(NEVER);
+        self.agent_target_last.fill(NEVER);
+        self.metrics = Metrics::new(self.grid.len(), n, self.config.n_targets);
+        self.perception_rng = stream(seed, Stream::Perception);
+        self.detection_rng = stream(seed, Stream::Detection);
+        let positions: Vec<Vec2> = self.poses.iter().map(Pose::position).collect();
+        for i in 0..n {
+            for j in i + 1..n {
+                self.contacts[i * n + j] = self.in_contact(positions[i], positions[j]);
+            }
+        }
+        // The sensors are on from the start: scan and detect at t = 0.
+        let mut ignored = (vec![0.0; n], vec![0.0; n], Vec::new());
+        self.prepare_scratch();
+        self.scan_at(0.0, &positions, &mut ignored.0);
+        self.detect_at(0.0, &positions, &mut ignored.1, &mut ignored.2);
+        self.update_perception();
+        Ok(())
+    }
+
+    /// Advances every agent by `dt` with its `(v, phi)` control. A rejected call
+    /// changes nothing.
+    pub fn step(&mut self, controls: &[Control]) -> Result<StepOutcome> {
+        self.check_can_step()?;
+        let controls = self.checked_controls(controls)?;
+        let cfg = &self.config;
+        let (n, k, dt, wheelbase) = (cfg.n_agents, cfg.scan_substeps, cfg.dt, cfg.wheelbase);
+        let t0 = self.time();
+        let drives: Vec<_> = (0..n)
+            .map(|i| self.world.drive(self.poses[i], controls[i], dt, wheelbase))
+            .collect();
+        self.prepare_scratch();
+        let mut out = StepOutcome {
+            rewards: vec![0.0; n],
+            terms: vec![RewardTerms::default(); n],
+            agent_collisions: vec![0; n],
+            obstacle_collisions: vec![0; n],
+            detections: Vec::new(),
+        };
+        let mut removed = vec![0.0; n];
+        let mut strength = vec![0.0; n];
+        let mut positions = std::mem::take(&mut self.scratch.positions);
+        for s in 1..=k {
+            let offset = dt * s as f64 / k as f64;
+            positions.clear();
+            positions.extend((0..n).map(|i| {
+                let time = offset.min(drives[i].time);
+                integrate(self.poses[i], controls[i], time, wheelbase).position()
+            }));
+            let t = t0 + offset;
+            self.scan_at(t, &positions, &mut removed);
+            self.detect_at(t, &positions, &mut strength, &mut out.detections);
+            self.count_contacts(&positions, &mut out.agent_collisions);
+        }
+        self.scratch.positions = positions;
+        for (i, drive) in drives.iter().enumerate() {
+            self.metrics.distance[i] += controls[i].v.abs() * drive.time;
+            if drive.blocked {
+                out.obstacle_collisions[i] = 1;
+                self.metrics.obstacle_collisions += 1;
+            }
+            self.poses[i] = drive.end;
+        }
+        self.controls = controls;
+        self.step += 1;
+        let t1 = self.time();
+        self.finish_metrics(t1);
+        self.update_perception();
+        self.share_perceived_footprints(t1);
+        self.assign_rewards(&removed, &strength, &mut out);
+        Ok(out)
+    }
+
+    fn check_can_step(&self) -> Result<()> {
+        if !self.started {
+            return Err(CoreError::State("step() called before reset()".into()));
+        }
+        if self.is_done() {
+            return Err(CoreError::State(format!(
+                "the episode has ended (step {} of max_steps = {}{}); call reset()",
+                self.step,
+                self.config.max_steps,
+                if self.is_terminated() {
+                    ", every target detected"
+                } else {
+                    ""
+                },
+            )));
+        }
+        Ok(())
+    }
+
+    /// Rejects malformed controls; clamps rounding slack at the range ends.
+    fn checked_controls(&self, controls: &[Control]) -> Result<Vec<Control>> {
+        let cfg = &self.config;
+        if controls.len() != cfg.n_agents {
+            return Err(CoreError::InvalidAction(format!(
+                "expected {} controls (one per agent), got {}",
+                cfg.n_agents,
+                controls.len()
+            )));
+        }
+        let slack_v = CONTROL_SLACK * cfg.v_max.max(1.0);
+        let slack_phi = CONTROL_SLACK * cfg.phi_max.max(1.0);
+        controls
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let v_ok = c.v >= cfg.v_min - slack_v && c.v <= cfg.v_max + slack_v;
+                let phi_ok = c.phi.abs() <= cfg.phi_max + slack_phi;
+                if !(v_ok && phi_ok) {
+                    return Err(CoreError::InvalidAction(format!(
+                        "agent {i}: control (v = {}, phi = {}) outside v in [{}, {}] m/s, phi in [-{}, {}] rad",
+                        c.v, c.phi, cfg.v_min, cfg.v_max, cfg.phi_max, cfg.phi_max
+                    )));
+                }
+                Ok(Control {
+                    v: c.v.clamp(cfg.v_min, cfg.v_max),
+                    phi: c.phi.clamp(-cfg.phi_max, cfg.phi_max),
+                })
+            })
+            .collect()
+    }
+
+    fn prepare_scratch(&mut self) {
+        let (cells, n, m) = (self.grid.len(), self.config.n_agents, self.config.n_targets);
+        let s = &mut self.scratch;
+        if s.scanners_of_cell.len() != cells {
+            s.scanners_of_cell = vec![0; cells];
+            s.removed_of_cell = vec![0.0; cells];
+        }
+        if s.detectors_of_target.len() != m {
+            s.detectors_of_target = vec![0; m];
+        }
+        s.detected_this_step.clear();
+        s.detected_this_step.resize(n * m, false);
+    }
+
+    fn in_contact(&self, a: Vec2, b: Vec2) -> bool {
+        (a - b).norm() < self.config.collision_distance
+    }
+
+    /// Scans at instant `t`: each scanned cell's uncertainty just before the scan
+    /// is shared among the agents that scanned it and added to `removed`.
+    fn scan_at(&mut self, t: f64, positions: &[Vec2], removed: &mut [f64]) {
+        let (radius, tau) = (self.config.sensor_radius, self.config.tau);
+        let cells = self.grid.len() as f64;
+        let mut scans = std::mem::take(&mut self.scratch.scans);
+        scans.clear();
+        for (i, &p) in positions.iter().enumerate() {
+            let scanners = &mut self.scratch.scanners_of_cell;
+            self.grid.for_cells_within(p, radius, |c| {
+                scans.push((c, i));
+                scanners[c] += 1;
+            });
+        }
+        for &(c, i) in &scans {
+            let last = self.global.last_scan[c];
+            if last < t {
+                // First scanner of this cell at this instant.
+                self.scratch.removed_of_cell[c] = eta(t, last, tau);
+                self.metrics.integrate_cell(c, t, last, tau);
+                self.metrics.mark_scanned(c);
+                self.global.mark(c, t);
+            }
+            removed[i] +=
+                self.scratch.removed_of_cell[c] / (self.scratch.scanners_of_cell[c] as f64 * cells);
+            if let Some(map) = self.agent_maps.get_mut(i) {
+                map.mark(c, t);
+            }
+        }
+        for &(c, _) in &scans {
+            self.scratch.scanners_of_cell[c] = 0;
+        }
+        self.scratch.scans = scans;
+    }
+
+    /// Detects targets at instant `t`, sharing each one's strength among its detectors.
+    fn detect_at(
+        &mut self,
+        t: f64,
+        positions: &[Vec2],
+        strength: &mut [f64],
+        detections: &mut Vec<(usize, usize)>,
+    ) {
+        let m = self.targets.len();
+        if m == 0 {
+            return;
+        }
+        let (radius, p_detect) = (self.config.sensor_radius, self.config.detection_probability);
+        let mut hits = std::mem::take(&mut self.scratch.hits);
+        hits.clear();
+        for (i, &p) in positions.iter().enumerate() {
+            for (k, target) in self.targets.iter().enumerate() {
+                if (p - target).norm() > radius {
+                    continue;
+                }
+                if p_detect < 1.0 && self.detection_rng.random::<f64>() >= p_detect {
+                    continue;
+                }
+                hits.push((k, i));
+                self.scratch.detectors_of_target[k] += 1;
+            }
+        }
+        for &(k, i) in &hits {
+            let before = eta(t, self.target_last[k], self.config.tau_target);
+            strength[i] += before / (self.scratch.detectors_of_target[k] as f64 * m as f64);
+            self.agent_target_last[i * m + k] = t;
+            if !self.scratch.detected_this_step[i * m + k] {
+                self.scratch.detected_this_step[i * m + k] = true;
+                detections.push((i, k));
+            }
+        }
+        for &(k, _) in &hits {
+            self.scratch.detectors_of_target[k] = 0;
+            self.target_last[k] = t;
+            self.metrics.first_detection[k].get_or_insert(t);
+        }
+        self.scratch.hits = hits;
+    }
+
+    /// Counts a contact once, when a pair comes closer than `collision_distance`.
+    fn count_contacts(&mut self, positions: &[Vec2], new_contacts: &mut [u32]) {
+        let n = positions.len();
+        for i in 0..n {
+            for j in i + 1..n {
+                let close = self.in_contact(positions[i], positions[j]);
+                if close && !self.contacts[i * n + j] {
+                    new_contacts[i] += 1;
+                    new_contacts[j] += 1;
+                    self.metrics.agent_collisions += 1;
+                }
+                self.contacts[i * n + j] = close;
+            }
+        }
+    }
+
+    fn finish_metrics(&mut self, t: f64) {
+        let tau = self.config.tau;
+        for c in 0..self.grid.len() {
+            self.metrics
+                .integrate_cell(c, t, self.global.last_scan[c], tau);
+        }
+        self.metrics.elapsed = t;
+        self.metrics.steps = self.step as u64;
+        let mean_uncertainty = self.global.mean_eta(t, tau);
+        let total_strength = self.total_target_strength();
+        let coverage = self.metrics.coverage();
+        let collisions = self.metrics.agent_collisions as f64;
+        let series = &mut self.metrics.series;
+        series.time.push(t);
+        series.mean_uncertainty.push(mean_uncertainty);
+        series.total_target_strength.push(total_strength);
+        series.coverage.push(coverage);
+        series.agent_collisions.push(collisions);
+    }
+
+    fn update_perception(&mut self) {
+        let cfg = &self.config;
+        let speeds: Vec<f64> = self.controls.iter().map(|c| c.v).collect();
+        let noise = Noise {
+            position: cfg.sigma,
+            heading: cfg.sigma_heading,
+            speed: cfg.sigma_speed,
+        };
+        let radius = cfg.perception_radius();
+        self.perceived = perceive(
+            &self.poses,
+            &speeds,
+            radius,
+            noise,
+            &mut self.perception_rng,
+        );
+    }
+
+    /// `map_sharing = "perceived"`: agent `i` marks the footprint of each
+    /// neighbour it perceives, at the estimated position.
+    fn share_perceived_footprints(&mut self, t: f64) {
+        if self.config.map_sharing != MapSharing::Perceived {
+            return;
+        }
+        let radius = self.config.sensor_radius;
+        for (map, seen) in self.agent_maps.iter_mut().zip(&self.perceived) {
+            for neighbour in seen {
+                self.grid
+                    .for_cells_within(neighbour.pose.position(), radius, |c| map.mark(c, t));
+            }
+        }
+    }
+
+    fn assign_rewards(&self, removed: &[f64], strength: &[f64], out: &mut StepOutcome) {
+        let cfg = &self.config;
+        for i in 0..cfg.n_agents {
+            out.terms[i] = RewardTerms {
+                uncertainty: cfg.reward_uncertainty * removed[i],
+                target: cfg.reward_target * strength[i],
+                agent_collision: -cfg.penalty_agent_collision * out.agent_collisions[i] as f64,
+                obstacle_collision: -cfg.penalty_obstacle_collision
+                    * out.obstacle_collisions[i] as f64,
+            };
+        }
+        let own: Vec<f64> = out.terms.iter().map(RewardTerms::total).collect();
+        out.rewards = match cfg.reward_mode {
+            RewardMode::Individual => own,
+            RewardMode::Team => vec![own.iter().sum(); cfg.n_agents],
+        };
+    }
+
+    // ----- read access -----
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    pub fn is_started(&self) -> bool {
+        self.started
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    pub fn step_count(&self) -> usize {
+        self.step
+    }
+
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.config.dt
+    }
+
+    pub fn is_truncated(&self) -> bool {
+        self.step >= self.config.max_steps
+    }
+
+    /// Every target detected, with `terminate_on_all_detected` set.
+    pub fn is_terminated(&self) -> bool {
+        self.config.terminate_on_all_detected
+            && !self.targets.is_empty()
+            && self.metrics.first_detection.iter().all(Option::is_some)
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.is_truncated() || self.is_terminated()
+    }
+
+    pub fn poses(&self) -> &[Pose] {
+        &self.poses
+    }
+
+    pub fn controls(&self) -> &[Control] {
+        &self.controls
+    }
+
+    pub fn targets(&self) -> &[Vec2] {
+        &self.targets
+    }
+
+    pub fn perceived(&self, agent: usize) -> &[Perceived] {
+        &self.perceived[agent]
+    }
+
+    pub fn metrics(&self) -> &Metrics {
+        &self.metrics
+    }
+
+    pub fn global_map(&self) -> &ScanMap {
+        &self.global
+    }
+
+    /// Agent `i`'s own map `U_i` (the global map under perfect sharing).
+    pub fn agent_map(&self, agent: usize) -> &ScanMap {
+        self.agent_maps.get(agent).unwrap_or(&self.global)
+    }
+
+    /// Current strength of target `k` as seen globally.
+    pub fn target_strength(&self, target: usize) -> f64 {
+        eta(
+            self.time(),
+            self.target_last[target],
+            self.config.tau_target,
+        )
+    }
+
+    /// Strength of target `k` from agent `i`'s own detections, and whether it knows the target.
+    pub fn known_target(&self, agent: usize, target: usize) -> Option<f64> {
+        let last = match self.config.map_sharing {
+            MapSharing::Global => self.target_last[target],
+            _ => self.agent_target_last[agent * self.targets.len() + target],
+        };
+        (last > NEVER).then(|| eta(self.time(), last, self.config.tau_target))
+    }
+
+    pub fn ever_detected(&self, target: usize) -> bool {
+        self.target_last[target] > NEVER
+    }
+
+    pub fn total_target_strength(&self) -> f64 {
+        (0..self.targets.len())
+            .map(|k| self.target_strength(k))
+            .sum()
+    }
+
+    /// The whole state as bytes (for pickling); [`Simulator::from_bytes`] reads it back.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        postcard::to_allocvec(self).expect("the state always serialises")
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        let sim: Simulator =
+            postcard::from_bytes(bytes).map_err(|e| CoreError::Serialization(e.to_string()))?;
+        sim.config.validate()?;
+        Ok(sim)
+    }
+
+    /// Uniform random controls inside the limits (for benchmarks and tests).
+    pub fn random_controls<R: Rng>(&self, rng: &mut R) -> Vec<Control> {
+        let cfg = &self.config;
+        (0..cfg.n_agents)
+            .map(|_| Control {
+                v: rng.random_range(cfg.v_min..=cfg.v_max),
+                phi: rng.random_range(-cfg.phi_max..=cfg.phi_max),
+            })
+            .collect()
+    }
+}
