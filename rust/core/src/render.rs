@@ -1,1 +1,199 @@
-pub fn placeholder() {}
+//! `render_rgb`: an `H x W x 3` picture of the global uncertainty map, obstacles,
+//! targets shaded by strength, sensor circles and agents with their heading.
+//! Drawn directly into a byte buffer: no drawing library, a few microseconds.
+
+use crate::geometry::Vec2;
+use crate::sim::Simulator;
+use crate::uncertainty::eta;
+
+type Rgb = [u8; 3];
+
+const SCANNED: Rgb = [34, 60, 110];
+const UNCERTAIN: Rgb = [236, 232, 214];
+const OBSTACLE: Rgb = [70, 70, 74];
+const SENSOR: Rgb = [255, 255, 255];
+const HEADING: Rgb = [15, 15, 15];
+const TARGET_FRESH: Rgb = [255, 196, 0];
+const TARGET_STRONG: Rgb = [214, 24, 40];
+/// Agent colours, cycled.
+const PALETTE: [Rgb; 8] = [
+    [230, 85, 13],
+    [49, 163, 84],
+    [117, 107, 177],
+    [214, 39, 140],
+    [23, 190, 207],
+    [188, 189, 34],
+    [140, 86, 75],
+    [31, 119, 180],
+];
+
+/// Metres of the agent body and heading marker, and the target marker.
+const AGENT_RADIUS: f64 = 1.6;
+const HEADING_LENGTH: f64 = 4.5;
+const TARGET_HALF_SIZE: f64 = 1.5;
+
+fn lerp(a: Rgb, b: Rgb, s: f64) -> Rgb {
+    let s = s.clamp(0.0, 1.0);
+    std::array::from_fn(|k| (a[k] as f64 + (b[k] as f64 - a[k] as f64) * s).round() as u8)
+}
+
+/// A picture of the area, `ppm` pixels per metre, row 0 at the top (y = height).
+pub struct Canvas {
+    pub width: usize,
+    pub height: usize,
+    ppm: f64,
+    height_m: f64,
+    pub pixels: Vec<u8>,
+}
+
+impl Canvas {
+    pub fn new(width_m: f64, height_m: f64, ppm: f64) -> Self {
+        let width = ((width_m * ppm).round() as usize).max(1);
+        let height = ((height_m * ppm).round() as usize).max(1);
+        Canvas {
+            width,
+            height,
+            ppm,
+            height_m,
+            pixels: vec![0; width * height * 3],
+        }
+    }
+
+    fn put(&mut self, px: i64, py: i64, color: Rgb) {
+        if px >= 0 && py >= 0 && (px as usize) < self.width && (py as usize) < self.height {
+            let at = (py as usize * self.width + px as usize) * 3;
+            self.pixels[at..at + 3].copy_from_slice(&color);
+        }
+    }
+
+    fn to_px(&self, p: Vec2) -> (f64, f64) {
+        (p.x * self.ppm, (self.height_m - p.y) * self.ppm)
+    }
+
+    fn to_world(&self, px: usize, py: usize) -> Vec2 {
+        Vec2::new(
+            (px as f64 + 0.5) / self.ppm,
+            self.height_m - (py as f64 + 0.5) / self.ppm,
+        )
+    }
+
+    /// Colours every pixel of the world box `[lo, hi]` whose centre satisfies `inside`.
+    fn fill_where(&mut self, lo: Vec2, hi: Vec2, color: Rgb, inside: impl Fn(Vec2) -> bool) {
+        let (x0, y1) = self.to_px(lo);
+        let (x1, y0) = self.to_px(hi);
+        let clamp_x = |v: f64| (v.floor().max(0.0) as usize).min(self.width);
+        let clamp_y = |v: f64| (v.floor().max(0.0) as usize).min(self.height);
+        let (x0, x1, y0, y1) = (
+            clamp_x(x0),
+            clamp_x(x1 + 1.0),
+            clamp_y(y0),
+            clamp_y(y1 + 1.0),
+        );
+        for py in y0..y1 {
+            for px in x0..x1 {
+                if inside(self.to_world(px, py)) {
+                    self.put(px as i64, py as i64, color);
+                }
+            }
+        }
+    }
+
+    fn fill_disc(&mut self, centre: Vec2, radius: f64, color: Rgb) {
+        let r = Vec2::new(radius, radius);
+        self.fill_where(centre - r, centre + r, color, |p| {
+            (p - centre).norm() <= radius
+        });
+    }
+
+    fn circle(&mut self, centre: Vec2, radius: f64, color: Rgb) {
+        let steps = ((std::f64::consts::TAU * radius * self.ppm).ceil() as usize).max(8);
+        for k in 0..steps {
+            let a = std::f64::consts::TAU * k as f64 / steps as f64;
+            let (x, y) = self.to_px(centre + radius * Vec2::new(a.cos(), a.sin()));
+            self.put(x.floor() as i64, y.floor() as i64, color);
+        }
+    }
+
+    fn line(&mut self, a: Vec2, b: Vec2, color: Rgb) {
+        let (ax, ay) = self.to_px(a);
+        let (bx, by) = self.to_px(b);
+        let steps = (bx - ax).abs().max((by - ay).abs()).ceil().max(1.0) as usize;
+        for k in 0..=steps {
+            let s = k as f64 / steps as f64;
+            self.put(
+                (ax + (bx - ax) * s).floor() as i64,
+                (ay + (by - ay) * s).floor() as i64,
+                color,
+            );
+        }
+    }
+}
+
+/// The picture of the current state.
+pub fn render(sim: &Simulator) -> Canvas {
+    let c = sim.config();
+    let mut canvas = Canvas::new(c.width, c.height, c.pixels_per_meter);
+    let grid = sim.grid();
+    let t = sim.time();
+    let map = sim.global_map();
+    for cell in 0..grid.len() {
+        let color = lerp(SCANNED, UNCERTAIN, eta(t, map.last_scan[cell], c.tau));
+        let centre = grid.centre(cell);
+        let half = Vec2::new(0.5 * grid.cell_w, 0.5 * grid.cell_h);
+        canvas.fill_where(centre - half, centre + half, color, |p| {
+            grid.cell_of(p) == cell
+        });
+    }
+    for obstacle in &sim.world().obstacles {
+        let (centre, radius) = obstacle.bounding_circle();
+        let r = Vec2::new(radius, radius);
+        canvas.fill_where(centre - r, centre + r, OBSTACLE, |p| obstacle.contains(p));
+    }
+    for (k, target) in sim.targets().iter().enumerate() {
+        let color = lerp(TARGET_FRESH, TARGET_STRONG, sim.target_strength(k));
+        let h = Vec2::new(TARGET_HALF_SIZE, TARGET_HALF_SIZE);
+        canvas.fill_where(target - h, target + h, color, |_| true);
+    }
+    for (i, pose) in sim.poses().iter().enumerate() {
+        let p = pose.position();
+        canvas.circle(p, c.sensor_radius, SENSOR);
+        canvas.fill_disc(p, AGENT_RADIUS, PALETTE[i % PALETTE.len()]);
+        let tip = p + HEADING_LENGTH * Vec2::new(pose.theta.cos(), pose.theta.sin());
+        canvas.line(p, tip, HEADING);
+    }
+    canvas
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    #[test]
+    fn picture_size_and_colours() {
+        let config = Config {
+            n_targets: 0,
+            ..Config::default()
+        };
+        let mut sim = Simulator::new(config).unwrap();
+        sim.reset(1).unwrap();
+        let canvas = render(&sim);
+        assert_eq!((canvas.width, canvas.height), (600, 400));
+        assert_eq!(canvas.pixels.len(), 600 * 400 * 3);
+        // The body, 1 m behind the centre (the heading marker starts at it), has
+        // the agent's palette colour.
+        let p = sim.poses()[0];
+        let (x, y) = (p.x - p.theta.cos(), p.y - p.theta.sin());
+        let (px, py) = ((x * 4.0) as usize, ((100.0 - y) * 4.0) as usize);
+        let at = (py * 600 + px) * 3;
+        assert_eq!(&canvas.pixels[at..at + 3], &PALETTE[0]);
+        // A far corner cell, never scanned, is drawn as fully uncertain.
+        let far = sim
+            .poses()
+            .iter()
+            .all(|q| (q.position() - Vec2::new(1.0, 99.0)).norm() > 30.0);
+        if far {
+            assert_eq!(&canvas.pixels[..3], &UNCERTAIN);
+        }
+    }
+}

@@ -1,1 +1,48 @@
+//! The extension module `coopsearch_env._core`: a thin pyo3 layer over
+//! `coopsearch-core`. Arrays cross as numpy arrays; every core error becomes a
+//! Python exception in one place (`error.rs`).
 
+mod error;
+mod simulator;
+
+use pyo3::prelude::*;
+
+use coopsearch_core::config::{Config, PRESET_NAMES};
+use error::to_py;
+
+/// The full default config, as a JSON object.
+#[pyfunction]
+fn default_config_json() -> String {
+    Config::default().to_json()
+}
+
+/// The full config of a named preset (`"default"` or `"obstacles"`), as JSON.
+#[pyfunction]
+fn preset_config_json(name: &str) -> PyResult<String> {
+    Config::preset(name).map(|c| c.to_json()).map_err(to_py)
+}
+
+/// Names of the presets.
+#[pyfunction]
+fn preset_names() -> Vec<String> {
+    PRESET_NAMES.iter().map(|s| s.to_string()).collect()
+}
+
+/// Parses and validates a config (JSON object; missing fields take defaults,
+/// unknown fields are rejected) and returns it in full, normalised.
+#[pyfunction]
+fn validate_config_json(text: &str) -> PyResult<String> {
+    Config::from_json(text).map(|c| c.to_json()).map_err(to_py)
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_function(wrap_pyfunction!(default_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(preset_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(preset_names, m)?)?;
+    m.add_function(wrap_pyfunction!(validate_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
+    m.add_class::<simulator::Simulator>()?;
+    Ok(())
+}

@@ -1,0 +1,354 @@
+//! `Simulator`: one episode of the core, stepped with a `(n, 2)` array of
+//! physical controls.
+
+use std::time::Instant;
+
+use numpy::{
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyIndexError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+
+use coopsearch_core::observation::{self, Part};
+use coopsearch_core::rng::{stream, Stream};
+use coopsearch_core::{render, Config, Control, Simulator as CoreSimulator};
+
+use crate::error::to_py;
+
+/// One environment instance of the Rust core.
+#[pyclass(module = "coopsearch_env._core")]
+pub struct Simulator {
+    inner: CoreSimulator,
+}
+
+type StepResult<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray2<i64>>,
+);
+
+fn layout(parts: Vec<Part>) -> Vec<(String, usize, usize)> {
+    parts
+        .into_iter()
+        .map(|p| (p.name.to_string(), p.start, p.len))
+        .collect()
+}
+
+fn matrix<'py, T: numpy::Element>(
+    py: Python<'py>,
+    data: Vec<T>,
+    rows: usize,
+    cols: usize,
+) -> PyResult<Bound<'py, PyArray2<T>>> {
+    PyArray1::from_vec(py, data).reshape([rows, cols])
+}
+
+#[pymethods]
+impl Simulator {
+    /// Builds a simulator from a config JSON object (missing fields default).
+    #[new]
+    fn new(config_json: &str) -> PyResult<Self> {
+        let config = Config::from_json(config_json).map_err(to_py)?;
+        let inner = CoreSimulator::new(config).map_err(to_py)?;
+        Ok(Simulator { inner })
+    }
+
+    /// Rebuilds a simulator from `to_bytes()`.
+    #[staticmethod]
+    fn from_bytes(data: &[u8]) -> PyResult<Self> {
+        CoreSimulator::from_bytes(data)
+            .map(|inner| Simulator { inner })
+            .map_err(to_py)
+    }
+
+    /// The whole state as bytes.
+    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.to_bytes())
+    }
+
+    /// Pickles through `to_bytes` / `from_bytes`.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let from_bytes = slf.get_type().getattr("from_bytes")?;
+        Ok((from_bytes, (slf.borrow().to_bytes(slf.py()),)))
+    }
+
+    /// The full config, as JSON.
+    fn config_json(&self) -> String {
+        self.inner.config().to_json()
+    }
+
+    #[getter]
+    fn n_agents(&self) -> usize {
+        self.inner.config().n_agents
+    }
+
+    #[getter]
+    fn n_targets(&self) -> usize {
+        self.inner.config().n_targets
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        observation::obs_dim(&self.inner)
+    }
+
+    #[getter]
+    fn state_dim(&self) -> usize {
+        observation::state_dim(&self.inner)
+    }
+
+    #[getter]
+    fn step_count(&self) -> usize {
+        self.inner.step_count()
+    }
+
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+
+    #[getter]
+    fn is_reset(&self) -> bool {
+        self.inner.is_started()
+    }
+
+    #[getter]
+    fn is_truncated(&self) -> bool {
+        self.inner.is_truncated()
+    }
+
+    #[getter]
+    fn is_terminated(&self) -> bool {
+        self.inner.is_terminated()
+    }
+
+    /// `(name, start, length)` of each part of one agent's observation.
+    fn obs_layout(&self) -> Vec<(String, usize, usize)> {
+        layout(observation::obs_layout(&self.inner))
+    }
+
+    /// `(name, start, length)` of each part of the state.
+    fn state_layout(&self) -> Vec<(String, usize, usize)> {
+        layout(observation::state_layout(&self.inner))
+    }
+
+    /// `(low, high)` of the observation, float32.
+    fn obs_bounds<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let (low, high) = observation::obs_bounds(&self.inner);
+        (PyArray1::from_vec(py, low), PyArray1::from_vec(py, high))
+    }
+
+    /// `(low, high)` of the state, float32.
+    fn state_bounds<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let (low, high) = observation::state_bounds(&self.inner);
+        (PyArray1::from_vec(py, low), PyArray1::from_vec(py, high))
+    }
+
+    /// Starts a new episode determined by `seed` alone.
+    fn reset(&mut self, seed: u64) -> PyResult<()> {
+        self.inner.reset(seed).map_err(to_py)
+    }
+
+    /// Steps every agent with `controls`, a float64 `(n, 2)` array of `(v, phi)`.
+    /// Returns `(rewards, terms, agent_collisions, obstacle_collisions, detections)`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        controls: &Bound<'py, PyAny>,
+    ) -> PyResult<StepResult<'py>> {
+        let n = self.inner.config().n_agents;
+        let array: PyReadonlyArray2<f64> = controls.extract().map_err(|_| {
+            PyValueError::new_err(format!(
+                "controls must be a float64 numpy array of shape ({n}, 2) holding (v, phi) per agent"
+            ))
+        })?;
+        if array.shape() != [n, 2] {
+            return Err(PyValueError::new_err(format!(
+                "controls must have shape ({n}, 2), got {:?}",
+                array.shape()
+            )));
+        }
+        let view = array.as_array();
+        let mut parsed = Vec::with_capacity(n);
+        for (i, row) in view.rows().into_iter().enumerate() {
+            let (v, phi) = (row[0], row[1]);
+            if !(v.is_finite() && phi.is_finite()) {
+                return Err(PyValueError::new_err(format!(
+                    "controls of agent {i} must be finite numbers, got (v = {v}, phi = {phi})"
+                )));
+            }
+            parsed.push(Control { v, phi });
+        }
+        let out = self.inner.step(&parsed).map_err(to_py)?;
+        let terms: Vec<f64> = out.terms.iter().flat_map(|t| t.as_array()).collect();
+        let detections: Vec<i64> = out
+            .detections
+            .iter()
+            .flat_map(|&(i, k)| [i as i64, k as i64])
+            .collect();
+        let pairs = out.detections.len();
+        Ok((
+            PyArray1::from_vec(py, out.rewards),
+            matrix(py, terms, n, 4)?,
+            PyArray1::from_vec(py, out.agent_collisions.iter().map(|&c| c as i64).collect()),
+            PyArray1::from_vec(
+                py,
+                out.obstacle_collisions.iter().map(|&c| c as i64).collect(),
+            ),
+            matrix(py, detections, pairs, 2)?,
+        ))
+    }
+
+    /// Every agent's observation, a fresh float32 `(n, obs_dim)` array.
+    fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = self.inner.config().n_agents;
+        let dim = observation::obs_dim(&self.inner);
+        matrix(py, observation::observations(&self.inner), n, dim)
+    }
+
+    /// The global state, a fresh float32 `(state_dim,)` array.
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        PyArray1::from_vec(py, observation::state(&self.inner))
+    }
+
+    /// A picture of the current state, uint8 `(height_px, width_px, 3)`.
+    fn render_rgb<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let canvas = render::render(&self.inner);
+        PyArray1::from_vec(py, canvas.pixels).reshape([canvas.height, canvas.width, 3])
+    }
+
+    /// The episode summary so far (SPEC section 5).
+    fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let dict = PyDict::new(py);
+        for (name, value) in self.inner.metrics().summary() {
+            dict.set_item(name, value)?;
+        }
+        Ok(dict)
+    }
+
+    /// Per-step series: time, mean uncertainty, total target strength, coverage,
+    /// agent collisions so far; and per-cell time averages and variances of eta,
+    /// per-target first detection times (NaN if never) and per-agent distances.
+    fn time_series<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let m = self.inner.metrics();
+        let s = &m.series;
+        let dict = PyDict::new(py);
+        for (name, values) in [
+            ("time", &s.time),
+            ("mean_uncertainty", &s.mean_uncertainty),
+            ("total_target_strength", &s.total_target_strength),
+            ("coverage", &s.coverage),
+            ("agent_collisions", &s.agent_collisions),
+        ] {
+            dict.set_item(name, PyArray1::from_slice(py, values))?;
+        }
+        dict.set_item(
+            "cell_mean_uncertainty",
+            PyArray1::from_vec(py, m.cell_means()),
+        )?;
+        dict.set_item(
+            "cell_uncertainty_variance",
+            PyArray1::from_vec(py, m.cell_variances()),
+        )?;
+        let first: Vec<f64> = m
+            .first_detection
+            .iter()
+            .map(|t| t.unwrap_or(f64::NAN))
+            .collect();
+        dict.set_item("first_detection_time", PyArray1::from_vec(py, first))?;
+        dict.set_item("distance_travelled", PyArray1::from_slice(py, &m.distance))?;
+        Ok(dict)
+    }
+
+    /// Agent poses, float64 `(n, 3)`: `x, y, theta`.
+    fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let data: Vec<f64> = self
+            .inner
+            .poses()
+            .iter()
+            .flat_map(|p| [p.x, p.y, p.theta])
+            .collect();
+        matrix(py, data, self.inner.poses().len(), 3)
+    }
+
+    /// Target positions, float64 `(m, 2)`.
+    fn targets<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let data: Vec<f64> = self
+            .inner
+            .targets()
+            .iter()
+            .flat_map(|p| [p.x, p.y])
+            .collect();
+        matrix(py, data, self.inner.targets().len(), 2)
+    }
+
+    /// The global uncertainty map, float64 `(ny, nx)`.
+    fn global_uncertainty<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.uncertainty(py, self.inner.global_map())
+    }
+
+    /// Agent `agent`'s own uncertainty map `U_i`, float64 `(ny, nx)`.
+    fn agent_uncertainty<'py>(
+        &self,
+        py: Python<'py>,
+        agent: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let n = self.inner.config().n_agents;
+        if agent >= n {
+            return Err(PyIndexError::new_err(format!(
+                "agent index {agent} outside [0, {n})"
+            )));
+        }
+        self.uncertainty(py, self.inner.agent_map(agent))
+    }
+}
+
+impl Simulator {
+    fn uncertainty<'py>(
+        &self,
+        py: Python<'py>,
+        map: &coopsearch_core::uncertainty::ScanMap,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let c = self.inner.config();
+        let t = self.inner.time();
+        let values = map
+            .last_scan
+            .iter()
+            .map(|&last| coopsearch_core::uncertainty::eta(t, last, c.tau));
+        matrix(py, values.collect(), c.grid[1], c.grid[0])
+    }
+}
+
+/// Seconds taken by `steps` core steps with uniform random controls drawn in
+/// Rust (no Python in the loop); the episode restarts when it ends.
+#[pyfunction]
+pub fn bench_core(py: Python<'_>, config_json: &str, steps: usize, seed: u64) -> PyResult<f64> {
+    let config = Config::from_json(config_json).map_err(to_py)?;
+    let mut sim = CoreSimulator::new(config).map_err(to_py)?;
+    py.detach(move || {
+        let mut rng = stream(seed, Stream::Controls);
+        sim.reset(seed)?;
+        let controls: Vec<Vec<Control>> =
+            (0..steps).map(|_| sim.random_controls(&mut rng)).collect();
+        let start = Instant::now();
+        for (k, c) in controls.iter().enumerate() {
+            if sim.is_done() {
+                sim.reset(seed.wrapping_add(k as u64))?;
+            }
+            sim.step(c)?;
+        }
+        Ok(start.elapsed().as_secs_f64())
+    })
+    .map_err(to_py)
+}
