@@ -42,11 +42,17 @@ pub struct Control {
 
 /// Wraps an angle to `(-pi, pi]`.
 pub fn wrap_angle(a: f64) -> f64 {
-    let mut w = a.rem_euclid(TAU);
-    if w > PI {
-        w -= TAU;
+    if a > -PI && a <= PI {
+        return a;
     }
-    w
+    let w = a - TAU * ((a + PI) / TAU).floor();
+    if w <= -PI {
+        w + TAU
+    } else if w > PI {
+        w - TAU
+    } else {
+        w
+    }
 }
 
 /// Yaw rate `v tan(phi) / L` in rad/s.
@@ -54,22 +60,87 @@ pub fn yaw_rate(control: Control, wheelbase: f64) -> f64 {
     control.v * control.phi.tan() / wheelbase
 }
 
+/// A constant-control motion from `start`: its yaw rate is computed once, so
+/// sampling many instants costs one `sin_cos` each.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Arc {
+    start: Pose,
+    speed: f64,
+    omega: f64,
+    start_sin: f64,
+    start_cos: f64,
+}
+
+impl Arc {
+    pub fn new(start: Pose, control: Control, wheelbase: f64) -> Self {
+        let (start_sin, start_cos) = start.theta.sin_cos();
+        Arc {
+            start,
+            speed: control.v,
+            omega: yaw_rate(control, wheelbase),
+            start_sin,
+            start_cos,
+        }
+    }
+
+    /// The pose `t` seconds after the start.
+    pub fn at(&self, t: f64) -> Pose {
+        let s = &self.start;
+        if self.omega.abs() < STRAIGHT_YAW_RATE {
+            let d = self.speed * t;
+            return Pose::new(s.x + d * self.start_cos, s.y + d * self.start_sin, s.theta);
+        }
+        let theta = s.theta + self.omega * t;
+        let (s1, c1) = theta.sin_cos();
+        let radius = self.speed / self.omega;
+        Pose::new(
+            s.x + radius * (s1 - self.start_sin),
+            s.y - radius * (c1 - self.start_cos),
+            theta,
+        )
+    }
+
+    /// Positions at `spacing, 2 spacing, ..., count spacing` seconds, by rotating
+    /// the heading one fixed angle at a time (one `sin_cos` for them all).
+    pub fn positions_every(&self, spacing: f64, count: usize) -> impl Iterator<Item = Vec2> + '_ {
+        let s = self.start;
+        let straight = self.omega.abs() < STRAIGHT_YAW_RATE;
+        let (step_sin, step_cos) = (self.omega * spacing).sin_cos();
+        let radius = if straight {
+            0.0
+        } else {
+            self.speed / self.omega
+        };
+        let (mut sin, mut cos) = (self.start_sin, self.start_cos);
+        (1..=count).map(move |k| {
+            if straight {
+                let d = self.speed * spacing * k as f64;
+                return Vec2::new(s.x + d * self.start_cos, s.y + d * self.start_sin);
+            }
+            (sin, cos) = (
+                sin * step_cos + cos * step_sin,
+                cos * step_cos - sin * step_sin,
+            );
+            Vec2::new(
+                s.x + radius * (sin - self.start_sin),
+                s.y - radius * (cos - self.start_cos),
+            )
+        })
+    }
+
+    pub fn start(&self) -> Pose {
+        self.start
+    }
+
+    /// Speed along the arc, m/s.
+    pub fn speed(&self) -> f64 {
+        self.speed
+    }
+}
+
 /// The pose after driving `duration` seconds from `start` with constant `control`.
 pub fn integrate(start: Pose, control: Control, duration: f64, wheelbase: f64) -> Pose {
-    let omega = yaw_rate(control, wheelbase);
-    let (s0, c0) = start.theta.sin_cos();
-    if omega.abs() < STRAIGHT_YAW_RATE {
-        let d = control.v * duration;
-        return Pose::new(start.x + d * c0, start.y + d * s0, start.theta);
-    }
-    let theta = start.theta + omega * duration;
-    let (s1, c1) = theta.sin_cos();
-    let radius = control.v / omega;
-    Pose::new(
-        start.x + radius * (s1 - s0),
-        start.y - radius * (c1 - c0),
-        theta,
-    )
+    Arc::new(start, control, wheelbase).at(duration)
 }
 
 /// Turning radius `L / tan(phi)` (infinite when going straight).
@@ -147,6 +218,17 @@ mod tests {
         let two = integrate(integrate(s, c, 0.5, 2.5), c, 0.5, 2.5);
         assert!(close(one.x, two.x, 1e-12) && close(one.y, two.y, 1e-12));
         assert!(close(wrap_angle(one.theta - two.theta), 0.0, 1e-12));
+    }
+
+    #[test]
+    fn evenly_spaced_positions_match_closed_form() {
+        for phi in [0.0, 0.35, -0.6] {
+            let arc = Arc::new(Pose::new(5.0, 6.0, 2.0), Control { v: 4.0, phi }, 2.5);
+            for (k, p) in arc.positions_every(0.125, 8).enumerate() {
+                let exact = arc.at(0.125 * (k + 1) as f64);
+                assert!((p - exact.position()).norm() < 1e-12, "phi {phi} k {k}");
+            }
+        }
     }
 
     #[test]

@@ -87,6 +87,29 @@ impl Obstacle {
         }
     }
 
+    /// Distance from `p` to the obstacle, 0 inside or on the boundary.
+    pub fn distance(&self, p: Vec2) -> f64 {
+        if self.contains(p) {
+            return 0.0;
+        }
+        match self {
+            Obstacle::Circle { center, radius } => {
+                (p - Vec2::new(center[0], center[1])).norm() - radius
+            }
+            Obstacle::Rect { min, max } => {
+                let dx = (min[0] - p.x).max(p.x - max[0]).max(0.0);
+                let dy = (min[1] - p.y).max(p.y - max[1]).max(0.0);
+                dx.hypot(dy)
+            }
+            Obstacle::Polygon { vertices } => {
+                let n = vertices.len();
+                (0..n)
+                    .map(|k| segment_distance(p, vertices[k], vertices[(k + 1) % n]))
+                    .fold(f64::INFINITY, f64::min)
+            }
+        }
+    }
+
     /// A circle `(centre, radius)` that holds the whole obstacle, used to skip
     /// exact checks for arcs that cannot reach it.
     pub fn bounding_circle(&self) -> (Vec2, f64) {
@@ -131,6 +154,14 @@ impl Obstacle {
             Obstacle::Polygon { vertices } => vertices.clone(),
         }
     }
+}
+
+/// Distance from `p` to the segment `[a, b]`.
+fn segment_distance(p: Vec2, a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (a, b) = (Vec2::new(a[0], a[1]), Vec2::new(b[0], b[1]));
+    let ab = b - a;
+    let s = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+    (p - (a + s * ab)).norm()
 }
 
 /// Cross product of consecutive edges at each vertex.
@@ -191,6 +222,20 @@ mod tests {
         assert!(line.validate().is_err());
         assert!(Obstacle::circle([0.0, 0.0], 0.0).validate().is_err());
         assert!(Obstacle::rect([1.0, 0.0], [0.0, 1.0]).validate().is_err());
+    }
+
+    #[test]
+    fn distances_to_shapes() {
+        let p = Vec2::new(5.0, 0.0);
+        assert_eq!(Obstacle::circle([0.0, 0.0], 2.0).distance(p), 3.0);
+        assert_eq!(
+            Obstacle::rect([0.0, 1.0], [1.0, 2.0]).distance(p),
+            17f64.sqrt()
+        );
+        let tri = Obstacle::polygon(vec![[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]);
+        assert_eq!(tri.distance(p), 3.0);
+        assert!((tri.distance(Vec2::new(2.0, 2.0)) - 2f64.sqrt()).abs() < 1e-15);
+        assert_eq!(tri.distance(Vec2::new(0.5, 0.5)), 0.0);
     }
 
     #[test]

@@ -1,10 +1,15 @@
 //! The paper's metrics (SPEC section 5), accumulated exactly: the time average
 //! and time variance of each cell's `eta` are integrals of the closed-form
 //! `eta(t)` between scans, not sums over sampled steps.
+//!
+//! Scans happen at sensing instants `i * h` (`h = dt / scan_substeps`), and
+//! every cell is integrated at least at each step end, so the gap since a
+//! cell was last integrated is 1 to `scan_substeps` instants: the decay over
+//! a gap comes from a small table and integrating costs no `exp`.
 
 use serde::{Deserialize, Serialize};
 
-use crate::uncertainty::eta_integrals;
+use crate::uncertainty::eta_integrals_from_decays;
 
 /// Per-cell integrals of `eta` and `eta^2`, plus the other episode counters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -13,8 +18,15 @@ pub struct Metrics {
     eta_integral: Vec<f64>,
     /// `int_0^t eta_c^2` per cell.
     eta_sq_integral: Vec<f64>,
-    /// Time up to which each cell has been integrated.
-    integrated_until: Vec<f64>,
+    /// Instant up to which each cell has been integrated.
+    integrated_until: Vec<u64>,
+    /// `exp(-(t - last) / tau)` at that instant (`1 - eta`; 0 for never scanned).
+    decay_until: Vec<f64>,
+    /// Time between instants, s.
+    instant: f64,
+    tau: f64,
+    /// `exp(-g h / tau)` for gaps `g = 0 ..= scan_substeps` instants.
+    gap_decay: Vec<f64>,
     ever_scanned: Vec<bool>,
     pub elapsed: f64,
     pub agent_collisions: u64,
@@ -45,11 +57,26 @@ pub struct TimeSeries {
 }
 
 impl Metrics {
-    pub fn new(cells: usize, agents: usize, targets: usize) -> Self {
+    /// Counters for an episode whose sensing instants are `instant` seconds
+    /// apart, `substeps` per step.
+    pub fn new(
+        cells: usize,
+        agents: usize,
+        targets: usize,
+        instant: f64,
+        substeps: usize,
+        tau: f64,
+    ) -> Self {
         Metrics {
             eta_integral: vec![0.0; cells],
             eta_sq_integral: vec![0.0; cells],
-            integrated_until: vec![0.0; cells],
+            integrated_until: vec![0; cells],
+            decay_until: vec![0.0; cells],
+            instant,
+            tau,
+            gap_decay: (0..=substeps)
+                .map(|g| (-(g as f64) * instant / tau).exp())
+                .collect(),
             ever_scanned: vec![false; cells],
             elapsed: 0.0,
             agent_collisions: 0,
@@ -62,19 +89,31 @@ impl Metrics {
         }
     }
 
-    /// Integrates cell `c` up to `t` under its last scan time `last`.
-    pub fn integrate_cell(&mut self, cell: usize, t: f64, last: f64, tau: f64) {
-        let t0 = self.integrated_until[cell];
-        if t > t0 {
-            let (a, b) = eta_integrals(t0, t, last, tau);
-            self.eta_integral[cell] += a;
-            self.eta_sq_integral[cell] += b;
-            self.integrated_until[cell] = t;
+    /// Integrates cell `cell` up to sensing instant `until` and returns
+    /// `exp(-(t - last) / tau)` there, i.e. `1 - eta_c(t)`.
+    pub fn integrate_cell(&mut self, cell: usize, until: u64) -> f64 {
+        let from = self.integrated_until[cell];
+        if until <= from {
+            return self.decay_until[cell];
         }
+        let gap = (until - from) as usize;
+        let factor = match self.gap_decay.get(gap) {
+            Some(&f) => f,
+            None => (-(gap as f64) * self.instant / self.tau).exp(),
+        };
+        let (e0, e1) = (self.decay_until[cell], self.decay_until[cell] * factor);
+        let (a, b) = eta_integrals_from_decays(gap as f64 * self.instant, e0, e1, self.tau);
+        self.eta_integral[cell] += a;
+        self.eta_sq_integral[cell] += b;
+        self.integrated_until[cell] = until;
+        self.decay_until[cell] = e1;
+        e1
     }
 
+    /// Records a scan of `cell` at the time it was last integrated to.
     pub fn mark_scanned(&mut self, cell: usize) {
         self.ever_scanned[cell] = true;
+        self.decay_until[cell] = 1.0;
     }
 
     pub fn coverage(&self) -> f64 {
@@ -162,15 +201,16 @@ impl Metrics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::uncertainty::NEVER;
 
     #[test]
     fn hand_built_trajectory_of_one_cell() {
-        // One cell, tau = 1: never scanned on [0, 1] (eta = 1), scanned at t = 1,
-        // then eta = 1 - exp(-(t - 1)) on [1, 3].
-        let mut m = Metrics::new(1, 1, 0);
-        m.integrate_cell(0, 1.0, NEVER, 1.0);
-        m.integrate_cell(0, 3.0, 1.0, 1.0);
+        // One cell, tau = 1, instants 0.5 s apart (2 per step): never scanned on
+        // [0, 1] (eta = 1), scanned at t = 1, then eta = 1 - exp(-(t - 1)) on [1, 3].
+        let mut m = Metrics::new(1, 1, 0, 0.5, 2, 1.0);
+        m.integrate_cell(0, 2);
+        m.mark_scanned(0);
+        m.integrate_cell(0, 4);
+        m.integrate_cell(0, 6);
         m.elapsed = 3.0;
         let e2 = (-2.0f64).exp();
         let int1 = 1.0 + (2.0 - (1.0 - e2));
@@ -181,10 +221,22 @@ mod tests {
     }
 
     #[test]
+    fn integrating_returns_one_minus_eta() {
+        let mut m = Metrics::new(1, 1, 0, 0.25, 4, 3.0);
+        m.integrate_cell(0, 1);
+        m.mark_scanned(0);
+        let decay = m.integrate_cell(0, 4);
+        assert!((decay - (-0.75f64 / 3.0).exp()).abs() < 1e-15);
+        // Gaps longer than the table fall back to exp.
+        let later = m.integrate_cell(0, 20);
+        assert!((later - (-4.75f64 / 3.0).exp()).abs() < 1e-14);
+    }
+
+    #[test]
     fn constant_eta_has_zero_variance() {
-        let mut m = Metrics::new(2, 1, 0);
-        m.integrate_cell(0, 4.0, NEVER, 1.0);
-        m.integrate_cell(1, 4.0, NEVER, 1.0);
+        let mut m = Metrics::new(2, 1, 0, 1.0, 4, 1.0);
+        m.integrate_cell(0, 4);
+        m.integrate_cell(1, 4);
         m.elapsed = 4.0;
         assert_eq!(m.cell_means(), vec![1.0, 1.0]);
         assert_eq!(m.cell_variances(), vec![0.0, 0.0]);
@@ -192,7 +244,7 @@ mod tests {
 
     #[test]
     fn summary_counts_detections() {
-        let mut m = Metrics::new(1, 2, 2);
+        let mut m = Metrics::new(1, 2, 2, 0.125, 4, 10.0);
         m.first_detection[1] = Some(2.5);
         let s: std::collections::HashMap<_, _> = m.summary().into_iter().collect();
         assert_eq!(s["targets_detected"], 1.0);

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, MapSharing, RewardMode};
-use crate::dynamics::{integrate, Control, Pose};
+use crate::dynamics::{Arc, Control, Pose};
 use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
 use crate::grid::Grid;
@@ -135,7 +135,7 @@ impl Simulator {
             agent_target_last: vec![NEVER; n * m],
             contacts: vec![false; n * n],
             perceived: vec![Vec::new(); n],
-            metrics: Metrics::new(cells, n, m),
+            metrics: Metrics::new(cells, n, m, 1.0, 1, 1.0),
             perception_rng: stream(0, Stream::Perception),
             detection_rng: stream(0, Stream::Detection),
             scratch: Scratch::default(),
@@ -165,7 +165,16 @@ impl Simulator {
         self.agent_maps.iter_mut().for_each(ScanMap::reset);
         self.target_last.fill(NEVER);
         self.agent_target_last.fill(NEVER);
-        self.metrics = Metrics::new(self.grid.len(), n, self.config.n_targets);
+        let cfg = &self.config;
+        let instant = cfg.dt / cfg.scan_substeps as f64;
+        self.metrics = Metrics::new(
+            self.grid.len(),
+            n,
+            cfg.n_targets,
+            instant,
+            cfg.scan_substeps,
+            cfg.tau,
+        );
         self.perception_rng = stream(seed, Stream::Perception);
         self.detection_rng = stream(seed, Stream::Detection);
         let positions: Vec<Vec2> = self.poses.iter().map(Pose::position).collect();
@@ -177,7 +186,7 @@ impl Simulator {
         // The sensors are on from the start: scan and detect at t = 0.
         let mut ignored = (vec![0.0; n], vec![0.0; n], Vec::new());
         self.prepare_scratch();
-        self.scan_at(0.0, &positions, &mut ignored.0);
+        self.scan_at(0, &positions, &mut ignored.0);
         self.detect_at(0.0, &positions, &mut ignored.1, &mut ignored.2);
         self.update_perception();
         Ok(())
@@ -190,9 +199,12 @@ impl Simulator {
         let controls = self.checked_controls(controls)?;
         let cfg = &self.config;
         let (n, k, dt, wheelbase) = (cfg.n_agents, cfg.scan_substeps, cfg.dt, cfg.wheelbase);
-        let t0 = self.time();
-        let drives: Vec<_> = (0..n)
-            .map(|i| self.world.drive(self.poses[i], controls[i], dt, wheelbase))
+        let arcs: Vec<Arc> = (0..n)
+            .map(|i| Arc::new(self.poses[i], controls[i], wheelbase))
+            .collect();
+        let drives: Vec<_> = arcs
+            .iter()
+            .map(|arc| self.world.drive_arc(arc, dt))
             .collect();
         self.prepare_scratch();
         let mut out = StepOutcome {
@@ -204,20 +216,31 @@ impl Simulator {
         };
         let mut removed = vec![0.0; n];
         let mut strength = vec![0.0; n];
-        let mut positions = std::mem::take(&mut self.scratch.positions);
-        for s in 1..=k {
-            let offset = dt * s as f64 / k as f64;
-            positions.clear();
-            positions.extend((0..n).map(|i| {
-                let time = offset.min(drives[i].time);
-                integrate(self.poses[i], controls[i], time, wheelbase).position()
-            }));
-            let t = t0 + offset;
-            self.scan_at(t, &positions, &mut removed);
-            self.detect_at(t, &positions, &mut strength, &mut out.detections);
-            self.count_contacts(&positions, &mut out.agent_collisions);
+        // samples[s * n + i]: agent i at instant s + 1 of this step; a blocked
+        // agent waits at its stop point.
+        let mut samples = std::mem::take(&mut self.scratch.positions);
+        samples.clear();
+        samples.resize(k * n, Vec2::zeros());
+        let spacing = dt / k as f64;
+        for (i, (arc, drive)) in arcs.iter().zip(&drives).enumerate() {
+            for (s, p) in arc.positions_every(spacing, k).enumerate() {
+                let last_or_stopped = s + 1 == k || spacing * (s + 1) as f64 >= drive.time;
+                samples[s * n + i] = if last_or_stopped {
+                    drive.end.position()
+                } else {
+                    p
+                };
+            }
         }
-        self.scratch.positions = positions;
+        for s in 0..k {
+            let positions = &samples[s * n..(s + 1) * n];
+            let instant = (self.step * k + s + 1) as u64;
+            let t = self.instant_time(instant);
+            self.scan_at(instant, positions, &mut removed);
+            self.detect_at(t, positions, &mut strength, &mut out.detections);
+            self.count_contacts(positions, &mut out.agent_collisions);
+        }
+        self.scratch.positions = samples;
         for (i, drive) in drives.iter().enumerate() {
             self.metrics.distance[i] += controls[i].v.abs() * drive.time;
             if drive.blocked {
@@ -307,8 +330,9 @@ impl Simulator {
 
     /// Scans at instant `t`: each scanned cell's uncertainty just before the scan
     /// is shared among the agents that scanned it and added to `removed`.
-    fn scan_at(&mut self, t: f64, positions: &[Vec2], removed: &mut [f64]) {
-        let (radius, tau) = (self.config.sensor_radius, self.config.tau);
+    fn scan_at(&mut self, instant: u64, positions: &[Vec2], removed: &mut [f64]) {
+        let radius = self.config.sensor_radius;
+        let t = self.instant_time(instant);
         let cells = self.grid.len() as f64;
         let mut scans = std::mem::take(&mut self.scratch.scans);
         scans.clear();
@@ -322,14 +346,14 @@ impl Simulator {
         for &(c, i) in &scans {
             let last = self.global.last_scan[c];
             if last < t {
-                // First scanner of this cell at this instant.
-                self.scratch.removed_of_cell[c] = eta(t, last, tau);
-                self.metrics.integrate_cell(c, t, last, tau);
+                // First scanner of this cell at this instant: its share of eta.
+                let eta_before = 1.0 - self.metrics.integrate_cell(c, instant);
+                let scanners = self.scratch.scanners_of_cell[c] as f64;
+                self.scratch.removed_of_cell[c] = eta_before / (scanners * cells);
                 self.metrics.mark_scanned(c);
                 self.global.mark(c, t);
             }
-            removed[i] +=
-                self.scratch.removed_of_cell[c] / (self.scratch.scanners_of_cell[c] as f64 * cells);
+            removed[i] += self.scratch.removed_of_cell[c];
             if let Some(map) = self.agent_maps.get_mut(i) {
                 map.mark(c, t);
             }
@@ -401,14 +425,14 @@ impl Simulator {
     }
 
     fn finish_metrics(&mut self, t: f64) {
-        let tau = self.config.tau;
+        let instant = (self.step * self.config.scan_substeps) as u64;
+        let mut eta_sum = 0.0;
         for c in 0..self.grid.len() {
-            self.metrics
-                .integrate_cell(c, t, self.global.last_scan[c], tau);
+            eta_sum += 1.0 - self.metrics.integrate_cell(c, instant);
         }
         self.metrics.elapsed = t;
         self.metrics.steps = self.step as u64;
-        let mean_uncertainty = self.global.mean_eta(t, tau);
+        let mean_uncertainty = eta_sum / self.grid.len() as f64;
         let total_strength = self.total_target_strength();
         let coverage = self.metrics.coverage();
         let collisions = self.metrics.agent_collisions as f64;
@@ -497,8 +521,14 @@ impl Simulator {
         self.step
     }
 
+    /// Time at the current step, s.
     pub fn time(&self) -> f64 {
-        self.step as f64 * self.config.dt
+        self.instant_time((self.step * self.config.scan_substeps) as u64)
+    }
+
+    /// Time of sensing instant `instant` (`scan_substeps` instants per step).
+    fn instant_time(&self, instant: u64) -> f64 {
+        instant as f64 * self.config.dt / self.config.scan_substeps as f64
     }
 
     pub fn is_truncated(&self) -> bool {

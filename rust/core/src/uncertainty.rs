@@ -16,7 +16,7 @@ pub fn eta(t: f64, last: f64, tau: f64) -> f64 {
 
 /// `exp(-(t - last) / tau)`, 0 for never scanned.
 #[inline]
-fn decay(t: f64, last: f64, tau: f64) -> f64 {
+pub fn decay(t: f64, last: f64, tau: f64) -> f64 {
     (-(t - last) / tau).exp()
 }
 
@@ -25,8 +25,12 @@ fn decay(t: f64, last: f64, tau: f64) -> f64 {
 /// With `e(s) = exp(-(s - last) / tau)`: `int eta = (t1 - t0) - tau (e0 - e1)` and
 /// `int eta^2 = (t1 - t0) - 2 tau (e0 - e1) + tau / 2 (e0^2 - e1^2)`.
 pub fn eta_integrals(t0: f64, t1: f64, last: f64, tau: f64) -> (f64, f64) {
-    let span = t1 - t0;
-    let (e0, e1) = (decay(t0, last, tau), decay(t1, last, tau));
+    eta_integrals_from_decays(t1 - t0, decay(t0, last, tau), decay(t1, last, tau), tau)
+}
+
+/// [`eta_integrals`] from the decays `e0`, `e1` at the ends of an interval of length `span`.
+#[inline]
+pub fn eta_integrals_from_decays(span: f64, e0: f64, e1: f64, tau: f64) -> (f64, f64) {
     let first = span - tau * (e0 - e1);
     let second = span - 2.0 * tau * (e0 - e1) + 0.5 * tau * (e0 * e0 - e1 * e1);
     (first, second)

@@ -3,13 +3,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::{integrate, Control, Pose};
+use crate::dynamics::{Arc, Control, Pose};
 use crate::geometry::{Obstacle, Vec2};
 
-/// Spacing in m of the free-space checks along an arc that may touch something.
-const CHECK_SPACING: f64 = 0.05;
-/// Bisection rounds that locate the last free point between two checks.
-const BISECTION_ROUNDS: usize = 30;
+/// Smallest advance in m along an arc that passes close to something; the
+/// free-space check after each advance catches features wider than this.
+const MIN_ADVANCE: f64 = 0.01;
+/// Bisection rounds that locate the last free point within one advance
+/// (to `MIN_ADVANCE / 2^16`, about 0.15 micrometre).
+const BISECTION_ROUNDS: usize = 16;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct World {
@@ -61,14 +63,36 @@ impl World {
             && self.bounds.iter().all(|(c, r)| (p - c).norm() > r + reach)
     }
 
+    /// Distance from `p` to the nearest wall or obstacle, 0 when `p` is not free.
+    pub fn clearance(&self, p: Vec2) -> f64 {
+        let walls =
+            p.x.min(self.width - p.x)
+                .min(p.y)
+                .min(self.height - p.y)
+                .max(0.0);
+        self.obstacles
+            .iter()
+            .map(|o| o.distance(p))
+            .fold(walls, f64::min)
+    }
+
     /// Drives from `start` for `duration` seconds, stopping at the last free
     /// point of the arc if it would enter a wall or an obstacle.
+    ///
+    /// The arc is marched in advances a little shorter than the clearance (an
+    /// arc of that length cannot leave the free ball around the current
+    /// point), and by `MIN_ADVANCE` once close; the first advance that ends
+    /// outside free space is bisected.
     pub fn drive(&self, start: Pose, control: Control, duration: f64, wheelbase: f64) -> Drive {
-        let length = control.v.abs() * duration;
-        let at = |t: f64| integrate(start, control, t, wheelbase);
-        if self.clear_within(start.position(), length) {
+        self.drive_arc(&Arc::new(start, control, wheelbase), duration)
+    }
+
+    /// [`World::drive`] along a prepared arc.
+    pub fn drive_arc(&self, arc: &Arc, duration: f64) -> Drive {
+        let (start, speed) = (arc.start(), arc.speed().abs());
+        if self.clear_within(start.position(), speed * duration) {
             return Drive {
-                end: at(duration),
+                end: arc.at(duration),
                 time: duration,
                 blocked: false,
             };
@@ -80,34 +104,45 @@ impl World {
                 blocked: true,
             };
         }
-        let checks = (length / CHECK_SPACING).ceil().max(1.0) as usize;
-        let mut free_time = 0.0;
-        for k in 1..=checks {
-            let t = duration * k as f64 / checks as f64;
-            if self.is_free(at(t).position()) {
-                free_time = t;
+        let (mut free_time, mut pose) = (0.0, start);
+        loop {
+            // An advance shorter than the clearance cannot leave free space; once
+            // close, creep by MIN_ADVANCE and check.
+            let clearance = self.clearance(pose.position());
+            let advance = if clearance > MIN_ADVANCE {
+                clearance - 0.5 * MIN_ADVANCE
+            } else {
+                MIN_ADVANCE
+            };
+            let next = (free_time + advance / speed).min(duration);
+            let candidate = arc.at(next);
+            if self.is_free(candidate.position()) {
+                if next >= duration {
+                    return Drive {
+                        end: candidate,
+                        time: duration,
+                        blocked: false,
+                    };
+                }
+                (free_time, pose) = (next, candidate);
                 continue;
             }
-            // The boundary lies in (free_time, t): bisect, keeping the free side.
-            let mut blocked_time = t;
+            // The boundary lies in (free_time, next): bisect, keeping the free side.
+            let mut blocked_time = next;
             for _ in 0..BISECTION_ROUNDS {
                 let mid = 0.5 * (free_time + blocked_time);
-                if self.is_free(at(mid).position()) {
-                    free_time = mid;
+                let mid_pose = arc.at(mid);
+                if self.is_free(mid_pose.position()) {
+                    (free_time, pose) = (mid, mid_pose);
                 } else {
                     blocked_time = mid;
                 }
             }
             return Drive {
-                end: at(free_time),
+                end: pose,
                 time: free_time,
                 blocked: true,
             };
-        }
-        Drive {
-            end: at(duration),
-            time: duration,
-            blocked: false,
         }
     }
 
