@@ -1,0 +1,141 @@
+"""Speed and memory of coopsearch-env beside mpe2's simple_spread_v3, measured in one run.
+
+Usage::
+
+    python baselines/benchmark.py [--steps 20000] [--agents 6 10] [--out results]
+
+For each team size it measures
+
+* the PettingZoo ParallelEnv of coopsearch-env with random ``"control"`` actions (env steps/s
+  and agent-steps/s, the whole Python step: validation, core step, observation, info dicts);
+* the Rust core alone (``_core.bench_core``: random controls drawn in Rust, no Python in the
+  loop, one core);
+* mpe2's ``simple_spread_v3`` ParallelEnv with continuous actions and the same number of agents;
+* resident memory per environment instance (RSS growth over many instances).
+
+Actions are drawn before the timed loop so that only stepping is timed. Figures go to stdout
+and to ``benchmark.json`` in ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import coopsearch_env
+from coopsearch_env import _core
+
+#: Episode length used for every environment, so resets cost the same share of the time.
+EPISODE_STEPS = 400
+
+
+def rss_bytes() -> int:
+    """Resident set size of this process (Linux)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def memory_per_instance(make: Callable[[], Any], count: int = 100) -> float:
+    """RSS growth per instance, in bytes, over ``count`` reset instances."""
+    keep = []
+    before = rss_bytes()
+    for k in range(count):
+        env = make()
+        env.reset(seed=k)
+        keep.append(env)
+    return (rss_bytes() - before) / count
+
+
+def time_parallel_env(env: Any, steps: int, seed: int) -> float:
+    """Env steps per second of a PettingZoo ParallelEnv under pre-drawn random actions."""
+    rng = np.random.default_rng(seed)
+    agents = list(env.possible_agents)
+    spaces = [env.action_space(a) for a in agents]
+    plan = [
+        {
+            a: rng.uniform(s.low, s.high).astype(s.dtype)
+            for a, s in zip(agents, spaces, strict=True)
+        }
+        for _ in range(256)
+    ]
+    env.reset(seed=seed)
+    done_steps = 0
+    start = time.perf_counter()
+    while done_steps < steps:
+        if not env.agents:
+            env.reset()
+        env.step(plan[done_steps % len(plan)])
+        done_steps += 1
+    return steps / (time.perf_counter() - start)
+
+
+def make_mpe(n: int) -> Any:
+    from mpe2 import simple_spread_v3
+
+    return simple_spread_v3.parallel_env(N=n, max_cycles=EPISODE_STEPS, continuous_actions=True)
+
+
+def make_ours(n: int) -> Any:
+    return coopsearch_env.parallel_env(n_agents=n, max_steps=EPISODE_STEPS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20000, help="timed env steps per case")
+    parser.add_argument("--agents", type=int, nargs="+", default=[6, 10])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("results"))
+    args = parser.parse_args(argv)
+    warnings.simplefilter("ignore")  # mpe2/pygame import-time deprecation notices
+
+    rows = []
+    for n in args.agents:
+        ours = time_parallel_env(make_ours(n), args.steps, args.seed)
+        config = coopsearch_env.CoopSearchConfig.from_kwargs(n_agents=n).to_core_json()
+        core_steps = args.steps * 10
+        core = core_steps / _core.bench_core(config, core_steps, args.seed)
+        mpe_steps = max(args.steps // 10, 500)
+        mpe = time_parallel_env(make_mpe(n), mpe_steps, args.seed)
+        rows.append(
+            {
+                "n_agents": n,
+                "parallel_env_steps_per_s": ours,
+                "parallel_env_agent_steps_per_s": ours * n,
+                "core_steps_per_s": core,
+                "core_agent_steps_per_s": core * n,
+                "mpe2_simple_spread_steps_per_s": mpe,
+                "speedup_vs_mpe2": ours / mpe,
+                "memory_per_env_bytes": memory_per_instance(lambda n=n: make_ours(n)),
+                "mpe2_memory_per_env_bytes": memory_per_instance(lambda n=n: make_mpe(n)),
+            }
+        )
+
+    header = (
+        f"{'n':>3} {'env steps/s':>12} {'agent-steps/s':>14} {'core agent-steps/s':>19} "
+        f"{'mpe2 steps/s':>13} {'x mpe2':>7} {'MiB/env':>8} {'mpe2 MiB/env':>13}"
+    )
+    print(header)
+    for r in rows:
+        print(
+            f"{r['n_agents']:>3} {r['parallel_env_steps_per_s']:>12,.0f} "
+            f"{r['parallel_env_agent_steps_per_s']:>14,.0f} {r['core_agent_steps_per_s']:>19,.0f} "
+            f"{r['mpe2_simple_spread_steps_per_s']:>13,.0f} {r['speedup_vs_mpe2']:>7.1f} "
+            f"{r['memory_per_env_bytes'] / 2**20:>8.2f} "
+            f"{r['mpe2_memory_per_env_bytes'] / 2**20:>13.2f}"
+        )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "benchmark.json").write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
