@@ -187,8 +187,16 @@ impl Config {
     /// Parses a JSON object (unknown fields rejected, missing fields default)
     /// and validates it.
     pub fn from_json(text: &str) -> Result<Config> {
-        let config: Config =
-            serde_json::from_str(text).map_err(|e| CoreError::ConfigParse(e.to_string()))?;
+        let mut parser = serde_json::Deserializer::from_str(text);
+        let config: Config = serde_path_to_error::deserialize(&mut parser).map_err(|e| {
+            let field = e.path().to_string();
+            let inner = e.into_inner();
+            if field.is_empty() || field == "." {
+                CoreError::ConfigParse(inner.to_string())
+            } else {
+                CoreError::ConfigParse(format!("field `{field}`: {inner}"))
+            }
+        })?;
         config.validate()?;
         Ok(config)
     }
@@ -380,6 +388,12 @@ mod tests {
         assert!(err.to_string().contains("v_min"));
         let err = Config::from_json(r#"{"map_sharing": "some"}"#).unwrap_err();
         assert!(err.to_string().contains("perceived"), "{err}");
+        assert!(err.to_string().contains("`map_sharing`"), "{err}");
+        let err = Config::from_json(r#"{"n_agents": -3}"#).unwrap_err();
+        assert!(err.to_string().contains("`n_agents`"), "{err}");
+        let err = Config::from_json(r#"{"obstacles": [{"type": "circle", "center": [1, 2]}]}"#)
+            .unwrap_err();
+        assert!(err.to_string().contains("obstacles[0]"), "{err}");
     }
 
     #[test]

@@ -116,6 +116,18 @@ impl Metrics {
         self.decay_until[cell] = 1.0;
     }
 
+    /// Whether the per-cell, per-agent and per-target vectors have these sizes.
+    pub fn is_consistent(&self, cells: usize, agents: usize, targets: usize) -> bool {
+        [&self.eta_integral, &self.eta_sq_integral, &self.decay_until]
+            .iter()
+            .all(|v| v.len() == cells)
+            && self.integrated_until.len() == cells
+            && self.ever_scanned.len() == cells
+            && self.distance.len() == agents
+            && self.planner_steps.len() == agents
+            && self.first_detection.len() == targets
+    }
+
     pub fn coverage(&self) -> f64 {
         self.ever_scanned.iter().filter(|&&s| s).count() as f64 / self.ever_scanned.len() as f64
     }

@@ -81,7 +81,11 @@ struct Scratch {
 /// The whole state of an episode.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Simulator {
+    /// Stored as JSON: the compact binary format cannot read the tagged
+    /// obstacle enum back, and the world is rebuilt from the config.
+    #[serde(with = "config_as_json")]
     config: Config,
+    #[serde(skip)]
     world: World,
     grid: Grid,
     started: bool,
@@ -535,9 +539,12 @@ impl Simulator {
         self.step >= self.config.max_steps
     }
 
-    /// Every target detected, with `terminate_on_all_detected` set.
+    /// Every target detected, with `terminate_on_all_detected` set. Never at
+    /// step 0, so that an episode whose targets are all in sight at the start
+    /// still has one step that reports its termination.
     pub fn is_terminated(&self) -> bool {
         self.config.terminate_on_all_detected
+            && self.step > 0
             && !self.targets.is_empty()
             && self.metrics.first_detection.iter().all(Option::is_some)
     }
@@ -609,10 +616,45 @@ impl Simulator {
     }
 
     pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
-        let sim: Simulator =
+        let mut sim: Simulator =
             postcard::from_bytes(bytes).map_err(|e| CoreError::Serialization(e.to_string()))?;
         sim.config.validate()?;
+        let c = &sim.config;
+        sim.world = World::new(c.width, c.height, c.obstacles.clone());
+        sim.check_consistent()?;
         Ok(sim)
+    }
+
+    /// Sizes that must agree with the config, so that a corrupt state is an
+    /// error here rather than an index panic later.
+    fn check_consistent(&self) -> Result<()> {
+        let c = &self.config;
+        let (n, m, cells) = (c.n_agents, c.n_targets, c.n_cells());
+        let maps_ok = match c.map_sharing {
+            MapSharing::Global => self.agent_maps.is_empty(),
+            _ => {
+                self.agent_maps.len() == n
+                    && self.agent_maps.iter().all(|a| a.last_scan.len() == cells)
+            }
+        };
+        let ok = self.grid.len() == cells
+            && self.controls.len() == n
+            && self.contacts.len() == n * n
+            && self.perceived.len() == n
+            && self.perceived.iter().flatten().all(|p| p.agent < n)
+            && self.global.last_scan.len() == cells
+            && maps_ok
+            && self.target_last.len() == m
+            && self.agent_target_last.len() == n * m
+            && (!self.started || (self.poses.len() == n && self.targets.len() == m))
+            && self.metrics.is_consistent(cells, n, m);
+        if ok {
+            Ok(())
+        } else {
+            Err(CoreError::Serialization(
+                "sizes do not match the config".into(),
+            ))
+        }
     }
 
     /// Uniform random controls inside the limits (for benchmarks and tests).
@@ -624,5 +666,20 @@ impl Simulator {
                 phi: rng.random_range(-cfg.phi_max..=cfg.phi_max),
             })
             .collect()
+    }
+}
+
+/// Serialises the config as a JSON string inside the binary state.
+mod config_as_json {
+    use super::Config;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(config: &Config, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&config.to_json())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Config, D::Error> {
+        let text = String::deserialize(d)?;
+        serde_json::from_str(&text).map_err(serde::de::Error::custom)
     }
 }

@@ -13,7 +13,7 @@ const MIN_ADVANCE: f64 = 0.01;
 /// (to `MIN_ADVANCE / 2^16`, about 0.15 micrometre).
 const BISECTION_ROUNDS: usize = 16;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct World {
     pub width: f64,
     pub height: f64,

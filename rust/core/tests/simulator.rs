@@ -387,6 +387,30 @@ fn state_round_trips_through_bytes() {
     }
     assert_eq!(sim.to_bytes(), copy.to_bytes());
     assert!(Simulator::from_bytes(&[1, 2, 3]).is_err());
+    // With obstacles (a tagged enum in the config) and mid-episode.
+    let mut with_obstacles = started(Config::preset("obstacles").unwrap(), 3);
+    with_obstacles.step(&c).unwrap();
+    let mut copy = Simulator::from_bytes(&with_obstacles.to_bytes()).unwrap();
+    assert_eq!(copy.world(), with_obstacles.world());
+    assert_eq!(with_obstacles.step(&c).unwrap(), copy.step(&c).unwrap());
+    // A truncated state is an error, not a panic.
+    let bytes = with_obstacles.to_bytes();
+    assert!(Simulator::from_bytes(&bytes[..bytes.len() / 2]).is_err());
+}
+
+#[test]
+fn termination_when_all_targets_are_in_sight_at_the_start_comes_with_the_first_step() {
+    let base = Config {
+        n_targets: 1,
+        terminate_on_all_detected: true,
+        ..Config::default()
+    };
+    let target = started(base.clone(), 4).targets()[0];
+    let mut sim = started(explicit(&[[target.x, target.y, 0.0]], base), 4);
+    assert!(!sim.is_terminated(), "reset never ends the episode");
+    sim.step(&controls(&[(0.0, 0.0)])).unwrap();
+    assert!(sim.is_terminated() && sim.is_done());
+    assert!(sim.step(&controls(&[(0.0, 0.0)])).is_err());
 }
 
 #[test]
