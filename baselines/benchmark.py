@@ -61,10 +61,7 @@ def time_parallel_env(env: Any, steps: int, seed: int) -> float:
     agents = list(env.possible_agents)
     spaces = [env.action_space(a) for a in agents]
     plan = [
-        {
-            a: rng.uniform(s.low, s.high).astype(s.dtype)
-            for a, s in zip(agents, spaces, strict=True)
-        }
+        {a: rng.uniform(s.low, s.high).astype(s.dtype) for a, s in zip(agents, spaces, strict=True)}
         for _ in range(256)
     ]
     env.reset(seed=seed)

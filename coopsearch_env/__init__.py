@@ -1,0 +1,51 @@
+"""coopsearch-env: multi-agent cooperative target search without communication.
+
+``parallel_env(**config)`` makes the PettingZoo ParallelEnv, ``env(**config)`` its AEC
+version, ``gymnasium.make("coopsearch_env/CoopSearch-v0")`` a single-learner Gymnasium view.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+import gymnasium
+import pettingzoo
+
+from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.coopsearch_v0 import env, parallel_env, raw_env
+from coopsearch_env.gym_env import GYM_ENV_ID, CoopSearchEnv
+from coopsearch_env.observation import split_observation
+from coopsearch_env.parallel_env import CoopSearchParallelEnv
+
+try:
+    __version__ = version("coopsearch-env")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "CoopSearchConfig",
+    "CoopSearchEnv",
+    "CoopSearchParallelEnv",
+    "__version__",
+    "env",
+    "parallel_env",
+    "raw_env",
+    "split_observation",
+]
+
+# Gymnasium registry (guarded: a re-import must not register twice and warn).
+if GYM_ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=GYM_ENV_ID, entry_point="coopsearch_env.gym_env:CoopSearchEnv")
+
+# PettingZoo's registry exists from pettingzoo 1.27 on (``pettingzoo.make("aec", id)``); older
+# versions, which this package also supports, have none and get no registration.
+PETTINGZOO_ENV_ID = "coopsearch_env/coopsearch-v0"
+if hasattr(pettingzoo, "register") and hasattr(pettingzoo, "aec_registry"):
+    if PETTINGZOO_ENV_ID not in pettingzoo.aec_registry:
+        pettingzoo.register(
+            "aec", PETTINGZOO_ENV_ID, entry_point="coopsearch_env.coopsearch_v0:env"
+        )
+    if PETTINGZOO_ENV_ID not in pettingzoo.parallel_registry:
+        pettingzoo.register(
+            "parallel", PETTINGZOO_ENV_ID, entry_point="coopsearch_env.coopsearch_v0:parallel_env"
+        )

@@ -1,0 +1,220 @@
+"""Action spaces and their translation to the core's physical controls ``(v, phi)``.
+
+One codec per ``action_mode``. A codec validates the stacked per-agent actions (vectorised on
+the hot path, with a per-agent diagnosis only when something is wrong) and writes the controls
+into a reused ``(n, 2)`` float64 buffer.
+
+The discrete primitives live in :data:`CONTROL_PRIMITIVES`, the single table of them: the
+planner action of a later version is appended after them (index ``len(CONTROL_PRIMITIVES)``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Final, NoReturn
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+__all__ = [
+    "CONTROL_PRIMITIVES",
+    "ActionCodec",
+    "ControlCodec",
+    "DiscreteCodec",
+    "make_codec",
+    "primitive_controls",
+]
+
+#: The fixed control primitives of ``action_mode="discrete"``, as
+#: ``(speed / v_max, steering / phi_max)``. Index 0 is "stop" (the slowest allowed speed,
+#: straight); then two speeds times five steering angles. Speeds are clipped into
+#: ``[v_min, v_max]``.
+CONTROL_PRIMITIVES: Final[tuple[tuple[float, float], ...]] = (
+    (0.0, 0.0),
+    *((speed, steer) for speed in (0.5, 1.0) for steer in (-1.0, -0.5, 0.0, 0.5, 1.0)),
+)
+
+
+def primitive_controls(v_min: float, v_max: float, phi_max: float) -> NDArray[np.float64]:
+    """The physical controls ``(v, phi)`` of every primitive, shape ``(K, 2)``."""
+    table = np.array(CONTROL_PRIMITIVES, dtype=np.float64)
+    out = np.empty_like(table)
+    out[:, 0] = np.clip(table[:, 0] * v_max, v_min, v_max)
+    out[:, 1] = np.clip(table[:, 1] * phi_max, -phi_max, phi_max)
+    return out
+
+
+class ActionCodec:
+    """Turns the per-agent actions of one step into the core's ``(n, 2)`` controls."""
+
+    space: spaces.Space[Any]
+
+    def make_space(self) -> spaces.Space[Any]:
+        """A new space object (one per agent, so that each can be seeded on its own)."""
+        raise NotImplementedError
+
+    def to_controls(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
+        """Validate ``values`` (one per agent, in ``agents`` order) and return the controls.
+
+        Raises ``ValueError`` naming the agent, the problem and the allowed values; never
+        changes any state on failure except the scratch buffer.
+        """
+        raise NotImplementedError
+
+
+class ControlCodec(ActionCodec):
+    """``Box(-1, 1, (2,), float32)``: ``a[0]`` to speed, ``a[1]`` to steering, linearly."""
+
+    def __init__(
+        self, n: int, v_min: float, v_max: float, phi_max: float, clip: bool = False
+    ) -> None:
+        self.n = n
+        self.clip = clip
+        self._lo = np.array([v_min, -phi_max], dtype=np.float64)
+        self._hi = np.array([v_max, phi_max], dtype=np.float64)
+        # v = v_min + (a0 + 1) / 2 * (v_max - v_min) = mid + a0 * half ; phi = a1 * phi_max
+        self._scale = np.array([(v_max - v_min) / 2.0, phi_max], dtype=np.float64)
+        self._offset = np.array([(v_max + v_min) / 2.0, 0.0], dtype=np.float64)
+        self._buf = np.zeros((n, 2), dtype=np.float64)
+        self.space = self.make_space()
+
+    def make_space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    def to_controls(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
+        try:
+            arr = np.asarray(values)
+        except (ValueError, TypeError):
+            self._diagnose(agents, values)
+        if arr.shape != (self.n, 2) or arr.dtype.kind not in "fiu":
+            self._diagnose(agents, values)
+        for v in values:
+            if type(v) is not np.ndarray or v.dtype.kind != "f":
+                # stacking promotes bool arrays and hides bools in python sequences: look closer
+                self._check_python_items(agents, values)
+                break
+        worst = np.abs(arr).max()
+        if not worst <= 1.0 and not (self.clip and np.isfinite(worst)):
+            self._diagnose(agents, values)
+        buf = self._buf
+        np.multiply(arr, self._scale, out=buf)
+        np.add(buf, self._offset, out=buf)
+        # exact bounds (also absorbs one-ulp rounding and, with clip=True, out-of-range input)
+        np.minimum(buf, self._hi, out=buf)
+        np.maximum(buf, self._lo, out=buf)
+        return buf
+
+    def _check_python_items(self, agents: Sequence[str], values: list[Any]) -> None:
+        for agent, value in zip(agents, values, strict=True):
+            if isinstance(value, np.ndarray):
+                if value.dtype.kind not in "fiu":
+                    self._diagnose(agents, values)
+                continue
+            for item in value:
+                if isinstance(item, (bool, np.bool_)) or not isinstance(
+                    item, (int, float, np.integer, np.floating)
+                ):
+                    raise ValueError(
+                        f"action of {agent!r} holds {item!r} ({type(item).__name__}); "
+                        "expected 2 real numbers in [-1, 1] (a float32/float64 array or a "
+                        "list of floats)"
+                    )
+
+    def _diagnose(self, agents: Sequence[str], values: list[Any]) -> NoReturn:
+        """Find the first bad action and raise a ValueError that names it."""
+        expected = "expected 2 real numbers in [-1, 1] (a float32/float64 array of shape (2,))"
+        for agent, value in zip(agents, values, strict=True):
+            if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
+                raise ValueError(f"action of {agent!r} is {value!r}; {expected}")
+            try:
+                a = np.asarray(value)
+            except (ValueError, TypeError):
+                raise ValueError(
+                    f"action of {agent!r} is not an array of numbers: {value!r}; {expected}"
+                ) from None
+            if a.dtype.kind not in "fiu":
+                raise ValueError(f"action of {agent!r} has dtype {a.dtype} ({value!r}); {expected}")
+            if a.shape != (2,):
+                raise ValueError(f"action of {agent!r} has shape {a.shape}; {expected}")
+            if not isinstance(value, np.ndarray):
+                self._check_python_items([agent], [value])
+            if not np.isfinite(a).all():
+                raise ValueError(
+                    f"action of {agent!r} is not finite: {a.tolist()}; NaN and inf are never "
+                    f"allowed; {expected}"
+                )
+            if not self.clip and np.abs(a).max() > 1.0:
+                raise ValueError(
+                    f"action of {agent!r} is out of range: {a.tolist()}; {expected} "
+                    "(or pass clip_actions=True to clip)"
+                )
+        raise ValueError(f"the actions do not stack into shape ({self.n}, 2); {expected}")
+
+
+class DiscreteCodec(ActionCodec):
+    """``Discrete(K)``: index into :data:`CONTROL_PRIMITIVES`."""
+
+    def __init__(
+        self, n: int, v_min: float, v_max: float, phi_max: float, clip: bool = False
+    ) -> None:
+        self.n = n
+        self.clip = clip
+        self.table = primitive_controls(v_min, v_max, phi_max)
+        self.k = len(self.table)
+        self._buf = np.zeros((n, 2), dtype=np.float64)
+        self.space = self.make_space()
+
+    def make_space(self) -> spaces.Discrete:
+        return spaces.Discrete(self.k)
+
+    def to_controls(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
+        for value in values:
+            kind = type(value)
+            if kind is bool or kind is np.bool_:
+                self._diagnose(agents, values)
+        try:
+            idx = np.asarray(values)
+        except (ValueError, TypeError):
+            self._diagnose(agents, values)
+        if idx.shape != (self.n,) or idx.dtype.kind not in "iu":
+            self._diagnose(agents, values)
+        lo = idx.min()
+        hi = idx.max()
+        if lo < 0 or hi >= self.k:
+            if not self.clip:
+                self._diagnose(agents, values)
+            idx = np.clip(idx, 0, self.k - 1)
+        np.take(self.table, idx, axis=0, out=self._buf)
+        return self._buf
+
+    def _diagnose(self, agents: Sequence[str], values: list[Any]) -> NoReturn:
+        expected = f"expected an integer in [0, {self.k - 1}] (Python int or numpy integer)"
+        for agent, value in zip(agents, values, strict=True):
+            if isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"action of {agent!r} is the bool {bool(value)}; {expected}")
+            if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu":
+                value = value.item()
+            if not isinstance(value, (int, np.integer)):
+                raise ValueError(
+                    f"action of {agent!r} is {value!r} ({type(value).__name__}); {expected}"
+                )
+            if not 0 <= int(value) < self.k and not self.clip:
+                raise ValueError(
+                    f"action of {agent!r} is out of range: {int(value)}; {expected} "
+                    "(or pass clip_actions=True to clip)"
+                )
+        raise ValueError(f"the actions do not stack into shape ({self.n},); {expected}")
+
+
+def make_codec(
+    mode: str, n: int, v_min: float, v_max: float, phi_max: float, clip: bool
+) -> ActionCodec:
+    """The codec of ``action_mode`` ``mode``."""
+    if mode == "control":
+        return ControlCodec(n, v_min, v_max, phi_max, clip)
+    if mode == "discrete":
+        return DiscreteCodec(n, v_min, v_max, phi_max, clip)
+    raise ValueError(
+        f"action_mode={mode!r} is not supported; allowed values: 'control', 'discrete'"
+    )

@@ -1,0 +1,319 @@
+"""The environment's configuration: one frozen dataclass mirroring the Rust ``Config``.
+
+The Rust core owns the validation of its own fields (``_core.validate_config_json``); this module
+checks the Python-only fields, rejects unknown names before anything reaches Rust, applies
+presets, and keeps the values the core normalised.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from coopsearch_env import _core
+
+__all__ = [
+    "ACTION_MODES",
+    "PYTHON_ONLY_FIELDS",
+    "RENDER_MODES",
+    "RUST_FIELDS",
+    "CoopSearchConfig",
+]
+
+MapSharing = Literal["none", "perceived", "global"]
+RewardMode = Literal["individual", "team"]
+Spawn = Literal["random", "edge", "explicit"]
+ActionMode = Literal["control", "discrete"]
+RenderMode = Literal["rgb_array", "human"]
+
+#: Action modes implemented so far ("hybrid" arrives with the IDC planner).
+ACTION_MODES: tuple[str, ...] = ("control", "discrete")
+#: Render modes; ``None`` (no rendering) is allowed as well.
+RENDER_MODES: tuple[str, ...] = ("rgb_array", "human")
+
+#: Alternative spellings accepted by :meth:`CoopSearchConfig.from_kwargs`.
+#: ``max_cycles`` is PettingZoo's name for the episode length (its ``max_cycles_test`` and
+#: registry pass it).
+ALIASES: dict[str, str] = {"max_cycles": "max_steps"}
+
+
+@dataclass(frozen=True)
+class CoopSearchConfig:
+    """Every setting of the environment. Defaults are those of the Rust core (SPEC.md).
+
+    Build it with :meth:`from_kwargs` (which applies ``preset`` and validates every field in
+    the Rust core); the plain constructor validates too but takes the fields as given, so
+    ``preset`` then only records which preset they came from.
+
+    Geometry is in metres, time in seconds, angles in radians.
+    """
+
+    # --- fields of the Rust ``Config`` (same names, same defaults) ---------------------------
+    n_agents: int = 6
+    n_targets: int = 8
+    width: float = 150.0
+    height: float = 100.0
+    grid: tuple[int, int] = (20, 10)  # (nx, ny)
+    dt: float = 0.5
+    max_steps: int = 400
+    v_min: float = 0.0
+    v_max: float = 5.0
+    phi_max: float = 0.6
+    wheelbase: float = 2.5
+    sensor_radius: float = 20.0
+    neighbor_radius: float | None = None  # None: equal to sensor_radius
+    sigma: float = 0.0
+    sigma_heading: float = 0.0
+    sigma_speed: float = 0.0
+    collision_distance: float = 2.0
+    tau: float = 10.0
+    tau_target: float = 10.0
+    detection_probability: float = 1.0
+    map_sharing: MapSharing = "none"
+    reward_mode: RewardMode = "individual"
+    reward_uncertainty: float = 1.0
+    reward_target: float = 1.0
+    penalty_agent_collision: float = 0.1
+    penalty_obstacle_collision: float = 0.1
+    obstacles: tuple[dict[str, Any], ...] = ()
+    spawn: Spawn = "random"
+    spawn_spacing: float = 5.0
+    start_poses: tuple[tuple[float, float, float], ...] = ()
+    scan_substeps: int = 4
+    obs_neighbors: int = 5
+    terminate_on_all_detected: bool = False
+    pixels_per_meter: float = 4.0
+
+    # --- Python-only fields --------------------------------------------------------------------
+    action_mode: ActionMode = "control"
+    render_mode: RenderMode | None = None
+    preset: str = "default"
+    clip_actions: bool = False
+
+    # not a config value: the normalised JSON handed to the core, cached at construction
+    _core_json: str = field(default="", init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self._check_python_fields()
+        text = json.dumps(self._core_dict(), default=_json_default, allow_nan=True)
+        try:
+            normalised = _core.validate_config_json(text)
+        except ValueError as exc:
+            raise ValueError(_explain(exc, self._core_dict())) from None
+        object.__setattr__(self, "_core_json", normalised)
+
+    # ------------------------------------------------------------------------------------------
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> CoopSearchConfig:
+        """Build a config from keyword arguments.
+
+        ``preset`` (default ``"default"``) selects the starting point
+        (``_core.preset_config_json``); every other keyword overrides one field of it.
+        Unknown names raise :class:`ValueError` listing the allowed ones. ``max_cycles`` is
+        accepted as an alias of ``max_steps``.
+        """
+        kwargs = _resolve_aliases(kwargs)
+        _reject_unknown(kwargs)
+        preset = kwargs.get("preset", "default")
+        _check_preset(preset)
+        base = json.loads(_core.preset_config_json(preset))
+        return cls._from_core_dict(base, kwargs)
+
+    def replace(self, **kwargs: Any) -> CoopSearchConfig:
+        """A copy with some fields changed (no preset is re-applied)."""
+        kwargs = _resolve_aliases(kwargs)
+        _reject_unknown(kwargs)
+        if "preset" in kwargs:
+            _check_preset(kwargs["preset"])
+        base = json.loads(self._core_json)
+        python_fields = {name: getattr(self, name) for name in PYTHON_ONLY_FIELDS}
+        return self._from_core_dict(base, {**python_fields, **kwargs})
+
+    @classmethod
+    def _from_core_dict(
+        cls, base: Mapping[str, Any], overrides: Mapping[str, Any]
+    ) -> CoopSearchConfig:
+        python_values = {k: v for k, v in overrides.items() if k in PYTHON_ONLY_FIELDS}
+        # Python-only fields first: their messages should not be hidden behind a Rust one.
+        _check_python_values(python_values)
+        core = dict(base)
+        core.update({k: v for k, v in overrides.items() if k in RUST_FIELDS})
+        text = json.dumps(core, default=_json_default, allow_nan=True)
+        try:
+            normalised = json.loads(_core.validate_config_json(text))
+        except ValueError as exc:
+            raise ValueError(_explain(exc, overrides)) from None
+        extra = sorted(set(normalised) - set(RUST_FIELDS))
+        if extra:
+            raise RuntimeError(
+                f"the native core returned config fields unknown to the Python package: {extra}; "
+                "coopsearch_env.config is out of date with the Rust Config"
+            )
+        values = {name: _from_json(name, normalised[name]) for name in RUST_FIELDS}
+        return cls(**values, **python_values)
+
+    # ------------------------------------------------------------------------------------------
+    def to_core_json(self) -> str:
+        """The Rust ``Config`` as JSON (only the Rust fields), as normalised by the core."""
+        return self._core_json
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field (Rust and Python-only) as plain Python values (lists, not tuples)."""
+        out = self._core_dict()
+        out.update({name: getattr(self, name) for name in PYTHON_ONLY_FIELDS})
+        return out
+
+    @property
+    def effective_neighbor_radius(self) -> float:
+        """The neighbour perception radius after resolving ``None`` to ``sensor_radius``."""
+        return self.sensor_radius if self.neighbor_radius is None else self.neighbor_radius
+
+    # ------------------------------------------------------------------------------------------
+    def _core_dict(self) -> dict[str, Any]:
+        return {name: _to_json(getattr(self, name)) for name in RUST_FIELDS}
+
+    def __hash__(self) -> int:
+        # the generated hash would fail on the obstacle dicts; the normalised JSON is equivalent
+        return hash((self._core_json, *(getattr(self, n) for n in PYTHON_ONLY_FIELDS)))
+
+    def _check_python_fields(self) -> None:
+        _check_python_values({name: getattr(self, name) for name in PYTHON_ONLY_FIELDS})
+
+
+# ----------------------------------------------------------------------------------------------
+_ALL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(CoopSearchConfig) if f.init)
+#: Python-only fields (never sent to the core).
+PYTHON_ONLY_FIELDS: tuple[str, ...] = ("action_mode", "render_mode", "preset", "clip_actions")
+#: Fields of the Rust ``Config``, in declaration order.
+RUST_FIELDS: tuple[str, ...] = tuple(n for n in _ALL_FIELDS if n not in PYTHON_ONLY_FIELDS)
+
+_RUST_DEFAULTS: dict[str, Any] = json.loads(_core.default_config_json())
+_TUPLE_FIELDS = {"grid"}
+_FLOAT_FIELDS = {
+    f.name
+    for f in dataclasses.fields(CoopSearchConfig)
+    if f.type in ("float", "float | None") and f.name in RUST_FIELDS
+}
+
+
+def _resolve_aliases(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(kwargs)
+    for alias, name in ALIASES.items():
+        if alias in out:
+            value = out.pop(alias)
+            if name in out and out[name] != value:
+                raise ValueError(
+                    f"{alias}={value!r} and {name}={out[name]!r} disagree; "
+                    f"{alias} is an alias of {name}, give one of them"
+                )
+            out[name] = value
+    return out
+
+
+def _reject_unknown(kwargs: Mapping[str, Any]) -> None:
+    unknown = [k for k in kwargs if k not in _ALL_FIELDS]
+    if not unknown:
+        return
+    hints = []
+    for name in unknown:
+        close = difflib.get_close_matches(str(name), _ALL_FIELDS, n=1)
+        if close:
+            hints.append(f"{name!r} (did you mean {close[0]!r}?)")
+        else:
+            hints.append(repr(name))
+    allowed = ", ".join(_ALL_FIELDS + tuple(ALIASES))
+    raise ValueError(f"unknown config field(s) {', '.join(hints)}; allowed fields: {allowed}")
+
+
+def _check_preset(preset: object) -> None:
+    names = list(_core.preset_names())
+    if not isinstance(preset, str) or preset not in names:
+        raise ValueError(
+            f"preset={preset!r} is not a known preset; allowed values: "
+            + ", ".join(repr(n) for n in names)
+        )
+
+
+def _check_python_values(values: Mapping[str, Any]) -> None:
+    if "action_mode" in values:
+        mode = values["action_mode"]
+        if not isinstance(mode, str) or mode not in ACTION_MODES:
+            raise ValueError(
+                f"action_mode={mode!r} is not supported; allowed values: "
+                + ", ".join(repr(m) for m in ACTION_MODES)
+            )
+    if "render_mode" in values:
+        mode = values["render_mode"]
+        if mode is not None and (not isinstance(mode, str) or mode not in RENDER_MODES):
+            raise ValueError(
+                f"render_mode={mode!r} is not supported; allowed values: None, "
+                + ", ".join(repr(m) for m in RENDER_MODES)
+            )
+    if "preset" in values:
+        _check_preset(values["preset"])
+    if "clip_actions" in values:
+        clip = values["clip_actions"]
+        if not isinstance(clip, (bool, np.bool_)):
+            raise ValueError(f"clip_actions={clip!r} must be a bool; allowed values: True, False")
+
+
+def _explain(error: ValueError, values: Mapping[str, Any]) -> str:
+    """The core's message, prefixed with the offending field when the core did not name it.
+
+    Range errors name their field; JSON type errors (a negative count, an unknown enum
+    variant) come from the parser without it, so each given field is tried alone to find the
+    culprit.
+    """
+    message = str(error)
+    if any(re.search(rf"\b{name}\b", message) for name in RUST_FIELDS):
+        return message
+    for name, value in values.items():
+        if name not in RUST_FIELDS or _to_json(value) == _RUST_DEFAULTS.get(name, object()):
+            continue
+        try:
+            _core.validate_config_json(json.dumps({name: value}, default=_json_default))
+        except (ValueError, TypeError):
+            return f"invalid config field `{name}` = {value!r}: {message}"
+    return message
+
+
+def _json_default(value: object) -> object:
+    """``json.dumps`` fallback: numpy scalars and arrays become plain Python values."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"a config value of type {type(value).__name__} is not JSON serialisable")
+
+
+def _to_json(value: object) -> object:
+    """Tuples (and nested tuples) to lists, dicts copied: the JSON shape of a field."""
+    if isinstance(value, Mapping):
+        return {str(k): _to_json(v) for k, v in value.items()}
+    if isinstance(value, (tuple, list)):
+        return [_to_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _from_json(name: str, value: Any) -> Any:
+    """A normalised JSON value to the dataclass field's Python type."""
+    if name in _TUPLE_FIELDS:
+        return tuple(int(v) for v in value)
+    if name == "obstacles":
+        return tuple(dict(o) for o in value)
+    if name == "start_poses":
+        return tuple(tuple(float(c) for c in pose) for pose in value)
+    if name in _FLOAT_FIELDS and value is not None and not isinstance(value, bool):
+        return float(value)
+    return value

@@ -1,0 +1,33 @@
+"""Version 0 of the environment, in PettingZoo's versioned-module style.
+
+``parallel_env`` is the native ParallelEnv, ``raw_env`` its bare AEC conversion and ``env`` the
+AEC conversion with PettingZoo's order enforcing (what ``api_test`` expects). All take the
+:class:`~coopsearch_env.CoopSearchConfig` fields as keywords (``max_cycles`` is an alias of
+``max_steps``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pettingzoo import AECEnv
+from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
+
+from coopsearch_env.parallel_env import CoopSearchParallelEnv
+
+__all__ = ["env", "parallel_env", "raw_env"]
+
+
+def parallel_env(**kwargs: Any) -> CoopSearchParallelEnv:
+    """The PettingZoo ParallelEnv (``CoopSearchParallelEnv(**kwargs)``)."""
+    return CoopSearchParallelEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any) -> AECEnv[str, Any, Any]:
+    """The AEC conversion of :func:`parallel_env`, without wrappers."""
+    return parallel_to_aec_wrapper(CoopSearchParallelEnv(**kwargs))
+
+
+def env(**kwargs: Any) -> AECEnv[str, Any, Any]:
+    """The AEC conversion of :func:`parallel_env` (``parallel_to_aec``, order enforced)."""
+    return parallel_to_aec(CoopSearchParallelEnv(**kwargs))

@@ -1,0 +1,133 @@
+"""Named views of the flat per-agent observation vector.
+
+The core describes the layout as ``(name, start, length)`` triples (``Simulator.obs_layout()``).
+:class:`ObservationLayout` adds each part's shape:
+
+============  ==============  ==========================================================
+part          shape           content
+============  ==============  ==========================================================
+own_pose      ``(6,)``        the agent's own pose, normalised
+own_map       ``(ny, nx)``    the agent's own uncertainty map ``U_i``
+neighbors     ``(K, 6)``      the ``K`` nearest perceived neighbours (relative, with a
+                              presence flag), ``K = obs_neighbors``
+targets       ``(m, 4)``      what the agent knows of each target, ``m = n_targets``
+time_left     ``(1,)``        share of the episode left
+============  ==============  ==========================================================
+
+Parts are views (no copy). Batched observations of shape ``(..., obs_dim)`` split into parts
+of shape ``(..., *part_shape)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ObservationLayout", "ObservationPart", "split_observation"]
+
+#: Row width of the parts that hold one row per neighbour / target.
+ROW_WIDTHS: Mapping[str, int] = {"neighbors": 6, "targets": 4}
+#: Fixed lengths of the single-vector parts.
+FIXED_LENGTHS: Mapping[str, int] = {"own_pose": 6, "time_left": 1}
+
+
+@dataclass(frozen=True)
+class ObservationPart:
+    """One named slice ``[start, start + length)`` of the observation, with its shape."""
+
+    name: str
+    start: int
+    length: int
+    shape: tuple[int, ...]
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.length
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """The observation's parts, in order."""
+
+    parts: tuple[ObservationPart, ...]
+    size: int
+
+    @classmethod
+    def from_core(
+        cls, raw: Iterable[tuple[str, int, int]], grid: tuple[int, int]
+    ) -> ObservationLayout:
+        """Build from ``Simulator.obs_layout()`` and the config's ``grid = (nx, ny)``."""
+        nx, ny = int(grid[0]), int(grid[1])
+        parts = []
+        size = 0
+        for name, start, length in raw:
+            start, length = int(start), int(length)
+            shape: tuple[int, ...]
+            if name == "own_map":
+                if length != nx * ny:
+                    raise ValueError(
+                        f"observation part 'own_map' has length {length}, expected "
+                        f"nx * ny = {nx} * {ny} = {nx * ny}"
+                    )
+                shape = (ny, nx)
+            elif name in ROW_WIDTHS:
+                width = ROW_WIDTHS[name]
+                if length % width:
+                    raise ValueError(
+                        f"observation part {name!r} has length {length}, not a multiple of "
+                        f"its row width {width}"
+                    )
+                shape = (length // width, width)
+            elif name in FIXED_LENGTHS and length != FIXED_LENGTHS[name]:
+                raise ValueError(
+                    f"observation part {name!r} has length {length}, expected {FIXED_LENGTHS[name]}"
+                )
+            else:
+                shape = (length,)
+            parts.append(ObservationPart(str(name), start, length, shape))
+            size = max(size, start + length)
+        return cls(tuple(parts), size)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parts)
+
+    def __getitem__(self, name: str) -> ObservationPart:
+        for part in self.parts:
+            if part.name == name:
+                return part
+        raise KeyError(f"no observation part {name!r}; parts: {', '.join(self.names)}")
+
+    def split(self, obs: NDArray[Any]) -> dict[str, NDArray[Any]]:
+        """Views of ``obs`` (shape ``(..., size)``), one per part, reshaped."""
+        obs = np.asarray(obs)
+        if obs.ndim == 0 or obs.shape[-1] != self.size:
+            raise ValueError(
+                f"observation has shape {obs.shape}; expected (..., {self.size}) for this layout"
+            )
+        lead = obs.shape[:-1]
+        return {p.name: obs[..., p.start : p.stop].reshape(*lead, *p.shape) for p in self.parts}
+
+
+def split_observation(
+    obs: NDArray[Any],
+    layout: ObservationLayout | Iterable[tuple[str, int, int]],
+    grid: tuple[int, int] | None = None,
+) -> dict[str, NDArray[Any]]:
+    """Split one agent's observation (or a batch of them) into its named parts.
+
+    ``layout`` is an :class:`ObservationLayout` (``env.obs_layout``) or the raw
+    ``Simulator.obs_layout()`` list, which needs ``grid = (nx, ny)`` to shape ``own_map``.
+    """
+    if not isinstance(layout, ObservationLayout):
+        if grid is None:
+            raise ValueError(
+                "split_observation needs grid=(nx, ny) with a raw layout list; or pass "
+                "env.obs_layout"
+            )
+        layout = ObservationLayout.from_core(layout, grid)
+    return layout.split(obs)

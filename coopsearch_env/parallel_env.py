@@ -1,0 +1,365 @@
+"""The PettingZoo ParallelEnv: a thin adapter over the Rust ``_core.Simulator``."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+from pettingzoo import ParallelEnv
+
+from coopsearch_env import _core
+from coopsearch_env.actions import ActionCodec, make_codec
+from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.observation import ObservationLayout
+from coopsearch_env.rendering import HumanRenderer
+
+__all__ = ["CoopSearchParallelEnv"]
+
+_MAX_SEED = 2**64  # the core takes seeds in [0, 2**64)
+
+
+def _episode_metrics(metrics: Mapping[str, float]) -> dict[str, float | None]:
+    """The core's metrics with NaN ("undefined", e.g. no target detected) as ``None``.
+
+    NaN never equals itself, so infos holding it would make equal episodes look different to
+    every equality-based checker (PettingZoo's seed tests, Gymnasium's ``data_equivalence``).
+    """
+    return {k: (None if v != v else v) for k, v in metrics.items()}
+
+
+class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type: ignore[misc]
+    """Cooperative target search by car-like agents that do not communicate.
+
+    ## Description
+
+    ``n`` homogeneous agents with kinematic-car dynamics search a ``width x height`` rectangle
+    (default 150 m x 100 m, walls at its edge, optional circular and convex-polygon obstacles)
+    for ``m`` static targets whose positions they do not know. A cell of the ``nx x ny`` grid is
+    scanned when its centre comes within ``sensor_radius`` of an agent; its uncertainty then
+    drops to 0 and grows back as ``1 - exp(-(t - t_scan) / tau)``. Each agent keeps its own
+    uncertainty map built from its own scans only (``map_sharing="none"``, the paper), or also
+    from the neighbours it perceives (``"perceived"``), or from everything (``"global"``).
+    Agents perceive neighbours within ``neighbor_radius`` as noisy estimates (standard
+    deviation ``sigma``) and exchange nothing. The stepping is done by a Rust core;
+    integration over a step is exact (closed-form arcs).
+
+    From Bera, Bardhan and Suresh, "An Integrated Decision and Control Theoretic Solution to
+    Multi-Agent Co-Operative Search Problems".
+
+    ## Action Space
+
+    Per agent, by ``action_mode``:
+
+    * ``"control"`` (default for now): ``Box(-1, 1, (2,), float32)``. ``a[0]`` maps linearly to
+      the speed ``v = v_min + (a[0] + 1) / 2 * (v_max - v_min)``, ``a[1]`` to the steering angle
+      ``phi = a[1] * phi_max``.
+    * ``"discrete"``: ``Discrete(11)``, the fixed primitives of
+      :data:`coopsearch_env.actions.CONTROL_PRIMITIVES`: 0 = stop (slowest speed, straight),
+      then speeds ``{0.5, 1} * v_max`` times steering ``{-1, -0.5, 0, 0.5, 1} * phi_max``.
+
+    Actions are validated before the core is touched: NaN/inf are always rejected, out-of-range
+    values are rejected unless ``clip_actions=True`` (then clipped).
+
+    ## Observation Space
+
+    Per agent, ``Box(low, high, (obs_dim,), float32)`` with the bounds the core reports. Its
+    parts (split with :meth:`split_observation`):
+
+    | part        | shape       | content                                                    |
+    |-------------|-------------|------------------------------------------------------------|
+    | own_pose    | (6,)        | own pose, normalised                                       |
+    | own_map     | (ny, nx)    | own uncertainty map ``U_i``                                |
+    | neighbors   | (K, 6)      | ``K = obs_neighbors`` nearest perceived neighbours,        |
+    |             |             | relative, with a presence flag                             |
+    | targets     | (m, 4)      | the targets as known to the agent                          |
+    | time_left   | (1,)        | share of the episode left                                  |
+
+    ``state()`` / ``state_space``: the global state (ground-truth map, all poses, targets) for
+    centralised critics.
+
+    ## Rewards
+
+    Per agent and step: ``reward_uncertainty`` times the uncertainty the agent removed (the sum
+    of ``eta`` over the cells it scanned just before the scan, divided by the number of cells;
+    a cell scanned by several agents in the same step is shared), plus ``reward_target`` times
+    the target strength it removed, minus ``penalty_agent_collision`` per new agent-agent
+    contact and ``penalty_obstacle_collision`` per wall/obstacle hit. ``reward_mode="team"``
+    gives every agent the team's sum. The terms are reported in ``infos``.
+
+    ## Starting State
+
+    ``spawn="random"``: seeded random free poses at least ``spawn_spacing`` apart;
+    ``"edge"``: from a launch edge; ``"explicit"``: ``start_poses``. Targets at seeded random
+    free positions. ``reset(seed=...)`` alone determines everything random.
+
+    ## Episode End
+
+    Truncation after ``max_steps`` steps (default 400). Termination only with
+    ``terminate_on_all_detected=True``, once every target has been detected. After the last
+    step ``agents`` is empty and ``infos[agent]["episode"]`` holds the episode metrics
+    (``core.metrics()``, with undefined values such as the mean time to first detection when
+    nothing was detected given as ``None`` instead of NaN).
+
+    ## Info
+
+    ``reward_uncertainty``, ``reward_target``, ``penalty_agent_collision``,
+    ``penalty_obstacle_collision`` (the weighted reward terms, penalties negative),
+    ``agent_collisions``, ``obstacle_collisions`` (new contacts this step) and
+    ``detected_targets`` (indices of the targets this agent detected this step).
+
+    ## Arguments
+
+    ``CoopSearchParallelEnv(config=None, **kwargs)``: every field of
+    :class:`coopsearch_env.CoopSearchConfig` as a keyword (``n_agents``, ``sigma``,
+    ``map_sharing``, ``action_mode``, ``preset``, ``render_mode``, ...), or a config object
+    plus overrides. ``max_cycles`` is accepted as an alias of ``max_steps``.
+
+    ## Version History
+
+    * v0: initial version (``action_mode`` "control" and "discrete").
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012 - per instance (render_fps), as in the base
+        "name": "coopsearch_v0",
+        "render_modes": ["rgb_array", "human"],
+        "render_fps": 2,  # 1 / dt for the default dt = 0.5 s; instances use their own dt
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: CoopSearchConfig | None = None, **kwargs: Any) -> None:
+        if config is None:
+            config = CoopSearchConfig.from_kwargs(**kwargs)
+        elif not isinstance(config, CoopSearchConfig):
+            raise TypeError(
+                f"config must be a CoopSearchConfig or None, not {type(config).__name__}"
+            )
+        elif kwargs:
+            config = config.replace(**kwargs)
+        self.config = config
+        self.render_mode = config.render_mode
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / config.dt}
+        self._sim = _core.Simulator(config.to_core_json())
+        self._build()
+        self.agents: list[str] = []
+        self._started = False
+        self._seed_rng: np.random.Generator | None = None
+        self._last_seed: int | None = None
+        self._renderer: HumanRenderer | None = None
+
+    def _build(self) -> None:
+        """Everything derived from the config and the simulator's sizes."""
+        cfg = self.config
+        sim = self._sim
+        n = int(sim.n_agents)
+        self.possible_agents: list[str] = [f"agent_{i}" for i in range(n)]
+        self._agent_set = frozenset(self.possible_agents)
+        self._codec: ActionCodec = make_codec(
+            cfg.action_mode, n, cfg.v_min, cfg.v_max, cfg.phi_max, cfg.clip_actions
+        )
+        low, high = sim.obs_bounds()
+        self.observation_spaces = {
+            a: spaces.Box(np.asarray(low), np.asarray(high), dtype=np.float32)
+            for a in self.possible_agents
+        }
+        self.action_spaces = {a: self._codec.make_space() for a in self.possible_agents}
+        s_low, s_high = sim.state_bounds()
+        self.state_space = spaces.Box(np.asarray(s_low), np.asarray(s_high), dtype=np.float32)
+        self.obs_layout = ObservationLayout.from_core(sim.obs_layout(), cfg.grid)
+        self.state_layout: list[tuple[str, int, int]] = list(sim.state_layout())
+
+    # ------------------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        try:
+            return self.observation_spaces[agent]
+        except (KeyError, TypeError):
+            raise KeyError(self._unknown_agent(agent)) from None
+
+    def action_space(self, agent: str) -> spaces.Space[Any]:
+        try:
+            return self.action_spaces[agent]
+        except (KeyError, TypeError):
+            raise KeyError(self._unknown_agent(agent)) from None
+
+    def _unknown_agent(self, agent: object) -> str:
+        return f"unknown agent {agent!r}; agents are {', '.join(self.possible_agents)}"
+
+    # ------------------------------------------------------------------------------ reset
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
+        """Start an episode. ``options`` is accepted for API compatibility and ignored."""
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options must be a dict or None, not {type(options).__name__}")
+        core_seed, seed_rng = self._next_seed(seed)
+        self._sim.reset(core_seed)
+        self._seed_rng = seed_rng
+        self._last_seed = core_seed
+        self._started = True
+        self.agents = self.possible_agents[:]
+        observations = dict(zip(self.agents, self._sim.observations(), strict=True))
+        infos: dict[str, dict[str, Any]] = {a: {} for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
+        return observations, infos
+
+    def _next_seed(self, seed: object) -> tuple[int, np.random.Generator]:
+        """The core seed of this reset and the generator that draws the next unseeded one."""
+        if seed is None:
+            rng = self._seed_rng if self._seed_rng is not None else np.random.default_rng()
+            return int(rng.integers(0, _MAX_SEED, dtype=np.uint64)), rng
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+            raise TypeError(
+                f"seed must be None or a non-negative int below 2**64, not "
+                f"{type(seed).__name__} {seed!r}"
+            )
+        value = int(seed)
+        if not 0 <= value < _MAX_SEED:
+            raise ValueError(f"seed must be a non-negative int below 2**64, got {value}")
+        # seed=None resets after this one continue reproducibly from this seed
+        return value, np.random.default_rng(value)
+
+    @property
+    def last_seed(self) -> int | None:
+        """The seed the core was reset with last (drawn when ``reset(seed=None)``)."""
+        return self._last_seed
+
+    # ------------------------------------------------------------------------------ step
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, NDArray[np.float32]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        agents = self.agents
+        if not agents:
+            if not self._started:
+                raise RuntimeError("step() called before reset(); call reset(seed=...) first")
+            raise RuntimeError(
+                "step() called after the episode ended (env.agents is empty); call reset() "
+                "to start a new episode"
+            )
+        if not isinstance(actions, Mapping):
+            raise ValueError(
+                f"actions must be a dict from agent name to action, not "
+                f"{type(actions).__name__}; agents: {', '.join(agents)}"
+            )
+        if actions.keys() != self._agent_set:
+            self._raise_bad_keys(actions)
+        controls = self._codec.to_controls(agents, [actions[a] for a in agents])
+        rewards, terms, agent_hits, obstacle_hits, detections = self._sim.step(controls)
+
+        observations = dict(zip(agents, self._sim.observations(), strict=True))
+        reward_dict = dict(zip(agents, rewards.tolist(), strict=True))
+        per_agent_targets: list[list[int]] = [[] for _ in agents]
+        if len(detections):
+            for agent_index, target_index in detections.tolist():
+                per_agent_targets[agent_index].append(target_index)
+        infos = {
+            name: {
+                "reward_uncertainty": t[0],
+                "reward_target": t[1],
+                "penalty_agent_collision": t[2],
+                "penalty_obstacle_collision": t[3],
+                "agent_collisions": ac,
+                "obstacle_collisions": oc,
+                "detected_targets": dt,
+            }
+            for name, t, ac, oc, dt in zip(
+                agents,
+                terms.tolist(),
+                agent_hits.tolist(),
+                obstacle_hits.tolist(),
+                per_agent_targets,
+                strict=True,
+            )
+        }
+        sim = self._sim
+        terminated = sim.is_terminated
+        truncated = sim.is_truncated
+        if terminated or truncated:
+            metrics = _episode_metrics(sim.metrics())
+            for info in infos.values():
+                info["episode"] = dict(metrics)
+            self.agents = []
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        if self.render_mode == "human":
+            self.render()
+        return observations, reward_dict, terminations, truncations, infos
+
+    def _raise_bad_keys(self, actions: Mapping[Any, Any]) -> None:
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [k for k in actions if k not in self._agent_set]
+        problems = []
+        if missing:
+            problems.append(f"missing actions for {', '.join(map(repr, missing))}")
+        if unknown:
+            problems.append(f"unknown agent keys {', '.join(map(repr, unknown))}")
+        raise ValueError(
+            "; ".join(problems)
+            + f". step() needs exactly one action per agent: {', '.join(self.agents)}"
+        )
+
+    # ------------------------------------------------------------------------------ views
+    def state(self) -> NDArray[np.float32]:
+        self._require_reset("state()")
+        return self._sim.state()
+
+    def split_observation(self, obs: NDArray[Any]) -> dict[str, NDArray[Any]]:
+        """Named parts of an observation (views), see :mod:`coopsearch_env.observation`."""
+        return self.obs_layout.split(obs)
+
+    @property
+    def core(self) -> _core.Simulator:
+        """The native simulator (metrics, time series, poses, maps). Do not step it directly."""
+        return self._sim
+
+    def _require_reset(self, what: str) -> None:
+        if not self._started:
+            raise RuntimeError(f"{what} called before reset(); call reset(seed=...) first")
+
+    # ------------------------------------------------------------------------------ render
+    def render(self) -> NDArray[np.uint8] | None:
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "render() called without a render_mode; make the env with "
+                "render_mode='rgb_array' or 'human'"
+            )
+            return None
+        self._require_reset("render()")
+        frame = self._sim.render_rgb()
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._renderer is None:
+            self._renderer = HumanRenderer(self.metadata["render_fps"], caption="coopsearch")
+        self._renderer.show(frame)
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------------------ pickle
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        sim = state.pop("_sim")
+        state["_sim_bytes"] = sim.to_bytes() if sim.is_reset else None
+        state["_renderer"] = None  # windows do not travel; a copy opens its own
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        sim_bytes = state.pop("_sim_bytes")
+        self.__dict__.update(state)
+        if sim_bytes is None:
+            self._sim = _core.Simulator(self.config.to_core_json())
+        else:
+            self._sim = _core.Simulator.from_bytes(sim_bytes)

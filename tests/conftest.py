@@ -1,0 +1,89 @@
+"""Shared fixtures. The tests run against the INSTALLED package (``pip install .``)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+# Never open a real window from the test suite; pygame then renders into memory.
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SOURCE_PACKAGE = REPO_ROOT / "coopsearch_env"
+
+
+def _check_installed_package() -> None:
+    """Refuse to test the source folder: the tests are for the installed build."""
+    spec = importlib.util.find_spec("coopsearch_env")  # locates without importing
+    origin = Path(spec.origin).resolve() if spec is not None and spec.origin else None
+    if origin is None or origin.is_relative_to(SOURCE_PACKAGE.resolve()):
+        raise pytest.UsageError(
+            f"coopsearch_env resolves to {origin}, not to an installed build. Install it "
+            "(`pip install .`) and run `pytest` (not `python -m pytest` from the repository "
+            "root, which puts the source folder first on sys.path)."
+        )
+
+
+_check_installed_package()
+
+import coopsearch_env  # noqa: E402
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # the import above could in principle differ from the spec found first; check the result
+    installed = Path(coopsearch_env.__file__).resolve()
+    if installed.is_relative_to(SOURCE_PACKAGE.resolve()):
+        raise pytest.UsageError(
+            f"coopsearch_env was imported from the source tree ({installed}), not from the "
+            "installed build"
+        )
+
+
+#: Configurations every PettingZoo/Gymnasium checker runs on (tests/test_checkers.py keeps
+#: the episodes short).
+CHECKER_CONFIGS: dict[str, dict[str, Any]] = {
+    "n1": {"n_agents": 1},
+    "n6": {"n_agents": 6},
+    "n10-sigma4": {"n_agents": 10, "sigma": 4.0},
+    "perceived-sigma4": {"map_sharing": "perceived", "sigma": 4.0},
+    "global": {"map_sharing": "global"},
+    "obstacles": {"preset": "obstacles"},
+    "discrete": {"action_mode": "discrete"},
+    "discrete-n10-team": {
+        "action_mode": "discrete",
+        "n_agents": 10,
+        "sigma": 4.0,
+        "reward_mode": "team",
+    },
+}
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "checker_config" in metafunc.fixturenames:
+        metafunc.parametrize(
+            "checker_config",
+            [dict(c) for c in CHECKER_CONFIGS.values()],
+            ids=list(CHECKER_CONFIGS),
+        )
+
+
+@pytest.fixture
+def make_env() -> Iterator[Callable[..., coopsearch_env.CoopSearchParallelEnv]]:
+    """Factory of parallel envs that are closed after the test."""
+    made: list[coopsearch_env.CoopSearchParallelEnv] = []
+
+    def factory(**kwargs: Any) -> coopsearch_env.CoopSearchParallelEnv:
+        env = coopsearch_env.parallel_env(**kwargs)
+        made.append(env)
+        return env
+
+    yield factory
+    for env in made:
+        env.close()

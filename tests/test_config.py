@@ -1,0 +1,224 @@
+from __future__ import annotations
+
+import dataclasses
+import json
+import pickle
+import re
+
+import numpy as np
+import pytest
+
+import coopsearch_env
+from coopsearch_env import CoopSearchConfig, _core
+from coopsearch_env.config import PYTHON_ONLY_FIELDS, RUST_FIELDS
+
+
+def core_part(cfg: CoopSearchConfig) -> dict[str, object]:
+    data: dict[str, object] = json.loads(cfg.to_core_json())
+    return data
+
+
+def test_dataclass_defaults_mirror_the_rust_defaults() -> None:
+    rust = json.loads(_core.default_config_json())
+    assert set(rust) == set(RUST_FIELDS), "Python and Rust config fields differ"
+    plain = CoopSearchConfig()
+    for name in RUST_FIELDS:
+        value = getattr(plain, name)
+        as_json = json.loads(json.dumps(value))  # tuples -> lists, like the core's JSON
+        assert as_json == rust[name], f"default of {name}: Python {value!r}, Rust {rust[name]!r}"
+
+
+def test_declared_defaults_equal_the_normalised_core_config() -> None:
+    assert core_part(CoopSearchConfig()) == json.loads(_core.default_config_json())
+    assert CoopSearchConfig.from_kwargs() == CoopSearchConfig()
+
+
+def test_python_only_field_defaults() -> None:
+    cfg = CoopSearchConfig()
+    assert (cfg.action_mode, cfg.render_mode, cfg.preset, cfg.clip_actions) == (
+        "control",
+        None,
+        "default",
+        False,
+    )
+
+
+def test_core_json_holds_only_the_rust_fields() -> None:
+    cfg = CoopSearchConfig.from_kwargs(action_mode="discrete", clip_actions=True, n_agents=3)
+    data = core_part(cfg)
+    assert set(data) == set(RUST_FIELDS)
+    assert not set(PYTHON_ONLY_FIELDS) & set(data)
+    assert data["n_agents"] == 3
+
+
+def test_overrides_are_applied_and_typed() -> None:
+    cfg = CoopSearchConfig.from_kwargs(
+        n_agents=3, width=120, grid=[12, 7], sigma=2, neighbor_radius=7.5, map_sharing="global"
+    )
+    assert cfg.n_agents == 3
+    assert cfg.width == 120.0 and isinstance(cfg.width, float)
+    assert cfg.grid == (12, 7)
+    assert cfg.sigma == 2.0
+    assert cfg.neighbor_radius == 7.5
+    assert cfg.effective_neighbor_radius == 7.5
+    assert CoopSearchConfig().effective_neighbor_radius == CoopSearchConfig().sensor_radius
+    assert cfg.map_sharing == "global"
+
+
+def test_numpy_values_are_accepted() -> None:
+    cfg = CoopSearchConfig.from_kwargs(n_agents=np.int64(4), sigma=np.float32(2.0))
+    assert cfg.n_agents == 4 and type(cfg.n_agents) is int
+    assert cfg.sigma == 2.0
+
+
+def test_unknown_field_is_rejected_with_the_allowed_names() -> None:
+    with pytest.raises(ValueError, match="unknown config field") as info:
+        CoopSearchConfig.from_kwargs(n_agent=3)
+    message = str(info.value)
+    assert "'n_agent'" in message
+    assert "did you mean 'n_agents'" in message
+    for name in ("n_agents", "sigma", "map_sharing", "action_mode", "render_mode", "preset"):
+        assert name in message
+
+
+def test_unknown_field_is_rejected_by_the_env_constructor() -> None:
+    with pytest.raises(ValueError, match="'bogus'"):
+        coopsearch_env.parallel_env(bogus=1)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("n_agents", 0),
+        ("n_agents", -3),
+        ("sigma", -1.5),
+        ("dt", 0.0),
+        ("dt", -0.25),
+        ("max_steps", 0),
+        ("sensor_radius", -2.5),
+        ("map_sharing", "telepathy"),
+        ("reward_mode", "selfish"),
+        ("spawn", "teleport"),
+        ("detection_probability", 1.5),
+        ("grid", [0, 10]),
+    ],
+)
+def test_invalid_rust_values_name_the_field(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=re.escape(field)) as info:
+        CoopSearchConfig.from_kwargs(**{field: value})
+    message = str(info.value)
+    if isinstance(value, str):
+        assert value in message
+
+
+def test_unknown_obstacle_type_is_rejected() -> None:
+    with pytest.raises(ValueError, match=r"obstacle|type"):
+        CoopSearchConfig.from_kwargs(obstacles=[{"type": "hexagon", "center": [1, 1]}])
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "allowed"),
+    [
+        ("action_mode", "joystick", "'control', 'discrete'"),
+        ("action_mode", "hybrid", "'control', 'discrete'"),
+        ("render_mode", "ansi", "'rgb_array', 'human'"),
+        ("preset", "moon", "'default', 'obstacles'"),
+        ("clip_actions", "yes", "True, False"),
+    ],
+)
+def test_invalid_python_values_name_field_and_allowed(
+    field: str, value: object, allowed: str
+) -> None:
+    with pytest.raises(ValueError, match=re.escape(field)) as info:
+        CoopSearchConfig.from_kwargs(**{field: value})
+    message = str(info.value)
+    assert repr(value) in message
+    assert allowed in message
+
+
+def test_plain_constructor_validates_too() -> None:
+    with pytest.raises(ValueError, match="action_mode"):
+        CoopSearchConfig(action_mode="joystick")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="n_agents"):
+        CoopSearchConfig(n_agents=0)
+
+
+def test_presets() -> None:
+    names = _core.preset_names()
+    assert "default" in names and "obstacles" in names
+    assert core_part(CoopSearchConfig.from_kwargs(preset="default")) == json.loads(
+        _core.preset_config_json("default")
+    )
+    obstacles = CoopSearchConfig.from_kwargs(preset="obstacles")
+    assert obstacles.preset == "obstacles"
+    assert len(obstacles.obstacles) > 0
+    assert core_part(obstacles) == json.loads(_core.preset_config_json("obstacles"))
+
+
+def test_overrides_apply_on_top_of_a_preset() -> None:
+    preset = json.loads(_core.preset_config_json("obstacles"))
+    cfg = CoopSearchConfig.from_kwargs(preset="obstacles", n_agents=3, sigma=2.0)
+    data = core_part(cfg)
+    assert data["n_agents"] == 3 and data["sigma"] == 2.0
+    assert data["obstacles"] == preset["obstacles"]
+    no_obstacles = CoopSearchConfig.from_kwargs(preset="obstacles", obstacles=[])
+    assert no_obstacles.obstacles == ()
+
+
+def test_replace_keeps_other_fields_and_does_not_reapply_the_preset() -> None:
+    cfg = CoopSearchConfig.from_kwargs(preset="obstacles", n_agents=3, action_mode="discrete")
+    changed = cfg.replace(sigma=4.0)
+    assert changed.sigma == 4.0
+    assert changed.n_agents == 3
+    assert changed.obstacles == cfg.obstacles
+    assert changed.action_mode == "discrete"
+    with pytest.raises(ValueError, match="unknown config field"):
+        cfg.replace(sigmaa=1.0)
+
+
+def test_max_cycles_is_an_alias_of_max_steps() -> None:
+    assert CoopSearchConfig.from_kwargs(max_cycles=17).max_steps == 17
+    assert CoopSearchConfig.from_kwargs(max_cycles=17, max_steps=17).max_steps == 17
+    with pytest.raises(ValueError, match=r"max_cycles=17 and max_steps=18 disagree"):
+        CoopSearchConfig.from_kwargs(max_cycles=17, max_steps=18)
+
+
+def test_explicit_obstacles_and_start_poses_round_trip() -> None:
+    obstacles = [
+        {"type": "circle", "center": [40.0, 40.0], "radius": 5.0},
+        {"type": "rect", "min": [90.0, 10.0], "max": [100.0, 30.0]},
+        {"type": "polygon", "vertices": [[60.0, 60.0], [70.0, 60.0], [65.0, 70.0]]},
+    ]
+    poses = [[10.0, 10.0, 0.0], [20.0, 10.0, 1.0]]
+    cfg = CoopSearchConfig.from_kwargs(
+        n_agents=2, obstacles=obstacles, spawn="explicit", start_poses=poses
+    )
+    assert len(cfg.obstacles) == 3
+    assert cfg.obstacles[0]["type"] == "circle"
+    assert cfg.start_poses == ((10.0, 10.0, 0.0), (20.0, 10.0, 1.0))
+    assert core_part(cfg)["start_poses"] == poses
+
+
+def test_config_is_frozen_hashable_and_picklable() -> None:
+    cfg = CoopSearchConfig.from_kwargs(preset="obstacles")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.n_agents = 3  # type: ignore[misc]
+    assert hash(cfg) == hash(CoopSearchConfig.from_kwargs(preset="obstacles"))
+    clone = pickle.loads(pickle.dumps(cfg))
+    assert clone == cfg
+    assert clone.to_core_json() == cfg.to_core_json()
+
+
+def test_env_takes_a_config_object_plus_overrides() -> None:
+    cfg = CoopSearchConfig.from_kwargs(n_agents=3)
+    env = coopsearch_env.CoopSearchParallelEnv(cfg, sigma=2.0)
+    assert env.config.n_agents == 3 and env.config.sigma == 2.0
+    assert env.possible_agents == ["agent_0", "agent_1", "agent_2"]
+    with pytest.raises(TypeError, match="CoopSearchConfig"):
+        coopsearch_env.CoopSearchParallelEnv({"n_agents": 3})  # type: ignore[arg-type]
+
+
+def test_to_dict_has_every_field() -> None:
+    data = CoopSearchConfig().to_dict()
+    assert set(data) == set(RUST_FIELDS) | set(PYTHON_ONLY_FIELDS)
+    assert data["grid"] == [20, 10]

@@ -1,0 +1,146 @@
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import numpy as np
+import pytest
+
+import coopsearch_env
+from coopsearch_env import split_observation
+from coopsearch_env.observation import ObservationLayout
+
+PART_NAMES = ("own_pose", "own_map", "neighbors", "targets", "time_left")
+
+
+@pytest.fixture
+def env(make_env: Any) -> coopsearch_env.CoopSearchParallelEnv:
+    e: coopsearch_env.CoopSearchParallelEnv = make_env(
+        n_agents=4, n_targets=5, grid=[7, 4], obs_neighbors=3, max_steps=30
+    )
+    e.reset(seed=3)
+    return e
+
+
+def test_layout_names_and_dims(env: Any) -> None:
+    raw = env.core.obs_layout()
+    assert [name for name, _, _ in raw] == list(PART_NAMES)
+    layout = env.obs_layout
+    assert layout.names == PART_NAMES
+    assert layout.size == env.core.obs_dim
+    assert layout["own_pose"].shape == (6,)
+    assert layout["own_map"].shape == (4, 7)  # (ny, nx)
+    assert layout["neighbors"].shape == (3, 6)  # (obs_neighbors, 6)
+    assert layout["targets"].shape == (5, 4)  # (n_targets, 4)
+    assert layout["time_left"].shape == (1,)
+
+
+def test_layout_parts_tile_the_observation(env: Any) -> None:
+    position = 0
+    for _, start, length in env.core.obs_layout():
+        assert start == position
+        position += length
+    assert position == env.core.obs_dim
+
+
+def test_split_observation_shapes_and_views(env: Any) -> None:
+    obs, _ = env.reset(seed=3)
+    parts = env.split_observation(obs["agent_1"])
+    assert tuple(parts) == PART_NAMES
+    assert {k: v.shape for k, v in parts.items()} == {
+        "own_pose": (6,),
+        "own_map": (4, 7),
+        "neighbors": (3, 6),
+        "targets": (5, 4),
+        "time_left": (1,),
+    }
+    for value in parts.values():
+        assert np.shares_memory(value, obs["agent_1"])
+    flat = np.concatenate([v.ravel() for v in parts.values()])
+    assert np.array_equal(flat, obs["agent_1"])
+
+
+def test_split_with_the_raw_layout_and_batches(env: Any) -> None:
+    obs, _ = env.reset(seed=3)
+    batch = np.stack([obs[a] for a in env.possible_agents])
+    parts = split_observation(batch, env.core.obs_layout(), grid=env.config.grid)
+    assert parts["own_map"].shape == (4, 4, 7)
+    assert parts["neighbors"].shape == (4, 3, 6)
+    single = split_observation(obs["agent_2"], env.obs_layout)
+    assert np.array_equal(parts["targets"][2], single["targets"])
+
+
+def test_split_errors(env: Any) -> None:
+    with pytest.raises(ValueError, match="needs grid"):
+        split_observation(np.zeros(env.core.obs_dim, np.float32), env.core.obs_layout())
+    with pytest.raises(ValueError, match=r"expected \(\.\.\., \d+\)"):
+        env.split_observation(np.zeros(5, np.float32))
+    with pytest.raises(ValueError, match="own_map"):
+        ObservationLayout.from_core([("own_map", 0, 10)], grid=(4, 4))
+    with pytest.raises(KeyError, match="no observation part 'radar'"):
+        env.obs_layout["radar"]
+
+
+def test_observations_stay_in_bounds(make_env: Any) -> None:
+    env = make_env(n_agents=6, sigma=4.0, max_steps=80, map_sharing="perceived")
+    obs, _ = env.reset(seed=8)
+    low, high = env.core.obs_bounds()
+    rng = np.random.default_rng(0)
+    while True:
+        for o in obs.values():
+            assert np.all(np.isfinite(o))
+            assert np.all(o >= low) and np.all(o <= high)
+        if not env.agents:
+            break
+        obs = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})[0]
+
+
+def test_time_left_decreases_to_zero(make_env: Any) -> None:
+    env = make_env(n_agents=2, max_steps=10)
+    obs, _ = env.reset(seed=0)
+    values = [float(env.split_observation(obs["agent_0"])["time_left"][0])]
+    while env.agents:
+        obs = env.step({a: np.zeros(2, np.float32) for a in env.agents})[0]
+        values.append(float(env.split_observation(obs["agent_0"])["time_left"][0]))
+    assert values[0] == pytest.approx(1.0)
+    assert values[-1] == pytest.approx(0.0)
+    assert all(b < a for a, b in itertools.pairwise(values))
+
+
+def test_own_map_is_the_agents_uncertainty(make_env: Any) -> None:
+    env = make_env(n_agents=3, grid=[9, 5], max_steps=40)
+    obs, _ = env.reset(seed=4)
+    rng = np.random.default_rng(2)
+    for _ in range(15):
+        obs = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})[0]
+    for i, agent in enumerate(env.possible_agents):
+        own_map = env.split_observation(obs[agent])["own_map"]
+        expected = env.core.agent_uncertainty(i)
+        assert expected.shape == own_map.shape == (5, 9)
+        np.testing.assert_allclose(own_map, expected, atol=1e-6)
+    # somebody scanned something: the maps are not all ones
+    assert any(env.core.agent_uncertainty(i).min() < 1.0 for i in range(3))
+
+
+def test_own_pose_matches_the_core_poses(make_env: Any) -> None:
+    env = make_env(n_agents=4, max_steps=30)
+    cfg = env.config
+    obs, _ = env.reset(seed=6)
+    rng = np.random.default_rng(1)
+    for _ in range(6):
+        obs = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})[0]
+        poses = env.core.poses()
+        for i, agent in enumerate(env.possible_agents):
+            pose = env.split_observation(obs[agent])["own_pose"]
+            x, y, theta = poses[i]
+            np.testing.assert_allclose(
+                pose[:4],
+                [x / cfg.width, y / cfg.height, np.cos(theta), np.sin(theta)],
+                atol=1e-5,
+            )
+
+
+def test_a_lone_agent_perceives_no_neighbour(make_env: Any) -> None:
+    env = make_env(n_agents=1, max_steps=5)
+    obs, _ = env.reset(seed=0)
+    assert not env.split_observation(obs["agent_0"])["neighbors"].any()
