@@ -11,7 +11,9 @@ For each team size it measures
 * the Rust core alone (``_core.bench_core``: random controls drawn in Rust, no Python in the
   loop, one core);
 * mpe2's ``simple_spread_v3`` ParallelEnv with continuous actions and the same number of agents;
-* resident memory per environment instance (RSS growth over many instances).
+* resident memory per environment instance (RSS growth over 200 reset instances, in a fresh
+  interpreter), and the
+  size of the core's whole state (``to_bytes``).
 
 Actions are drawn before the timed loop so that only stepping is timed. Figures go to stdout
 and to ``benchmark.json`` in ``--out``.
@@ -22,10 +24,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 import warnings
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -44,15 +46,25 @@ def rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-def memory_per_instance(make: Callable[[], Any], count: int = 100) -> float:
-    """RSS growth per instance, in bytes, over ``count`` reset instances."""
-    keep = []
-    before = rss_bytes()
-    for k in range(count):
-        env = make()
-        env.reset(seed=k)
-        keep.append(env)
-    return (rss_bytes() - before) / count
+def memory_per_instance(kind: str, n: int, count: int = 200) -> float:
+    """RSS growth per instance, in bytes, over ``count`` reset instances, measured in a fresh
+    interpreter so that memory freed by earlier cases cannot hide the growth."""
+    probe = (
+        "import sys; sys.argv = ['']; import benchmark as b\n"
+        f"make = b.make_{kind}; make({n}).reset(seed=0)\n"
+        "keep = []; before = b.rss_bytes()\n"
+        f"for k in range({count}):\n"
+        f"    env = make({n}); env.reset(seed=k); keep.append(env)\n"
+        f"print((b.rss_bytes() - before) / {count})\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-W", "ignore", "-c", probe],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=Path(__file__).parent,
+    )
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def time_parallel_env(env: Any, steps: int, seed: int) -> float:
@@ -96,6 +108,12 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = []
     for n in args.agents:
+        # Memory first, before the timed runs have grown (and freed) the heap.
+        memory = memory_per_instance("ours", n)
+        mpe_memory = memory_per_instance("mpe", n)
+        probe = make_ours(n)
+        probe.reset(seed=args.seed)
+        state_bytes = len(probe.core.to_bytes())
         ours = time_parallel_env(make_ours(n), args.steps, args.seed)
         config = coopsearch_env.CoopSearchConfig.from_kwargs(n_agents=n).to_core_json()
         core_steps = args.steps * 10
@@ -111,14 +129,15 @@ def main(argv: list[str] | None = None) -> int:
                 "core_agent_steps_per_s": core * n,
                 "mpe2_simple_spread_steps_per_s": mpe,
                 "speedup_vs_mpe2": ours / mpe,
-                "memory_per_env_bytes": memory_per_instance(lambda n=n: make_ours(n)),
-                "mpe2_memory_per_env_bytes": memory_per_instance(lambda n=n: make_mpe(n)),
+                "memory_per_env_bytes": memory,
+                "mpe2_memory_per_env_bytes": mpe_memory,
+                "core_state_bytes": state_bytes,
             }
         )
 
     header = (
         f"{'n':>3} {'env steps/s':>12} {'agent-steps/s':>14} {'core agent-steps/s':>19} "
-        f"{'mpe2 steps/s':>13} {'x mpe2':>7} {'MiB/env':>8} {'mpe2 MiB/env':>13}"
+        f"{'mpe2 steps/s':>13} {'x mpe2':>7} {'MiB/env':>8} {'mpe2 MiB/env':>13} {'state KiB':>10}"
     )
     print(header)
     for r in rows:
@@ -127,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['parallel_env_agent_steps_per_s']:>14,.0f} {r['core_agent_steps_per_s']:>19,.0f} "
             f"{r['mpe2_simple_spread_steps_per_s']:>13,.0f} {r['speedup_vs_mpe2']:>7.1f} "
             f"{r['memory_per_env_bytes'] / 2**20:>8.2f} "
-            f"{r['mpe2_memory_per_env_bytes'] / 2**20:>13.2f}"
+            f"{r['mpe2_memory_per_env_bytes'] / 2**20:>13.2f} "
+            f"{r['core_state_bytes'] / 2**10:>10.1f}"
         )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(json.dumps(rows, indent=2))
