@@ -12,7 +12,7 @@ const SCANNED: Rgb = [34, 60, 110];
 const UNCERTAIN: Rgb = [236, 232, 214];
 const OBSTACLE: Rgb = [70, 70, 74];
 const SENSOR: Rgb = [255, 255, 255];
-const HEADING: Rgb = [15, 15, 15];
+const HEADING: Rgb = [250, 250, 250];
 const TARGET_FRESH: Rgb = [255, 196, 0];
 const TARGET_STRONG: Rgb = [214, 24, 40];
 /// Agent colours, cycled.
@@ -28,7 +28,7 @@ const PALETTE: [Rgb; 8] = [
 ];
 
 /// Metres of the agent body and heading marker, and the target marker.
-const AGENT_RADIUS: f64 = 1.6;
+const AGENT_RADIUS: f64 = 2.0;
 const HEADING_LENGTH: f64 = 4.5;
 const TARGET_HALF_SIZE: f64 = 1.5;
 
