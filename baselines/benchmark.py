@@ -11,6 +11,7 @@ For each team size it measures
 * the Rust core alone (``_core.bench_core``: random controls drawn in Rust, no Python in the
   loop, one core);
 * mpe2's ``simple_spread_v3`` ParallelEnv with continuous actions and the same number of agents;
+* the team step rate with every agent on the IDC planner;
 * resident memory per environment instance (RSS growth over 200 reset instances, in a fresh
   interpreter), and the
   size of the core's whole state (``to_bytes``).
@@ -87,6 +88,19 @@ def time_parallel_env(env: Any, steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def time_planner_team(n: int, steps: int, seed: int) -> float:
+    """Env steps per second with every agent on the IDC planner (``"hybrid"``, a[2] = 1)."""
+    env = coopsearch_env.parallel_env(n_agents=n, max_steps=EPISODE_STEPS)
+    plan = dict.fromkeys(env.possible_agents, np.array([0.0, 0.0, 1.0], dtype=np.float32))
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for _ in range(steps):
+        if not env.agents:
+            env.reset()
+        env.step(plan)
+    return steps / (time.perf_counter() - start)
+
+
 def make_mpe(n: int) -> Any:
     from mpe2 import simple_spread_v3
 
@@ -94,7 +108,8 @@ def make_mpe(n: int) -> Any:
 
 
 def make_ours(n: int) -> Any:
-    return coopsearch_env.parallel_env(n_agents=n, max_steps=EPISODE_STEPS)
+    # "control": random actions are plain controls (in "hybrid" half would ask for the planner)
+    return coopsearch_env.parallel_env(n_agents=n, max_steps=EPISODE_STEPS, action_mode="control")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                 "memory_per_env_bytes": memory,
                 "mpe2_memory_per_env_bytes": mpe_memory,
                 "core_state_bytes": state_bytes,
+                "idc_team_steps_per_s": time_planner_team(n, max(args.steps // 10, 500), args.seed),
             }
         )
 
@@ -148,6 +164,13 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['memory_per_env_bytes'] / 2**20:>8.2f} "
             f"{r['mpe2_memory_per_env_bytes'] / 2**20:>13.2f} "
             f"{r['core_state_bytes'] / 2**10:>10.1f}"
+        )
+    print("\nEvery agent on the IDC planner (plans in parallel over the local cores):")
+    for r in rows:
+        steps = r["idc_team_steps_per_s"]
+        print(
+            f"  n = {r['n_agents']:>2}: {steps:>8,.0f} env steps/s, "
+            f"{steps * r['n_agents']:>9,.0f} agent-steps/s"
         )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(json.dumps(rows, indent=2))

@@ -1,6 +1,6 @@
 """Type stub of the native module ``coopsearch_env._core`` (see docs/core-api.md)."""
 
-from typing import final
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,14 +51,19 @@ class Simulator:
     def state_bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]: ...
     def reset(self, seed: int) -> None: ...
     def step(
-        self, controls: NDArray[np.float64]
+        self, controls: NDArray[np.float64], use_planner: NDArray[np.bool_] | None = None
     ) -> tuple[
         NDArray[np.float64],
         NDArray[np.float64],
         NDArray[np.int64],
         NDArray[np.int64],
         NDArray[np.int64],
+        NDArray[np.bool_],
     ]: ...
+    def last_plan(self, agent: int) -> dict[str, Any] | None: ...
+    def free_time(
+        self, x: float, y: float, theta: float, v: float, phi: float, duration: float
+    ) -> float: ...
     def observations(self) -> NDArray[np.float32]: ...
     def state(self) -> NDArray[np.float32]: ...
     def render_rgb(self) -> NDArray[np.uint8]: ...

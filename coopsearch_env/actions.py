@@ -1,11 +1,11 @@
 """Action spaces and their translation to the core's physical controls ``(v, phi)``.
 
 One codec per ``action_mode``. A codec validates the stacked per-agent actions (vectorised on
-the hot path, with a per-agent diagnosis only when something is wrong) and writes the controls
-into a reused ``(n, 2)`` float64 buffer.
+the hot path, with a per-agent diagnosis only when something is wrong), writes the controls
+into a reused ``(n, 2)`` float64 buffer and says which agents asked for the IDC planner.
 
-The discrete primitives live in :data:`CONTROL_PRIMITIVES`, the single table of them: the
-planner action of a later version is appended after them (index ``len(CONTROL_PRIMITIVES)``).
+The discrete primitives live in :data:`CONTROL_PRIMITIVES`, the single table of them; the
+planner action comes right after them (index ``len(CONTROL_PRIMITIVES)``).
 """
 
 from __future__ import annotations
@@ -19,9 +19,11 @@ from numpy.typing import NDArray
 
 __all__ = [
     "CONTROL_PRIMITIVES",
+    "PLANNER_ACTION",
     "ActionCodec",
     "ControlCodec",
     "DiscreteCodec",
+    "HybridCodec",
     "make_codec",
     "primitive_controls",
 ]
@@ -34,6 +36,14 @@ CONTROL_PRIMITIVES: Final[tuple[tuple[float, float], ...]] = (
     (0.0, 0.0),
     *((speed, steer) for speed in (0.5, 1.0) for steer in (-1.0, -0.5, 0.0, 0.5, 1.0)),
 )
+
+
+#: The ``"discrete"`` action meaning "use the IDC planner".
+PLANNER_ACTION: Final[int] = len(CONTROL_PRIMITIVES)
+
+#: What a codec returns: the ``(n, 2)`` controls and, when some agents may use the planner,
+#: the ``(n,)`` bool mask of those that do (their controls are ignored).
+Decoded = tuple[NDArray[np.float64], NDArray[np.bool_] | None]
 
 
 def primitive_controls(v_min: float, v_max: float, phi_max: float) -> NDArray[np.float64]:
@@ -54,8 +64,9 @@ class ActionCodec:
         """A new space object (one per agent, so that each can be seeded on its own)."""
         raise NotImplementedError
 
-    def to_controls(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
-        """Validate ``values`` (one per agent, in ``agents`` order) and return the controls.
+    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
+        """Validate ``values`` (one per agent, in ``agents`` order); return the controls and
+        the planner mask.
 
         Raises ``ValueError`` naming the agent, the problem and the allowed values; never
         changes any state on failure except the scratch buffer.
@@ -65,6 +76,11 @@ class ActionCodec:
 
 class ControlCodec(ActionCodec):
     """``Box(-1, 1, (2,), float32)``: ``a[0]`` to speed, ``a[1]`` to steering, linearly."""
+
+    #: Entries per action.
+    width = 2
+    #: What an action holds, for error messages.
+    expected = "expected 2 real numbers in [-1, 1] (a float32/float64 array of shape (2,))"
 
     def __init__(
         self, n: int, v_min: float, v_max: float, phi_max: float, clip: bool = False
@@ -80,14 +96,19 @@ class ControlCodec(ActionCodec):
         self.space = self.make_space()
 
     def make_space(self) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        return spaces.Box(-1.0, 1.0, shape=(self.width,), dtype=np.float32)
 
-    def to_controls(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
+    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
+        arr = self._checked(agents, values)
+        return self._scaled(arr), None
+
+    def _checked(self, agents: Sequence[str], values: list[Any]) -> NDArray[Any]:
+        """The stacked ``(n, width)`` actions, or a ValueError naming the first bad one."""
         try:
             arr = np.asarray(values)
         except (ValueError, TypeError):
             self._diagnose(agents, values)
-        if arr.shape != (self.n, 2) or arr.dtype.kind not in "fiu":
+        if arr.shape != (self.n, self.width) or arr.dtype.kind not in "fiu":
             self._diagnose(agents, values)
         for v in values:
             if type(v) is not np.ndarray or v.dtype.kind != "f":
@@ -97,8 +118,12 @@ class ControlCodec(ActionCodec):
         worst = np.abs(arr).max()
         if not worst <= 1.0 and not (self.clip and np.isfinite(worst)):
             self._diagnose(agents, values)
+        return arr
+
+    def _scaled(self, arr: NDArray[Any]) -> NDArray[np.float64]:
+        """Physical controls of the first two entries of each action."""
         buf = self._buf
-        np.multiply(arr, self._scale, out=buf)
+        np.multiply(arr[:, :2], self._scale, out=buf)
         np.add(buf, self._offset, out=buf)
         # exact bounds (also absorbs one-ulp rounding and, with clip=True, out-of-range input)
         np.minimum(buf, self._hi, out=buf)
@@ -117,13 +142,12 @@ class ControlCodec(ActionCodec):
                 ):
                     raise ValueError(
                         f"action of {agent!r} holds {item!r} ({type(item).__name__}); "
-                        "expected 2 real numbers in [-1, 1] (a float32/float64 array or a "
-                        "list of floats)"
+                        f"{self.expected} or a list of floats"
                     )
 
     def _diagnose(self, agents: Sequence[str], values: list[Any]) -> NoReturn:
         """Find the first bad action and raise a ValueError that names it."""
-        expected = "expected 2 real numbers in [-1, 1] (a float32/float64 array of shape (2,))"
+        expected = self.expected
         for agent, value in zip(agents, values, strict=True):
             if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
                 raise ValueError(f"action of {agent!r} is {value!r}; {expected}")
@@ -135,7 +159,7 @@ class ControlCodec(ActionCodec):
                 ) from None
             if a.dtype.kind not in "fiu":
                 raise ValueError(f"action of {agent!r} has dtype {a.dtype} ({value!r}); {expected}")
-            if a.shape != (2,):
+            if a.shape != (self.width,):
                 raise ValueError(f"action of {agent!r} has shape {a.shape}; {expected}")
             if not isinstance(value, np.ndarray):
                 self._check_python_items([agent], [value])
@@ -149,18 +173,38 @@ class ControlCodec(ActionCodec):
                     f"action of {agent!r} is out of range: {a.tolist()}; {expected} "
                     "(or pass clip_actions=True to clip)"
                 )
-        raise ValueError(f"the actions do not stack into shape ({self.n}, 2); {expected}")
+        raise ValueError(
+            f"the actions do not stack into shape ({self.n}, {self.width}); {expected}"
+        )
+
+
+class HybridCodec(ControlCodec):
+    """``Box(-1, 1, (3,), float32)``: ``a[0]``, ``a[1]`` as in ``"control"``; ``a[2] > 0``
+    means "use the IDC planner" (then ``a[0]`` and ``a[1]`` are ignored, but must still lie
+    in the space)."""
+
+    width = 3
+    expected = (
+        "expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): "
+        "speed, steering, and > 0 to use the IDC planner"
+    )
+
+    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
+        arr = self._checked(agents, values)
+        return self._scaled(arr), arr[:, 2] > 0
 
 
 class DiscreteCodec(ActionCodec):
-    """``Discrete(K)``: index into :data:`CONTROL_PRIMITIVES`."""
+    """``Discrete(K + 1)``: an index into :data:`CONTROL_PRIMITIVES`, or
+    :data:`PLANNER_ACTION` (the last index) for the IDC planner."""
 
     def __init__(
         self, n: int, v_min: float, v_max: float, phi_max: float, clip: bool = False
     ) -> None:
         self.n = n
         self.clip = clip
-        self.table = primitive_controls(v_min, v_max, phi_max)
+        # the planner row's control is never used: the core plans for that agent
+        self.table = np.vstack([primitive_controls(v_min, v_max, phi_max), np.zeros((1, 2))])
         self.k = len(self.table)
         self._buf = np.zeros((n, 2), dtype=np.float64)
         self.space = self.make_space()
@@ -168,7 +212,7 @@ class DiscreteCodec(ActionCodec):
     def make_space(self) -> spaces.Discrete:
         return spaces.Discrete(self.k)
 
-    def to_controls(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
+    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
         for value in values:
             kind = type(value)
             if kind is bool or kind is np.bool_:
@@ -186,10 +230,13 @@ class DiscreteCodec(ActionCodec):
                 self._diagnose(agents, values)
             idx = np.clip(idx, 0, self.k - 1)
         np.take(self.table, idx, axis=0, out=self._buf)
-        return self._buf
+        return self._buf, idx == PLANNER_ACTION
 
     def _diagnose(self, agents: Sequence[str], values: list[Any]) -> NoReturn:
-        expected = f"expected an integer in [0, {self.k - 1}] (Python int or numpy integer)"
+        expected = (
+            f"expected an integer in [0, {self.k - 1}] (Python int or numpy integer; "
+            f"{PLANNER_ACTION} = use the IDC planner)"
+        )
         for agent, value in zip(agents, values, strict=True):
             if isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"action of {agent!r} is the bool {bool(value)}; {expected}")
@@ -211,10 +258,12 @@ def make_codec(
     mode: str, n: int, v_min: float, v_max: float, phi_max: float, clip: bool
 ) -> ActionCodec:
     """The codec of ``action_mode`` ``mode``."""
+    if mode == "hybrid":
+        return HybridCodec(n, v_min, v_max, phi_max, clip)
     if mode == "control":
         return ControlCodec(n, v_min, v_max, phi_max, clip)
     if mode == "discrete":
         return DiscreteCodec(n, v_min, v_max, phi_max, clip)
     raise ValueError(
-        f"action_mode={mode!r} is not supported; allowed values: 'control', 'discrete'"
+        f"action_mode={mode!r} is not supported; allowed values: 'hybrid', 'control', 'discrete'"
     )

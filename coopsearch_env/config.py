@@ -30,11 +30,14 @@ __all__ = [
 MapSharing = Literal["none", "perceived", "global"]
 RewardMode = Literal["individual", "team"]
 Spawn = Literal["random", "edge", "explicit"]
-ActionMode = Literal["control", "discrete"]
+ActionMode = Literal["hybrid", "control", "discrete"]
+PlannerCost = Literal["frechet", "hull", "uncertainty"]
+PlannerSampling = Literal["importance", "uniform"]
+NeighborGuess = Literal["rrt", "constant_velocity"]
 RenderMode = Literal["rgb_array", "human"]
 
-#: Action modes implemented so far ("hybrid" arrives with the IDC planner).
-ACTION_MODES: tuple[str, ...] = ("control", "discrete")
+#: Action modes: "hybrid" (controls plus "use the IDC planner"), "control", "discrete".
+ACTION_MODES: tuple[str, ...] = ("hybrid", "control", "discrete")
 #: Render modes; ``None`` (no rendering) is allowed as well.
 RENDER_MODES: tuple[str, ...] = ("rgb_array", "human")
 
@@ -90,9 +93,23 @@ class CoopSearchConfig:
     obs_neighbors: int = 5
     terminate_on_all_detected: bool = False
     pixels_per_meter: float = 4.0
+    # the IDC planner (SPEC section 8; the measured reasons for these defaults: docs/planner.md)
+    planner_nodes: int = 20  # l: RRT nodes per decision
+    planner_branches: int = 6  # d: candidate root-to-leaf branches
+    planner_control_samples: int = 1  # controls tried per RRT extension
+    planner_duration_steps: tuple[int, int] = (2, 4)  # env steps an RRT edge holds its control
+    planner_cost: PlannerCost = "frechet"
+    planner_weight_frechet: float = 1.0
+    planner_weight_hull: float = 1.0
+    planner_weight_uncertainty: float = 10.0
+    planner_weight_separation: float = 10.0  # same-step distance to guesses; 0 = the paper's
+    planner_sampling: PlannerSampling = "importance"
+    replan_every: int = 2  # env steps a plan is followed before replanning
+    neighbor_guess: NeighborGuess = "rrt"
+    guess_nodes: int = 4  # nodes of each guessed neighbour branch
 
     # --- Python-only fields --------------------------------------------------------------------
-    action_mode: ActionMode = "control"
+    action_mode: ActionMode = "hybrid"
     render_mode: RenderMode | None = None
     preset: str = "default"
     clip_actions: bool = False
@@ -195,7 +212,7 @@ PYTHON_ONLY_FIELDS: tuple[str, ...] = ("action_mode", "render_mode", "preset", "
 RUST_FIELDS: tuple[str, ...] = tuple(n for n in _ALL_FIELDS if n not in PYTHON_ONLY_FIELDS)
 
 _RUST_DEFAULTS: dict[str, Any] = json.loads(_core.default_config_json())
-_TUPLE_FIELDS = {"grid"}
+_TUPLE_FIELDS = {"grid", "planner_duration_steps"}
 _FLOAT_FIELDS = {
     f.name
     for f in dataclasses.fields(CoopSearchConfig)

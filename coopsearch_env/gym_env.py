@@ -10,13 +10,13 @@ from numpy.typing import NDArray
 
 from coopsearch_env.actions import make_codec
 from coopsearch_env.parallel_env import CoopSearchParallelEnv
-from coopsearch_env.policies import Policy, RandomSearchPolicy
+from coopsearch_env.policies import IdcPolicy, Policy, RandomSearchPolicy
 
 __all__ = ["GYM_ENV_ID", "TEAMMATE_POLICIES", "CoopSearchEnv"]
 
 GYM_ENV_ID = "coopsearch_env/CoopSearch-v0"
-#: Teammate policies by name ("idc" arrives with the planner).
-TEAMMATE_POLICIES: tuple[str, ...] = ("random",)
+#: Teammate policies by name.
+TEAMMATE_POLICIES: tuple[str, ...] = ("random", "idc")
 LEARNER = "agent_0"
 
 
@@ -29,7 +29,9 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
     whole episode given the learner's actions.
 
     Args:
-        teammate_policy: ``"random"`` (the paper's random search under the dynamics).
+        teammate_policy: ``"random"`` (the paper's random search under the dynamics) or
+            ``"idc"`` (the paper's IDC planner; needs ``action_mode`` ``"hybrid"`` or
+            ``"discrete"``).
         render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
         **kwargs: any :class:`~coopsearch_env.CoopSearchConfig` field.
     """
@@ -54,7 +56,11 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
         self.observation_space = self._env.observation_space(LEARNER)
         self.action_space = self._env.action_space(LEARNER)
         self.teammates = [a for a in self._env.possible_agents if a != LEARNER]
-        self._policy: Policy = RandomSearchPolicy(self._env, agents=self.teammates)
+        self._policy: Policy = (
+            IdcPolicy(self._env, agents=self.teammates)
+            if teammate_policy == "idc"
+            else RandomSearchPolicy(self._env, agents=self.teammates)
+        )
         self._team_obs: dict[str, NDArray[np.float32]] = {}
         cfg = self._env.config
         self._learner_codec = make_codec(

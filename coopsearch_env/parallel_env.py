@@ -54,12 +54,20 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     Per agent, by ``action_mode``:
 
-    * ``"control"`` (default for now): ``Box(-1, 1, (2,), float32)``. ``a[0]`` maps linearly to
-      the speed ``v = v_min + (a[0] + 1) / 2 * (v_max - v_min)``, ``a[1]`` to the steering angle
+    * ``"hybrid"`` (default): ``Box(-1, 1, (3,), float32)``. ``a[0]``, ``a[1]`` as in
+      ``"control"``; ``a[2] > 0`` means "use the IDC planner" (``a[0]``, ``a[1]`` are then
+      ignored). A flat Box that SB3, RLlib, TorchRL and BenchMARL all take as it is.
+    * ``"control"``: ``Box(-1, 1, (2,), float32)``. ``a[0]`` maps linearly to the speed
+      ``v = v_min + (a[0] + 1) / 2 * (v_max - v_min)``, ``a[1]`` to the steering angle
       ``phi = a[1] * phi_max``.
-    * ``"discrete"``: ``Discrete(11)``, the fixed primitives of
-      :data:`coopsearch_env.actions.CONTROL_PRIMITIVES`: 0 = stop (slowest speed, straight),
-      then speeds ``{0.5, 1} * v_max`` times steering ``{-1, -0.5, 0, 0.5, 1} * phi_max``.
+    * ``"discrete"``: ``Discrete(12)``: 0-10 the fixed primitives of
+      :data:`coopsearch_env.actions.CONTROL_PRIMITIVES` (0 = stop, then speeds
+      ``{0.5, 1} * v_max`` times steering ``{-1, -0.5, 0, 0.5, 1} * phi_max``), 11 the IDC
+      planner.
+
+    An agent on the planner follows the paper's IDC plan (a kinodynamic RRT over its own map,
+    scored against the guessed branches of the neighbours it perceives), replanned every
+    ``replan_every`` steps; it has exactly the dynamics, sensing and reward of any other agent.
 
     Actions are validated before the core is touched: NaN/inf are always rejected, out-of-range
     values are rejected unless ``clip_actions=True`` (then clipped).
@@ -108,8 +116,10 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     ``reward_uncertainty``, ``reward_target``, ``penalty_agent_collision``,
     ``penalty_obstacle_collision`` (the weighted reward terms, penalties negative),
-    ``agent_collisions``, ``obstacle_collisions`` (new contacts this step) and
-    ``detected_targets`` (indices of the targets this agent detected this step).
+    ``agent_collisions`` (new agent-agent contacts this step), ``obstacle_collisions`` (1 when
+    the agent's arc ran into a wall or obstacle this step),
+    ``detected_targets`` (indices of the targets this agent detected this step) and
+    ``used_planner`` (whether the IDC planner produced this agent's control).
 
     ## Arguments
 
@@ -120,7 +130,7 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     ## Version History
 
-    * v0: initial version (``action_mode`` "control" and "discrete").
+    * v0: initial version (``action_mode`` "hybrid", "control" and "discrete").
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 - per instance (render_fps), as in the base
@@ -252,8 +262,10 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
             )
         if actions.keys() != self._agent_set:
             self._raise_bad_keys(actions)
-        controls = self._codec.to_controls(agents, [actions[a] for a in agents])
-        rewards, terms, agent_hits, obstacle_hits, detections = self._sim.step(controls)
+        controls, use_planner = self._codec.to_controls(agents, [actions[a] for a in agents])
+        rewards, terms, agent_hits, obstacle_hits, detections, planned = self._sim.step(
+            controls, use_planner
+        )
 
         observations = dict(zip(agents, self._sim.observations(), strict=True))
         reward_dict = dict(zip(agents, rewards.tolist(), strict=True))
@@ -270,13 +282,15 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
                 "agent_collisions": ac,
                 "obstacle_collisions": oc,
                 "detected_targets": dt,
+                "used_planner": up,
             }
-            for name, t, ac, oc, dt in zip(
+            for name, t, ac, oc, dt, up in zip(
                 agents,
                 terms.tolist(),
                 agent_hits.tolist(),
                 obstacle_hits.tolist(),
                 per_agent_targets,
+                planned.tolist(),
                 strict=True,
             )
         }
@@ -311,6 +325,19 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
     def state(self) -> NDArray[np.float32]:
         self._require_reset("state()")
         return self._sim.state()
+
+    def last_plans(self) -> dict[str, dict[str, Any] | None]:
+        """The latest IDC decision of every agent (``None`` before it used the planner).
+
+        Each plan is a dict: ``chosen`` (float64 ``(k + 1, 3)``: ``x, y, theta`` at every step
+        of the chosen branch, the start included), ``controls`` (``(k, 2)``: ``v, phi`` per
+        step), ``candidates`` and ``guesses`` (lists of ``(*, 3)`` arrays: the ``d`` candidate
+        branches and the guessed trajectory of each perceived neighbour), ``scores`` (the
+        score of each candidate), ``chosen_index``, ``evaluations`` (candidate-versus-guess
+        cost evaluations) and ``nodes_expanded``.
+        """
+        self._require_reset("last_plans()")
+        return {name: self._sim.last_plan(i) for i, name in enumerate(self.possible_agents)}
 
     def split_observation(self, obs: NDArray[Any]) -> dict[str, NDArray[Any]]:
         """Named parts of an observation (views), see :mod:`coopsearch_env.observation`."""

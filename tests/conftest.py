@@ -47,14 +47,39 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 #: Configurations every PettingZoo/Gymnasium checker runs on (tests/test_checkers.py keeps
-#: the episodes short).
+#: the episodes short). Without an ``action_mode`` a config is in the default ``"hybrid"``
+#: mode, where the checkers' samples from ``Box(-1, 1, (3,))`` put an agent on the IDC planner
+#: about half of the time (``a[2] > 0``); in ``"discrete"`` mode one sample in 12 is the
+#: planner action.
 CHECKER_CONFIGS: dict[str, dict[str, Any]] = {
-    "n1": {"n_agents": 1},
-    "n6": {"n_agents": 6},
-    "n10-sigma4": {"n_agents": 10, "sigma": 4.0},
-    "perceived-sigma4": {"map_sharing": "perceived", "sigma": 4.0},
-    "global": {"map_sharing": "global"},
-    "obstacles": {"preset": "obstacles"},
+    "hybrid-n1": {"n_agents": 1},
+    "hybrid-n6": {"n_agents": 6},
+    "hybrid-n10-sigma4": {"n_agents": 10, "sigma": 4.0},
+    "hybrid-perceived-sigma4": {"map_sharing": "perceived", "sigma": 4.0},
+    "hybrid-global": {"map_sharing": "global"},
+    "hybrid-obstacles": {"preset": "obstacles"},
+    "hybrid-planner-variants": {
+        "n_agents": 5,
+        "sigma": 2.0,
+        "planner_cost": "uncertainty",
+        "planner_sampling": "uniform",
+        "neighbor_guess": "constant_velocity",
+        "replan_every": 1,
+        "planner_duration_steps": (1, 3),
+    },
+    "hybrid-hull-team-clip": {
+        "n_agents": 4,
+        "planner_cost": "hull",
+        "reward_mode": "team",
+        "clip_actions": True,
+    },
+    "control": {"action_mode": "control"},
+    "control-n10-sigma4-obstacles": {
+        "action_mode": "control",
+        "n_agents": 10,
+        "sigma": 4.0,
+        "preset": "obstacles",
+    },
     "discrete": {"action_mode": "discrete"},
     "discrete-n10-team": {
         "action_mode": "discrete",

@@ -10,7 +10,24 @@ import pytest
 
 import coopsearch_env
 from coopsearch_env import CoopSearchConfig, _core
-from coopsearch_env.config import PYTHON_ONLY_FIELDS, RUST_FIELDS
+from coopsearch_env.config import ACTION_MODES, PYTHON_ONLY_FIELDS, RUST_FIELDS
+
+#: The IDC planner's fields and their defaults (SPEC section 8, docs/planner.md).
+PLANNER_DEFAULTS: dict[str, object] = {
+    "planner_nodes": 20,
+    "planner_branches": 6,
+    "planner_control_samples": 1,
+    "planner_duration_steps": (2, 4),
+    "planner_cost": "frechet",
+    "planner_weight_frechet": 1.0,
+    "planner_weight_hull": 1.0,
+    "planner_weight_uncertainty": 10.0,
+    "planner_weight_separation": 10.0,
+    "planner_sampling": "importance",
+    "replan_every": 2,
+    "neighbor_guess": "rrt",
+    "guess_nodes": 4,
+}
 
 
 def core_part(cfg: CoopSearchConfig) -> dict[str, object]:
@@ -36,11 +53,76 @@ def test_declared_defaults_equal_the_normalised_core_config() -> None:
 def test_python_only_field_defaults() -> None:
     cfg = CoopSearchConfig()
     assert (cfg.action_mode, cfg.render_mode, cfg.preset, cfg.clip_actions) == (
-        "control",
+        "hybrid",
         None,
         "default",
         False,
     )
+
+
+def test_action_modes() -> None:
+    assert ACTION_MODES == ("hybrid", "control", "discrete")
+    for mode in ACTION_MODES:
+        cfg = CoopSearchConfig.from_kwargs(action_mode=mode)
+        assert cfg.action_mode == mode
+        assert CoopSearchConfig(action_mode=mode).action_mode == mode
+        assert coopsearch_env.parallel_env(action_mode=mode).config.action_mode == mode
+
+
+def test_planner_fields_and_defaults() -> None:
+    cfg = CoopSearchConfig()
+    assert set(PLANNER_DEFAULTS) <= set(RUST_FIELDS)
+    assert {name: getattr(cfg, name) for name in PLANNER_DEFAULTS} == PLANNER_DEFAULTS
+    assert isinstance(cfg.planner_duration_steps, tuple)
+    rust = json.loads(_core.default_config_json())
+    for name, value in PLANNER_DEFAULTS.items():
+        assert json.loads(json.dumps(value)) == rust[name], name
+
+
+def test_planner_overrides_are_applied_and_typed() -> None:
+    cfg = CoopSearchConfig.from_kwargs(
+        planner_nodes=np.int64(40),
+        planner_branches=3,
+        planner_control_samples=2,
+        planner_duration_steps=[1, 5],
+        planner_cost="uncertainty",
+        planner_weight_frechet=2,
+        planner_weight_hull=0.5,
+        planner_weight_uncertainty=0,
+        planner_weight_separation=0,
+        planner_sampling="uniform",
+        replan_every=3,
+        neighbor_guess="constant_velocity",
+        guess_nodes=6,
+    )
+    assert cfg.planner_nodes == 40 and type(cfg.planner_nodes) is int
+    assert cfg.planner_duration_steps == (1, 5)
+    assert cfg.planner_weight_frechet == 2.0 and isinstance(cfg.planner_weight_frechet, float)
+    assert cfg.planner_weight_uncertainty == 0.0
+    assert isinstance(cfg.planner_weight_uncertainty, float)
+    assert (cfg.planner_cost, cfg.planner_sampling, cfg.neighbor_guess) == (
+        "uncertainty",
+        "uniform",
+        "constant_velocity",
+    )
+    assert (cfg.replan_every, cfg.guess_nodes, cfg.planner_branches) == (3, 6, 3)
+    data = core_part(cfg)
+    assert data["planner_duration_steps"] == [1, 5]
+    assert data["planner_cost"] == "uncertainty"
+    # the env runs with them (agents on the planner)
+    env = coopsearch_env.CoopSearchParallelEnv(cfg, n_agents=3, max_steps=4)
+    env.reset(seed=0)
+    infos = env.step(dict.fromkeys(env.agents, np.array([0.0, 0.0, 1.0], np.float32)))[4]
+    assert all(info["used_planner"] for info in infos.values())
+
+
+def test_planner_fields_survive_replace_and_to_dict() -> None:
+    cfg = CoopSearchConfig.from_kwargs(planner_cost="hull", replan_every=5)
+    changed = cfg.replace(sigma=1.0)
+    assert (changed.planner_cost, changed.replan_every) == ("hull", 5)
+    data = changed.to_dict()
+    assert data["planner_duration_steps"] == [2, 4]
+    assert data["planner_cost"] == "hull"
 
 
 def test_core_json_holds_only_the_rust_fields() -> None:
@@ -101,6 +183,20 @@ def test_unknown_field_is_rejected_by_the_env_constructor() -> None:
         ("spawn", "teleport"),
         ("detection_probability", 1.5),
         ("grid", [0, 10]),
+        ("planner_nodes", 0),
+        ("planner_nodes", -1),
+        ("planner_branches", 0),
+        ("planner_control_samples", 0),
+        ("planner_duration_steps", [3, 2]),
+        ("planner_duration_steps", [0, 2]),
+        ("planner_duration_steps", [2]),
+        ("planner_cost", "cheapest"),
+        ("planner_weight_frechet", -1.0),
+        ("planner_weight_hull", float("inf")),
+        ("planner_weight_uncertainty", -0.5),
+        ("planner_sampling", "greedy"),
+        ("replan_every", 0),
+        ("neighbor_guess", "psychic"),
     ],
 )
 def test_invalid_rust_values_name_the_field(field: str, value: object) -> None:
@@ -119,8 +215,10 @@ def test_unknown_obstacle_type_is_rejected() -> None:
 @pytest.mark.parametrize(
     ("field", "value", "allowed"),
     [
-        ("action_mode", "joystick", "'control', 'discrete'"),
-        ("action_mode", "hybrid", "'control', 'discrete'"),
+        ("action_mode", "joystick", "'hybrid', 'control', 'discrete'"),
+        ("action_mode", "planner", "'hybrid', 'control', 'discrete'"),
+        ("action_mode", "Hybrid", "'hybrid', 'control', 'discrete'"),
+        ("action_mode", None, "'hybrid', 'control', 'discrete'"),
         ("render_mode", "ansi", "'rgb_array', 'human'"),
         ("preset", "moon", "'default', 'obstacles'"),
         ("clip_actions", "yes", "True, False"),

@@ -13,6 +13,15 @@ from coopsearch_env.observation import ObservationLayout
 PART_NAMES = ("own_pose", "own_map", "neighbors", "targets", "time_left")
 
 
+def random_actions(env: Any, rng: np.random.Generator) -> dict[str, Any]:
+    """Random actions in the env's mode; in "hybrid" mode about half of them on the planner."""
+    mode = env.config.action_mode
+    if mode == "discrete":
+        return {a: int(rng.integers(0, 12)) for a in env.agents}
+    width = 3 if mode == "hybrid" else 2
+    return {a: rng.uniform(-1, 1, width).astype(np.float32) for a in env.agents}
+
+
 @pytest.fixture
 def env(make_env: Any) -> coopsearch_env.CoopSearchParallelEnv:
     e: coopsearch_env.CoopSearchParallelEnv = make_env(
@@ -81,8 +90,17 @@ def test_split_errors(env: Any) -> None:
         env.obs_layout["radar"]
 
 
-def test_observations_stay_in_bounds(make_env: Any) -> None:
-    env = make_env(n_agents=6, sigma=4.0, max_steps=80, map_sharing="perceived")
+@pytest.mark.parametrize("action_mode", ["hybrid", "control", "discrete"])
+@pytest.mark.parametrize("preset", ["default", "obstacles"])
+def test_observations_stay_in_bounds(make_env: Any, action_mode: str, preset: str) -> None:
+    env = make_env(
+        n_agents=6,
+        sigma=4.0,
+        max_steps=80,
+        map_sharing="perceived",
+        action_mode=action_mode,
+        preset=preset,
+    )
     obs, _ = env.reset(seed=8)
     low, high = env.core.obs_bounds()
     rng = np.random.default_rng(0)
@@ -92,27 +110,29 @@ def test_observations_stay_in_bounds(make_env: Any) -> None:
             assert np.all(o >= low) and np.all(o <= high)
         if not env.agents:
             break
-        obs = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})[0]
+        obs = env.step(random_actions(env, rng))[0]
 
 
-def test_time_left_decreases_to_zero(make_env: Any) -> None:
+@pytest.mark.parametrize("plan", [0.0, 1.0])  # a[2] = 0 is off the planner, 1 on it
+def test_time_left_decreases_to_zero(make_env: Any, plan: float) -> None:
     env = make_env(n_agents=2, max_steps=10)
     obs, _ = env.reset(seed=0)
     values = [float(env.split_observation(obs["agent_0"])["time_left"][0])]
     while env.agents:
-        obs = env.step({a: np.zeros(2, np.float32) for a in env.agents})[0]
+        obs = env.step({a: np.array([0.0, 0.0, plan], np.float32) for a in env.agents})[0]
         values.append(float(env.split_observation(obs["agent_0"])["time_left"][0]))
     assert values[0] == pytest.approx(1.0)
     assert values[-1] == pytest.approx(0.0)
     assert all(b < a for a, b in itertools.pairwise(values))
 
 
-def test_own_map_is_the_agents_uncertainty(make_env: Any) -> None:
-    env = make_env(n_agents=3, grid=[9, 5], max_steps=40)
+@pytest.mark.parametrize("action_mode", ["hybrid", "control"])
+def test_own_map_is_the_agents_uncertainty(make_env: Any, action_mode: str) -> None:
+    env = make_env(n_agents=3, grid=[9, 5], max_steps=40, action_mode=action_mode)
     obs, _ = env.reset(seed=4)
     rng = np.random.default_rng(2)
     for _ in range(15):
-        obs = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})[0]
+        obs = env.step(random_actions(env, rng))[0]
     for i, agent in enumerate(env.possible_agents):
         own_map = env.split_observation(obs[agent])["own_map"]
         expected = env.core.agent_uncertainty(i)
@@ -122,13 +142,14 @@ def test_own_map_is_the_agents_uncertainty(make_env: Any) -> None:
     assert any(env.core.agent_uncertainty(i).min() < 1.0 for i in range(3))
 
 
-def test_own_pose_matches_the_core_poses(make_env: Any) -> None:
-    env = make_env(n_agents=4, max_steps=30)
+@pytest.mark.parametrize("action_mode", ["hybrid", "control"])
+def test_own_pose_matches_the_core_poses(make_env: Any, action_mode: str) -> None:
+    env = make_env(n_agents=4, max_steps=30, action_mode=action_mode)
     cfg = env.config
     obs, _ = env.reset(seed=6)
     rng = np.random.default_rng(1)
     for _ in range(6):
-        obs = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})[0]
+        obs = env.step(random_actions(env, rng))[0]
         poses = env.core.poses()
         for i, agent in enumerate(env.possible_agents):
             pose = env.split_observation(obs[agent])["own_pose"]

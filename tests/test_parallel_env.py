@@ -8,7 +8,7 @@ import pytest
 from gymnasium import spaces
 
 import coopsearch_env
-from coopsearch_env.actions import CONTROL_PRIMITIVES
+from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
 from coopsearch_env.policies import RandomSearchPolicy
 
 INFO_KEYS = {
@@ -19,7 +19,9 @@ INFO_KEYS = {
     "agent_collisions",
     "obstacle_collisions",
     "detected_targets",
+    "used_planner",
 }
+PLAN = np.array([0.0, 0.0, 1.0], np.float32)
 
 
 def two_agents(**kwargs: Any) -> dict[str, Any]:
@@ -72,15 +74,45 @@ def test_unknown_agent_space_names_the_agents(make_env: Any, method: str) -> Non
         getattr(env, method)("agent_7")
 
 
+def test_hybrid_is_the_default_action_space(make_env: Any) -> None:
+    env = make_env()
+    assert env.config.action_mode == "hybrid"
+    for agent in env.possible_agents:
+        assert env.action_space(agent) == spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+    assert env.action_space("agent_0") == make_env(action_mode="hybrid").action_space("agent_0")
+
+
 def test_control_action_space(make_env: Any) -> None:
-    space = make_env().action_space("agent_0")
+    space = make_env(action_mode="control").action_space("agent_0")
     assert space == spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
 
 def test_discrete_action_space(make_env: Any) -> None:
     space = make_env(action_mode="discrete").action_space("agent_0")
-    assert space == spaces.Discrete(11)
+    assert space == spaces.Discrete(12)
     assert len(CONTROL_PRIMITIVES) == 11
+    assert PLANNER_ACTION == len(CONTROL_PRIMITIVES) == 11
+    assert space.contains(PLANNER_ACTION) and not space.contains(PLANNER_ACTION + 1)
+
+
+@pytest.mark.parametrize("action_mode", ["hybrid", "control", "discrete"])
+def test_action_space_samples_are_accepted(make_env: Any, action_mode: str) -> None:
+    env = make_env(n_agents=4, action_mode=action_mode, max_steps=30)
+    env.reset(seed=0)
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(i)
+    planned = 0
+    while env.agents:
+        actions = random_actions(env)
+        infos = env.step(actions)[4]
+        for agent, action in actions.items():
+            if action_mode == "hybrid":
+                wanted = bool(action[2] > 0)
+            else:
+                wanted = action_mode == "discrete" and int(action) == PLANNER_ACTION
+            assert infos[agent]["used_planner"] is wanted
+            planned += wanted
+    assert (planned > 0) == (action_mode != "control")
 
 
 def test_reset_returns_observations_and_infos(make_env: Any) -> None:
@@ -121,6 +153,99 @@ def test_step_return_types(make_env: Any) -> None:
         assert type(infos[agent]["agent_collisions"]) is int
         assert type(infos[agent]["obstacle_collisions"]) is int
         assert isinstance(infos[agent]["detected_targets"], list)
+        assert type(infos[agent]["used_planner"]) is bool
+
+
+@pytest.mark.parametrize("action_mode", ["control", "discrete"])
+def test_step_return_types_in_other_modes(make_env: Any, action_mode: str) -> None:
+    env = make_env(n_agents=3, max_steps=10, action_mode=action_mode)
+    env.reset(seed=0)
+    infos = env.step(random_actions(env))[4]
+    for agent in env.possible_agents:
+        assert set(infos[agent]) == INFO_KEYS
+        assert type(infos[agent]["used_planner"]) is bool
+
+
+def test_used_planner_follows_the_hybrid_action(make_env: Any) -> None:
+    env = make_env(n_agents=3, max_steps=10)
+    env.reset(seed=4)
+    pattern = [(True, False, True), (False, False, True), (True, True, False), (False,) * 3]
+    for wanted in pattern:
+        actions = {
+            agent: np.array([0.2, -0.3, 0.5 if on else -0.5], np.float32)
+            for agent, on in zip(env.possible_agents, wanted)
+        }
+        infos = env.step(actions)[4]
+        assert tuple(infos[a]["used_planner"] for a in env.possible_agents) == wanted
+    # an agent that used the planner once keeps its last plan for inspection
+    assert all(plan is not None for plan in env.last_plans().values())
+
+
+def test_control_mode_never_uses_the_planner(make_env: Any) -> None:
+    env = make_env(n_agents=3, max_steps=20, action_mode="control")
+    env.reset(seed=1)
+    while env.agents:
+        infos = env.step(random_actions(env))[4]
+        assert not any(info["used_planner"] for info in infos.values())
+    assert env.last_plans() == dict.fromkeys(env.possible_agents)
+    assert env.core.metrics()["planner_share"] == 0.0
+
+
+def test_hybrid_off_the_planner_is_exactly_control_mode(make_env: Any) -> None:
+    """``a[2] <= 0``: ``a[0]``, ``a[1]`` act exactly as in ``"control"`` mode."""
+    config = {"n_agents": 4, "sigma": 4.0, "max_steps": 40, "preset": "obstacles"}
+    hybrid = make_env(**config)
+    control = make_env(**config, action_mode="control")
+    hybrid.reset(seed=6)
+    control.reset(seed=6)
+    rng = np.random.default_rng(3)
+    while hybrid.agents:
+        two = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in hybrid.agents}
+        three = {a: np.append(v, -rng.uniform(0, 1)).astype(np.float32) for a, v in two.items()}
+        a, b = hybrid.step(three), control.step(two)
+        for agent in hybrid.possible_agents:
+            assert np.array_equal(a[0][agent], b[0][agent])
+            assert a[1][agent] == b[1][agent]
+            assert a[2][agent] == b[2][agent] and a[3][agent] == b[3][agent]
+            assert a[4][agent] == b[4][agent]
+    assert np.array_equal(hybrid.state(), control.state())
+
+
+def test_the_planner_ignores_the_first_two_entries(make_env: Any) -> None:
+    config = {"n_agents": 3, "sigma": 2.0, "max_steps": 25}
+    env, twin = make_env(**config), make_env(**config)
+    env.reset(seed=12)
+    twin.reset(seed=12)
+    rng = np.random.default_rng(5)
+    while env.agents:
+        controls = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
+        controls[:, 2] = 1.0  # both on the planner, with different (ignored) a[0], a[1]
+        other = rng.uniform(-1, 1, 3).astype(np.float32)
+        other[2] = -1.0
+        a = env.step({"agent_0": controls[0], "agent_1": PLAN, "agent_2": other})
+        b = twin.step({"agent_0": controls[1], "agent_1": PLAN.copy(), "agent_2": other})
+        for agent in env.possible_agents:
+            assert np.array_equal(a[0][agent], b[0][agent])
+            assert a[1][agent] == b[1][agent]
+            assert a[4][agent] == b[4][agent]
+    assert np.array_equal(env.core.poses(), twin.core.poses())
+
+
+def test_discrete_planner_action_is_the_hybrid_planner(make_env: Any) -> None:
+    config = {"n_agents": 3, "sigma": 2.0, "max_steps": 25}
+    hybrid = make_env(**config)
+    discrete = make_env(**config, action_mode="discrete")
+    hybrid.reset(seed=2)
+    discrete.reset(seed=2)
+    while hybrid.agents:
+        a = hybrid.step(dict.fromkeys(hybrid.agents, PLAN))
+        b = discrete.step(dict.fromkeys(discrete.agents, PLANNER_ACTION))
+        for agent in hybrid.possible_agents:
+            assert np.array_equal(a[0][agent], b[0][agent])
+            assert a[1][agent] == b[1][agent]
+            assert a[4][agent] == b[4][agent]
+            assert a[4][agent]["used_planner"] is True
+    assert hybrid.core.metrics()["planner_share"] == 1.0
 
 
 def test_observations_are_fresh_arrays(make_env: Any) -> None:
@@ -234,7 +359,7 @@ def test_detected_targets_are_valid_indices(make_env: Any) -> None:
 
 
 def test_control_mapping_to_physical_speed(make_env: Any) -> None:
-    env = make_env(**two_agents(v_min=1.0, v_max=3.0))
+    env = make_env(**two_agents(v_min=1.0, v_max=3.0, action_mode="control"))
     dt = env.config.dt
     env.reset(seed=0)
     before = env.core.poses()
@@ -250,7 +375,7 @@ def test_control_mapping_to_physical_speed(make_env: Any) -> None:
 
 
 def test_control_mapping_to_steering(make_env: Any) -> None:
-    env = make_env(**two_agents())
+    env = make_env(**two_agents(action_mode="control"))
     cfg = env.config
     env.reset(seed=0)
     before = env.core.poses()
@@ -282,7 +407,10 @@ def test_discrete_primitives_move_as_documented(make_env: Any) -> None:
 
 def test_agent_collision_counted_once_per_contact(make_env: Any) -> None:
     env = make_env(
-        n_agents=2, spawn="explicit", start_poses=[[50.0, 50.0, 0.0], [55.0, 50.0, math.pi]]
+        n_agents=2,
+        spawn="explicit",
+        start_poses=[[50.0, 50.0, 0.0], [55.0, 50.0, math.pi]],
+        action_mode="control",
     )
     penalty = env.config.penalty_agent_collision
     env.reset(seed=0)
@@ -296,7 +424,10 @@ def test_agent_collision_counted_once_per_contact(make_env: Any) -> None:
 
 def test_wall_stops_the_agent_and_counts(make_env: Any) -> None:
     env = make_env(
-        n_agents=2, spawn="explicit", start_poses=[[1.5, 50.0, math.pi], [100.0, 50.0, 0.0]]
+        n_agents=2,
+        spawn="explicit",
+        start_poses=[[1.5, 50.0, math.pi], [100.0, 50.0, 0.0]],
+        action_mode="control",
     )
     env.reset(seed=0)
     infos = env.step({"agent_0": [1.0, 0.0], "agent_1": [-1.0, 0.0]})[4]

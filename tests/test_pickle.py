@@ -24,9 +24,19 @@ if cloudpickle is not None:
 
 
 def actions_for(env: Any, rng: np.random.Generator) -> dict[str, Any]:
-    if env.config.action_mode == "discrete":
-        return {a: int(rng.integers(0, 11)) for a in env.agents}
-    return {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+    """Random actions; in the planner modes agent_0 is always on the planner and the others
+    part of the time, so that a copy is taken with plans in progress."""
+    mode = env.config.action_mode
+    if mode == "discrete":
+        actions: dict[str, Any] = {a: int(rng.integers(0, 12)) for a in env.agents}  # 11: plan
+        if "agent_0" in actions:
+            actions["agent_0"] = 11
+        return actions
+    width = 3 if mode == "hybrid" else 2
+    actions = {a: rng.uniform(-1, 1, width).astype(np.float32) for a in env.agents}
+    if mode == "hybrid" and "agent_0" in actions:
+        actions["agent_0"][2] = 1.0
+    return actions
 
 
 @pytest.mark.parametrize("dumper", list(DUMPERS))
@@ -36,8 +46,10 @@ def actions_for(env: Any, rng: np.random.Generator) -> dict[str, Any]:
         {"n_agents": 6, "sigma": 4.0},
         {"n_agents": 3, "map_sharing": "perceived", "sigma": 2.0, "action_mode": "discrete"},
         {"preset": "obstacles", "n_agents": 4},
+        {"n_agents": 4, "sigma": 4.0, "action_mode": "control"},
+        {"n_agents": 4, "replan_every": 5, "planner_cost": "hull", "map_sharing": "global"},
     ],
-    ids=["sigma4", "perceived-discrete", "obstacles"],
+    ids=["sigma4", "perceived-discrete", "obstacles", "control", "hybrid-replan5"],
 )
 def test_copy_mid_episode_continues_identically(dumper: str, config: dict[str, Any]) -> None:
     env = coopsearch_env.parallel_env(max_steps=60, **config)
@@ -49,6 +61,8 @@ def test_copy_mid_episode_continues_identically(dumper: str, config: dict[str, A
     assert clone is not env and clone.core is not env.core
     assert clone.core.step_count == 25
     assert np.array_equal(clone.state(), env.state())
+    np.testing.assert_equal(clone.last_plans(), env.last_plans())
+    assert (env.last_plans()["agent_0"] is None) == (env.config.action_mode == "control")
     while env.agents:
         actions = actions_for(env, rng)
         a, b = env.step(actions), clone.step(actions)
@@ -59,15 +73,18 @@ def test_copy_mid_episode_continues_identically(dumper: str, config: dict[str, A
             assert a[4][agent] == b[4][agent]
     assert clone.agents == []
     np.testing.assert_equal(env.core.metrics(), clone.core.metrics())  # NaN == NaN here
+    np.testing.assert_equal(clone.last_plans(), env.last_plans())
 
 
 def test_copy_is_independent_of_the_original() -> None:
     env = coopsearch_env.parallel_env(n_agents=2, max_steps=20)
     env.reset(seed=1)
     clone = pickle.loads(pickle.dumps(env))
-    env.step({"agent_0": [1.0, 0.0], "agent_1": [1.0, 0.0]})
+    env.step({"agent_0": [1.0, 0.0, 1.0], "agent_1": [1.0, 0.0, -1.0]})
     assert env.core.step_count == 1
     assert clone.core.step_count == 0
+    assert env.last_plans()["agent_0"] is not None
+    assert clone.last_plans() == {"agent_0": None, "agent_1": None}
 
 
 def test_pickle_before_reset() -> None:
@@ -75,7 +92,7 @@ def test_pickle_before_reset() -> None:
     clone = pickle.loads(pickle.dumps(env))
     assert clone.config == env.config
     with pytest.raises(RuntimeError, match="before reset"):
-        clone.step({a: [0.0, 0.0] for a in clone.possible_agents})
+        clone.step({a: [0.0, 0.0, 1.0] for a in clone.possible_agents})
     a, _ = env.reset(seed=5)
     b, _ = clone.reset(seed=5)
     assert all(np.array_equal(a[k], b[k]) for k in a)
@@ -99,18 +116,24 @@ def test_action_space_rng_survives_pickling() -> None:
     )
 
 
-def test_gym_env_copy_continues_identically() -> None:
-    env = coopsearch_env.CoopSearchEnv(n_agents=4, sigma=4.0, max_steps=40)
+@pytest.mark.parametrize("teammate_policy", ["random", "idc"])
+def test_gym_env_copy_continues_identically(teammate_policy: str) -> None:
+    env = coopsearch_env.CoopSearchEnv(
+        teammate_policy=teammate_policy, n_agents=4, sigma=4.0, max_steps=40
+    )
     env.reset(seed=2)
-    for _ in range(10):
-        env.step(np.array([0.4, -0.3], np.float32))
+    for _ in range(9):  # the copy is taken mid-plan (replan_every = 2)
+        env.step(np.array([0.4, -0.3, 1.0], np.float32))
     clone = pickle.loads(pickle.dumps(env))
     done = False
+    step = 0
     while not done:
-        action = np.array([0.1, 0.6], np.float32)
+        action = np.array([0.1, 0.6, 0.5 if step % 6 < 3 else -0.5], np.float32)
         a, b = env.step(action), clone.step(action)
         assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
+        assert a[4] == b[4] and a[4]["used_planner"] is (step % 6 < 3)
         done = a[2] or a[3]
+        step += 1
     assert np.array_equal(env.parallel_env.core.poses(), clone.parallel_env.core.poses())
 
 

@@ -45,7 +45,30 @@ def test_frame_changes_as_agents_move(make_env: Any) -> None:
     env.reset(seed=0)
     first = env.render()
     for _ in range(4):
-        env.step({"agent_0": [1.0, 0.0], "agent_1": [1.0, 0.5]})
+        env.step({"agent_0": [1.0, 0.0, -1.0], "agent_1": [1.0, 0.5, 1.0]})  # agent_1 plans
+    second = env.render()
+    assert first is not None and second is not None
+    assert not np.array_equal(first, second)
+
+
+@pytest.mark.parametrize("action_mode", ["control", "discrete"])
+def test_frame_changes_as_agents_move_in_other_modes(make_env: Any, action_mode: str) -> None:
+    env = make_env(
+        n_agents=2,
+        render_mode="rgb_array",
+        spawn="explicit",
+        start_poses=[[40.0, 50.0, 0.0], [100.0, 50.0, 0.0]],
+        action_mode=action_mode,
+    )
+    env.reset(seed=0)
+    first = env.render()
+    actions: dict[str, Any] = (
+        {"agent_0": [1.0, 0.0], "agent_1": [1.0, 0.5]}
+        if action_mode == "control"
+        else {"agent_0": 8, "agent_1": 11}
+    )
+    for _ in range(4):
+        env.step(actions)
     second = env.render()
     assert first is not None and second is not None
     assert not np.array_equal(first, second)
@@ -73,7 +96,7 @@ def test_human_mode_on_a_dummy_display(make_env: Any, monkeypatch: pytest.Monkey
     assert renderer is not None and renderer.is_open
     assert env.render() is None
     while env.agents:
-        env.step({a: [0.5, 0.0] for a in env.agents})
+        env.step({a: [0.5, 0.0, 1.0 if a == "agent_0" else -1.0] for a in env.agents})
     env.close()
     assert not renderer.is_open
     assert env._renderer is None

@@ -39,6 +39,42 @@ pub enum SpawnMode {
     Explicit,
 }
 
+/// The IDC planner's interaction cost (SPEC section 8, step 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerCost {
+    /// The paper's cost: the discrete Frechet distance to the nearest guessed
+    /// neighbour trajectory (farther is better).
+    Frechet,
+    /// The paper's alternative: the area of the convex hull of the candidate
+    /// and every guessed neighbour trajectory (larger is better).
+    Hull,
+    /// No interaction term: only the uncertainty the candidate would remove.
+    Uncertainty,
+}
+
+/// How the planner's RRT samples configurations (SPEC section 8, step 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerSampling {
+    /// A cell of the agent's map `U_i` drawn in proportion to its uncertainty,
+    /// then a uniform point in it (the paper's importance sampling).
+    Importance,
+    /// A uniform point of the area.
+    Uniform,
+}
+
+/// How an agent guesses a neighbour's trajectory (SPEC section 8, step 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NeighborGuess {
+    /// The paper's Guess Neighbour Strategy: a single-branch RRT from the
+    /// neighbour's perceived state over the guesser's own map.
+    Rrt,
+    /// The neighbour keeps its perceived heading and speed, straight, stopping at walls.
+    ConstantVelocity,
+}
+
 /// Every parameter of the world, the agents, sensing, rewards and observations.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -103,6 +139,62 @@ pub struct Config {
     pub terminate_on_all_detected: bool,
     /// Resolution of `render_rgb`.
     pub pixels_per_meter: f64,
+    /// Planner: RRT nodes `l` grown from the agent's pose (root not counted).
+    /// 20: in closed-loop episodes (docs/planner.md; 6 agents, 30 seeds) 10-20
+    /// nodes gave `M'[eta]` 0.332-0.338 and almost no contacts, 30 gave 0.345
+    /// and 40 0.357 with more contacts. Candidates average ~13 steps (6.5 s,
+    /// up to 30 m), several replanning periods ahead; ~20 us per decision alone.
+    pub planner_nodes: usize,
+    /// Planner: candidate strategies `d` (root-to-leaf branches) scored per decision.
+    /// 6: 3 was worse (`M'` 0.342, 1 contact per episode), 10 the same as 6
+    /// within noise; the Frechet cost is `d * N_r` comparisons.
+    pub planner_branches: usize,
+    /// Planner: controls sampled per RRT extension (the free one ending
+    /// nearest the sample is kept). 1: the paper's Extend-RRT (one control per
+    /// new state), the cheapest, and no worse than 2 or 4 (0.339, 0.341).
+    pub planner_control_samples: usize,
+    /// Planner: `[min, max]` env steps an RRT edge holds its control.
+    /// `[2, 4]` (1-2 s, up to 10 m at full speed): `[1, 4]` the same, `[2, 6]`
+    /// worse (0.345, more contacts). Every plan is a whole number of steps, so
+    /// the environment executes it exactly.
+    pub planner_duration_steps: [usize; 2],
+    /// Planner: interaction cost between a candidate and the guessed neighbour
+    /// trajectories. `"frechet"`: the paper's cost (`"hull"` 0.341,
+    /// `"uncertainty"` 0.344 against 0.336).
+    pub planner_cost: PlannerCost,
+    /// Planner: weight of `min_j Frechet(candidate, guess_j) / R`.
+    /// 1: the paper's cost at its natural scale (one perception radius = 1);
+    /// 0 gave 0.344, 3 the same `M'` with more contacts (0.5 per episode).
+    pub planner_weight_frechet: f64,
+    /// Planner: weight of `hull area / (width * height)` (with `planner_cost = "hull"`).
+    /// 1: the paper's alternative at its natural scale (the whole area = 1).
+    pub planner_weight_hull: f64,
+    /// Planner: weight of the uncertainty a candidate would remove on `U_i`,
+    /// as a fraction of the map per second of the branch (without neighbours
+    /// this term alone decides, whatever its weight). 10: results were flat
+    /// from 1 to 30; 10 puts a typical rate (~0.01 /s) at 0.1, a tie-breaker
+    /// beside the Frechet term.
+    pub planner_weight_uncertainty: f64,
+    /// Planner: weight of `min(closest approach, R) / R`, the smallest distance
+    /// between the candidate and a guessed neighbour trajectory at the same
+    /// step (0 switches the term off: the paper has no such term). 10: without
+    /// it agents met 2.9 times per episode (the paper reports 0.7 for IDC),
+    /// with 5 0.27, with 10 0.07, and `M'` improved too (0.349 to 0.336).
+    pub planner_weight_separation: f64,
+    /// Planner: how the RRT samples configurations. `"importance"`: the
+    /// paper's; uniform measured the same within noise (0.337).
+    pub planner_sampling: PlannerSampling,
+    /// Planner: env steps a plan is followed before replanning (sooner when it runs out).
+    /// 2 (1 s): `M'` 0.336 against 0.366 at 4; replanning every step gains
+    /// 0.006 for twice the planning time.
+    pub replan_every: usize,
+    /// Planner: how neighbours' trajectories are guessed. `"rrt"`: the
+    /// paper's (`"constant_velocity"` the same `M'`, more contacts: 0.6).
+    pub neighbor_guess: NeighborGuess,
+    /// Planner: nodes of each single-branch neighbour guess (`neighbor_guess = "rrt"`).
+    /// 4: a guessed path of ~12 steps (6 s), the part of a neighbour's future
+    /// that matters before both replan; 2 and 6 were no better.
+    pub guess_nodes: usize,
 }
 
 impl Default for Config {
@@ -142,6 +234,19 @@ impl Default for Config {
             obs_neighbors: 5,
             terminate_on_all_detected: false,
             pixels_per_meter: 4.0,
+            planner_nodes: 20,
+            planner_branches: 6,
+            planner_control_samples: 1,
+            planner_duration_steps: [2, 4],
+            planner_cost: PlannerCost::Frechet,
+            planner_weight_frechet: 1.0,
+            planner_weight_hull: 1.0,
+            planner_weight_uncertainty: 10.0,
+            planner_weight_separation: 10.0,
+            planner_sampling: PlannerSampling::Importance,
+            replan_every: 2,
+            neighbor_guess: NeighborGuess::Rrt,
+            guess_nodes: 4,
         }
     }
 }
@@ -154,6 +259,13 @@ const MAX_TARGETS: usize = 256;
 const MAX_CELLS: usize = 1 << 16;
 const MAX_SUBSTEPS: usize = 32;
 const MAX_IMAGE_PIXELS: f64 = 16.0e6;
+/// Caps on the planner's sizes: far beyond any useful value, they bound the
+/// memory and time one decision can take.
+const MAX_PLANNER_NODES: usize = 100_000;
+const MAX_PLANNER_BRANCHES: usize = 10_000;
+const MAX_PLANNER_CONTROL_SAMPLES: usize = 1_000;
+const MAX_PLANNER_DURATION_STEPS: usize = 10_000;
+const MAX_REPLAN_EVERY: usize = 10_000_000;
 
 impl Config {
     /// A named scenario: `"default"` (the paper's open field) or `"obstacles"`
@@ -319,6 +431,44 @@ impl Config {
                 ),
             ));
         }
+        self.validate_planner()
+    }
+
+    fn validate_planner(&self) -> Result<()> {
+        int_in("planner_nodes", self.planner_nodes, 1, MAX_PLANNER_NODES)?;
+        int_in(
+            "planner_branches",
+            self.planner_branches,
+            1,
+            MAX_PLANNER_BRANCHES,
+        )?;
+        int_in(
+            "planner_control_samples",
+            self.planner_control_samples,
+            1,
+            MAX_PLANNER_CONTROL_SAMPLES,
+        )?;
+        let [low, high] = self.planner_duration_steps;
+        if !(1..=high).contains(&low) || high > MAX_PLANNER_DURATION_STEPS {
+            return Err(CoreError::config(
+                "planner_duration_steps",
+                format!("{:?}", self.planner_duration_steps),
+                format!("[min, max] steps with 1 <= min <= max <= {MAX_PLANNER_DURATION_STEPS}"),
+            ));
+        }
+        for (name, weight) in [
+            ("planner_weight_frechet", self.planner_weight_frechet),
+            ("planner_weight_hull", self.planner_weight_hull),
+            (
+                "planner_weight_uncertainty",
+                self.planner_weight_uncertainty,
+            ),
+            ("planner_weight_separation", self.planner_weight_separation),
+        ] {
+            finite_at_least(name, weight, 0.0)?;
+        }
+        int_in("replan_every", self.replan_every, 1, MAX_REPLAN_EVERY)?;
+        int_in("guess_nodes", self.guess_nodes, 0, MAX_PLANNER_NODES)?;
         Ok(())
     }
 }
@@ -408,6 +558,87 @@ mod tests {
             Config::preset(name).unwrap().validate().unwrap();
         }
         assert!(Config::preset("moon").is_err());
+    }
+
+    #[test]
+    fn planner_defaults_validate_and_parse_by_name() {
+        let c = Config::default();
+        assert_eq!(c.planner_cost, PlannerCost::Frechet);
+        assert_eq!(c.planner_sampling, PlannerSampling::Importance);
+        assert_eq!(c.neighbor_guess, NeighborGuess::Rrt);
+        let c = Config::from_json(
+            r#"{"planner_cost": "hull", "planner_sampling": "uniform",
+                "neighbor_guess": "constant_velocity", "planner_duration_steps": [1, 1]}"#,
+        )
+        .unwrap();
+        assert_eq!(c.planner_cost, PlannerCost::Hull);
+        assert_eq!(c.planner_sampling, PlannerSampling::Uniform);
+        assert_eq!(c.neighbor_guess, NeighborGuess::ConstantVelocity);
+        assert_eq!(c.planner_duration_steps, [1, 1]);
+        let err = Config::from_json(r#"{"planner_cost": "area"}"#).unwrap_err();
+        assert!(err.to_string().contains("frechet"), "{err}");
+    }
+
+    #[test]
+    fn invalid_planner_values_name_field_and_range() {
+        let cases = [
+            (r#"{"planner_nodes": 0}"#, "planner_nodes"),
+            (r#"{"planner_branches": 0}"#, "planner_branches"),
+            (
+                r#"{"planner_weight_separation": -1.0}"#,
+                "planner_weight_separation",
+            ),
+            (
+                r#"{"planner_control_samples": 0}"#,
+                "planner_control_samples",
+            ),
+            (
+                r#"{"planner_duration_steps": [0, 3]}"#,
+                "planner_duration_steps",
+            ),
+            (
+                r#"{"planner_duration_steps": [4, 3]}"#,
+                "planner_duration_steps",
+            ),
+            (
+                r#"{"planner_duration_steps": [1, 20000]}"#,
+                "planner_duration_steps",
+            ),
+            (
+                r#"{"planner_weight_frechet": -1.0}"#,
+                "planner_weight_frechet",
+            ),
+            (r#"{"planner_weight_hull": -0.5}"#, "planner_weight_hull"),
+            (
+                r#"{"planner_weight_uncertainty": -2.0}"#,
+                "planner_weight_uncertainty",
+            ),
+            (r#"{"replan_every": 0}"#, "replan_every"),
+            (r#"{"guess_nodes": 1000000}"#, "guess_nodes"),
+        ];
+        for (text, field) in cases {
+            match Config::from_json(text) {
+                Err(CoreError::InvalidConfig {
+                    field: f, allowed, ..
+                }) => {
+                    assert_eq!(f, field, "{text}");
+                    assert!(!allowed.is_empty());
+                }
+                other => panic!("{text}: expected an invalid {field}, got {other:?}"),
+            }
+        }
+        let err = Config {
+            planner_duration_steps: [5, 2],
+            ..Config::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(err.to_string().contains("[5, 2]"), "{err}");
+        let c = Config {
+            guess_nodes: 0,
+            ..Config::default()
+        };
+        c.validate().unwrap();
     }
 
     #[test]

@@ -13,6 +13,7 @@ pub mod grid;
 pub mod metrics;
 pub mod observation;
 pub mod perception;
+pub mod planner;
 pub mod render;
 pub mod rng;
 pub mod sim;
@@ -20,7 +21,9 @@ pub mod spawn;
 pub mod uncertainty;
 pub mod world;
 
-pub use config::{Config, MapSharing, RewardMode, SpawnMode};
+pub use config::{
+    Config, MapSharing, NeighborGuess, PlannerCost, PlannerSampling, RewardMode, SpawnMode,
+};
 pub use dynamics::{Control, Pose};
 pub use error::{CoreError, Result};
 pub use sim::{RewardTerms, Simulator, StepOutcome};

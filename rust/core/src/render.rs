@@ -2,6 +2,7 @@
 //! targets shaded by strength, sensor circles and agents with their heading.
 //! Drawn directly into a byte buffer: no drawing library, a few microseconds.
 
+use crate::dynamics::Pose;
 use crate::geometry::Vec2;
 use crate::sim::Simulator;
 use crate::uncertainty::eta;
@@ -15,6 +16,7 @@ const SENSOR: Rgb = [255, 255, 255];
 const HEADING: Rgb = [250, 250, 250];
 const TARGET_FRESH: Rgb = [255, 196, 0];
 const TARGET_STRONG: Rgb = [214, 24, 40];
+const GUESS: Rgb = [150, 150, 150];
 /// Agent colours, cycled.
 const PALETTE: [Rgb; 8] = [
     [230, 85, 13],
@@ -127,9 +129,17 @@ impl Canvas {
             );
         }
     }
+
+    fn polyline(&mut self, states: &[Pose], color: Rgb) {
+        for pair in states.windows(2) {
+            self.line(pair[0].position(), pair[1].position(), color);
+        }
+    }
 }
 
-/// The picture of the current state.
+/// The picture of the current state: uncertainty heat map, obstacles,
+/// targets, the plans of agents on the IDC planner (chosen branch in the
+/// agent's colour, guessed neighbour branches in grey), sensor circles, agents.
 pub fn render(sim: &Simulator) -> Canvas {
     let c = sim.config();
     let mut canvas = Canvas::new(c.width, c.height, c.pixels_per_meter);
@@ -153,6 +163,14 @@ pub fn render(sim: &Simulator) -> Canvas {
         let color = lerp(TARGET_FRESH, TARGET_STRONG, sim.target_strength(k));
         let h = Vec2::new(TARGET_HALF_SIZE, TARGET_HALF_SIZE);
         canvas.fill_where(target - h, target + h, color, |_| true);
+    }
+    for i in (0..sim.poses().len()).filter(|&i| sim.is_planning(i)) {
+        if let Some(plan) = sim.last_plan(i) {
+            for guess in &plan.guesses {
+                canvas.polyline(guess, GUESS);
+            }
+            canvas.polyline(&plan.chosen, PALETTE[i % PALETTE.len()]);
+        }
     }
     for (i, pose) in sim.poses().iter().enumerate() {
         let p = pose.position();

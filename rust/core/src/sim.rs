@@ -8,6 +8,7 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, MapSharing, RewardMode};
@@ -17,7 +18,8 @@ use crate::geometry::Vec2;
 use crate::grid::Grid;
 use crate::metrics::Metrics;
 use crate::perception::{perceive, Noise, Perceived};
-use crate::rng::{stream, Stream};
+use crate::planner::{self, Plan, PlanInput, PlannerSettings};
+use crate::rng::{stream, stream_at, Stream};
 use crate::spawn::{start_poses, target_positions};
 use crate::uncertainty::{eta, ScanMap, NEVER};
 use crate::world::World;
@@ -62,6 +64,23 @@ pub struct StepOutcome {
     pub obstacle_collisions: Vec<u32>,
     /// `(agent, target)` pairs detected in this step, each once.
     pub detections: Vec<(usize, usize)>,
+    /// Whether each agent's control came from the IDC planner.
+    pub used_planner: Vec<bool>,
+}
+
+/// What an agent does in a step: drive a control, or follow the IDC planner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AgentAction {
+    Control(Control),
+    Planner,
+}
+
+/// The plan an agent on the planner is following.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct ActivePlan {
+    controls: Vec<Control>,
+    /// Steps of it already driven.
+    done: usize,
 }
 
 /// Reused buffers of the step (not part of the state).
@@ -108,6 +127,12 @@ pub struct Simulator {
     metrics: Metrics,
     perception_rng: ChaCha8Rng,
     detection_rng: ChaCha8Rng,
+    /// One planner stream per agent, so plans never depend on planning order.
+    planner_rngs: Vec<ChaCha8Rng>,
+    /// The plan each agent on the planner is following.
+    active_plans: Vec<Option<ActivePlan>>,
+    /// The latest decision of each agent, for inspection and drawing.
+    last_plans: Vec<Option<Plan>>,
     #[serde(skip)]
     scratch: Scratch,
 }
@@ -142,6 +167,9 @@ impl Simulator {
             metrics: Metrics::new(cells, n, m, 1.0, 1, 1.0),
             perception_rng: stream(0, Stream::Perception),
             detection_rng: stream(0, Stream::Detection),
+            planner_rngs: Vec::new(),
+            active_plans: vec![None; n],
+            last_plans: vec![None; n],
             scratch: Scratch::default(),
             config,
         };
@@ -181,6 +209,11 @@ impl Simulator {
         );
         self.perception_rng = stream(seed, Stream::Perception);
         self.detection_rng = stream(seed, Stream::Detection);
+        self.planner_rngs = (0..n)
+            .map(|i| stream_at(seed, Stream::Planner as u64 + i as u64))
+            .collect();
+        self.active_plans.fill(None);
+        self.last_plans.fill(None);
         let positions: Vec<Vec2> = self.poses.iter().map(Pose::position).collect();
         for i in 0..n {
             for j in i + 1..n {
@@ -199,8 +232,85 @@ impl Simulator {
     /// Advances every agent by `dt` with its `(v, phi)` control. A rejected call
     /// changes nothing.
     pub fn step(&mut self, controls: &[Control]) -> Result<StepOutcome> {
+        let actions: Vec<AgentAction> = controls.iter().map(|&c| AgentAction::Control(c)).collect();
+        self.step_actions(&actions)
+    }
+
+    /// Advances every agent by `dt`: agents with [`AgentAction::Planner`] follow
+    /// their IDC plan (replanned when it runs out, after `replan_every` steps,
+    /// or when its next step would hit something), the others drive their
+    /// control. Dynamics, sensing and rewards are the same for both. A
+    /// rejected call changes nothing.
+    pub fn step_actions(&mut self, actions: &[AgentAction]) -> Result<StepOutcome> {
         self.check_can_step()?;
-        let controls = self.checked_controls(controls)?;
+        let mut controls = self.checked_controls(actions)?;
+        let used_planner: Vec<bool> = actions
+            .iter()
+            .map(|a| matches!(a, AgentAction::Planner))
+            .collect();
+        self.follow_plans(&used_planner, &mut controls);
+        let mut out = self.advance(controls)?;
+        for (i, &planned) in used_planner.iter().enumerate() {
+            if planned {
+                self.metrics.planner_steps[i] += 1;
+            }
+        }
+        out.used_planner = used_planner;
+        Ok(out)
+    }
+
+    /// Fills in the controls of agents on the planner, planning (in parallel,
+    /// each agent from its own stream) for those whose plan needs renewing.
+    fn follow_plans(&mut self, on_planner: &[bool], controls: &mut [Control]) {
+        let cfg = &self.config;
+        let settings = PlannerSettings::from_config(cfg);
+        let (dt, wheelbase) = (cfg.dt, cfg.wheelbase);
+        let needs_plan: Vec<usize> = (0..cfg.n_agents)
+            .filter(|&i| on_planner[i])
+            .filter(|&i| match &self.active_plans[i] {
+                None => true,
+                Some(p) => {
+                    p.done >= p.controls.len()
+                        || p.done >= settings.replan_every
+                        || !self
+                            .world
+                            .arc_is_free(self.poses[i], p.controls[p.done], dt, wheelbase)
+                }
+            })
+            .collect();
+        let this = &*self;
+        let plan_one = |&i: &usize| {
+            let mut rng = this.planner_rngs[i].clone();
+            let input = PlanInput::from_sim(this, i).expect("agent index in range");
+            (i, planner::plan(&input, &settings, &mut rng), rng)
+        };
+        let decisions: Vec<(usize, Plan, ChaCha8Rng)> = if needs_plan.len() > 1 {
+            needs_plan.par_iter().map(plan_one).collect()
+        } else {
+            needs_plan.iter().map(plan_one).collect()
+        };
+        for (i, plan, rng) in decisions {
+            self.planner_rngs[i] = rng;
+            self.active_plans[i] = Some(ActivePlan {
+                controls: plan.controls.clone(),
+                done: 0,
+            });
+            self.last_plans[i] = Some(plan);
+        }
+        for i in 0..self.config.n_agents {
+            if !on_planner[i] {
+                // Leaving the planner drops the plan: coming back starts afresh.
+                self.active_plans[i] = None;
+                continue;
+            }
+            let active = self.active_plans[i].as_mut().expect("planned above");
+            controls[i] = active.controls[active.done];
+            active.done += 1;
+        }
+    }
+
+    /// The physics of one step with validated controls.
+    fn advance(&mut self, controls: Vec<Control>) -> Result<StepOutcome> {
         let cfg = &self.config;
         let (n, k, dt, wheelbase) = (cfg.n_agents, cfg.scan_substeps, cfg.dt, cfg.wheelbase);
         let arcs: Vec<Arc> = (0..n)
@@ -217,6 +327,7 @@ impl Simulator {
             agent_collisions: vec![0; n],
             obstacle_collisions: vec![0; n],
             detections: Vec::new(),
+            used_planner: vec![false; n],
         };
         let mut removed = vec![0.0; n];
         let mut strength = vec![0.0; n];
@@ -283,21 +394,25 @@ impl Simulator {
     }
 
     /// Rejects malformed controls; clamps rounding slack at the range ends.
-    fn checked_controls(&self, controls: &[Control]) -> Result<Vec<Control>> {
+    /// Agents on the planner get a placeholder, filled in by `follow_plans`.
+    fn checked_controls(&self, actions: &[AgentAction]) -> Result<Vec<Control>> {
         let cfg = &self.config;
-        if controls.len() != cfg.n_agents {
+        if actions.len() != cfg.n_agents {
             return Err(CoreError::InvalidAction(format!(
-                "expected {} controls (one per agent), got {}",
+                "expected {} actions (one per agent), got {}",
                 cfg.n_agents,
-                controls.len()
+                actions.len()
             )));
         }
         let slack_v = CONTROL_SLACK * cfg.v_max.max(1.0);
         let slack_phi = CONTROL_SLACK * cfg.phi_max.max(1.0);
-        controls
+        actions
             .iter()
             .enumerate()
-            .map(|(i, c)| {
+            .map(|(i, action)| {
+                let AgentAction::Control(c) = action else {
+                    return Ok(Control::default());
+                };
                 let v_ok = c.v >= cfg.v_min - slack_v && c.v <= cfg.v_max + slack_v;
                 let phi_ok = c.phi.abs() <= cfg.phi_max + slack_phi;
                 if !(v_ok && phi_ok) {
@@ -565,6 +680,16 @@ impl Simulator {
         &self.targets
     }
 
+    /// Whether `agent` is following an IDC plan (it used the planner last step).
+    pub fn is_planning(&self, agent: usize) -> bool {
+        self.active_plans.get(agent).is_some_and(Option::is_some)
+    }
+
+    /// The latest IDC decision of `agent` (`None` before it first used the planner).
+    pub fn last_plan(&self, agent: usize) -> Option<&Plan> {
+        self.last_plans.get(agent).and_then(Option::as_ref)
+    }
+
     pub fn perceived(&self, agent: usize) -> &[Perceived] {
         &self.perceived[agent]
     }
@@ -645,6 +770,14 @@ impl Simulator {
             && self.global.last_scan.len() == cells
             && maps_ok
             && self.target_last.len() == m
+            && (!self.started || self.planner_rngs.len() == n)
+            && self.active_plans.len() == n
+            && self.last_plans.len() == n
+            && self
+                .active_plans
+                .iter()
+                .flatten()
+                .all(|p| !p.controls.is_empty())
             && self.agent_target_last.len() == n * m
             && (!self.started || (self.poses.len() == n && self.targets.len() == m))
             && self.metrics.is_consistent(cells, n, m);

@@ -37,10 +37,12 @@ pub fn start_poses<R: Rng>(config: &Config, world: &World, rng: &mut R) -> Resul
                         .iter()
                         .all(|q| (q.position() - p).norm() >= config.spawn_spacing)
                 };
+                let room = turning_room(config);
                 let found = (0..ATTEMPTS).find_map(|_| {
                     let p = random_point(config, rng);
                     let theta = rng.random_range(-PI..PI);
-                    (world.is_free(p) && spaced(p)).then(|| Pose::new(p.x, p.y, theta))
+                    let live = world.is_free(p) && world.clearance(p) >= room;
+                    (live && spaced(p)).then(|| Pose::new(p.x, p.y, theta))
                 });
                 match found {
                     Some(pose) => poses.push(pose),
@@ -66,6 +68,15 @@ pub fn start_poses<R: Rng>(config: &Config, world: &World, rng: &mut R) -> Resul
         }
     }
     Ok(poses)
+}
+
+/// Clearance a random start needs so that the car can turn around whatever its
+/// heading: the diameter of its tightest turning circle (a kinematic car
+/// cannot reverse, so a car spawned nose-on to a wall would be stuck for
+/// good), at most a quarter of the smaller side of the area.
+fn turning_room(config: &Config) -> f64 {
+    let radius = config.wheelbase / config.phi_max.tan().max(1e-9);
+    (2.0 * radius).min(0.25 * config.width.min(config.height))
 }
 
 /// Target positions: uniform over the free area.

@@ -4,7 +4,8 @@
 use std::time::Instant;
 
 use numpy::{
-    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyIndexError, PyValueError};
 use pyo3::prelude::*;
@@ -12,7 +13,8 @@ use pyo3::types::{PyBytes, PyDict};
 
 use coopsearch_core::observation::{self, Part};
 use coopsearch_core::rng::{stream, Stream};
-use coopsearch_core::{render, Config, Control, Simulator as CoreSimulator};
+use coopsearch_core::sim::AgentAction;
+use coopsearch_core::{render, Config, Control, Pose, Simulator as CoreSimulator};
 
 use crate::error::to_py;
 
@@ -28,6 +30,7 @@ type StepResult<'py> = (
     Bound<'py, PyArray1<i64>>,
     Bound<'py, PyArray1<i64>>,
     Bound<'py, PyArray2<i64>>,
+    Bound<'py, PyArray1<bool>>,
 );
 
 fn layout(parts: Vec<Part>) -> Vec<(String, usize, usize)> {
@@ -160,12 +163,17 @@ impl Simulator {
         self.inner.reset(seed).map_err(to_py)
     }
 
-    /// Steps every agent with `controls`, a float64 `(n, 2)` array of `(v, phi)`.
-    /// Returns `(rewards, terms, agent_collisions, obstacle_collisions, detections)`.
+    /// Steps every agent with `controls`, a float64 `(n, 2)` array of `(v, phi)`;
+    /// agents whose entry of the optional bool `(n,)` array `use_planner` is true
+    /// follow the IDC planner instead (their controls are ignored). Returns
+    /// `(rewards, terms, agent_collisions, obstacle_collisions, detections, used_planner)`.
+    /// The interpreter lock is released while agents plan.
+    #[pyo3(signature = (controls, use_planner=None))]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         controls: &Bound<'py, PyAny>,
+        use_planner: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<StepResult<'py>> {
         let n = self.inner.config().n_agents;
         let array: PyReadonlyArray2<f64> = controls.extract().map_err(|_| {
@@ -179,18 +187,45 @@ impl Simulator {
                 array.shape()
             )));
         }
+        let planner_mask: Vec<bool> = match use_planner {
+            None => vec![false; n],
+            Some(mask) => {
+                let mask: PyReadonlyArray1<bool> = mask.extract().map_err(|_| {
+                    PyValueError::new_err(format!(
+                        "use_planner must be a bool numpy array of shape ({n},)"
+                    ))
+                })?;
+                if mask.shape() != [n] {
+                    return Err(PyValueError::new_err(format!(
+                        "use_planner must have shape ({n},), got {:?}",
+                        mask.shape()
+                    )));
+                }
+                mask.as_array().to_vec()
+            }
+        };
         let view = array.as_array();
-        let mut parsed = Vec::with_capacity(n);
+        let mut actions = Vec::with_capacity(n);
         for (i, row) in view.rows().into_iter().enumerate() {
+            if planner_mask[i] {
+                actions.push(AgentAction::Planner);
+                continue;
+            }
             let (v, phi) = (row[0], row[1]);
             if !(v.is_finite() && phi.is_finite()) {
                 return Err(PyValueError::new_err(format!(
                     "controls of agent {i} must be finite numbers, got (v = {v}, phi = {phi})"
                 )));
             }
-            parsed.push(Control { v, phi });
+            actions.push(AgentAction::Control(Control { v, phi }));
         }
-        let out = self.inner.step(&parsed).map_err(to_py)?;
+        let inner = &mut self.inner;
+        let out = if planner_mask.iter().any(|&p| p) {
+            py.detach(|| inner.step_actions(&actions))
+        } else {
+            inner.step_actions(&actions)
+        }
+        .map_err(to_py)?;
         let terms: Vec<f64> = out.terms.iter().flat_map(|t| t.as_array()).collect();
         let detections: Vec<i64> = out
             .detections
@@ -207,7 +242,76 @@ impl Simulator {
                 out.obstacle_collisions.iter().map(|&c| c as i64).collect(),
             ),
             matrix(py, detections, pairs, 2)?,
+            PyArray1::from_vec(py, out.used_planner),
         ))
+    }
+
+    /// The latest IDC decision of agent `agent`, or `None` before it used the
+    /// planner: a dict with `chosen` (float64 `(k + 1, 3)` states `x, y, theta`
+    /// at each step), `controls` (`(k, 2)`), `candidates` and `guesses` (lists of
+    /// `(*, 3)` arrays), `scores` (`(d,)`), `chosen_index` (int or None),
+    /// `evaluations` and `nodes_expanded`.
+    fn last_plan<'py>(
+        &self,
+        py: Python<'py>,
+        agent: usize,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let n = self.inner.config().n_agents;
+        if agent >= n {
+            return Err(PyIndexError::new_err(format!(
+                "agent index {agent} outside [0, {n})"
+            )));
+        }
+        let Some(plan) = self.inner.last_plan(agent) else {
+            return Ok(None);
+        };
+        let states = |poses: &[Pose]| {
+            let data: Vec<f64> = poses.iter().flat_map(|p| [p.x, p.y, p.theta]).collect();
+            matrix(py, data, poses.len(), 3)
+        };
+        let dict = PyDict::new(py);
+        dict.set_item("chosen", states(&plan.chosen)?)?;
+        let controls: Vec<f64> = plan.controls.iter().flat_map(|c| [c.v, c.phi]).collect();
+        dict.set_item("controls", matrix(py, controls, plan.controls.len(), 2)?)?;
+        let candidates: PyResult<Vec<_>> = plan.candidates.iter().map(|c| states(c)).collect();
+        dict.set_item("candidates", candidates?)?;
+        let guesses: PyResult<Vec<_>> = plan.guesses.iter().map(|g| states(g)).collect();
+        dict.set_item("guesses", guesses?)?;
+        dict.set_item("scores", PyArray1::from_slice(py, &plan.scores))?;
+        dict.set_item("chosen_index", plan.chosen_index)?;
+        dict.set_item("evaluations", plan.evaluations)?;
+        dict.set_item("nodes_expanded", plan.nodes_expanded)?;
+        Ok(Some(dict))
+    }
+
+    /// Seconds a car starting at `(x, y, theta)` could drive with `(v, phi)`
+    /// before a wall or obstacle stops it, at most `duration`: the binary
+    /// collision checker of the planner, for scripted policies.
+    fn free_time(
+        &self,
+        x: f64,
+        y: f64,
+        theta: f64,
+        v: f64,
+        phi: f64,
+        duration: f64,
+    ) -> PyResult<f64> {
+        let finite = [x, y, theta, v, phi, duration]
+            .iter()
+            .all(|a| a.is_finite());
+        if !finite || duration < 0.0 {
+            return Err(PyValueError::new_err(format!(
+                "free_time needs finite numbers and duration >= 0, got ({x}, {y}, {theta}, {v}, {phi}, {duration})"
+            )));
+        }
+        let c = self.inner.config();
+        let drive = self.inner.world().drive(
+            Pose::new(x, y, theta),
+            Control { v, phi },
+            duration,
+            c.wheelbase,
+        );
+        Ok(drive.time)
     }
 
     /// Every agent's observation, a fresh float32 `(n, obs_dim)` array.

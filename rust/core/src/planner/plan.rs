@@ -1,0 +1,424 @@
+//! One IDC decision (the paper's Proposed Cooperative Search Algorithm for
+//! one agent): guess each perceived neighbour's trajectory, grow the agent's
+//! own tree, score `d` of its branches against the guesses, keep the best.
+
+use rand::Rng;
+
+use crate::config::{Config, NeighborGuess, PlannerCost, PlannerSampling};
+use crate::dynamics::{Control, Pose};
+use crate::error::{CoreError, Result};
+use crate::geometry::Vec2;
+use crate::grid::Grid;
+use crate::perception::Perceived;
+use crate::sim::Simulator;
+use crate::uncertainty::ScanMap;
+use crate::world::World;
+
+use super::frechet::discrete_frechet_below;
+use super::gain::branch_gains;
+use super::guess::{constant_velocity_guess, rrt_guess};
+use super::hull::{convex_hull_into, polygon_area};
+use super::rrt::{Car, Growth, Rrt, RrtSettings, Tree};
+use super::sampling::Sampler;
+
+/// Everything one agent knows when it plans: read from the simulator's public
+/// state, nothing about other agents beyond what it perceives.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanInput<'a> {
+    /// Car limits, `dt`, sensor and perception radii, `tau`, area size.
+    pub config: &'a Config,
+    pub world: &'a World,
+    pub grid: &'a Grid,
+    /// The agent's true pose (the tree's root).
+    pub pose: Pose,
+    /// The control the agent applied in the last step.
+    pub last_control: Control,
+    /// The agent's own map `U_i`.
+    pub map: &'a ScanMap,
+    /// The neighbours it perceives (noisy estimates), nearest first.
+    pub perceived: &'a [Perceived],
+    /// The current time, s.
+    pub time: f64,
+}
+
+impl<'a> PlanInput<'a> {
+    /// Agent `agent`'s view of the simulator; an error for an index out of range.
+    pub fn from_sim(sim: &'a Simulator, agent: usize) -> Result<PlanInput<'a>> {
+        let (poses, controls) = (sim.poses(), sim.controls());
+        if agent >= poses.len() || agent >= controls.len() {
+            return Err(CoreError::InvalidAction(format!(
+                "planner: agent index {agent} out of range (n_agents = {})",
+                poses.len()
+            )));
+        }
+        Ok(PlanInput {
+            config: sim.config(),
+            world: sim.world(),
+            grid: sim.grid(),
+            pose: poses[agent],
+            last_control: controls[agent],
+            map: sim.agent_map(agent),
+            perceived: sim.perceived(agent),
+            time: sim.time(),
+        })
+    }
+}
+
+/// The planner's knobs, always derived from a [`Config`] (its `planner_*`,
+/// `replan_every`, `neighbor_guess` and `guess_nodes` fields).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannerSettings {
+    /// RRT nodes `l` besides the root.
+    pub nodes: usize,
+    /// Candidate strategies `d`.
+    pub branches: usize,
+    pub control_samples: usize,
+    /// `[min, max]` env steps per edge.
+    pub duration_steps: [usize; 2],
+    pub cost: PlannerCost,
+    pub weight_frechet: f64,
+    pub weight_hull: f64,
+    pub weight_uncertainty: f64,
+    pub weight_separation: f64,
+    pub sampling: PlannerSampling,
+    /// Env steps a plan is followed before replanning (used by the caller).
+    pub replan_every: usize,
+    pub neighbor_guess: NeighborGuess,
+    /// Nodes of each single-branch neighbour guess.
+    pub guess_nodes: usize,
+}
+
+impl PlannerSettings {
+    /// The settings of `config`'s planner fields.
+    pub fn from_config(config: &Config) -> PlannerSettings {
+        PlannerSettings {
+            nodes: config.planner_nodes,
+            branches: config.planner_branches,
+            control_samples: config.planner_control_samples,
+            duration_steps: config.planner_duration_steps,
+            cost: config.planner_cost,
+            weight_frechet: config.planner_weight_frechet,
+            weight_hull: config.planner_weight_hull,
+            weight_uncertainty: config.planner_weight_uncertainty,
+            weight_separation: config.planner_weight_separation,
+            sampling: config.planner_sampling,
+            replan_every: config.replan_every,
+            neighbor_guess: config.neighbor_guess,
+            guess_nodes: config.guess_nodes,
+        }
+    }
+}
+
+impl From<&Config> for PlannerSettings {
+    fn from(config: &Config) -> Self {
+        PlannerSettings::from_config(config)
+    }
+}
+
+/// The outcome of one decision.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Plan {
+    /// One control per env step of the chosen branch (never empty).
+    pub controls: Vec<Control>,
+    /// The state at every step of the chosen branch, start included
+    /// (`controls.len() + 1` states), exactly as `World::drive` reaches them.
+    pub chosen: Vec<Pose>,
+    /// Index of the chosen branch in `candidates`; `None` when the tree could
+    /// not grow and the plan is the one-step fallback.
+    pub chosen_index: Option<usize>,
+    /// Every candidate branch, state at every step, start included.
+    pub candidates: Vec<Vec<Pose>>,
+    /// The score `J_k` of each candidate (argmax chosen).
+    pub scores: Vec<f64>,
+    /// The uncertainty each candidate would remove on `U_i`, as a fraction of
+    /// the map per second of the branch.
+    pub removal_rates: Vec<f64>,
+    /// The guessed trajectory of each perceived neighbour, in perceived order.
+    pub guesses: Vec<Vec<Pose>>,
+    /// Candidate-versus-guess cost evaluations: with neighbours, one per
+    /// (candidate, guess) pair for `"frechet"` or a separation term
+    /// (`d * N_r`, not `(N_r + 1)^d`), plus one hull per candidate (over it
+    /// and all guesses) for `"hull"`; 0 without neighbours.
+    pub evaluations: usize,
+    /// Nodes added to the agent's tree and to the RRT guesses.
+    pub nodes_expanded: usize,
+}
+
+/// Plans for one agent: draws only from `rng`, so agents planned in any order
+/// or in parallel (each with its own stream) get the same plans. Never panics;
+/// when no edge can leave the start, the plan is one step of the safest control.
+///
+/// 1. Build-RRT (`Flag = 0`): a tree of `l` nodes from the true pose, its
+///    configurations importance-sampled from `U_i` (or uniform). Its first
+///    nodes are the free ones of the three extreme edges from the root (full
+///    left, straight, full right at `v_max`, see [`Rrt::add_extremes`]).
+/// 2. Candidates: the `d` live leaves (not heading into a dead end) whose
+///    root-to-leaf branch removes the most uncertainty per step (ties: deeper,
+///    then lower index), topped up with inner nodes when the tree has fewer
+///    than `d` live leaves; dead ends only when nothing is live. Branches
+///    differ in length and only their first `replan_every` steps are driven,
+///    so the rate, not the total, compares them fairly (ranking by the total
+///    picks the longest branches and herds the agents: see `docs/planner.md`).
+/// 3. Guesses: per perceived neighbour, a single-branch RRT (`Flag = 1`) over
+///    `U_i` from its perceived pose, or a constant-velocity straight line over
+///    the longest candidate's horizon.
+/// 4. Score, argmax over k (lowest k on ties). Without neighbours
+///    `J_k = u_k`, the uncertainty term alone; with neighbours
+///    `J_k = w_u u_k + w_f min_j Frechet(k, j) / R` (`"frechet"`), or
+///    `+ w_h hull_area(k and all guesses) / (W H)` (`"hull"`), or `w_u u_k`
+///    alone (`"uncertainty"`), plus `w_s min(min_j closest(k, j), R) / R` when
+///    `planner_weight_separation > 0`, where `closest` is the smallest distance
+///    between the two trajectories at the same step. `u_k` is the summed
+///    `eta` (at the current time, on `U_i`) of the distinct cells whose centre
+///    comes within the sensor radius of a state of the branch, divided by the
+///    number of cells and by the branch's duration in seconds.
+pub fn plan<R: Rng + ?Sized>(
+    input: &PlanInput<'_>,
+    settings: &PlannerSettings,
+    rng: &mut R,
+) -> Plan {
+    let cfg = input.config;
+    let (grid, world) = (input.grid, input.world);
+    let car = Car::from_config(cfg);
+    let eta: Vec<f64> = (0..grid.len())
+        .map(|c| {
+            input.map.last_scan.get(c).map_or(1.0, |&last| {
+                crate::uncertainty::eta(input.time, last, cfg.tau)
+            })
+        })
+        .collect();
+    let sampler = Sampler::new(grid, cfg.width, cfg.height, &eta, settings.sampling);
+    let mut rrt = Rrt::new(
+        world,
+        car,
+        RrtSettings {
+            control_samples: settings.control_samples,
+            duration_steps: settings.duration_steps,
+            heading_weight: car.heading_weight(),
+        },
+    );
+    let mut tree = Tree::new(input.pose);
+    rrt.add_extremes(&mut tree);
+    rrt.grow(&mut tree, &sampler, settings.nodes, Growth::Tree, rng);
+    let mut nodes_expanded = tree.len() - 1;
+    let gains = branch_gains(&tree, grid, &eta, cfg.sensor_radius);
+    let picks = pick_candidates(&mut rrt, &tree, &gains, settings.branches);
+    if picks.is_empty() {
+        return fallback(input, &car, nodes_expanded);
+    }
+    let cells = (grid.len() as f64).max(1.0);
+    let branches: Vec<(Vec<Pose>, Vec<Control>)> = picks.iter().map(|&k| tree.branch(k)).collect();
+    let horizon = branches.iter().map(|b| b.1.len()).max().unwrap_or(0);
+
+    let mut guesses = Vec::with_capacity(input.perceived.len());
+    for seen in input.perceived {
+        guesses.push(match settings.neighbor_guess {
+            NeighborGuess::Rrt => {
+                let (states, grown) =
+                    rrt_guess(&mut rrt, &sampler, seen.pose, settings.guess_nodes, rng);
+                nodes_expanded += grown;
+                states
+            }
+            NeighborGuess::ConstantVelocity => {
+                constant_velocity_guess(world, &car, seen.pose, seen.speed, horizon)
+            }
+        });
+    }
+
+    let positions = |states: &[Pose]| -> Vec<Vec2> { states.iter().map(Pose::position).collect() };
+    let guess_points: Vec<Vec<Vec2>> = guesses.iter().map(|g| positions(g)).collect();
+    let mut evaluations = 0;
+    let mut scores = Vec::with_capacity(branches.len());
+    let radius = positive_or_one(cfg.perception_radius());
+    let area = positive_or_one(cfg.width * cfg.height);
+    // The hull of the guesses, shared by every candidate's hull.
+    let mut guess_hull = Vec::new();
+    if settings.cost == PlannerCost::Hull && !guesses.is_empty() {
+        let mut all: Vec<Vec2> = guess_points.iter().flatten().copied().collect();
+        convex_hull_into(&mut all, &mut guess_hull);
+    }
+    let pairwise = settings.cost == PlannerCost::Frechet || settings.weight_separation > 0.0;
+    let (mut row, mut buffer, mut hull) = (Vec::new(), Vec::new(), Vec::new());
+    let mut removal_rates = Vec::with_capacity(branches.len());
+    for (k, (states, controls)) in branches.iter().enumerate() {
+        let points = positions(states);
+        // Fraction of the map's uncertainty removed per second of the branch.
+        let seconds = (controls.len().max(1) as f64) * cfg.dt;
+        let rate = gains[picks[k]] / cells / seconds;
+        removal_rates.push(rate);
+        if guesses.is_empty() {
+            // Nobody perceived: the uncertainty term decides, whatever its weight.
+            scores.push(rate);
+            continue;
+        }
+        let mut score = settings.weight_uncertainty * rate;
+        if pairwise {
+            evaluations += guess_points.len();
+        }
+        match settings.cost {
+            PlannerCost::Frechet => {
+                // Exact min over the guesses: each distance is abandoned as
+                // soon as it provably cannot beat the nearest so far.
+                let mut nearest = f64::INFINITY;
+                for g in &guess_points {
+                    nearest = nearest.min(discrete_frechet_below(&points, g, nearest, &mut row));
+                }
+                score += settings.weight_frechet * nearest / radius;
+            }
+            PlannerCost::Hull => {
+                buffer.clear();
+                buffer.extend_from_slice(&points);
+                buffer.extend_from_slice(&guess_hull);
+                convex_hull_into(&mut buffer, &mut hull);
+                evaluations += 1;
+                score += settings.weight_hull * polygon_area(&hull) / area;
+            }
+            PlannerCost::Uncertainty => {}
+        }
+        if settings.weight_separation > 0.0 {
+            let closest = guess_points
+                .iter()
+                .map(|g| closest_approach(&points, g))
+                .fold(f64::INFINITY, f64::min);
+            score += settings.weight_separation * closest.min(radius) / radius;
+        }
+        scores.push(score);
+    }
+    let best = argmax(&scores);
+    let (chosen, controls) = branches[best].clone();
+    Plan {
+        controls,
+        chosen,
+        chosen_index: Some(best),
+        candidates: branches.into_iter().map(|b| b.0).collect(),
+        scores,
+        removal_rates,
+        guesses,
+        evaluations,
+        nodes_expanded,
+    }
+}
+
+/// The smallest distance between the two trajectories at the same step
+/// (over the steps both cover).
+pub fn closest_approach(a: &[Vec2], b: &[Vec2]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).norm())
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn positive_or_one(x: f64) -> f64 {
+    if x.is_finite() && x > 0.0 {
+        x
+    } else {
+        1.0
+    }
+}
+
+/// The first index of the largest score; NaN never wins.
+fn argmax(scores: &[f64]) -> usize {
+    let mut best = 0;
+    for (k, &s) in scores.iter().enumerate() {
+        if s > scores[best] || scores[best].is_nan() {
+            best = k;
+        }
+    }
+    best
+}
+
+/// The candidate end nodes: the `d` best live nodes (leaves by gain per step,
+/// then depth, then index; then inner non-root nodes the same way if there
+/// are fewer than `d` live leaves). Dead ends (see [`Rrt::is_live`]) are
+/// candidates only when no node is live, so a plan never heads into a spot
+/// the agent cannot drive out of unless nothing else is possible; there may
+/// then be fewer than `d` candidates.
+fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> Vec<usize> {
+    let nodes = tree.nodes();
+    let counts = tree.child_counts();
+    // Gain per step of the branch (uncertainty removed per unit time).
+    let rate = |k: usize| gains[k] / nodes[k].depth.max(1) as f64;
+    let rank = |a: &usize, b: &usize| {
+        rate(*b)
+            .total_cmp(&rate(*a))
+            .then(nodes[*b].depth.cmp(&nodes[*a].depth))
+            .then(a.cmp(b))
+    };
+    let (mut leaves, mut inner): (Vec<usize>, Vec<usize>) =
+        (1..tree.len()).partition(|&k| counts[k] == 0);
+    leaves.sort_unstable_by(rank);
+    inner.sort_unstable_by(rank);
+    // Best first: live leaves, live inner nodes, then the dead ends in the same
+    // order; liveness is checked lazily, only until d live nodes are found.
+    let (mut picks, mut dead) = (Vec::with_capacity(d), Vec::new());
+    for k in leaves.into_iter().chain(inner) {
+        if picks.len() == d {
+            break;
+        }
+        if rrt.is_live(nodes[k].pose) {
+            picks.push(k);
+        } else {
+            dead.push(k);
+        }
+    }
+    if picks.is_empty() {
+        dead.truncate(d);
+        return dead;
+    }
+    picks
+}
+
+/// One step when no edge can leave the start: stop if the car can, otherwise
+/// the slowest control (straight, full left, full right or the last one) that
+/// drives farthest before anything stops it, ties to the most clearance.
+fn fallback(input: &PlanInput<'_>, car: &Car, nodes_expanded: usize) -> Plan {
+    let (start, world) = (input.pose, input.world);
+    let v = car.v_min.max(0.0).min(car.v_max.max(0.0));
+    let last = input.last_control;
+    let options = [
+        Control { v, phi: 0.0 },
+        Control {
+            v,
+            phi: car.phi_max,
+        },
+        Control {
+            v,
+            phi: -car.phi_max,
+        },
+        Control {
+            v,
+            phi: if last.phi.is_nan() {
+                0.0
+            } else {
+                last.phi.clamp(-car.phi_max.abs(), car.phi_max.abs())
+            },
+        },
+    ];
+    let mut best: Option<(Control, crate::world::Drive, f64)> = None;
+    for control in options {
+        let drive = world.drive(start, control, car.dt, car.wheelbase);
+        let room = world.clearance(drive.end.position());
+        let better = match &best {
+            None => true,
+            Some((_, b, r)) => drive.time > b.time || (drive.time == b.time && room > *r),
+        };
+        if better {
+            best = Some((control, drive, room));
+        }
+        if v == 0.0 {
+            break;
+        }
+    }
+    let (control, drive, _) = best.expect("at least one option is tried");
+    Plan {
+        controls: vec![control],
+        chosen: vec![start, drive.end],
+        chosen_index: None,
+        candidates: Vec::new(),
+        scores: Vec::new(),
+        removal_rates: Vec::new(),
+        guesses: Vec::new(),
+        evaluations: 0,
+        nodes_expanded,
+    }
+}

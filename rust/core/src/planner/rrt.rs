@@ -1,0 +1,681 @@
+//! Kinodynamic RRT over the car (the paper's Build-RRT and Extend-RRT).
+//!
+//! Every edge holds one sampled control for a whole number of environment
+//! steps and stores the state after each step, computed exactly as the
+//! environment computes it (`Arc::new(state, control, L).at(dt)` per step), so a
+//! branch's controls, executed step by step, reproduce its states bit for bit.
+//! An edge is kept only when the environment, driving it, would never stop it
+//! (and it keeps clear of walls and obstacles, see [`Rrt::edge_is_free`]).
+
+use rand::Rng;
+
+use crate::config::Config;
+use crate::dynamics::{wrap_angle, Arc, Control, Pose};
+use crate::geometry::Vec2;
+use crate::world::World;
+
+use super::sampling::{uniform_in, Sampler};
+
+/// Extension attempts per wanted node before growth gives up (an attempt
+/// fails when every sampled control runs into something).
+const ATTEMPTS_PER_NODE: usize = 3;
+
+/// Slack on clearance-based proofs that steps are free, m (far above the
+/// rounding of the arc's closed form).
+const CLEARANCE_MARGIN: f64 = 1e-6;
+
+/// Closest approach to a wall or obstacle, m, that an edge may make (except
+/// in steps that start closer, checked exactly instead): edges that hug
+/// obstacles would make every later step a slow exact check.
+const NEAR: f64 = 0.1;
+
+/// Smallest advance, m, of the clearance march within a step: an arc that
+/// keeps coming closer than `NEAR + MIN_PROGRESS` is refused rather than
+/// crept along.
+const MIN_PROGRESS: f64 = 0.02;
+
+/// Cap on the heading weight of the nearest-node metric, m/rad.
+const MAX_HEADING_WEIGHT: f64 = 10.0;
+
+/// The car and its step, as the environment drives it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Car {
+    /// Speed range, m/s.
+    pub v_min: f64,
+    pub v_max: f64,
+    /// Steering limit, rad.
+    pub phi_max: f64,
+    /// Wheelbase `L`, m.
+    pub wheelbase: f64,
+    /// The environment step, s: controls are held for whole steps.
+    pub dt: f64,
+}
+
+impl Car {
+    /// The car and step of `config`.
+    pub fn from_config(config: &Config) -> Car {
+        Car {
+            v_min: config.v_min,
+            v_max: config.v_max,
+            phi_max: config.phi_max,
+            wheelbase: config.wheelbase,
+            dt: config.dt,
+        }
+    }
+
+    /// The heading weight of the nearest-node metric: the minimum turning
+    /// radius `L / tan(phi_max)` (the arc length the car drives to turn by
+    /// 1 rad at full lock), capped at 10 m so that the random headings of the
+    /// samples never outweigh their positions (infinite without steering).
+    pub fn heading_weight(&self) -> f64 {
+        let radius = self.wheelbase / self.phi_max.tan().abs();
+        if radius.is_nan() {
+            MAX_HEADING_WEIGHT
+        } else {
+            radius.min(MAX_HEADING_WEIGHT)
+        }
+    }
+}
+
+/// `x >= low`, false for NaN: an unknown clearance never proves anything free.
+fn at_least(x: f64, low: f64) -> bool {
+    x >= low
+}
+
+/// The pose after `steps` steps of `control` from `start` in one closed form
+/// (the formula of `Arc::at`, sharing the start's sine and cosine between the
+/// sampled edges of one extension).
+fn arc_end(start: Pose, sin0: f64, cos0: f64, control: Control, car: Car, steps: usize) -> Pose {
+    let t = car.dt * steps as f64;
+    let omega = crate::dynamics::yaw_rate(control, car.wheelbase);
+    if omega.abs() < 1e-12 {
+        let d = control.v * t;
+        return Pose::new(start.x + d * cos0, start.y + d * sin0, start.theta);
+    }
+    let theta = start.theta + omega * t;
+    let (sin1, cos1) = theta.sin_cos();
+    let radius = control.v / omega;
+    Pose::new(
+        start.x + radius * (sin1 - sin0),
+        start.y - radius * (cos1 - cos0),
+        theta,
+    )
+}
+
+/// Build-RRT's `Flag`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Growth {
+    /// `Flag = 0` (Populate Self Strategy): extend the node nearest each sample.
+    Tree,
+    /// `Flag = 1` (Guess Neighbour Strategy): always extend the newest node, a single branch.
+    Branch,
+}
+
+/// How edges are sampled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RrtSettings {
+    /// Controls tried per extension; the free one ending nearest the sample is kept.
+    pub control_samples: usize,
+    /// `[min, max]` whole env steps an edge holds its control.
+    pub duration_steps: [usize; 2],
+    /// Weight `w` (m/rad) of the heading in the metric
+    /// `d^2 = dx^2 + dy^2 + (w * wrap(dtheta))^2`.
+    pub heading_weight: f64,
+}
+
+/// One tree node: the state at the end of the edge from `parent`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Node {
+    pub pose: Pose,
+    /// The parent's index (the root is its own parent).
+    pub parent: usize,
+    /// The control held along the edge from the parent.
+    pub control: Control,
+    /// Env steps of the edge (0 for the root).
+    pub steps: usize,
+    /// Env steps from the root.
+    pub depth: usize,
+    /// Where the edge's states start in `Tree::states`.
+    first_state: usize,
+}
+
+/// A tree rooted at node 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tree {
+    nodes: Vec<Node>,
+    /// Every edge's states after each of its steps, edge after edge.
+    states: Vec<Pose>,
+}
+
+impl Tree {
+    /// A tree of the root alone.
+    pub fn new(root: Pose) -> Tree {
+        Tree {
+            nodes: vec![Node {
+                pose: root,
+                parent: 0,
+                control: Control::default(),
+                steps: 0,
+                depth: 0,
+                first_state: 0,
+            }],
+            states: Vec::new(),
+        }
+    }
+
+    /// Every node, root first, each after its parent.
+    pub fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+
+    /// Nodes including the root (never 0).
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Always false: a tree has its root.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The root's pose.
+    pub fn root(&self) -> Pose {
+        self.nodes[0].pose
+    }
+
+    /// The states after each step of the edge into `node` (the last is the
+    /// node's pose); empty for the root.
+    pub fn edge_states(&self, node: usize) -> &[Pose] {
+        let n = &self.nodes[node];
+        &self.states[n.first_state..n.first_state + n.steps]
+    }
+
+    /// Node indices from the root to `node`, both included.
+    pub fn path_to(&self, node: usize) -> Vec<usize> {
+        let mut path = vec![node];
+        let mut k = node;
+        while k != 0 {
+            k = self.nodes[k].parent;
+            path.push(k);
+        }
+        path.reverse();
+        path
+    }
+
+    /// The root-to-`node` branch: the state at every step (root first) and the
+    /// control of every step (one fewer).
+    pub fn branch(&self, node: usize) -> (Vec<Pose>, Vec<Control>) {
+        let depth = self.nodes[node].depth;
+        let mut states = Vec::with_capacity(depth + 1);
+        let mut controls = Vec::with_capacity(depth);
+        states.push(self.root());
+        for k in self.path_to(node).into_iter().skip(1) {
+            states.extend_from_slice(self.edge_states(k));
+            controls.extend(std::iter::repeat_n(
+                self.nodes[k].control,
+                self.nodes[k].steps,
+            ));
+        }
+        (states, controls)
+    }
+
+    /// Number of children of every node.
+    pub fn child_counts(&self) -> Vec<usize> {
+        let mut counts = vec![0; self.nodes.len()];
+        for n in &self.nodes[1..] {
+            counts[n.parent] += 1;
+        }
+        counts
+    }
+
+    /// Non-root nodes without children, in index order.
+    pub fn leaves(&self) -> Vec<usize> {
+        let counts = self.child_counts();
+        (1..self.nodes.len()).filter(|&k| counts[k] == 0).collect()
+    }
+
+    fn push(&mut self, parent: usize, control: Control, states: &[Pose]) -> usize {
+        let first_state = self.states.len();
+        self.states.extend_from_slice(states);
+        self.nodes.push(Node {
+            pose: states[states.len() - 1],
+            parent,
+            control,
+            steps: states.len(),
+            depth: self.nodes[parent].depth + states.len(),
+            first_state,
+        });
+        self.nodes.len() - 1
+    }
+}
+
+/// Grows trees for one car in one world, with reused buffers.
+#[derive(Debug, Clone)]
+pub struct Rrt<'a> {
+    world: &'a World,
+    car: Car,
+    settings: RrtSettings,
+    /// The sampled edges of one extension: `(control, steps)`.
+    edges: Vec<(Control, usize)>,
+    /// The states of the edge being checked.
+    edge_states: Vec<Pose>,
+    /// `(distance of the edge's end to the sample, edge)`.
+    order: Vec<(f64, usize)>,
+    /// Bounding circles of the obstacles, for quick clearance bounds.
+    bounds: Vec<(Vec2, f64)>,
+}
+
+impl<'a> Rrt<'a> {
+    /// Degenerate settings are repaired rather than rejected: at least one
+    /// control sample, `1 <= min <= max` steps.
+    pub fn new(world: &'a World, car: Car, settings: RrtSettings) -> Rrt<'a> {
+        let low = settings.duration_steps[0].max(1);
+        let high = settings.duration_steps[1].max(low);
+        Rrt {
+            world,
+            car,
+            settings: RrtSettings {
+                control_samples: settings.control_samples.max(1),
+                duration_steps: [low, high],
+                heading_weight: settings.heading_weight,
+            },
+            edges: Vec::new(),
+            edge_states: Vec::new(),
+            order: Vec::new(),
+            bounds: world
+                .obstacles
+                .iter()
+                .map(|o| o.bounding_circle())
+                .collect(),
+        }
+    }
+
+    /// The metric of nearest-node search: `dx^2 + dy^2 + (w * wrap(dtheta))^2` (squared).
+    pub fn distance_sq(&self, a: Pose, b: Pose) -> f64 {
+        let (dx, dy) = (a.x - b.x, a.y - b.y);
+        let dh = self.settings.heading_weight * wrap_angle(a.theta - b.theta);
+        dx * dx + dy * dy + dh * dh
+    }
+
+    /// The node nearest `target` under [`Rrt::distance_sq`] (lowest index on ties).
+    pub fn nearest(&self, tree: &Tree, target: Pose) -> usize {
+        let mut best = (f64::INFINITY, 0);
+        for (k, n) in tree.nodes.iter().enumerate() {
+            let d = self.distance_sq(n.pose, target);
+            if d < best.0 {
+                best = (d, k);
+            }
+        }
+        best.1
+    }
+
+    /// Build-RRT: up to `nodes` nodes besides the root, from `root`, towards
+    /// configurations drawn from `sampler`. Stops early when
+    /// `ATTEMPTS_PER_NODE * nodes` extensions have been tried (boxed in).
+    pub fn build<R: Rng + ?Sized>(
+        &mut self,
+        sampler: &Sampler,
+        root: Pose,
+        nodes: usize,
+        growth: Growth,
+        rng: &mut R,
+    ) -> Tree {
+        let mut tree = Tree::new(root);
+        self.grow(&mut tree, sampler, nodes, growth, rng);
+        tree
+    }
+
+    /// Build-RRT on an existing tree: extends it until it has `nodes` nodes
+    /// besides the root or `ATTEMPTS_PER_NODE * nodes` extensions were tried.
+    pub fn grow<R: Rng + ?Sized>(
+        &mut self,
+        tree: &mut Tree,
+        sampler: &Sampler,
+        nodes: usize,
+        growth: Growth,
+        rng: &mut R,
+    ) {
+        if !self.world.is_free(tree.root().position()) {
+            return;
+        }
+        let attempts = nodes.saturating_mul(ATTEMPTS_PER_NODE);
+        let mut tried = 0;
+        while tree.len() <= nodes && tried < attempts {
+            tried += 1;
+            let target = sampler.sample(rng);
+            let from = match growth {
+                Growth::Tree => self.nearest(tree, target),
+                Growth::Branch => tree.len() - 1,
+            };
+            self.extend(tree, from, target, rng);
+        }
+    }
+
+    /// Adds, from the root, each of the three extreme edges (full left,
+    /// straight, full right at `v_max` for a longest edge) that is free, and
+    /// returns how many were added. Random controls rarely hit full lock, yet
+    /// near an obstacle it is often the only way out; with these edges in the
+    /// tree an escape the car can make is never missed by chance.
+    pub fn add_extremes(&mut self, tree: &mut Tree) -> usize {
+        let car = self.car;
+        let (root, steps) = (tree.root(), self.settings.duration_steps[1]);
+        if !self.world.is_free(root.position()) {
+            return 0;
+        }
+        let mut added = 0;
+        for phi in [car.phi_max, 0.0, -car.phi_max] {
+            let control = Control { v: car.v_max, phi };
+            self.edge_states.clear();
+            let mut state = root;
+            for _ in 0..steps {
+                state = Arc::new(state, control, car.wheelbase).at(car.dt);
+                self.edge_states.push(state);
+            }
+            if self.edge_is_free(root, control, &self.edge_states) {
+                tree.push(0, control, &self.edge_states);
+                added += 1;
+            }
+        }
+        added
+    }
+
+    /// Extend-RRT from node `from` towards `target`: simulate the car under
+    /// `control_samples` sampled controls (speed in `[v_min, v_max]`, steering
+    /// in `[-phi_max, phi_max]`), each held for a sampled whole number of
+    /// steps, and add the edge ending nearest the target among those whose
+    /// whole arc is free. Returns the new node, `None` when every edge is blocked.
+    pub fn extend<R: Rng + ?Sized>(
+        &mut self,
+        tree: &mut Tree,
+        from: usize,
+        target: Pose,
+        rng: &mut R,
+    ) -> Option<usize> {
+        let car = self.car;
+        let [low, high] = self.settings.duration_steps;
+        let start = tree.nodes[from].pose;
+        let (start_sin, start_cos) = start.theta.sin_cos();
+        self.edges.clear();
+        self.order.clear();
+        for k in 0..self.settings.control_samples {
+            let control = Control {
+                v: uniform_in(rng, car.v_min, car.v_max),
+                phi: uniform_in(rng, -car.phi_max, car.phi_max),
+            };
+            let steps = low + rng.random_range(0..=high - low);
+            // Ranked by the closed-form end of the whole edge (within ~1e-12 m
+            // of the step-by-step states, which only the checked edges need).
+            let end = arc_end(start, start_sin, start_cos, control, car, steps);
+            self.edges.push((control, steps));
+            self.order.push((self.distance_sq(end, target), k));
+        }
+        self.order
+            .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for rank in 0..self.order.len() {
+            let (control, steps) = self.edges[self.order[rank].1];
+            // The states exactly as the environment reaches them, step by step.
+            self.edge_states.clear();
+            let mut state = start;
+            for _ in 0..steps {
+                state = Arc::new(state, control, car.wheelbase).at(car.dt);
+                self.edge_states.push(state);
+            }
+            if self.edge_is_free(start, control, &self.edge_states) {
+                return Some(tree.push(from, control, &self.edge_states));
+            }
+        }
+        None
+    }
+
+    /// True when the car can keep driving from `pose`: full left, straight or
+    /// full right at `v_max` stays free (and `NEAR` clear) for a longest edge.
+    /// A car facing a wall closer than it can turn away from is not live:
+    /// without reverse it could only stop there for good.
+    pub fn is_live(&mut self, pose: Pose) -> bool {
+        let car = self.car;
+        let steps = self.settings.duration_steps[1];
+        [0.0, car.phi_max, -car.phi_max].into_iter().any(|phi| {
+            let control = Control { v: car.v_max, phi };
+            self.edge_states.clear();
+            let mut state = pose;
+            for _ in 0..steps {
+                state = Arc::new(state, control, car.wheelbase).at(car.dt);
+                self.edge_states.push(state);
+            }
+            self.edge_is_free(pose, control, &self.edge_states)
+        })
+    }
+
+    /// Clearance at `p` less the margin; from the obstacles' bounding circles
+    /// (a cheap lower bound) when that already covers `need` metres, exact otherwise.
+    fn room(&self, p: Vec2, need: f64) -> f64 {
+        let world = self.world;
+        let walls = p.x.min(world.width - p.x).min(p.y).min(world.height - p.y);
+        let quick = self
+            .bounds
+            .iter()
+            .map(|(c, r)| (p - c).norm() - r)
+            .fold(walls, f64::min)
+            - CLEARANCE_MARGIN;
+        if quick >= need {
+            quick
+        } else {
+            world.clearance(p) - CLEARANCE_MARGIN
+        }
+    }
+
+    /// True when every step of the edge is free, so that the environment,
+    /// driving it step by step, never stops it, and, past the steps that
+    /// start within `NEAR` of something, the edge keeps `NEAR` from every wall
+    /// and obstacle.
+    ///
+    /// Steps that start within `NEAR` (only a car already against a wall)
+    /// get the environment's own verdict (`World::drive_arc`), so such a car
+    /// can still drive away. After that, a point with clearance `c` proves the
+    /// next `c - NEAR` metres of arc free and `NEAR` clear (no point of an arc
+    /// is farther from its start than its length): at a step's start that
+    /// often covers whole steps at once; within a step the check marches by
+    /// clearance and refuses the edge once it would come closer than
+    /// `NEAR + MIN_PROGRESS`. Refusing is always safe; accepting is a proof.
+    pub fn edge_is_free(&self, start: Pose, control: Control, states: &[Pose]) -> bool {
+        let world = self.world;
+        let (dt, speed) = (self.car.dt, control.v.abs());
+        let step_length = speed * dt;
+        let (mut done, mut from) = (0, start);
+        while done < states.len()
+            && !at_least(world.clearance(from.position()), NEAR + CLEARANCE_MARGIN)
+        {
+            let arc = Arc::new(from, control, self.car.wheelbase);
+            if world.drive_arc(&arc, dt).blocked {
+                return false;
+            }
+            done += 1;
+            from = states[done - 1];
+        }
+        while done < states.len() {
+            let need = step_length * (states.len() - done) as f64;
+            let room = self.room(from.position(), need + NEAR) - NEAR;
+            // Saturating casts: NaN gives 0 steps, a standing car all of them.
+            let free_steps = ((room / step_length).floor() as usize).min(states.len() - done);
+            if free_steps == 0 {
+                // Less than one step of room: march along this step's arc.
+                let arc = Arc::new(from, control, self.car.wheelbase);
+                let mut room = room;
+                let mut t = 0.0;
+                loop {
+                    if !at_least(room, MIN_PROGRESS) {
+                        return false;
+                    }
+                    t += room / speed;
+                    if t >= dt {
+                        break;
+                    }
+                    room = world.clearance(arc.at(t).position()) - CLEARANCE_MARGIN - NEAR;
+                }
+                done += 1;
+            } else {
+                done += free_steps;
+            }
+            from = states[done - 1];
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PlannerSampling;
+    use crate::geometry::Obstacle;
+    use crate::grid::Grid;
+    use crate::rng::{stream_at, Stream};
+
+    fn setup(obstacles: Vec<Obstacle>) -> (World, Car, RrtSettings, Sampler) {
+        let config = Config::default();
+        let world = World::new(config.width, config.height, obstacles);
+        let car = Car::from_config(&config);
+        let settings = RrtSettings {
+            control_samples: 4,
+            duration_steps: [2, 6],
+            heading_weight: car.heading_weight(),
+        };
+        let grid = Grid::new(150.0, 100.0, 20, 10);
+        let sampler = Sampler::new(&grid, 150.0, 100.0, &[], PlannerSampling::Uniform);
+        (world, car, settings, sampler)
+    }
+
+    #[test]
+    fn closed_form_end_matches_stepping() {
+        let car = Car::from_config(&Config::default());
+        for (v, phi) in [(4.0, 0.0), (3.0, 0.5), (5.0, -0.6), (0.0, 0.3)] {
+            let control = Control { v, phi };
+            let start = Pose::new(20.0, 30.0, 2.8);
+            let (s0, c0) = start.theta.sin_cos();
+            let end = arc_end(start, s0, c0, control, car, 5);
+            let mut state = start;
+            for _ in 0..5 {
+                state = Arc::new(state, control, car.wheelbase).at(car.dt);
+            }
+            assert!((end.x - state.x).abs() < 1e-9 && (end.y - state.y).abs() < 1e-9);
+            assert!(wrap_angle(end.theta - state.theta).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn extreme_edges_are_added_when_free() {
+        let (world, car, settings, _) = setup(vec![]);
+        let mut rrt = Rrt::new(&world, car, settings);
+        let mut tree = Tree::new(Pose::new(75.0, 50.0, 0.0));
+        assert_eq!(rrt.add_extremes(&mut tree), 3);
+        for (k, phi) in [(1, car.phi_max), (2, 0.0), (3, -car.phi_max)] {
+            let n = tree.nodes()[k];
+            assert_eq!(
+                (n.parent, n.steps, n.control),
+                (0, 6, Control { v: 5.0, phi })
+            );
+        }
+        // Facing the east wall 0.5 m away: no forward edge is free.
+        let mut tree = Tree::new(Pose::new(149.5, 50.0, 0.0));
+        assert_eq!(rrt.add_extremes(&mut tree), 0);
+    }
+
+    #[test]
+    fn a_car_facing_a_near_wall_is_not_live() {
+        let (world, car, settings, _) = setup(vec![]);
+        let mut rrt = Rrt::new(&world, car, settings);
+        // 0.5 m from the east wall: facing it is a dead end, along it is not.
+        assert!(!rrt.is_live(Pose::new(149.5, 50.0, 0.0)));
+        assert!(rrt.is_live(Pose::new(149.5, 50.0, std::f64::consts::FRAC_PI_2)));
+        assert!(rrt.is_live(Pose::new(75.0, 50.0, 0.0)));
+    }
+
+    #[test]
+    fn heading_weight_is_the_turning_radius_capped() {
+        let car = Car::from_config(&Config::default());
+        assert!((car.heading_weight() - 2.5 / 0.6f64.tan()).abs() < 1e-12);
+        let straight = Car {
+            phi_max: 0.0,
+            ..car
+        };
+        assert_eq!(straight.heading_weight(), MAX_HEADING_WEIGHT);
+    }
+
+    #[test]
+    fn tree_grows_to_size_with_consistent_edges() {
+        let (world, car, settings, sampler) = setup(vec![]);
+        let mut rrt = Rrt::new(&world, car, settings);
+        let mut rng = stream_at(5, Stream::Planner as u64);
+        let tree = rrt.build(
+            &sampler,
+            Pose::new(75.0, 50.0, 0.3),
+            30,
+            Growth::Tree,
+            &mut rng,
+        );
+        assert_eq!(tree.len(), 31);
+        for (k, n) in tree.nodes().iter().enumerate().skip(1) {
+            assert!(n.parent < k);
+            assert!((2..=6).contains(&n.steps));
+            assert_eq!(n.depth, tree.nodes()[n.parent].depth + n.steps);
+            assert_eq!(*tree.edge_states(k).last().unwrap(), n.pose);
+        }
+        let leaf = tree.leaves()[0];
+        let (states, controls) = tree.branch(leaf);
+        assert_eq!(states.len(), controls.len() + 1);
+        assert_eq!(controls.len(), tree.nodes()[leaf].depth);
+        assert_eq!(*states.last().unwrap(), tree.nodes()[leaf].pose);
+    }
+
+    #[test]
+    fn branch_growth_is_a_path() {
+        let (world, car, settings, sampler) = setup(vec![]);
+        let mut rrt = Rrt::new(&world, car, settings);
+        let mut rng = stream_at(6, Stream::Planner as u64);
+        let tree = rrt.build(
+            &sampler,
+            Pose::new(20.0, 20.0, 0.0),
+            8,
+            Growth::Branch,
+            &mut rng,
+        );
+        assert_eq!(tree.len(), 9);
+        for (k, n) in tree.nodes().iter().enumerate().skip(1) {
+            assert_eq!(n.parent, k - 1);
+        }
+        assert_eq!(tree.leaves(), vec![8]);
+    }
+
+    #[test]
+    fn a_boxed_in_root_grows_nothing() {
+        // A root inside an obstacle, and one in a 1 m pocket that no edge of at
+        // least 1 m (2 steps at v_min = 1 m/s) fits in.
+        let (world, car, settings, sampler) = setup(vec![Obstacle::circle([50.0, 50.0], 5.0)]);
+        let mut rrt = Rrt::new(&world, car, settings);
+        let mut rng = stream_at(7, Stream::Planner as u64);
+        let tree = rrt.build(
+            &sampler,
+            Pose::new(50.0, 50.0, 0.0),
+            20,
+            Growth::Tree,
+            &mut rng,
+        );
+        assert_eq!(tree.len(), 1);
+        let walls = vec![
+            Obstacle::rect([8.0, 8.0], [12.0, 9.5]),
+            Obstacle::rect([8.0, 10.5], [12.0, 12.0]),
+            Obstacle::rect([8.0, 8.0], [9.5, 12.0]),
+            Obstacle::rect([10.5, 8.0], [12.0, 12.0]),
+        ];
+        let (world, car, settings, sampler) = setup(walls);
+        let car = Car { v_min: 1.0, ..car };
+        let mut rrt = Rrt::new(&world, car, settings);
+        let tree = rrt.build(
+            &sampler,
+            Pose::new(10.0, 10.0, 0.0),
+            20,
+            Growth::Tree,
+            &mut rng,
+        );
+        assert_eq!(tree.len(), 1);
+    }
+}
