@@ -36,6 +36,15 @@ class _EnvLike(Protocol):
     def action_space(self, agent: str) -> spaces.Space[Any]: ...
 
 
+def _driven_agents(env: _EnvLike, agents: Sequence[str] | None) -> list[str]:
+    """The agents a policy drives: ``agents``, checked against the env, or all of them."""
+    names = list(env.possible_agents if agents is None else agents)
+    unknown = [a for a in names if a not in env.possible_agents]
+    if unknown:
+        raise ValueError(f"unknown agents {unknown}; agents are {', '.join(env.possible_agents)}")
+    return names
+
+
 class IdcPolicy:
     """Every agent it drives on the paper's IDC planner, which runs inside the Rust core.
 
@@ -49,13 +58,7 @@ class IdcPolicy:
     """
 
     def __init__(self, env: _EnvLike, *, agents: Sequence[str] | None = None) -> None:
-        names = list(env.possible_agents if agents is None else agents)
-        unknown = [a for a in names if a not in env.possible_agents]
-        if unknown:
-            raise ValueError(
-                f"unknown agents {unknown}; agents are {', '.join(env.possible_agents)}"
-            )
-        self.agents = names
+        self.agents = names = _driven_agents(env, agents)
         self._actions: dict[str, Any] = {}
         for agent in names:
             space = env.action_space(agent)
@@ -145,13 +148,7 @@ class RandomSearchPolicy:
         ):
             raise ValueError(f"lookahead={lookahead!r} must be None or a finite number >= 0")
         self.hold_steps = (int(low), int(high))
-        names = list(env.possible_agents if agents is None else agents)
-        unknown = [a for a in names if a not in env.possible_agents]
-        if unknown:
-            raise ValueError(
-                f"unknown agents {unknown}; agents are {', '.join(env.possible_agents)}"
-            )
-        self.agents = names
+        self.agents = names = _driven_agents(env, agents)
         self._spaces = {a: env.action_space(a) for a in names}
         for agent, space in self._spaces.items():
             if not isinstance(space, (spaces.Box, spaces.Discrete)):

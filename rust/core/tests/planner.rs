@@ -15,19 +15,10 @@ use coopsearch_core::uncertainty::ScanMap;
 use coopsearch_core::world::World;
 use coopsearch_core::{Config, Control, Pose, Simulator};
 use proptest::prelude::*;
-use std::f64::consts::PI;
 
-fn obstacle() -> impl Strategy<Value = Obstacle> {
-    prop_oneof![
-        (10.0..140.0f64, 10.0..90.0f64, 1.0..12.0f64)
-            .prop_map(|(x, y, r)| Obstacle::circle([x, y], r)),
-        (5.0..130.0f64, 5.0..80.0f64, 2.0..20.0f64, 2.0..20.0f64)
-            .prop_map(|(x, y, w, h)| Obstacle::rect([x, y], [x + w, y + h])),
-        (10.0..130.0f64, 10.0..80.0f64, 2.0..15.0f64).prop_map(|(x, y, s)| Obstacle::polygon(
-            vec![[x, y], [x + s, y], [x + 0.5 * s, y + s]]
-        )),
-    ]
-}
+mod common;
+use common::obstacle;
+use std::f64::consts::PI;
 
 /// Agent 0 at `centre` with `neighbours` agents on a ring of 12 m around it,
 /// all perceived (R = 40 m), after `warmup` standing steps.

@@ -1,21 +1,11 @@
 //! Properties over random layouts, configs and actions.
 
 use coopsearch_core::config::SpawnMode;
-use coopsearch_core::geometry::Obstacle;
 use coopsearch_core::{Config, Control, Simulator};
 use proptest::prelude::*;
 
-fn obstacle() -> impl Strategy<Value = Obstacle> {
-    prop_oneof![
-        (10.0..140.0f64, 10.0..90.0f64, 1.0..12.0f64)
-            .prop_map(|(x, y, r)| Obstacle::circle([x, y], r)),
-        (5.0..130.0f64, 5.0..80.0f64, 2.0..20.0f64, 2.0..20.0f64)
-            .prop_map(|(x, y, w, h)| Obstacle::rect([x, y], [x + w, y + h])),
-        (10.0..130.0f64, 10.0..80.0f64, 2.0..15.0f64).prop_map(|(x, y, s)| Obstacle::polygon(
-            vec![[x, y], [x + s, y], [x + 0.5 * s, y + s]]
-        )),
-    ]
-}
+mod common;
+use common::obstacle;
 
 /// Control pairs in `[0, 1]^2`, mapped onto the limits.
 fn unit_controls(n: usize) -> impl Strategy<Value = Vec<Vec<(f64, f64)>>> {
