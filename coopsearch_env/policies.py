@@ -14,7 +14,15 @@ from gymnasium import spaces
 
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION, primitive_controls
 
-__all__ = ["IdcPolicy", "Policy", "RandomSearchPolicy"]
+__all__ = [
+    "BUILTIN_POLICIES",
+    "GreedyPolicy",
+    "IdcPolicy",
+    "LawnmowerPolicy",
+    "Policy",
+    "RandomSearchPolicy",
+    "make_policy",
+]
 
 SeedLike = int | np.random.SeedSequence | None
 
@@ -279,3 +287,12 @@ class _CollisionChecker:
         if v > 1e-9:
             wanted += self._lookahead / max(v, self._crawl)
         return self._core.free_time(x, y, theta, float(v), float(phi), wanted), wanted
+
+
+# The classical references live in their own module; they are part of this one's interface.
+from coopsearch_env.classical import (  # noqa: E402
+    BUILTIN_POLICIES,
+    GreedyPolicy,
+    LawnmowerPolicy,
+    make_policy,
+)

@@ -1,0 +1,562 @@
+"""The paper's experiments: every policy on every (n_agents, sigma) setting, many seeded trials.
+
+Usage::
+
+    python baselines/compare.py [--policies idc random lawnmower greedy] [--agents 6 8 10]
+        [--sigma 0 2 4] [--trials 500] [--steps 400] [--seed 0] [--set key=value ...]
+        [--preset default] [--out results/compare] [--workers N] [--backend local|ray]
+        [--ray-address ADDRESS] [--quick]
+    python baselines/compare.py --plot-only --out results/compare
+
+Each trial is one episode of ``--steps`` steps of the coopsearch ParallelEnv with every agent
+on one policy. The config is the paper's; ``--preset`` and ``--set`` change it (``--set
+map_sharing=perceived``, ``--set tau=5``, ``--set 'grid=[10,5]'``: values are JSON when they
+parse, else strings). A trial's seed depends only on ``(--seed, n_agents, sigma, trial)``:
+every policy meets the same worlds (targets, starts, noise), and the results do not depend on
+the number of workers or the backend.
+
+Trials run in parallel (``--backend local``: worker processes; ``ray``: Ray tasks, on the
+cluster at ``--ray-address`` or on a local Ray) and are appended to ``trials.csv`` as they
+finish, so an interrupted study resumes where it stopped when the same command is run again.
+At the end it writes ``summary.json`` and ``summary.md`` (mean and 95% CI of every metric per
+policy and setting), prints the summary table and draws the figures into ``<out>/figures``.
+The files are described in ``study_results.py``; the figures in ``study_figures.py``.
+
+``--quick`` is a small version of the whole study (every policy and setting, 10 trials of 300
+steps; about 20 s on two cores), written to ``results/compare-quick`` unless ``--out``
+says otherwise.
+
+Policies: ``idc``, ``random``, ``lawnmower``, ``greedy``, a ``module:attr`` callable
+``(env, seed=...) -> policy`` or a ``.py`` file defining ``make_policy(env, seed)`` (see
+``coopsearch_env.classical.make_policy``). On a Ray cluster every node needs coopsearch_env
+(and any policy module) installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Generator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import coopsearch_env
+from coopsearch_env.classical import make_policy
+
+BASELINES = Path(__file__).resolve().parent
+if str(BASELINES) not in sys.path:  # the sibling modules, also when imported from elsewhere
+    sys.path.insert(0, str(BASELINES))
+
+import study_results as results  # noqa: E402
+
+#: What ``--quick`` changes (unless given explicitly).
+QUICK = {"trials": 10, "steps": 300, "out": Path("results/compare-quick")}
+#: Time-series points kept per trial at most (longer episodes are strided).
+SERIES_POINTS = 200
+#: Config fields the runner sets itself, from its own options.
+RESERVED = {
+    "n_agents": "--agents",
+    "sigma": "--sigma",
+    "max_steps": "--steps",
+    "max_cycles": "--steps",
+    "preset": "--preset",
+}
+
+
+#: A chunk of trials for a worker (see :func:`run_chunk`), and one trial's result
+#: (``{"row": CSV row, "series": time series}``).
+Task = dict[str, Any]
+Result = dict[str, Any]
+
+
+class StudyError(Exception):
+    """Bad input or a failed trial: reported as one ``error: ...`` line."""
+
+
+@dataclass(frozen=True)
+class Study:
+    """What to run."""
+
+    policies: tuple[str, ...]
+    agents: tuple[int, ...]
+    sigmas: tuple[float, ...]
+    trials: int
+    steps: int
+    seed: int
+    preset: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+    out: Path = Path("results/compare")
+
+    @property
+    def settings(self) -> list[tuple[int, float]]:
+        return [(n, s) for n in self.agents for s in self.sigmas]
+
+    def config(self, n_agents: int, sigma: float) -> dict[str, Any]:
+        """The env keywords of one setting."""
+        return {
+            **self.overrides,
+            "preset": self.preset,
+            "n_agents": n_agents,
+            "sigma": sigma,
+            "max_steps": self.steps,
+        }
+
+    def identity(self) -> dict[str, Any]:
+        """What defines the worlds: a rerun into the same folder must agree on it."""
+        return {
+            "seed": self.seed,
+            "steps": self.steps,
+            "preset": self.preset,
+            "overrides": self.overrides,
+        }
+
+    @property
+    def stride(self) -> int:
+        return max(1, math.ceil(self.steps / SERIES_POINTS))
+
+
+def trial_seed(seed: int, n_agents: int, sigma: float, trial: int) -> int:
+    """The env (and policy) seed of one trial: a function of these four values only."""
+    entropy = (int(seed), int(n_agents), round(float(sigma) * 1000), int(trial))
+    low, high = np.random.SeedSequence(entropy).generate_state(2, dtype=np.uint32)
+    return int(low) | (int(high) << 32)
+
+
+# ------------------------------------------------------------------------------- the worker
+_ENVS: dict[str, Any] = {}
+
+
+def run_chunk(task: Task) -> list[Result]:
+    """Run some trials of one policy on one setting; returns a CSV row and series each.
+
+    ``task``: ``config`` (env keywords), ``policy`` (label), ``factory`` (what
+    ``make_policy`` builds), ``trials`` (``[(trial, seed), ...]``), ``stride``.
+    """
+    key = json.dumps(task["config"], sort_keys=True)
+    if key not in _ENVS:
+        _ENVS[key] = coopsearch_env.parallel_env(**task["config"])
+    env = _ENVS[key]
+    stride = int(task["stride"])
+    out = []
+    for trial, seed in task["trials"]:
+        start = time.perf_counter()
+        policy = make_policy(task["factory"], env, seed)
+        observations, _ = env.reset(seed=seed)
+        policy.reset(seed)
+        while env.agents:
+            observations, *_ = env.step(policy(observations))
+        seconds = time.perf_counter() - start
+        metrics = {k: float(v) for k, v in env.core.metrics().items()}
+        raw = env.core.time_series()
+        series = {name: raw[name][stride - 1 :: stride] for name in results.SERIES_NAMES}
+        series.update({name: raw[name] for name in results.CELL_NAMES})
+        series.update(time=raw["time"][stride - 1 :: stride], grid=env.config.grid, stride=stride)
+        row = {
+            "policy": task["policy"],
+            "n_agents": env.config.n_agents,
+            "sigma": env.config.sigma,
+            "trial": trial,
+            "seed": seed,
+            **metrics,
+            results.SECONDS: seconds,
+        }
+        out.append({"row": row, "series": series})
+    return out
+
+
+# ------------------------------------------------------------------------------- the CLI
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise StudyError(message)
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = _Parser(
+        prog="compare.py",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add = parser.add_argument
+    add(
+        "--policies",
+        nargs="+",
+        default=["idc", "random", "lawnmower", "greedy"],
+        help="idc, random, lawnmower, greedy, module:attr or a .py file (all four)",
+    )
+    add("--agents", nargs="+", type=int, default=[6, 8, 10], help="team sizes n")
+    add("--sigma", nargs="+", type=float, default=[0.0, 2.0, 4.0], help="perception noise (m)")
+    add("--trials", type=int, default=None, help="trials per policy and setting (500)")
+    add("--steps", type=int, default=None, help="steps per episode (400)")
+    add("--seed", type=int, default=0, help="base seed of the study")
+    add(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override, the value parsed as JSON when it parses (repeatable)",
+    )
+    add("--preset", default="default", help="scenario preset (default, obstacles)")
+    add("--out", type=Path, default=None, help="output folder (results/compare)")
+    add("--workers", type=int, default=os.cpu_count() or 1, help="parallel workers (all cores)")
+    add("--backend", choices=["local", "ray"], default="local")
+    add("--ray-address", default=None, help="Ray cluster to join (default: a local Ray)")
+    add("--quick", action="store_true", help="10 trials of 300 steps of the whole study")
+    add("--plot-only", action="store_true", help="only summarise and plot what --out holds")
+    args = parser.parse_args(argv)
+    quick = QUICK if args.quick else {}
+    for name, default in (("trials", 500), ("steps", 400), ("out", Path("results/compare"))):
+        if getattr(args, name) is None:
+            setattr(args, name, quick.get(name, default))
+    return args
+
+
+def study_from_args(args: argparse.Namespace) -> Study:
+    for name in ("trials", "steps", "workers"):
+        if getattr(args, name) < 1:
+            raise StudyError(f"--{name} must be at least 1, got {getattr(args, name)}")
+    if args.seed < 0:
+        raise StudyError(f"--seed must be >= 0, got {args.seed}")
+    overrides = {}
+    for item in args.set:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise StudyError(f"--set {item!r}: expected KEY=VALUE")
+        if key in RESERVED:
+            raise StudyError(f"--set {key}: use {RESERVED[key]} for it")
+        try:
+            overrides[key] = json.loads(text)
+        except json.JSONDecodeError:
+            overrides[key] = text
+    return Study(
+        policies=tuple(dict.fromkeys(args.policies)),
+        agents=tuple(dict.fromkeys(args.agents)),
+        sigmas=tuple(dict.fromkeys(float(s) for s in args.sigma)),
+        trials=args.trials,
+        steps=args.steps,
+        seed=args.seed,
+        preset=args.preset,
+        overrides=overrides,
+        out=args.out,
+    )
+
+
+def policy_factory(label: str) -> str:
+    """What workers pass to ``make_policy``: a file as an absolute path, else the label."""
+    path = Path(label)
+    if label.endswith(".py") or path.is_file():
+        return str(path.resolve())
+    return label
+
+
+def validate(study: Study) -> list[str]:
+    """Build one env per setting and every policy on it; returns the metric names."""
+    metrics: list[str] = []
+    for n, sigma in study.settings:
+        try:
+            env = coopsearch_env.parallel_env(**study.config(n, sigma))
+        except (ValueError, TypeError) as exc:
+            raise StudyError(f"setting n_agents={n}, sigma={sigma:g}: {exc}") from None
+        for label in study.policies:
+            try:
+                make_policy(policy_factory(label), env, 0)
+            except (ValueError, TypeError) as exc:
+                if str(exc).startswith("unknown policy"):  # a bad name, whatever the setting
+                    raise StudyError(str(exc)) from None
+                raise StudyError(f"policy {label!r} (n_agents={n}): {exc}") from None
+        if not metrics:
+            env.reset(seed=0)
+            metrics = list(env.core.metrics())
+    return metrics
+
+
+def prepare_out(study: Study) -> None:
+    """Create the output folder, check it is writable and agrees with a previous run."""
+    out = study.out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise StudyError(f"cannot write to --out {str(out)!r}: {exc.strerror or exc}") from None
+    study_file = out / "study.json"
+    record = {
+        **study.identity(),
+        "policies": list(study.policies),
+        "agents": list(study.agents),
+        "sigma": list(study.sigmas),
+        "trials": study.trials,
+        "version": coopsearch_env.__version__,
+    }
+    if study_file.exists():
+        try:
+            before = json.loads(study_file.read_text())
+        except (OSError, json.JSONDecodeError):
+            before = {}
+        for key, value in study.identity().items():
+            if key in before and before[key] != value:
+                raise StudyError(
+                    f"{out} holds a study with {key}={before[key]!r}, not {value!r}; use "
+                    "another --out, or the same settings to resume it"
+                )
+        for key in ("policies", "agents", "sigma"):  # remember everything ever run here
+            record[key] = list(dict.fromkeys([*before.get(key, []), *record[key]]))
+        record["trials"] = max(study.trials, int(before.get("trials", 0)))
+    results.write_json(study_file, record)
+
+
+def pending_tasks(study: Study, done: set[results.TrialKey], workers: int) -> list[Task]:
+    """The trials still to run, in chunks of one policy and setting, round-robin over settings
+    so that an interrupted study has results everywhere."""
+    todo: dict[tuple[str, int, float], list[tuple[int, int]]] = {}
+    for trial in range(study.trials):
+        for n, sigma in study.settings:
+            for label in study.policies:
+                if results.trial_key(label, n, sigma, trial) not in done:
+                    seed = trial_seed(study.seed, n, sigma, trial)
+                    todo.setdefault((label, n, sigma), []).append((trial, seed))
+    total = sum(len(v) for v in todo.values())
+    size = max(1, min(10, math.ceil(total / (workers * 20))))
+    chunks: list[Task] = []
+    for (label, n, sigma), trials in todo.items():
+        for k in range(0, len(trials), size):
+            chunks.append(
+                {
+                    "config": study.config(n, sigma),
+                    "policy": label,
+                    "factory": policy_factory(label),
+                    "trials": trials[k : k + size],
+                    "stride": study.stride,
+                }
+            )
+    chunks.sort(key=lambda c: c["trials"][0][0])  # stable: settings keep their order
+    return chunks
+
+
+# ------------------------------------------------------------------------------- backends
+def _one_core_per_worker() -> None:
+    # before the first step creates the core's thread pool: the planner of a worker's env
+    # would otherwise use every core, and the workers would fight over them
+    os.environ["RAYON_NUM_THREADS"] = "1"
+
+
+def run_local(tasks: list[Task], workers: int) -> Generator[list[Result], None, None]:
+    """Chunk results as they finish, from worker processes (or this process for one worker:
+    then its own ``RAYON_NUM_THREADS`` applies)."""
+    if workers == 1 or len(tasks) == 1:
+        for task in tasks:
+            yield run_chunk(task)
+        return
+    import concurrent.futures as cf
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # no forked Rust thread pools
+    pool = cf.ProcessPoolExecutor(
+        max_workers=workers, mp_context=context, initializer=_one_core_per_worker
+    )
+    try:
+        futures = [pool.submit(run_chunk, task) for task in tasks]
+        for future in cf.as_completed(futures):
+            yield future.result()
+    finally:  # on an interruption: drop the queued chunks, wait for the running ones
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def run_ray(
+    tasks: list[Task], workers: int, address: str | None
+) -> Generator[list[Result], None, None]:
+    """Chunk results as they finish, from Ray tasks.
+
+    The workers get this folder's runner modules as their Ray ``working_dir`` (a copy of just
+    those files): by default Ray would put the driver's current folder on their path, and a
+    run from the repository root would then import the source tree of coopsearch_env, which
+    has no compiled core, instead of the installed package.
+    """
+    try:
+        import ray
+    except ImportError:
+        raise StudyError("--backend ray needs the ray package: pip install 'ray>=2.9'") from None
+    started = not ray.is_initialized()
+    code = tempfile.TemporaryDirectory(prefix="coopsearch-ray-")
+    try:
+        if started:
+            for name in ("compare.py", "study_results.py"):
+                shutil.copy(BASELINES / name, code.name)
+            runtime_env = {"working_dir": code.name, "env_vars": {"RAYON_NUM_THREADS": "1"}}
+            options: dict[str, Any] = {"runtime_env": runtime_env, "log_to_driver": False}
+            if address:
+                ray.init(address=address, **options)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, **options)
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_chunk)
+        pending = [remote.remote(task) for task in tasks]
+        try:
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                yield ray.get(ready[0])
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+    finally:
+        if started:
+            ray.shutdown()
+        code.cleanup()
+
+
+# ------------------------------------------------------------------------------- the study
+def run_study(study: Study, workers: int, backend: str, address: str | None) -> int:
+    metrics = validate(study)
+    prepare_out(study)
+    csv_path = study.out / "trials.csv"
+    try:
+        table = results.TrialCsv(csv_path, metrics)
+    except (ValueError, OSError) as exc:
+        raise StudyError(str(exc)) from None
+    store = results.SeriesStore(study.out / "series")
+    rows = results.read_rows(csv_path)
+    done = set()
+    for row in rows:
+        stored = store.load(row["policy"], row["n_agents"], row["sigma"])
+        if row["trial"] in stored:  # only trials with both their row and their series
+            done.add(results.trial_key(row["policy"], row["n_agents"], row["sigma"], row["trial"]))
+    tasks = pending_tasks(study, done, workers)
+    total = sum(len(t["trials"]) for t in tasks)
+    where = f"{workers} local worker{'s' * (workers > 1)}" if backend == "local" else "Ray"
+    planned = len(study.policies) * len(study.settings) * study.trials
+    print(
+        f"{_count(study.policies, 'policy', 'policies')} x "
+        f"{_count(study.settings, 'setting')} x {_count(range(study.trials), 'trial')} of "
+        f"{study.steps} steps: {total} to run on {where}, {planned - total} already done",
+        flush=True,
+    )
+    try:
+        from tqdm import tqdm
+    except ImportError:  # the bar is a nicety: run without it
+        tqdm = _NoBar
+
+    started = time.perf_counter()
+    main_thread = threading.current_thread() is threading.main_thread()
+    if main_thread:
+        previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill` saves like Ctrl-C
+    chunks = run_local(tasks, workers) if backend == "local" else run_ray(tasks, workers, address)
+    try:
+        with tqdm(total=total, unit="trial", disable=None, dynamic_ncols=True) as bar:
+            for chunk in chunks:
+                store.add_chunk(chunk)  # series first: a row in the CSV means "finished"
+                for item in chunk:
+                    table.append(item["row"])
+                bar.update(len(chunk))
+    except KeyboardInterrupt:
+        print(
+            "interrupted: finished trials are saved; run the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+    except StudyError:
+        raise
+    except Exception as exc:
+        raise StudyError(
+            f"a trial failed ({type(exc).__name__}: {exc}); finished trials are "
+            "saved, rerun to resume"
+        ) from None
+    finally:
+        chunks.close()  # stops the workers (waits for the chunks they are running)
+        store.consolidate()
+        table.close()
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+    if total:
+        print(f"ran {total} trials in {time.perf_counter() - started:.1f} s", flush=True)
+    report(study.out)
+    return 0
+
+
+class _NoBar:
+    """Stands in for ``tqdm`` when it is not installed."""
+
+    def __init__(self, **_: Any) -> None:
+        pass
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        pass
+
+    def update(self, _: int) -> None:
+        pass
+
+
+def _count(items: Sequence[Any], one: str, many: str | None = None) -> str:
+    return f"{len(items)} {one if len(items) == 1 else (many or one + 's')}"
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def report(out: Path) -> None:
+    """Write summary.json, summary.md and the figures; print the tables."""
+    import study_figures
+
+    csv_path = out / "trials.csv"
+    rows = results.read_rows(csv_path)
+    if not rows:
+        raise StudyError(f"{out} holds no finished trials (no rows in {csv_path})")
+    with csv_path.open() as f:
+        header = f.readline().strip().split(",")
+    metrics = [c for c in header if c not in results.KEY_COLUMNS and c != results.SECONDS]
+    try:
+        study = json.loads((out / "study.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        study = {}
+    summary = results.summarise(rows, metrics, study.get("policies", ()))
+    results.write_json(
+        out / "summary.json",
+        {"study": study, "confidence": 0.95, "metrics": metrics, "results": summary},
+    )
+    table = results.summary_table(summary)
+    (out / "summary.md").write_text(table + "\n")
+    print("\nmean ± 95% CI over trials:\n" + table)
+    store = results.SeriesStore(out / "series")
+    order = study.get("policies", ())
+    written, skipped = study_figures.make_figures(out / "figures", rows, store, order)
+    collisions = (out / "figures" / "collisions.md").read_text()
+    print("\nmean agent-agent collisions per trial:\n" + collisions)
+    for line in skipped:
+        print(f"skipped figure: {line}")
+    print(
+        f"wrote {out / 'summary.json'}, {out / 'summary.md'} and {len(written)} figures in "
+        f"{out / 'figures'}"
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (2 for bad input, with one ``error:`` line)."""
+    try:
+        args = parse_args(argv)
+        if args.plot_only:
+            if not (args.out / "trials.csv").exists():
+                raise StudyError(f"--plot-only: {args.out / 'trials.csv'} does not exist")
+            report(args.out)
+            return 0
+        study = study_from_args(args)
+        return run_study(study, args.workers, args.backend, args.ray_address)
+    except StudyError as exc:
+        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
