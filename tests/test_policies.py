@@ -46,20 +46,25 @@ def test_actions_are_always_in_the_action_space(
     assert env.core.metrics()["planner_share"] == 0.0
 
 
-@pytest.mark.parametrize("action_mode", ["hybrid", "control"])
-def test_controls_are_held_for_2_to_20_steps(make_env: Any, action_mode: str) -> None:
-    # without the collision checker: exactly the paper's holds (uniform in 2..20)
-    env = make_env(n_agents=4, max_steps=400, action_mode=action_mode)
-    policy = RandomSearchPolicy(env, seed=1, collision_aware=False)
-    obs, _ = env.reset(seed=1)
-    history: dict[str, list[np.ndarray]] = {a: [] for a in env.possible_agents}
+def action_history(env: Any, policy: Any, seed: int) -> dict[str, list[Any]]:
+    """Every action of every agent over one whole episode."""
+    obs, _ = env.reset(seed=seed)
+    history: dict[str, list[Any]] = {a: [] for a in env.possible_agents}
     while env.agents:
         actions = policy(obs)
         for agent, action in actions.items():
             history[agent].append(action)
         obs = env.step(actions)[0]
+    return history
+
+
+@pytest.mark.parametrize("action_mode", ["hybrid", "control"])
+def test_controls_are_held_for_2_to_20_steps(make_env: Any, action_mode: str) -> None:
+    # without the collision checker: exactly the paper's holds (uniform in 2..20)
+    env = make_env(n_agents=4, max_steps=400, action_mode=action_mode)
+    policy = RandomSearchPolicy(env, seed=1, collision_aware=False)
     all_runs = []
-    for sequence in history.values():
+    for sequence in action_history(env, policy, seed=1).values():
         runs = run_lengths(sequence)
         assert all(2 <= r <= 20 for r in runs[:-1]), runs  # the last run is cut by the end
         assert runs[-1] <= 20
@@ -73,15 +78,8 @@ def test_collision_aware_holds_are_at_most_20_steps(make_env: Any) -> None:
     # made longer
     env = make_env(n_agents=4, max_steps=400)
     policy = RandomSearchPolicy(env, seed=1)
-    obs, _ = env.reset(seed=1)
-    history: dict[str, list[np.ndarray]] = {a: [] for a in env.possible_agents}
-    while env.agents:
-        actions = policy(obs)
-        for agent, action in actions.items():
-            history[agent].append(action)
-        obs = env.step(actions)[0]
     all_runs = []
-    for sequence in history.values():
+    for sequence in action_history(env, policy, seed=1).values():
         runs = run_lengths(sequence)
         assert all(1 <= r <= 20 for r in runs), runs
         all_runs.extend(runs[:-1])
