@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         ours = time_parallel_env(make_ours(n), args.steps, args.seed)
         config = coopsearch_env.CoopSearchConfig.from_kwargs(n_agents=n).to_core_json()
         core_steps = args.steps * 10
-        core = core_steps / _core.bench_core(config, core_steps, args.seed)
+        # best of three: a single short run is at the mercy of the other core's load
+        core = core_steps / min(_core.bench_core(config, core_steps, args.seed) for _ in range(3))
         mpe_steps = max(args.steps // 10, 500)
         mpe = time_parallel_env(make_mpe(n), mpe_steps, args.seed)
         rows.append(
