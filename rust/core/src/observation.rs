@@ -150,11 +150,7 @@ pub fn write_observation(sim: &Simulator, agent: usize, out: &mut Vec<f32>) {
     let t = sim.time();
     push_pose(sim, agent, out);
     let map = sim.agent_map(agent);
-    out.extend(
-        map.last_scan
-            .iter()
-            .map(|&last| crate::uncertainty::eta(t, last, c.tau) as f32),
-    );
+    out.extend(map.etas(t, c.tau).map(|eta| eta as f32));
     let me = sim.poses()[agent];
     let radius = c.perception_radius().max(f64::MIN_POSITIVE);
     let clip = |v: f64| (v as f32).clamp(-NEIGHBOR_CLIP, NEIGHBOR_CLIP);
@@ -205,11 +201,7 @@ pub fn state(sim: &Simulator) -> Vec<f32> {
         push_pose(sim, i, &mut out);
     }
     let map = sim.global_map();
-    out.extend(
-        map.last_scan
-            .iter()
-            .map(|&last| crate::uncertainty::eta(t, last, c.tau) as f32),
-    );
+    out.extend(map.etas(t, c.tau).map(|eta| eta as f32));
     for (k, target) in sim.targets().iter().enumerate() {
         out.extend([
             (target.x / c.width) as f32,

@@ -94,7 +94,8 @@ struct Scratch {
     hits: Vec<(usize, usize)>,
     detectors_of_target: Vec<u32>,
     detected_this_step: Vec<bool>,
-    positions: Vec<Vec2>,
+    /// Agent positions at every sensing instant of the step.
+    samples: Vec<Vec2>,
 }
 
 /// The whole state of an episode.
@@ -262,6 +263,11 @@ impl Simulator {
     /// Fills in the controls of agents on the planner, planning (in parallel,
     /// each agent from its own stream) for those whose plan needs renewing.
     fn follow_plans(&mut self, on_planner: &[bool], controls: &mut [Control]) {
+        if !on_planner.contains(&true) {
+            // Nobody plans: only drop the plans of agents that left the planner.
+            self.active_plans.fill(None);
+            return;
+        }
         let cfg = &self.config;
         let settings = PlannerSettings::from_config(cfg);
         let (dt, wheelbase) = (cfg.dt, cfg.wheelbase);
@@ -333,7 +339,7 @@ impl Simulator {
         let mut strength = vec![0.0; n];
         // samples[s * n + i]: agent i at instant s + 1 of this step; a blocked
         // agent waits at its stop point.
-        let mut samples = std::mem::take(&mut self.scratch.positions);
+        let mut samples = std::mem::take(&mut self.scratch.samples);
         samples.clear();
         samples.resize(k * n, Vec2::zeros());
         let spacing = dt / k as f64;
@@ -355,7 +361,7 @@ impl Simulator {
             self.detect_at(t, positions, &mut strength, &mut out.detections);
             self.count_contacts(positions, &mut out.agent_collisions);
         }
-        self.scratch.positions = samples;
+        self.scratch.samples = samples;
         for (i, drive) in drives.iter().enumerate() {
             self.metrics.distance[i] += controls[i].v.abs() * drive.time;
             if drive.blocked {

@@ -57,10 +57,9 @@ impl ScanMap {
         eta(t, self.last_scan[cell], tau)
     }
 
-    /// `mean_c eta_c(t)`.
-    pub fn mean_eta(&self, t: f64, tau: f64) -> f64 {
-        let sum: f64 = self.last_scan.iter().map(|&last| eta(t, last, tau)).sum();
-        sum / self.last_scan.len() as f64
+    /// `eta_c(t)` of every cell, in cell order.
+    pub fn etas(&self, t: f64, tau: f64) -> impl Iterator<Item = f64> + '_ {
+        self.last_scan.iter().map(move |&last| eta(t, last, tau))
     }
 
     pub fn mark(&mut self, cell: usize, t: f64) {
@@ -105,10 +104,11 @@ mod tests {
 
     #[test]
     fn map_mean() {
+        let mean = |m: &ScanMap, t: f64| m.etas(t, 1.0).sum::<f64>() / 4.0;
         let mut m = ScanMap::new(4);
-        assert_eq!(m.mean_eta(0.0, 1.0), 1.0);
+        assert_eq!(mean(&m, 0.0), 1.0);
         m.mark(0, 1.0);
         m.mark(1, 1.0);
-        assert!((m.mean_eta(1.0, 1.0) - 0.5).abs() < 1e-15);
+        assert!((mean(&m, 1.0) - 0.5).abs() < 1e-15);
     }
 }

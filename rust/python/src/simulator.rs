@@ -426,11 +426,7 @@ impl Simulator {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let c = self.inner.config();
         let t = self.inner.time();
-        let values = map
-            .last_scan
-            .iter()
-            .map(|&last| coopsearch_core::uncertainty::eta(t, last, c.tau));
-        matrix(py, values.collect(), c.grid[1], c.grid[0])
+        matrix(py, map.etas(t, c.tau).collect(), c.grid[1], c.grid[0])
     }
 }
 
