@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.machinery
 import importlib.util
 import os
 from collections.abc import Callable, Iterator
@@ -19,11 +20,21 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 SOURCE_PACKAGE = REPO_ROOT / "coopsearch_env"
 
 
+def _is_built(folder: Path) -> bool:
+    """Whether the compiled core sits in ``folder`` (an installed build, or the source folder
+    of an editable install: ``pip install -e .`` puts the core beside the sources)."""
+    return any(
+        (folder / f"_core{suffix}").exists() for suffix in importlib.machinery.EXTENSION_SUFFIXES
+    )
+
+
 def _check_installed_package() -> None:
-    """Refuse to test the source folder: the tests are for the installed build."""
+    """Refuse to test a source folder without its compiled core: the tests are for a build."""
     spec = importlib.util.find_spec("coopsearch_env")  # locates without importing
     origin = Path(spec.origin).resolve() if spec is not None and spec.origin else None
-    if origin is None or origin.is_relative_to(SOURCE_PACKAGE.resolve()):
+    if origin is None or (
+        origin.is_relative_to(SOURCE_PACKAGE.resolve()) and not _is_built(origin.parent)
+    ):
         raise pytest.UsageError(
             f"coopsearch_env resolves to {origin}, not to an installed build. Install it "
             "(`pip install .`) and run `pytest` (not `python -m pytest` from the repository "
@@ -39,7 +50,7 @@ import coopsearch_env  # noqa: E402
 def pytest_configure(config: pytest.Config) -> None:
     # the import above could in principle differ from the spec found first; check the result
     installed = Path(coopsearch_env.__file__).resolve()
-    if installed.is_relative_to(SOURCE_PACKAGE.resolve()):
+    if installed.is_relative_to(SOURCE_PACKAGE.resolve()) and not _is_built(installed.parent):
         raise pytest.UsageError(
             f"coopsearch_env was imported from the source tree ({installed}), not from the "
             "installed build"
