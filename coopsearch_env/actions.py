@@ -11,7 +11,7 @@ planner action comes right after them (index ``len(CONTROL_PRIMITIVES)``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, Final, NoReturn
+from typing import Any, Final
 
 import numpy as np
 from gymnasium import spaces
@@ -103,21 +103,25 @@ class ControlCodec(ActionCodec):
         return self._scaled(arr), None
 
     def _checked(self, agents: Sequence[str], values: list[Any]) -> NDArray[Any]:
-        """The stacked ``(n, width)`` actions, or a ValueError naming the first bad one."""
+        """The stacked ``(n, width)`` actions as floats, or a ValueError naming the first bad
+        one."""
         try:
             arr = np.asarray(values)
         except (ValueError, TypeError):
-            self._diagnose(agents, values)
+            return self._one_by_one(agents, values)
         if arr.shape != (self.n, self.width) or arr.dtype.kind not in "fiu":
-            self._diagnose(agents, values)
+            return self._one_by_one(agents, values)
         for v in values:
             if type(v) is not np.ndarray or v.dtype.kind != "f":
                 # stacking promotes bool arrays and hides bools in python sequences: look closer
                 self._check_python_items(agents, values)
                 break
+        if arr.dtype.kind != "f":
+            # integers range-checked as integers overflow (abs(int64 min) < 0): compare floats
+            arr = arr.astype(np.float64)
         worst = np.abs(arr).max()
         if not worst <= 1.0 and not (self.clip and np.isfinite(worst)):
-            self._diagnose(agents, values)
+            return self._one_by_one(agents, values)
         return arr
 
     def _scaled(self, arr: NDArray[Any]) -> NDArray[np.float64]:
@@ -134,7 +138,7 @@ class ControlCodec(ActionCodec):
         for agent, value in zip(agents, values, strict=True):
             if isinstance(value, np.ndarray):
                 if value.dtype.kind not in "fiu":
-                    self._diagnose(agents, values)
+                    self._one(agent, value)  # raises, naming the agent
                 continue
             for item in value:
                 if isinstance(item, (bool, np.bool_)) or not isinstance(
@@ -145,37 +149,56 @@ class ControlCodec(ActionCodec):
                         f"{self.expected} or a list of floats"
                     )
 
-    def _diagnose(self, agents: Sequence[str], values: list[Any]) -> NoReturn:
-        """Find the first bad action and raise a ValueError that names it."""
-        expected = self.expected
-        for agent, value in zip(agents, values, strict=True):
-            if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
-                raise ValueError(f"action of {agent!r} is {value!r}; {expected}")
-            try:
-                a = np.asarray(value)
-            except (ValueError, TypeError):
-                raise ValueError(
-                    f"action of {agent!r} is not an array of numbers: {value!r}; {expected}"
-                ) from None
-            if a.dtype.kind not in "fiu":
-                raise ValueError(f"action of {agent!r} has dtype {a.dtype} ({value!r}); {expected}")
-            if a.shape != (self.width,):
-                raise ValueError(f"action of {agent!r} has shape {a.shape}; {expected}")
-            if not isinstance(value, np.ndarray):
-                self._check_python_items([agent], [value])
-            if not np.isfinite(a).all():
-                raise ValueError(
-                    f"action of {agent!r} is not finite: {a.tolist()}; NaN and inf are never "
-                    f"allowed; {expected}"
-                )
-            if not self.clip and np.abs(a).max() > 1.0:
-                raise ValueError(
-                    f"action of {agent!r} is out of range: {a.tolist()}; {expected} "
-                    "(or pass clip_actions=True to clip)"
-                )
-        raise ValueError(
-            f"the actions do not stack into shape ({self.n}, {self.width}); {expected}"
+    def _one_by_one(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
+        """The slow path: check every action on its own (raising a ValueError that names the
+        first bad one) and stack them as float64 (mixed types that do not stack are fine)."""
+        return np.stack(
+            [self._one(agent, value) for agent, value in zip(agents, values, strict=True)]
         )
+
+    def _one(self, agent: str, value: Any) -> NDArray[np.float64]:
+        """One agent's action as float64, or a ValueError naming the agent and the problem."""
+        expected = self.expected
+        if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
+            raise ValueError(f"action of {agent!r} is {value!r}; {expected}")
+        try:
+            given = np.asarray(value)
+        except (ValueError, TypeError):
+            raise ValueError(
+                f"action of {agent!r} is not an array of numbers: {value!r}; {expected}"
+            ) from None
+        python_sequence = not isinstance(value, np.ndarray)
+        if given.dtype.kind == "O" and python_sequence and given.shape == (self.width,):
+            # real numbers only (no bools, None, ...); ints beyond int64/uint64 stack as objects
+            self._check_python_items([agent], [value])
+            try:
+                a = np.asarray(value, dtype=np.float64)
+            except OverflowError:
+                raise ValueError(
+                    f"action of {agent!r} holds a number too large for a float: {value!r}; "
+                    f"{expected}"
+                ) from None
+        else:
+            if given.dtype.kind not in "fiu":
+                raise ValueError(
+                    f"action of {agent!r} has dtype {given.dtype} ({value!r}); {expected}"
+                )
+            if given.shape != (self.width,):
+                raise ValueError(f"action of {agent!r} has shape {given.shape}; {expected}")
+            if python_sequence:
+                self._check_python_items([agent], [value])
+            a = given.astype(np.float64)  # range checks on integers overflow (abs(int64 min))
+        if not np.isfinite(a).all():
+            raise ValueError(
+                f"action of {agent!r} is not finite: {a.tolist()}; NaN and inf are never "
+                f"allowed; {expected}"
+            )
+        if not self.clip and np.abs(a).max() > 1.0:
+            raise ValueError(
+                f"action of {agent!r} is out of range: {given.tolist()}; {expected} "
+                "(or pass clip_actions=True to clip)"
+            )
+        return a
 
 
 class HybridCodec(ControlCodec):
@@ -213,30 +236,37 @@ class DiscreteCodec(ActionCodec):
         return spaces.Discrete(self.k)
 
     def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
-        for value in values:
-            kind = type(value)
-            if kind is bool or kind is np.bool_:
-                self._diagnose(agents, values)
-        try:
-            idx = np.asarray(values)
-        except (ValueError, TypeError):
-            self._diagnose(agents, values)
-        if idx.shape != (self.n,) or idx.dtype.kind not in "iu":
-            self._diagnose(agents, values)
-        lo = idx.min()
-        hi = idx.max()
-        if lo < 0 or hi >= self.k:
-            if not self.clip:
-                self._diagnose(agents, values)
-            idx = np.clip(idx, 0, self.k - 1)
+        idx = self._indices(agents, values)
         np.take(self.table, idx, axis=0, out=self._buf)
         return self._buf, idx == PLANNER_ACTION
 
-    def _diagnose(self, agents: Sequence[str], values: list[Any]) -> NoReturn:
+    def _indices(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.integer[Any]]:
+        """The ``(n,)`` indices, clipped with ``clip_actions=True``; vectorised unless some
+        action is bad or the actions do not stack into one integer array (say Python ints with
+        a ``np.uint64``, which numpy stacks as floats)."""
+        for value in values:
+            kind = type(value)
+            if kind is bool or kind is np.bool_:
+                return self._one_by_one(agents, values)
+        try:
+            idx = np.asarray(values)
+        except (ValueError, TypeError):
+            return self._one_by_one(agents, values)
+        if idx.shape != (self.n,) or idx.dtype.kind not in "iu":
+            return self._one_by_one(agents, values)
+        if idx.min() < 0 or idx.max() >= self.k:  # compared as integers: no overflow
+            if not self.clip:
+                return self._one_by_one(agents, values)
+            idx = np.clip(idx, 0, self.k - 1)
+        return idx
+
+    def _one_by_one(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.intp]:
+        """Check every action on its own, raising a ValueError that names the first bad one."""
         expected = (
             f"expected an integer in [0, {self.k - 1}] (Python int or numpy integer; "
             f"{PLANNER_ACTION} = use the IDC planner)"
         )
+        out = []
         for agent, value in zip(agents, values, strict=True):
             if isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"action of {agent!r} is the bool {bool(value)}; {expected}")
@@ -246,12 +276,16 @@ class DiscreteCodec(ActionCodec):
                 raise ValueError(
                     f"action of {agent!r} is {value!r} ({type(value).__name__}); {expected}"
                 )
-            if not 0 <= int(value) < self.k and not self.clip:
-                raise ValueError(
-                    f"action of {agent!r} is out of range: {int(value)}; {expected} "
-                    "(or pass clip_actions=True to clip)"
-                )
-        raise ValueError(f"the actions do not stack into shape ({self.n},); {expected}")
+            index = int(value)
+            if not 0 <= index < self.k:
+                if not self.clip:
+                    raise ValueError(
+                        f"action of {agent!r} is out of range: {index}; {expected} "
+                        "(or pass clip_actions=True to clip)"
+                    )
+                index = min(max(index, 0), self.k - 1)
+            out.append(index)
+        return np.array(out, dtype=np.intp)
 
 
 def make_codec(

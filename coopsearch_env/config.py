@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import json
+import math
+import numbers
 import re
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -119,11 +123,11 @@ class CoopSearchConfig:
 
     def __post_init__(self) -> None:
         self._check_python_fields()
-        text = json.dumps(self._core_dict(), default=_json_default, allow_nan=True)
+        core = _checked_fields({name: getattr(self, name) for name in RUST_FIELDS})
         try:
-            normalised = _core.validate_config_json(text)
+            normalised = _core.validate_config_json(json.dumps(core, allow_nan=False))
         except ValueError as exc:
-            raise ValueError(_explain(exc, self._core_dict())) from None
+            raise ValueError(_explain(exc, core)) from None
         object.__setattr__(self, "_core_json", normalised)
 
     # ------------------------------------------------------------------------------------------
@@ -136,8 +140,8 @@ class CoopSearchConfig:
         Unknown names raise :class:`ValueError` listing the allowed ones. ``max_cycles`` is
         accepted as an alias of ``max_steps``.
         """
-        kwargs = _resolve_aliases(kwargs)
         _reject_unknown(kwargs)
+        kwargs = _resolve_aliases(kwargs)
         preset = kwargs.get("preset", "default")
         _check_preset(preset)
         base = json.loads(_core.preset_config_json(preset))
@@ -145,8 +149,8 @@ class CoopSearchConfig:
 
     def replace(self, **kwargs: Any) -> CoopSearchConfig:
         """A copy with some fields changed (no preset is re-applied)."""
-        kwargs = _resolve_aliases(kwargs)
         _reject_unknown(kwargs)
+        kwargs = _resolve_aliases(kwargs)
         if "preset" in kwargs:
             _check_preset(kwargs["preset"])
         base = json.loads(self._core_json)
@@ -160,13 +164,12 @@ class CoopSearchConfig:
         python_values = {k: v for k, v in overrides.items() if k in PYTHON_ONLY_FIELDS}
         # Python-only fields first: their messages should not be hidden behind a Rust one.
         _check_python_values(python_values)
-        core = dict(base)
-        core.update({k: v for k, v in overrides.items() if k in RUST_FIELDS})
-        text = json.dumps(core, default=_json_default, allow_nan=True)
+        given = _checked_fields({k: v for k, v in overrides.items() if k in RUST_FIELDS})
+        core = {**base, **given}
         try:
-            normalised = json.loads(_core.validate_config_json(text))
+            normalised = json.loads(_core.validate_config_json(json.dumps(core, allow_nan=False)))
         except ValueError as exc:
-            raise ValueError(_explain(exc, overrides)) from None
+            raise ValueError(_explain(exc, given)) from None
         extra = sorted(set(normalised) - set(RUST_FIELDS))
         if extra:
             raise RuntimeError(
@@ -225,7 +228,8 @@ def _resolve_aliases(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     for alias, name in ALIASES.items():
         if alias in out:
             value = out.pop(alias)
-            if name in out and out[name] != value:
+            checked = _check_field(name, value, label=f"{alias} (an alias of {name})")
+            if name in out and _check_field(name, out[name]) != checked:
                 raise ValueError(
                     f"{alias}={value!r} and {name}={out[name]!r} disagree; "
                     f"{alias} is an alias of {name}, give one of them"
@@ -235,7 +239,7 @@ def _resolve_aliases(kwargs: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _reject_unknown(kwargs: Mapping[str, Any]) -> None:
-    unknown = [k for k in kwargs if k not in _ALL_FIELDS]
+    unknown = [k for k in kwargs if k not in _ALL_FIELDS and k not in ALIASES]
     if not unknown:
         return
     hints = []
@@ -292,22 +296,13 @@ def _explain(error: ValueError, values: Mapping[str, Any]) -> str:
     if any(re.search(rf"\b{name}\b", message) for name in RUST_FIELDS):
         return message
     for name, value in values.items():
-        if name not in RUST_FIELDS or _to_json(value) == _RUST_DEFAULTS.get(name, object()):
+        if name not in RUST_FIELDS or value == _RUST_DEFAULTS.get(name, object()):
             continue
         try:
-            _core.validate_config_json(json.dumps({name: value}, default=_json_default))
-        except (ValueError, TypeError):
+            _core.validate_config_json(json.dumps({name: value}))
+        except ValueError:
             return f"invalid config field `{name}` = {value!r}: {message}"
     return message
-
-
-def _json_default(value: object) -> object:
-    """``json.dumps`` fallback: numpy scalars and arrays become plain Python values."""
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"a config value of type {type(value).__name__} is not JSON serialisable")
 
 
 def _to_json(value: object) -> object:
@@ -334,3 +329,198 @@ def _from_json(name: str, value: Any) -> Any:
     if name in _FLOAT_FIELDS and value is not None and not isinstance(value, bool):
         return float(value)
     return value
+
+
+# ---------------------------------------------------------------------------------- field types
+# Every value is checked against its field's type here, before any JSON is written: the core's
+# parser would report a wrong type without the allowed values (or the JSON encoder without the
+# field). Ranges stay the core's: ``_core_allowed`` asks it for the text of a field's range.
+
+_LITERALS: dict[str, tuple[str, ...]] = {
+    "MapSharing": typing.get_args(MapSharing),
+    "RewardMode": typing.get_args(RewardMode),
+    "Spawn": typing.get_args(Spawn),
+    "PlannerCost": typing.get_args(PlannerCost),
+    "PlannerSampling": typing.get_args(PlannerSampling),
+    "NeighborGuess": typing.get_args(NeighborGuess),
+}
+#: Each Rust field's kind, from its annotation.
+_KINDS: dict[str, str] = {
+    f.name: str(f.type) for f in dataclasses.fields(CoopSearchConfig) if f.name in RUST_FIELDS
+}
+_PAIR_NAMES = {"grid": "[nx, ny]", "planner_duration_steps": "[min, max]"}
+_OBSTACLE_FORMS = (
+    '{"type": "circle", "center": [x, y], "radius": r}, '
+    '{"type": "rect", "min": [x, y], "max": [x, y]} or '
+    '{"type": "polygon", "vertices": [[x, y], ...]}'
+)
+_U64_MAX = 2**64 - 1
+_ALLOWED_RE = re.compile(r"invalid config field `([^`]*)`: got .*?, allowed (.*)$", re.S)
+
+
+class _Invalid(Exception):
+    """A value of the wrong type (message: what was wrong, if more than the type)."""
+
+
+def _checked_fields(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` (Rust fields) as JSON-ready Python values, or a ValueError naming the first
+    field of the wrong type, its value and what is allowed."""
+    return {name: _check_field(name, value) for name, value in values.items()}
+
+
+def _check_field(name: str, value: Any, label: str | None = None) -> Any:
+    """One field's value as plain JSON-ready Python data (ints, floats, lists, dicts)."""
+    kind = _KINDS[name]
+    try:
+        return _convert(kind, value)
+    except _Invalid as exc:
+        detail = f" ({exc})" if str(exc) else ""  # e.g. "(length 1)", "(not finite)"
+        raise ValueError(
+            f"invalid config field `{label or name}`: got {_shown(value)}{detail}, allowed "
+            f"{_allowed(name, kind)}"
+        ) from None
+
+
+def _convert(kind: str, value: Any) -> Any:
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if kind == "int":
+        return _integer(value)
+    if kind == "float":
+        return _real(value)
+    if kind == "float | None":
+        return None if value is None else _real(value)
+    if kind == "bool":
+        if not isinstance(value, (bool, np.bool_)):
+            raise _Invalid
+        return bool(value)
+    if kind in _LITERALS:
+        if not isinstance(value, str) or value not in _LITERALS[kind]:
+            raise _Invalid
+        return value
+    if kind == "tuple[int, int]":
+        items = _sequence(value, 2)
+        return [_integer(v) for v in items]
+    if kind.startswith("tuple[tuple[float, float, float]"):  # start_poses
+        poses = _sequence(value)
+        return [[_real(c) for c in _sequence(p, 3)] for p in poses]
+    if kind.startswith("tuple[dict"):  # obstacles: the core checks their contents
+        out = []
+        for index, item in enumerate(_sequence(value)):
+            if not isinstance(item, Mapping):
+                raise _Invalid(f"item {index} is a {type(item).__name__}, not a dict")
+            try:
+                out.append(_plain(item))
+            except _Invalid as exc:
+                raise _Invalid(f"item {index}: {exc}") from None
+        return out
+    raise AssertionError(f"no type check for config fields of type {kind}")  # pragma: no cover
+
+
+def _integer(value: Any) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise _Invalid
+    out = int(value)
+    if not 0 <= out <= _U64_MAX:  # every count is unsigned; the core says how far it goes
+        raise _Invalid("out of range")
+    return out
+
+
+def _real(value: Any) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise _Invalid
+    try:
+        out = float(value)
+    except OverflowError:
+        raise _Invalid("too large for a float") from None
+    if not math.isfinite(out):
+        raise _Invalid("not finite")
+    return out
+
+
+def _sequence(value: Any, length: int | None = None) -> list[Any]:
+    if isinstance(value, np.ndarray):
+        if value.ndim == 0:
+            raise _Invalid
+        value = list(value)
+    if not isinstance(value, (list, tuple)):
+        raise _Invalid
+    if length is not None and len(value) != length:
+        raise _Invalid(f"length {len(value)}")
+    return list(value)
+
+
+def _plain(value: Any) -> Any:
+    """Nested JSON data with finite numbers (an obstacle's description)."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (str, bool)) or value is None:
+        return value
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        return _real(value)
+    raise _Invalid(f"holds {value!r} ({type(value).__name__})")
+
+
+#: Types whose repr says what they are.
+_EVIDENT_TYPES = (int, float, complex, str, bytes, list, tuple, dict, set, type(None), np.ndarray)
+
+
+def _shown(value: Any) -> str:
+    """``repr(value)``, shortened, with its type when the repr does not show it."""
+    text = repr(value)
+    text = text if len(text) <= 200 else text[:200] + "..."
+    if type(value) in _EVIDENT_TYPES or isinstance(value, np.generic):
+        return text
+    return f"{text} ({type(value).__name__})"
+
+
+@functools.cache
+def _allowed(name: str, kind: str) -> str:
+    """What field ``name`` takes: its type and, when the core has one, its range."""
+    if kind in _LITERALS:
+        return "one of " + ", ".join(repr(v) for v in _LITERALS[kind])
+    if kind == "bool":
+        return "True or False"
+    if kind.startswith("tuple[tuple[float"):
+        return "a list of poses [x, y, theta] (finite real numbers)"
+    if kind.startswith("tuple[dict"):
+        return f"a list of obstacle dicts: {_OBSTACLE_FORMS}"
+    if kind == "int":
+        return _with_range("an integer", _core_allowed(name, (_U64_MAX,)))
+    if kind == "tuple[int, int]":
+        base = f"a pair of integers {_PAIR_NAMES.get(name, '')}".rstrip()
+        return _with_range(base, _core_allowed(name, ([_U64_MAX, _U64_MAX],)))
+    text = _with_range("a finite real number", _core_allowed(name, (-1e300, 1e300)))
+    return f"{text}, or None" if kind == "float | None" else text
+
+
+def _core_allowed(name: str, probes: tuple[Any, ...]) -> tuple[str, str] | None:
+    """The core's text of the allowed range of ``name`` (and the part of the field it names),
+    found by validating values of the right type that lie beyond any sensible range."""
+    for probe in probes:
+        try:
+            _core.validate_config_json(json.dumps({name: probe}))
+        except ValueError as exc:
+            match = _ALLOWED_RE.match(str(exc))
+            if match and match.group(1).split("[")[0].split(" ")[0] == name:
+                return match.group(1), match.group(2).strip()
+    return None
+
+
+def _with_range(base: str, found: tuple[str, str] | None) -> str:
+    if found is None:
+        return base
+    part, text = found
+    if part.startswith(f"{part.split('[')[0]}["):  # one element of a pair, e.g. grid[0] (nx)
+        return f"{base}, each {text}"
+    if text.startswith(("a ", "an ")):
+        return text
+    return f"{base}: {text}"

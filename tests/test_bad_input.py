@@ -750,3 +750,119 @@ def test_a_rejected_seed_leaves_the_seed_stream_as_it_was(make_env: Any) -> None
     twin.reset()
     assert env.last_seed == twin.last_seed
     assert np.array_equal(env.core.poses(), twin.core.poses())
+
+
+# ---------------------------------------------------------------------------- extreme integers
+INT64_MIN = -(2**63)
+U64_MAX = 2**64 - 1
+
+
+@pytest.mark.parametrize(
+    ("mode", "value"),
+    [
+        ("control", np.array([INT64_MIN, 0])),  # abs(int64 min) overflows to a negative number
+        ("control", [INT64_MIN, 0]),
+        ("control", np.array([0, INT64_MIN], np.int64)),
+        ("control", np.array([U64_MAX, 0], np.uint64)),
+        ("control", [2**64, 0]),  # beyond uint64: numpy stacks it as an object
+        ("hybrid", [0, 0, INT64_MIN]),
+        ("hybrid", np.array([INT64_MIN, 0, 0])),
+        ("hybrid", np.array([0, 0, U64_MAX], np.uint64)),
+        ("discrete", INT64_MIN),
+        ("discrete", np.int64(INT64_MIN)),
+        ("discrete", np.uint64(U64_MAX)),
+        ("discrete", 2**64),
+    ],
+)
+@pytest.mark.parametrize("n_agents", [1, 3])
+def test_extreme_integer_actions_are_rejected_naming_the_agent(
+    make_env: Any, mode: str, value: Any, n_agents: int
+) -> None:
+    env = make_env(n_agents=n_agents, max_steps=10, action_mode=mode)
+    twin = make_env(n_agents=n_agents, max_steps=10, action_mode=mode)
+    env.reset(seed=3)
+    twin.reset(seed=3)
+    good: list[Any] = {
+        "control": good_control(n_agents),
+        "hybrid": good_hybrid(n_agents),
+        "discrete": [4] * n_agents,
+    }[mode]
+    bad = list(good)
+    bad[-1] = value  # with float (or int) actions of the other agents
+    name = env.possible_agents[-1]
+    with pytest.raises(ValueError, match=rf"action of '{name}' is out of range.*clip_actions"):
+        env.step(as_actions(env, bad))
+    assert env.core.step_count == 0
+    assert_same_step(env.step(as_actions(env, good)), twin.step(as_actions(twin, good)), env.agents)
+
+
+@pytest.mark.parametrize(
+    ("mode", "value", "clipped"),
+    [
+        ("control", np.array([INT64_MIN, 0]), [-1.0, 0.0]),
+        ("control", np.array([U64_MAX, INT64_MIN + 1], np.float64), [1.0, -1.0]),
+        ("control", [2**64, -(2**70)], [1.0, -1.0]),
+        ("hybrid", [0, 0, INT64_MIN], [0.0, 0.0, -1.0]),
+        ("hybrid", np.array([U64_MAX, 0, U64_MAX], np.uint64), [1.0, 0.0, 1.0]),
+        ("discrete", np.uint64(U64_MAX), PLANNER_ACTION),
+        ("discrete", INT64_MIN, 0),
+        ("discrete", 2**70, PLANNER_ACTION),
+    ],
+)
+def test_extreme_integer_actions_are_clipped_with_clip_actions(
+    make_env: Any, mode: str, value: Any, clipped: Any
+) -> None:
+    env = make_env(n_agents=3, max_steps=10, action_mode=mode, clip_actions=True)
+    twin = make_env(n_agents=3, max_steps=10, action_mode=mode, clip_actions=True)
+    env.reset(seed=3)
+    twin.reset(seed=3)
+    good: list[Any] = {
+        "control": good_control(3),
+        "hybrid": good_hybrid(3),
+        "discrete": [4, 11, 2],
+    }[mode]
+    for _ in range(3):
+        bad, exact = list(good), list(good)
+        bad[1] = value  # mixed with float32 arrays / Python ints of the other agents
+        exact[1] = np.array(clipped, np.float64) if mode != "discrete" else clipped
+        assert_same_step(
+            env.step(as_actions(env, bad)), twin.step(as_actions(twin, exact)), env.agents
+        )
+
+
+def test_too_large_python_ints_are_rejected_even_with_clip_actions(make_env: Any) -> None:
+    env = make_env(n_agents=2, action_mode="control", clip_actions=True)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action of 'agent_1' holds a number too large"):
+        env.step({"agent_0": np.zeros(2, np.float32), "agent_1": [10**400, 0.0]})
+    assert env.core.step_count == 0
+
+
+@pytest.mark.parametrize(
+    "actions",
+    [
+        # float arrays and an integer array that do not fit one dtype: every one is checked
+        {"agent_0": np.array([0.5, -0.5], np.float32), "agent_1": np.array([1, -1], np.int64)},
+        {"agent_0": np.array([0.5, -0.5], np.float32), "agent_1": [1, 0]},
+        {"agent_0": [0.25, 1], "agent_1": np.array([0, 1], np.uint64)},
+    ],
+)
+def test_mixed_numeric_types_step_like_floats(make_env: Any, actions: dict[str, Any]) -> None:
+    env = make_env(n_agents=2, action_mode="control")
+    twin = make_env(n_agents=2, action_mode="control")
+    env.reset(seed=5)
+    twin.reset(seed=5)
+    as_floats = {a: np.asarray(v, np.float64) for a, v in actions.items()}
+    assert_same_step(env.step(actions), twin.step(as_floats), env.possible_agents)
+
+
+def test_mixed_integer_types_in_discrete_mode(make_env: Any) -> None:
+    """Python ints with a ``np.uint64`` stack as floats in numpy: still valid indices."""
+    env = make_env(n_agents=3, action_mode="discrete")
+    twin = make_env(n_agents=3, action_mode="discrete")
+    env.reset(seed=5)
+    twin.reset(seed=5)
+    a = env.step({"agent_0": 3, "agent_1": np.uint64(PLANNER_ACTION), "agent_2": np.int8(7)})
+    b = twin.step({"agent_0": 3, "agent_1": PLANNER_ACTION, "agent_2": 7})
+    assert_same_step(a, b, env.possible_agents)
+    assert a[4]["agent_1"]["used_planner"] is True

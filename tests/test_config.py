@@ -320,3 +320,105 @@ def test_to_dict_has_every_field() -> None:
     data = CoopSearchConfig().to_dict()
     assert set(data) == set(RUST_FIELDS) | set(PYTHON_ONLY_FIELDS)
     assert data["grid"] == [20, 10]
+
+
+#: Values of the wrong type (or none that JSON can carry), for many fields: each error must
+#: name the field, show the value and say what is allowed.
+WRONG_TYPES: list[tuple[str, object, str]] = [
+    ("n_agents", "6", "integer"),
+    ("n_agents", 6.5, "integer"),
+    ("n_agents", True, "integer"),
+    ("n_agents", -1, "integer"),
+    ("n_agents", 2**70, "integer"),
+    ("n_agents", np.array([1, 2]), "integer"),
+    ("n_targets", None, "integer"),
+    ("max_steps", np.array([1, 2]), "integer"),
+    ("max_steps", 1.0, "integer"),
+    ("sigma", {1, 2}, "finite"),
+    ("sigma", float("nan"), "finite"),
+    ("tau", 1j, "finite"),
+    ("tau", "10", "finite"),
+    ("dt", None, "finite"),
+    ("width", float("inf"), "finite"),
+    ("width", np.float64("nan"), "finite"),
+    ("phi_max", [0.5], "finite"),
+    ("reward_target", -float("inf"), "finite"),
+    ("neighbor_radius", "far", "finite"),
+    ("neighbor_radius", [], ", or None"),
+    ("detection_probability", b"1", "finite"),
+    ("terminate_on_all_detected", 1, "True or False"),
+    ("terminate_on_all_detected", "yes", "True or False"),
+    ("map_sharing", 3, "one of 'none', 'perceived', 'global'"),
+    ("map_sharing", None, "one of 'none', 'perceived', 'global'"),
+    ("planner_cost", ["frechet"], "one of 'frechet', 'hull', 'uncertainty'"),
+    ("grid", "ab", "a pair of integers [nx, ny]"),
+    ("grid", (1.5, 2), "a pair of integers [nx, ny]"),
+    ("grid", (20, 10, 1), "a pair of integers [nx, ny]"),
+    ("grid", (-1, 10), "a pair of integers [nx, ny]"),
+    ("planner_duration_steps", 3, "a pair of integers [min, max]"),
+    ("start_poses", "x", "a list of poses [x, y, theta]"),
+    ("start_poses", [[1.0, 2.0]], "a list of poses [x, y, theta]"),
+    ("start_poses", [[1.0, 2.0, float("nan")]], "a list of poses [x, y, theta]"),
+    ("obstacles", 5, "a list of obstacle dicts"),
+    ("obstacles", [[1, 2]], "a list of obstacle dicts"),
+    ("obstacles", [{"type": "circle", "center": {1, 2}, "radius": 1.0}], "obstacle dicts"),
+    ("obstacles", [{"type": "circle", "center": [1, np.nan], "radius": 1.0}], "obstacle"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "allowed"), WRONG_TYPES)
+def test_values_of_the_wrong_type_name_field_value_and_allowed(
+    field: str, value: object, allowed: str
+) -> None:
+    for make in (
+        lambda: CoopSearchConfig.from_kwargs(**{field: value}),
+        lambda: CoopSearchConfig(**{field: value}),  # type: ignore[arg-type]
+        lambda: CoopSearchConfig().replace(**{field: value}),
+        lambda: coopsearch_env.parallel_env(**{field: value}),
+    ):
+        with pytest.raises(ValueError, match=rf"invalid config field `{field}`") as info:
+            make()
+        message = str(info.value)
+        shown = repr(value)
+        assert shown[:60] in message, message
+        assert ", allowed " in message and allowed in message.split(", allowed ", 1)[1], message
+        assert "line 1 column" not in message  # no JSON parser position: the field says it
+
+
+def test_the_range_in_a_type_error_is_the_cores() -> None:
+    """The allowed range shown for a wrong type is the one the core reports for a bad value."""
+    with pytest.raises(ValueError, match="allowed") as by_range:
+        CoopSearchConfig.from_kwargs(n_agents=0)
+    with pytest.raises(ValueError, match="allowed") as by_type:
+        CoopSearchConfig.from_kwargs(n_agents="6")
+    assert str(by_range.value).split("allowed ")[1] == str(by_type.value).split("allowed ")[1]
+
+
+def test_an_alias_with_a_wrong_value_is_named_as_given() -> None:
+    with pytest.raises(ValueError, match=r"`max_cycles \(an alias of max_steps\)`: got array"):
+        CoopSearchConfig.from_kwargs(max_cycles=np.array([1, 2]))
+    with pytest.raises(ValueError, match="disagree"):
+        CoopSearchConfig.from_kwargs(max_cycles=np.int64(5), max_steps=6)
+    assert CoopSearchConfig.from_kwargs(max_cycles=np.int64(5), max_steps=5).max_steps == 5
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "stored"),
+    [
+        ("n_agents", np.array(3), 3),
+        ("sigma", np.float32(0.5), 0.5),
+        ("sigma", np.int16(2), 2.0),
+        ("grid", np.array([12, 6]), (12, 6)),
+        ("start_poses", np.array([[10.0, 10.0, 0.0]]), ((10.0, 10.0, 0.0),)),
+        ("terminate_on_all_detected", np.bool_(True), True),
+        ("neighbor_radius", None, None),
+    ],
+)
+def test_numpy_and_plain_values_of_the_right_type(
+    field: str, value: object, stored: object
+) -> None:
+    extra: dict[str, object] = (
+        {"n_agents": 1, "spawn": "explicit"} if field == "start_poses" else {}
+    )
+    cfg = CoopSearchConfig.from_kwargs(**extra, **{field: value})
+    assert getattr(cfg, field) == stored
