@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "Simulator",
+    "VectorSimulator",
     "__version__",
     "bench_core",
     "default_config_json",
@@ -77,3 +78,56 @@ class Simulator:
     def __reduce__(self) -> tuple[object, tuple[bytes]]: ...
     @staticmethod
     def from_bytes(data: bytes) -> Simulator: ...
+
+@final
+class VectorSimulator:
+    """``num_envs`` simulators stepped in one call; outputs go into caller-owned arrays."""
+
+    def __new__(
+        cls,
+        config_json: str,
+        num_envs: int,
+        action_mode: str,
+        clip_actions: bool,
+        autoreset_mode: str,
+        num_threads: int | None = None,
+    ) -> VectorSimulator: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def n_agents(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def num_threads(self) -> int: ...
+    @property
+    def is_reset(self) -> bool: ...
+    @property
+    def metric_names(self) -> list[str]: ...
+    def reset(self, seeds: NDArray[np.uint64], obs: NDArray[np.float32]) -> None: ...
+    def reset_envs(self, mask: NDArray[np.bool_], obs: NDArray[np.float32]) -> None: ...
+    def step(
+        self,
+        actions: NDArray[np.float64] | NDArray[np.int64],
+        obs: NDArray[np.float32],
+        rewards: NDArray[np.float32],
+        terminated: NDArray[np.bool_],
+        truncated: NDArray[np.bool_],
+        terms: NDArray[np.float32],
+        agent_collisions: NDArray[np.int32],
+        obstacle_collisions: NDArray[np.int32],
+        detections: NDArray[np.int32],
+        used_planner: NDArray[np.bool_],
+        finished: NDArray[np.bool_],
+        was_reset: NDArray[np.bool_],
+        final_obs: NDArray[np.float32],
+        episode: NDArray[np.float64],
+    ) -> None: ...
+    def states(self, out: NDArray[np.float32]) -> None: ...
+    def env_bytes(self, index: int) -> bytes: ...
+    def env_metrics(self, index: int) -> dict[str, float]: ...
+    def episode_indices(self) -> NDArray[np.uint64]: ...
+    @staticmethod
+    def episode_seed(first: int, episode: int) -> int: ...

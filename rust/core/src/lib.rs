@@ -5,6 +5,7 @@
 //!
 //! Pure Rust, no Python: the pyo3 crate `rust/python` wraps it.
 
+pub mod action;
 pub mod config;
 pub mod dynamics;
 pub mod error;
@@ -19,6 +20,7 @@ pub mod rng;
 pub mod sim;
 pub mod spawn;
 pub mod uncertainty;
+pub mod vector;
 pub mod world;
 
 pub use config::{

@@ -120,7 +120,7 @@ pub fn state_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
     (low, high)
 }
 
-fn push_pose(sim: &Simulator, agent: usize, out: &mut Vec<f32>) {
+fn push_pose(sim: &Simulator, agent: usize, out: &mut impl Extend<f32>) {
     let c = sim.config();
     let pose = sim.poses()[agent];
     let control = sim.controls()[agent];
@@ -144,8 +144,9 @@ fn time_left(sim: &Simulator) -> f32 {
     (1.0 - sim.step_count() as f64 / c.max_steps as f64).max(0.0) as f32
 }
 
-/// Appends agent `agent`'s observation to `out`.
-pub fn write_observation(sim: &Simulator, agent: usize, out: &mut Vec<f32>) {
+/// Appends agent `agent`'s observation to `out` (a `Vec`, or a [`SliceWriter`]
+/// over an output buffer).
+pub fn write_observation(sim: &Simulator, agent: usize, out: &mut impl Extend<f32>) {
     let c = sim.config();
     let t = sim.time();
     push_pose(sim, agent, out);
@@ -179,7 +180,43 @@ pub fn write_observation(sim: &Simulator, agent: usize, out: &mut Vec<f32>) {
             None => out.extend([0.0; TARGET_LEN]),
         }
     }
-    out.push(time_left(sim));
+    out.extend([time_left(sim)]);
+}
+
+/// Writes into a slice front to back, so that observations go straight into a
+/// caller's buffer (the vector env's output arrays) without a copy.
+pub struct SliceWriter<'a> {
+    buf: &'a mut [f32],
+    at: usize,
+}
+
+impl<'a> SliceWriter<'a> {
+    pub fn new(buf: &'a mut [f32]) -> Self {
+        SliceWriter { buf, at: 0 }
+    }
+
+    /// Entries written so far.
+    pub fn written(&self) -> usize {
+        self.at
+    }
+}
+
+impl Extend<f32> for SliceWriter<'_> {
+    fn extend<I: IntoIterator<Item = f32>>(&mut self, values: I) {
+        for v in values {
+            self.buf[self.at] = v;
+            self.at += 1;
+        }
+    }
+}
+
+/// Writes every agent's observation, row after row, into `out` (`n * obs_dim`).
+pub fn write_observations(sim: &Simulator, out: &mut [f32]) {
+    let mut writer = SliceWriter::new(out);
+    for i in 0..sim.config().n_agents {
+        write_observation(sim, i, &mut writer);
+    }
+    debug_assert_eq!(writer.written(), writer.buf.len());
 }
 
 /// Every agent's observation, row after row.
@@ -194,11 +231,17 @@ pub fn observations(sim: &Simulator) -> Vec<f32> {
 
 /// The global state for centralised critics.
 pub fn state(sim: &Simulator) -> Vec<f32> {
+    let mut out = Vec::with_capacity(state_dim(sim));
+    write_state(sim, &mut out);
+    out
+}
+
+/// Appends the global state to `out`.
+pub fn write_state(sim: &Simulator, out: &mut impl Extend<f32>) {
     let c = sim.config();
     let t = sim.time();
-    let mut out = Vec::with_capacity(state_dim(sim));
     for i in 0..c.n_agents {
-        push_pose(sim, i, &mut out);
+        push_pose(sim, i, out);
     }
     let map = sim.global_map();
     out.extend(map.etas(t, c.tau).map(|eta| eta as f32));
@@ -210,6 +253,5 @@ pub fn state(sim: &Simulator) -> Vec<f32> {
             sim.target_strength(k) as f32,
         ]);
     }
-    out.push(time_left(sim));
-    out
+    out.extend([time_left(sim)]);
 }

@@ -4,6 +4,7 @@
 
 mod error;
 mod simulator;
+mod vector;
 
 use pyo3::prelude::*;
 
@@ -44,5 +45,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(validate_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
     m.add_class::<simulator::Simulator>()?;
+    m.add_class::<vector::VectorSimulator>()?;
     Ok(())
 }

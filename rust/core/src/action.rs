@@ -1,0 +1,239 @@
+//! The agents' normalised actions (SPEC section 7) and their translation to
+//! physical controls `(v, phi)` or "use the IDC planner".
+//!
+//! `"control"`: `a[0]` in `[-1, 1]` maps linearly to `[v_min, v_max]`, `a[1]` to
+//! `[-phi_max, phi_max]`; `"hybrid"` adds `a[2] > 0`: follow the planner;
+//! `"discrete"`: an index into [`CONTROL_PRIMITIVES`], or the planner after them.
+//! The arithmetic is that of the Python codecs (`coopsearch_env.actions`), rounding
+//! included, so that the vector env and the ParallelEnv drive identical controls.
+
+use crate::dynamics::Control;
+use crate::sim::AgentAction;
+
+/// How an agent's action is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionMode {
+    Hybrid,
+    Control,
+    Discrete,
+}
+
+impl ActionMode {
+    pub const NAMES: [&'static str; 3] = ["hybrid", "control", "discrete"];
+
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "hybrid" => Some(ActionMode::Hybrid),
+            "control" => Some(ActionMode::Control),
+            "discrete" => Some(ActionMode::Discrete),
+            _ => None,
+        }
+    }
+
+    /// Numbers per action: 3, 2, or 1 (the index).
+    pub fn width(self) -> usize {
+        match self {
+            ActionMode::Hybrid => 3,
+            ActionMode::Control => 2,
+            ActionMode::Discrete => 1,
+        }
+    }
+}
+
+/// The discrete control primitives as `(speed / v_max, steering / phi_max)`:
+/// stop, then two speeds times five steering angles. Mirrors
+/// `coopsearch_env.actions.CONTROL_PRIMITIVES` (a Python test compares them).
+pub const CONTROL_PRIMITIVES: [(f64, f64); 11] = [
+    (0.0, 0.0),
+    (0.5, -1.0),
+    (0.5, -0.5),
+    (0.5, 0.0),
+    (0.5, 0.5),
+    (0.5, 1.0),
+    (1.0, -1.0),
+    (1.0, -0.5),
+    (1.0, 0.0),
+    (1.0, 0.5),
+    (1.0, 1.0),
+];
+
+/// The discrete action that means "use the IDC planner".
+pub const PLANNER_ACTION: usize = CONTROL_PRIMITIVES.len();
+
+/// Reads normalised actions for one config's control ranges.
+#[derive(Debug, Clone)]
+pub struct ActionDecoder {
+    pub mode: ActionMode,
+    /// Clip out-of-range (finite) actions instead of rejecting them.
+    pub clip: bool,
+    lo: [f64; 2],
+    hi: [f64; 2],
+    scale: [f64; 2],
+    offset: [f64; 2],
+    primitives: Vec<Control>,
+}
+
+impl ActionDecoder {
+    pub fn new(mode: ActionMode, clip: bool, v_min: f64, v_max: f64, phi_max: f64) -> Self {
+        let primitives = CONTROL_PRIMITIVES
+            .iter()
+            .map(|&(speed, steer)| Control {
+                v: (speed * v_max).clamp(v_min, v_max),
+                phi: (steer * phi_max).clamp(-phi_max, phi_max),
+            })
+            .collect();
+        ActionDecoder {
+            mode,
+            clip,
+            lo: [v_min, -phi_max],
+            hi: [v_max, phi_max],
+            // v = mid + a0 * half; phi = a1 * phi_max (+ 0, as the Python codec adds)
+            scale: [(v_max - v_min) / 2.0, phi_max],
+            offset: [(v_max + v_min) / 2.0, 0.0],
+            primitives,
+        }
+    }
+
+    /// Discrete actions: `0 ..= PLANNER_ACTION`.
+    pub fn n_discrete(&self) -> usize {
+        self.primitives.len() + 1
+    }
+
+    /// What the allowed values are, for error messages.
+    pub fn expected(&self) -> String {
+        match self.mode {
+            ActionMode::Control => "expected 2 real numbers in [-1, 1]".into(),
+            ActionMode::Hybrid => {
+                "expected 3 real numbers in [-1, 1]: speed, steering, and > 0 to use the IDC planner"
+                    .into()
+            }
+            ActionMode::Discrete => format!(
+                "expected an integer in [0, {}] ({PLANNER_ACTION} = use the IDC planner)",
+                self.n_discrete() - 1
+            ),
+        }
+    }
+
+    /// A continuous action (`mode.width()` numbers). The error says what is wrong
+    /// and what is allowed, without naming the agent (the caller does).
+    pub fn decode_continuous(&self, a: &[f64]) -> Result<AgentAction, String> {
+        debug_assert_ne!(self.mode, ActionMode::Discrete);
+        if a.len() != self.mode.width() {
+            return Err(format!("has {} numbers; {}", a.len(), self.expected()));
+        }
+        if !a.iter().all(|x| x.is_finite()) {
+            return Err(format!(
+                "is not finite: {a:?}; NaN and inf are never allowed; {}",
+                self.expected()
+            ));
+        }
+        if !self.clip && a.iter().any(|x| x.abs() > 1.0) {
+            return Err(format!(
+                "is out of range: {a:?}; {} (or pass clip_actions=True to clip)",
+                self.expected()
+            ));
+        }
+        if self.mode == ActionMode::Hybrid && a[2] > 0.0 {
+            return Ok(AgentAction::Planner);
+        }
+        let scaled = |k: usize| {
+            (a[k] * self.scale[k] + self.offset[k])
+                .min(self.hi[k])
+                .max(self.lo[k])
+        };
+        Ok(AgentAction::Control(Control {
+            v: scaled(0),
+            phi: scaled(1),
+        }))
+    }
+
+    /// A discrete action.
+    pub fn decode_discrete(&self, index: i64) -> Result<AgentAction, String> {
+        let top = self.n_discrete() as i64 - 1;
+        if !(0..=top).contains(&index) && !self.clip {
+            return Err(format!(
+                "is out of range: {index}; {} (or pass clip_actions=True to clip)",
+                self.expected()
+            ));
+        }
+        let index = index.clamp(0, top) as usize;
+        Ok(if index == PLANNER_ACTION {
+            AgentAction::Planner
+        } else {
+            AgentAction::Control(self.primitives[index])
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decoder(mode: ActionMode, clip: bool) -> ActionDecoder {
+        ActionDecoder::new(mode, clip, 0.0, 5.0, 0.6)
+    }
+
+    #[test]
+    fn continuous_actions_map_linearly_onto_the_control_ranges() {
+        let d = decoder(ActionMode::Control, false);
+        let ctl = |a: &[f64]| match d.decode_continuous(a).unwrap() {
+            AgentAction::Control(c) => (c.v, c.phi),
+            AgentAction::Planner => panic!("control mode never plans"),
+        };
+        assert_eq!(ctl(&[-1.0, -1.0]), (0.0, -0.6));
+        assert_eq!(ctl(&[1.0, 1.0]), (5.0, 0.6));
+        assert_eq!(ctl(&[0.0, 0.5]), (2.5, 0.3));
+    }
+
+    #[test]
+    fn hybrid_third_entry_above_zero_asks_for_the_planner() {
+        let d = decoder(ActionMode::Hybrid, false);
+        assert_eq!(
+            d.decode_continuous(&[0.0, 0.0, 0.01]).unwrap(),
+            AgentAction::Planner
+        );
+        assert!(matches!(
+            d.decode_continuous(&[0.0, 0.0, 0.0]).unwrap(),
+            AgentAction::Control(_)
+        ));
+    }
+
+    #[test]
+    fn bad_continuous_actions_are_refused_unless_clipping() {
+        let d = decoder(ActionMode::Control, false);
+        assert!(d
+            .decode_continuous(&[f64::NAN, 0.0])
+            .unwrap_err()
+            .contains("not finite"));
+        assert!(d
+            .decode_continuous(&[1.5, 0.0])
+            .unwrap_err()
+            .contains("out of range"));
+        assert!(d.decode_continuous(&[0.0]).is_err());
+        let clipping = decoder(ActionMode::Control, true);
+        assert_eq!(
+            clipping.decode_continuous(&[-9.0e18, 3.0]).unwrap(),
+            AgentAction::Control(Control { v: 0.0, phi: 0.6 })
+        );
+        assert!(clipping.decode_continuous(&[f64::INFINITY, 0.0]).is_err());
+    }
+
+    #[test]
+    fn discrete_indices_pick_primitives_and_the_last_one_plans() {
+        let d = decoder(ActionMode::Discrete, false);
+        assert_eq!(d.n_discrete(), 12);
+        assert_eq!(
+            d.decode_discrete(0).unwrap(),
+            AgentAction::Control(Control { v: 0.0, phi: 0.0 })
+        );
+        assert_eq!(
+            d.decode_discrete(10).unwrap(),
+            AgentAction::Control(Control { v: 5.0, phi: 0.6 })
+        );
+        assert_eq!(d.decode_discrete(11).unwrap(), AgentAction::Planner);
+        assert!(d.decode_discrete(12).is_err());
+        assert!(d.decode_discrete(i64::MIN).is_err());
+        let clipping = decoder(ActionMode::Discrete, true);
+        assert_eq!(clipping.decode_discrete(99).unwrap(), AgentAction::Planner);
+    }
+}

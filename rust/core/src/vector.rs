@@ -1,0 +1,558 @@
+//! Many independent copies of the environment stepped in one call, spread over
+//! a thread pool (SPEC section 10). Results go straight into caller-owned flat
+//! buffers with a leading sub-environment axis, so a learner crosses the
+//! language boundary once per batch, not once per environment.
+//!
+//! Sub-environment `i` reset with seed `s` is the same episode as a single
+//! [`Simulator`] reset with `s`; its later episodes (after an autoreset) are
+//! seeded by [`episode_seed`]. Every sub-environment owns its random streams,
+//! so the results never depend on the number of threads.
+
+use rayon::prelude::*;
+
+use crate::action::{ActionDecoder, ActionMode};
+use crate::config::Config;
+use crate::error::{CoreError, Result};
+use crate::observation::{obs_dim, state_dim, write_observations, write_state, SliceWriter};
+use crate::sim::{AgentAction, Simulator};
+
+/// What happens to a sub-environment whose episode ended (Gymnasium 1.x's modes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autoreset {
+    /// The step that ends an episode returns its last observation; the next
+    /// step resets the sub-environment instead of stepping it (actions ignored,
+    /// reward 0).
+    NextStep,
+    /// The step that ends an episode resets at once and returns the new
+    /// episode's first observation; the last one goes to `final_obs`.
+    SameStep,
+    /// Never: a finished sub-environment must be reset with [`VectorSim::reset_envs`].
+    Disabled,
+}
+
+impl Autoreset {
+    pub const NAMES: [&'static str; 3] = ["next_step", "same_step", "disabled"];
+
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "next_step" => Some(Autoreset::NextStep),
+            "same_step" => Some(Autoreset::SameStep),
+            "disabled" => Some(Autoreset::Disabled),
+            _ => None,
+        }
+    }
+}
+
+/// The seed of episode `episode` (0 = the first) of a sub-environment first
+/// reset with `first`: the first seed itself, then a SplitMix64 mix of the two.
+pub fn episode_seed(first: u64, episode: u64) -> u64 {
+    if episode == 0 {
+        return first;
+    }
+    let mut z = first ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One batch of actions: `num_envs * n_agents * width` numbers in the
+/// continuous modes, `num_envs * n_agents` indices in discrete mode.
+#[derive(Debug, Clone, Copy)]
+pub enum Actions<'a> {
+    Continuous(&'a [f64]),
+    Discrete(&'a [i64]),
+}
+
+/// Caller-owned output buffers of one step, flat, sub-environment major.
+/// `n` is the number of agents, `d` the observation size, `k` the number of
+/// episode metrics ([`VectorSim::metric_names`]).
+pub struct StepBuffers<'a> {
+    /// `E * n * d`
+    pub obs: &'a mut [f32],
+    /// `E * n`
+    pub rewards: &'a mut [f32],
+    /// `E * n`
+    pub terminated: &'a mut [bool],
+    /// `E * n`
+    pub truncated: &'a mut [bool],
+    /// `E * n * 4`: the reward terms (uncertainty, target, agent and obstacle penalties).
+    pub terms: &'a mut [f32],
+    /// `E * n`: new agent-agent contacts.
+    pub agent_collisions: &'a mut [i32],
+    /// `E * n`: 1 when the agent ran into a wall or obstacle.
+    pub obstacle_collisions: &'a mut [i32],
+    /// `E * n`: targets the agent detected in this step.
+    pub detections: &'a mut [i32],
+    /// `E * n`
+    pub used_planner: &'a mut [bool],
+    /// `E`: the sub-environment's episode ended in this step.
+    pub finished: &'a mut [bool],
+    /// `E`: the sub-environment was reset in this step instead of stepped (next-step mode).
+    pub was_reset: &'a mut [bool],
+    /// `E * n * d`: the last observation of an episode that ended in this step
+    /// (same-step mode; zeros elsewhere).
+    pub final_obs: &'a mut [f32],
+    /// `E * k`: the metric summary of an episode that ended in this step (NaN elsewhere).
+    pub episode: &'a mut [f64],
+}
+
+/// One sub-environment's share of the buffers.
+struct Slot<'a> {
+    obs: &'a mut [f32],
+    rewards: &'a mut [f32],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
+    terms: &'a mut [f32],
+    agent_collisions: &'a mut [i32],
+    obstacle_collisions: &'a mut [i32],
+    detections: &'a mut [i32],
+    used_planner: &'a mut [bool],
+    finished: &'a mut bool,
+    was_reset: &'a mut bool,
+    final_obs: &'a mut [f32],
+    episode: &'a mut [f64],
+}
+
+/// `num_envs` simulators of one config and their episode bookkeeping.
+pub struct VectorSim {
+    envs: Vec<Simulator>,
+    decoder: ActionDecoder,
+    autoreset: Autoreset,
+    /// The seed of each sub-environment's first episode since the last `reset`.
+    first_seeds: Vec<u64>,
+    /// Episodes begun since then, per sub-environment.
+    episodes: Vec<u64>,
+    /// Next-step mode: the episode ended in the previous step.
+    pending_reset: Vec<bool>,
+    started: bool,
+    pool: rayon::ThreadPool,
+    n_agents: usize,
+    obs_dim: usize,
+    state_dim: usize,
+    metric_names: Vec<&'static str>,
+}
+
+impl VectorSim {
+    /// `num_threads = None` uses every core.
+    pub fn new(
+        config: Config,
+        num_envs: usize,
+        mode: ActionMode,
+        clip_actions: bool,
+        autoreset: Autoreset,
+        num_threads: Option<usize>,
+    ) -> Result<Self> {
+        if !(1..=1 << 20).contains(&num_envs) {
+            return Err(CoreError::config("num_envs", num_envs, "1 to 1048576"));
+        }
+        if let Some(t) = num_threads {
+            if !(1..=1024).contains(&t) {
+                return Err(CoreError::config("num_threads", t, "None or 1 to 1024"));
+            }
+        }
+        let template = Simulator::new(config)?;
+        let c = template.config();
+        let decoder = ActionDecoder::new(mode, clip_actions, c.v_min, c.v_max, c.phi_max);
+        let (n_agents, obs_dim, state_dim) = (c.n_agents, obs_dim(&template), state_dim(&template));
+        let metric_names = template
+            .metrics()
+            .summary()
+            .iter()
+            .map(|(k, _)| *k)
+            .collect();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(num_threads.unwrap_or(0))
+            .build()
+            .map_err(|e| CoreError::State(format!("cannot start the thread pool: {e}")))?;
+        Ok(VectorSim {
+            envs: vec![template; num_envs],
+            decoder,
+            autoreset,
+            first_seeds: vec![0; num_envs],
+            episodes: vec![0; num_envs],
+            pending_reset: vec![false; num_envs],
+            started: false,
+            pool,
+            n_agents,
+            obs_dim,
+            state_dim,
+            metric_names,
+        })
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    pub fn n_agents(&self) -> usize {
+        self.n_agents
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    pub fn num_threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    pub fn autoreset(&self) -> Autoreset {
+        self.autoreset
+    }
+
+    pub fn decoder(&self) -> &ActionDecoder {
+        &self.decoder
+    }
+
+    /// Names of the episode metrics, in the order of `StepBuffers::episode`.
+    pub fn metric_names(&self) -> &[&'static str] {
+        &self.metric_names
+    }
+
+    /// Sub-environment `i` (read only: stepping goes through the batch).
+    pub fn env(&self, i: usize) -> Option<&Simulator> {
+        self.envs.get(i)
+    }
+
+    pub fn is_started(&self) -> bool {
+        self.started
+    }
+
+    /// Episodes begun by sub-environment `i` since the last [`reset`](Self::reset).
+    pub fn episode_index(&self, i: usize) -> Option<u64> {
+        self.episodes.get(i).copied()
+    }
+
+    /// Resets every sub-environment, `i` with `seeds[i]`, and writes the first
+    /// observations (`E * n * d`).
+    pub fn reset(&mut self, seeds: &[u64], obs: &mut [f32]) -> Result<()> {
+        let e = self.envs.len();
+        if seeds.len() != e {
+            return Err(CoreError::InvalidAction(format!(
+                "expected {e} seeds (one per sub-environment), got {}",
+                seeds.len()
+            )));
+        }
+        self.check_len("observations", obs.len(), e * self.n_agents * self.obs_dim)?;
+        let chunk = self.n_agents * self.obs_dim;
+        let results: Vec<Result<()>> = self.pool.install(|| {
+            self.envs
+                .par_iter_mut()
+                .zip(obs.par_chunks_mut(chunk))
+                .zip(seeds.par_iter())
+                .map(|((env, out), &seed)| {
+                    env.reset(seed)?;
+                    write_observations(env, out);
+                    Ok(())
+                })
+                .collect()
+        });
+        // A reset that fails (no free start in an over-full world) fails for
+        // every seed alike, since `new` placed this config once already.
+        results.into_iter().collect::<Result<()>>()?;
+        self.first_seeds.copy_from_slice(seeds);
+        self.episodes.fill(0);
+        self.pending_reset.fill(false);
+        self.started = true;
+        Ok(())
+    }
+
+    /// Resets the sub-environments where `mask` is true into their next
+    /// episode (seeded by [`episode_seed`]) and writes their first
+    /// observations into their rows of `obs`; other rows are untouched.
+    pub fn reset_envs(&mut self, mask: &[bool], obs: &mut [f32]) -> Result<()> {
+        self.check_started("reset_envs()")?;
+        let e = self.envs.len();
+        self.check_len("mask", mask.len(), e)?;
+        self.check_len("observations", obs.len(), e * self.n_agents * self.obs_dim)?;
+        let chunk = self.n_agents * self.obs_dim;
+        let (first, episodes) = (&self.first_seeds, &mut self.episodes);
+        let results: Vec<Result<()>> = self.pool.install(|| {
+            self.envs
+                .par_iter_mut()
+                .zip(obs.par_chunks_mut(chunk))
+                .zip(episodes.par_iter_mut())
+                .enumerate()
+                .filter(|(i, _)| mask[*i])
+                .map(|(i, ((env, out), episode))| {
+                    *episode += 1;
+                    env.reset(episode_seed(first[i], *episode))?;
+                    write_observations(env, out);
+                    Ok(())
+                })
+                .collect()
+        });
+        for (i, &reset) in mask.iter().enumerate() {
+            if reset {
+                self.pending_reset[i] = false;
+            }
+        }
+        results.into_iter().collect()
+    }
+
+    /// Steps every sub-environment. Every action is checked before anything
+    /// moves: a rejected batch changes no sub-environment.
+    pub fn step(&mut self, actions: Actions<'_>, out: StepBuffers<'_>) -> Result<()> {
+        self.check_started("step()")?;
+        let (e, n, d, k) = (
+            self.envs.len(),
+            self.n_agents,
+            self.obs_dim,
+            self.metric_names.len(),
+        );
+        let agent_rows = e * n;
+        for (name, len, want) in [
+            ("observations", out.obs.len(), agent_rows * d),
+            ("final observations", out.final_obs.len(), agent_rows * d),
+            ("rewards", out.rewards.len(), agent_rows),
+            ("terminations", out.terminated.len(), agent_rows),
+            ("truncations", out.truncated.len(), agent_rows),
+            ("reward terms", out.terms.len(), agent_rows * 4),
+            ("agent collisions", out.agent_collisions.len(), agent_rows),
+            (
+                "obstacle collisions",
+                out.obstacle_collisions.len(),
+                agent_rows,
+            ),
+            ("detections", out.detections.len(), agent_rows),
+            ("used_planner", out.used_planner.len(), agent_rows),
+            ("finished", out.finished.len(), e),
+            ("was_reset", out.was_reset.len(), e),
+            ("episode metrics", out.episode.len(), e * k),
+        ] {
+            self.check_len(name, len, want)?;
+        }
+        let decoded = self.decode(actions)?;
+        if self.autoreset == Autoreset::Disabled {
+            if let Some(i) = self.envs.iter().position(Simulator::is_done) {
+                return Err(CoreError::State(format!(
+                    "sub-environment {i} has ended (autoreset is disabled); reset it first"
+                )));
+            }
+        }
+        let slots = slots(out, n, d, k);
+        let autoreset = self.autoreset;
+        let pool = &self.pool;
+        let first = &self.first_seeds;
+        let results: Vec<Result<()>> = pool.install(|| {
+            self.envs
+                .par_iter_mut()
+                .zip(slots)
+                .zip(decoded.par_chunks(n))
+                .zip(self.episodes.par_iter_mut())
+                .zip(self.pending_reset.par_iter_mut())
+                .enumerate()
+                .map(|(i, ((((env, slot), actions), episode), pending))| {
+                    step_one(env, slot, actions, autoreset, first[i], episode, pending)
+                })
+                .collect()
+        });
+        results.into_iter().collect()
+    }
+
+    /// The global state of every sub-environment (`E * state_dim`).
+    pub fn write_states(&self, out: &mut [f32]) -> Result<()> {
+        self.check_started("state()")?;
+        self.check_len("states", out.len(), self.envs.len() * self.state_dim)?;
+        self.pool.install(|| {
+            self.envs
+                .par_iter()
+                .zip(out.par_chunks_mut(self.state_dim))
+                .for_each(|(env, row)| write_state(env, &mut SliceWriter::new(row)));
+        });
+        Ok(())
+    }
+
+    /// Every action decoded, or an error naming the first bad one.
+    fn decode(&self, actions: Actions<'_>) -> Result<Vec<AgentAction>> {
+        let (e, n) = (self.envs.len(), self.n_agents);
+        let width = self.decoder.mode.width();
+        let name = |row: usize| format!("sub-environment {}, agent_{}", row / n, row % n);
+        let bad = |row: usize, why: String| {
+            CoreError::InvalidAction(format!("{}: action {why}", name(row)))
+        };
+        match (actions, self.decoder.mode) {
+            (Actions::Discrete(values), ActionMode::Discrete) => {
+                self.check_action_len(values.len(), e * n, "(num_envs, n_agents)")?;
+                values
+                    .iter()
+                    .enumerate()
+                    .map(|(row, &a)| self.decoder.decode_discrete(a).map_err(|w| bad(row, w)))
+                    .collect()
+            }
+            (Actions::Continuous(values), ActionMode::Control | ActionMode::Hybrid) => {
+                self.check_action_len(values.len(), e * n * width, "(num_envs, n_agents, width)")?;
+                values
+                    .chunks(width)
+                    .enumerate()
+                    .map(|(row, a)| self.decoder.decode_continuous(a).map_err(|w| bad(row, w)))
+                    .collect()
+            }
+            (Actions::Discrete(_), _) => Err(CoreError::InvalidAction(format!(
+                "integer actions given, but the action mode is continuous; {}",
+                self.decoder.expected()
+            ))),
+            (Actions::Continuous(_), _) => Err(CoreError::InvalidAction(format!(
+                "real-valued actions given, but the action mode is discrete; {}",
+                self.decoder.expected()
+            ))),
+        }
+    }
+
+    fn check_action_len(&self, got: usize, want: usize, shape: &str) -> Result<()> {
+        if got == want {
+            return Ok(());
+        }
+        Err(CoreError::InvalidAction(format!(
+            "expected {want} action entries, shape {shape} = ({}, {}{}), got {got}",
+            self.envs.len(),
+            self.n_agents,
+            match self.decoder.mode {
+                ActionMode::Discrete => String::new(),
+                mode => format!(", {}", mode.width()),
+            }
+        )))
+    }
+
+    fn check_started(&self, what: &str) -> Result<()> {
+        if self.started {
+            return Ok(());
+        }
+        Err(CoreError::State(format!(
+            "{what} called before reset(); call reset(seed=...) first"
+        )))
+    }
+
+    fn check_len(&self, name: &str, got: usize, want: usize) -> Result<()> {
+        if got == want {
+            return Ok(());
+        }
+        Err(CoreError::InvalidAction(format!(
+            "the {name} buffer holds {got} entries, expected {want}"
+        )))
+    }
+}
+
+/// Splits the flat buffers into one slot per sub-environment.
+fn slots<'a>(out: StepBuffers<'a>, n: usize, d: usize, k: usize) -> Vec<Slot<'a>> {
+    let StepBuffers {
+        obs,
+        rewards,
+        terminated,
+        truncated,
+        terms,
+        agent_collisions,
+        obstacle_collisions,
+        detections,
+        used_planner,
+        finished,
+        was_reset,
+        final_obs,
+        episode,
+    } = out;
+    let mut obs = obs.chunks_mut(n * d);
+    let mut rewards = rewards.chunks_mut(n);
+    let mut terminated = terminated.chunks_mut(n);
+    let mut truncated = truncated.chunks_mut(n);
+    let mut terms = terms.chunks_mut(n * 4);
+    let mut agent_collisions = agent_collisions.chunks_mut(n);
+    let mut obstacle_collisions = obstacle_collisions.chunks_mut(n);
+    let mut detections = detections.chunks_mut(n);
+    let mut used_planner = used_planner.chunks_mut(n);
+    let mut final_obs = final_obs.chunks_mut(n * d);
+    let mut episode = episode.chunks_mut(k.max(1));
+    finished
+        .iter_mut()
+        .zip(was_reset.iter_mut())
+        .map(|(finished, was_reset)| Slot {
+            obs: obs.next().expect("sized by the caller"),
+            rewards: rewards.next().expect("sized"),
+            terminated: terminated.next().expect("sized"),
+            truncated: truncated.next().expect("sized"),
+            terms: terms.next().expect("sized"),
+            agent_collisions: agent_collisions.next().expect("sized"),
+            obstacle_collisions: obstacle_collisions.next().expect("sized"),
+            detections: detections.next().expect("sized"),
+            used_planner: used_planner.next().expect("sized"),
+            finished,
+            was_reset,
+            final_obs: final_obs.next().expect("sized"),
+            episode: episode.next().unwrap_or_default(),
+        })
+        .collect()
+}
+
+/// Steps (or, in next-step mode after an ending, resets) one sub-environment
+/// and writes its slot.
+fn step_one(
+    env: &mut Simulator,
+    slot: Slot<'_>,
+    actions: &[AgentAction],
+    autoreset: Autoreset,
+    first_seed: u64,
+    episode: &mut u64,
+    pending: &mut bool,
+) -> Result<()> {
+    *slot.finished = false;
+    *slot.was_reset = false;
+    slot.episode.fill(f64::NAN);
+    if *pending {
+        *pending = false;
+        *episode += 1;
+        env.reset(episode_seed(first_seed, *episode))?;
+        write_observations(env, slot.obs);
+        slot.rewards.fill(0.0);
+        slot.terminated.fill(false);
+        slot.truncated.fill(false);
+        slot.terms.fill(0.0);
+        slot.agent_collisions.fill(0);
+        slot.obstacle_collisions.fill(0);
+        slot.detections.fill(0);
+        slot.used_planner.fill(false);
+        *slot.was_reset = true;
+        return Ok(());
+    }
+    let outcome = env.step_actions(actions)?;
+    for (i, reward) in outcome.rewards.iter().enumerate() {
+        slot.rewards[i] = *reward as f32;
+        for (j, term) in outcome.terms[i].as_array().iter().enumerate() {
+            slot.terms[i * 4 + j] = *term as f32;
+        }
+        slot.agent_collisions[i] = outcome.agent_collisions[i] as i32;
+        slot.obstacle_collisions[i] = outcome.obstacle_collisions[i] as i32;
+        slot.used_planner[i] = outcome.used_planner[i];
+    }
+    slot.detections.fill(0);
+    for &(agent, _) in &outcome.detections {
+        slot.detections[agent] += 1;
+    }
+    let (terminated, truncated) = (env.is_terminated(), env.is_truncated());
+    slot.terminated.fill(terminated);
+    slot.truncated.fill(truncated);
+    if !(terminated || truncated) {
+        write_observations(env, slot.obs);
+        return Ok(());
+    }
+    *slot.finished = true;
+    for (value, (_, metric)) in slot.episode.iter_mut().zip(env.metrics().summary()) {
+        *value = metric;
+    }
+    match autoreset {
+        Autoreset::SameStep => {
+            write_observations(env, slot.final_obs);
+            *episode += 1;
+            env.reset(episode_seed(first_seed, *episode))?;
+            write_observations(env, slot.obs);
+        }
+        Autoreset::NextStep => {
+            write_observations(env, slot.obs);
+            *pending = true;
+        }
+        Autoreset::Disabled => write_observations(env, slot.obs),
+    }
+    Ok(())
+}
