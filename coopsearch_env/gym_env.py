@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coopsearch_env.actions import make_codec
-from coopsearch_env.parallel_env import CoopSearchParallelEnv
+from coopsearch_env.parallel_env import CoopSearchParallelEnv, _Exclusive
 from coopsearch_env.policies import IdcPolicy, Policy, RandomSearchPolicy
 
 __all__ = ["GYM_ENV_ID", "TEAMMATE_POLICIES", "CoopSearchEnv"]
@@ -66,6 +66,9 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
         self._learner_codec = make_codec(
             cfg.action_mode, 1, cfg.v_min, cfg.v_max, cfg.phi_max, cfg.clip_actions
         )
+        # its own guard: the teammates' policy and observations must not move for a call that
+        # the inner environment then refuses
+        self._exclusive = _Exclusive()
 
     @property
     def parallel_env(self) -> CoopSearchParallelEnv:
@@ -74,6 +77,12 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        with self._exclusive:
+            return self._reset(seed, options)
+
+    def _reset(
+        self, seed: int | None, options: dict[str, Any] | None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         super().reset(seed=seed)
         observations, infos = self._env.reset(seed=seed, options=options)
@@ -85,6 +94,10 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
         return observations[LEARNER], infos[LEARNER]
 
     def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        with self._exclusive:
+            return self._step(action)
+
+    def _step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         env = self._env
         if not env.agents:
             env.step({})  # raises the RuntimeError for "before reset" / "after the end"
@@ -104,8 +117,20 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
         )
 
     def render(self) -> NDArray[np.uint8] | None:
-        return self._env.render()
+        with self._exclusive:
+            return self._env.render()
 
     def close(self) -> None:
-        self._env.close()
-        super().close()
+        with self._exclusive:
+            self._env.close()
+            super().close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        with self._exclusive:
+            state = self.__dict__.copy()
+            del state["_exclusive"]  # locks do not pickle; a copy gets its own
+            return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._exclusive = _Exclusive()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -20,6 +22,27 @@ from coopsearch_env.rendering import HumanRenderer
 __all__ = ["CoopSearchParallelEnv"]
 
 _MAX_SEED = 2**64  # the core takes seeds in [0, 2**64)
+
+#: What a call made while another thread is inside the same environment raises.
+BUSY_MESSAGE = "this environment is being stepped by another thread; use one environment per thread"
+
+
+class _Exclusive:
+    """One thread at a time inside an environment's calls; a call from another thread is
+    refused at once (never queued, never mixed: the codec's buffer and the core are shared).
+    Reentrant, so that a call may make another (``step`` renders in ``"human"`` mode)."""
+
+    __slots__ = ("_lock",)
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+
+    def __enter__(self) -> None:
+        if not self._lock.acquire(blocking=False):
+            raise RuntimeError(BUSY_MESSAGE)
+
+    def __exit__(self, *exc: object) -> None:
+        self._lock.release()
 
 
 def _episode_metrics(metrics: Mapping[str, float]) -> dict[str, float | None]:
@@ -159,6 +182,7 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         self._seed_rng: np.random.Generator | None = None
         self._last_seed: int | None = None
         self._renderer: HumanRenderer | None = None
+        self._exclusive = _Exclusive()
 
     def _build(self) -> None:
         """Everything derived from the config and the simulator's sizes."""
@@ -202,6 +226,12 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
         """Start an episode. ``options`` is accepted for API compatibility and ignored."""
+        with self._exclusive:
+            return self._reset(seed, options)
+
+    def _reset(
+        self, seed: int | None, options: dict[str, Any] | None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(f"options must be a dict or None, not {type(options).__name__}")
         core_seed, seed_rng = self._next_seed(seed)
@@ -213,7 +243,7 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         observations = dict(zip(self.agents, self._sim.observations(), strict=True))
         infos: dict[str, dict[str, Any]] = {a: {} for a in self.agents}
         if self.render_mode == "human":
-            self.render()
+            self._render()
         return observations, infos
 
     def _next_seed(self, seed: object) -> tuple[int, np.random.Generator]:
@@ -239,6 +269,18 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     # ------------------------------------------------------------------------------ step
     def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, NDArray[np.float32]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        with self._exclusive:
+            return self._step(actions)
+
+    def _step(
         self, actions: dict[str, Any]
     ) -> tuple[
         dict[str, NDArray[np.float32]],
@@ -305,7 +347,7 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
         if self.render_mode == "human":
-            self.render()
+            self._render()
         return observations, reward_dict, terminations, truncations, infos
 
     def _raise_bad_keys(self, actions: Mapping[Any, Any]) -> None:
@@ -323,8 +365,9 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     # ------------------------------------------------------------------------------ views
     def state(self) -> NDArray[np.float32]:
-        self._require_reset("state()")
-        return self._sim.state()
+        with self._exclusive:
+            self._require_reset("state()")
+            return self._sim.state()
 
     def last_plans(self) -> dict[str, dict[str, Any] | None]:
         """The latest IDC decision of every agent (``None`` before it used the planner).
@@ -336,8 +379,9 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         score of each candidate), ``chosen_index``, ``evaluations`` (candidate-versus-guess
         cost evaluations) and ``nodes_expanded``.
         """
-        self._require_reset("last_plans()")
-        return {name: self._sim.last_plan(i) for i, name in enumerate(self.possible_agents)}
+        with self._exclusive:
+            self._require_reset("last_plans()")
+            return {name: self._sim.last_plan(i) for i, name in enumerate(self.possible_agents)}
 
     def split_observation(self, obs: NDArray[Any]) -> dict[str, NDArray[Any]]:
         """Named parts of an observation (views), see :mod:`coopsearch_env.observation`."""
@@ -345,7 +389,8 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     @property
     def core(self) -> _core.Simulator:
-        """The native simulator (metrics, time series, poses, maps). Do not step it directly."""
+        """The native simulator (metrics, time series, poses, maps). Do not step it directly;
+        its calls are not guarded against other threads (use one environment per thread)."""
         return self._sim
 
     def _require_reset(self, what: str) -> None:
@@ -354,6 +399,10 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     # ------------------------------------------------------------------------------ render
     def render(self) -> NDArray[np.uint8] | None:
+        with self._exclusive:
+            return self._render()
+
+    def _render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
             gymnasium.logger.warn(
                 "render() called without a render_mode; make the env with "
@@ -370,23 +419,62 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         return None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        with self._exclusive:
+            if self._renderer is not None:
+                self._renderer.close()
+                self._renderer = None
 
     # ------------------------------------------------------------------------------ pickle
     def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        sim = state.pop("_sim")
-        state["_sim_bytes"] = sim.to_bytes() if sim.is_reset else None
-        state["_renderer"] = None  # windows do not travel; a copy opens its own
-        return state
+        with self._exclusive:
+            state = self.__dict__.copy()
+            sim = state.pop("_sim")
+            del state["_exclusive"]  # locks do not pickle; a copy gets its own
+            state["_sim_bytes"] = sim.to_bytes() if sim.is_reset else None
+            state["_renderer"] = None  # windows do not travel; a copy opens its own
+            return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        if not isinstance(state, dict) or not {"_sim_bytes", "config", "agents"} <= state.keys():
+            raise ValueError("not the pickled state of a CoopSearchParallelEnv")
         state = dict(state)
         sim_bytes = state.pop("_sim_bytes")
-        self.__dict__.update(state)
+        config = state["config"]
+        if not isinstance(config, CoopSearchConfig):
+            raise ValueError(
+                f"the pickled environment's config is a {type(config).__name__}, not a "
+                "CoopSearchConfig"
+            )
         if sim_bytes is None:
-            self._sim = _core.Simulator(self.config.to_core_json())
+            sim = _core.Simulator(config.to_core_json())
         else:
-            self._sim = _core.Simulator.from_bytes(sim_bytes)
+            sim = _core.Simulator.from_bytes(sim_bytes)
+            _check_same_config(json.loads(sim.config_json()), json.loads(config.to_core_json()))
+        agents = state["agents"]
+        possible = [f"agent_{i}" for i in range(sim.n_agents)]
+        running = sim.is_reset and not (sim.is_truncated or sim.is_terminated)
+        if agents != (possible if running else []) or state.get("possible_agents") != possible:
+            raise ValueError(
+                f"the pickled environment's agents ({agents!r}) do not match its simulator "
+                f"({sim.n_agents} agents, {'mid-episode' if running else 'no episode running'})"
+            )
+        self.__dict__.update(state)
+        self._sim = sim
+        self._exclusive = _Exclusive()
+
+
+def _check_same_config(core: Mapping[str, Any], python: Mapping[str, Any]) -> None:
+    """Refuse a pickled simulator whose config is not the environment's (a tampered or mixed
+    up pickle would otherwise load and fail later, far from the cause)."""
+    if core == python:
+        return
+    differ = [k for k in sorted(set(core) | set(python)) if core.get(k) != python.get(k)]
+    shown = "; ".join(
+        f"{k}: {core.get(k)!r} in the simulator, {python.get(k)!r} in the config"
+        for k in differ[:4]
+    )
+    more = f" (and {len(differ) - 4} more)" if len(differ) > 4 else ""
+    raise ValueError(
+        f"the pickled simulator was made with another config than the environment's: "
+        f"{shown}{more}; refusing to load an inconsistent state"
+    )

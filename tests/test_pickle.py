@@ -144,3 +144,58 @@ def test_rendering_env_pickles_without_its_window() -> None:
     frame, copied = env.render(), clone.render()
     assert frame is not None and copied is not None
     assert np.array_equal(frame, copied)
+
+
+def forged_pickle(env: Any, **changes: Any) -> bytes:
+    """A pickle of ``env`` with some entries of its pickled state replaced."""
+    state = env.__getstate__()
+    state.update(changes)
+
+    class Forged:
+        def __reduce__(self) -> tuple[Any, ...]:
+            return (object.__new__, (type(env),), state)
+
+    return pickle.dumps(Forged())
+
+
+@pytest.mark.parametrize(
+    ("other", "message"),
+    [
+        ({"n_agents": 3}, r"n_agents: 3 in the simulator, 2 in the config"),
+        ({"n_agents": 2, "sigma": 4.0}, r"sigma: 4\.0 in the simulator, 0\.0 in the config"),
+        ({"n_agents": 2, "grid": (10, 5)}, r"grid: \[10, 5\] in the simulator, \[20, 10\]"),
+    ],
+)
+def test_a_simulator_of_another_config_is_refused_at_load(
+    other: dict[str, Any], message: str
+) -> None:
+    env = coopsearch_env.parallel_env(n_agents=2)
+    env.reset(seed=0)
+    foreign = coopsearch_env.parallel_env(**other)
+    foreign.reset(seed=0)
+    data = forged_pickle(env, _sim_bytes=foreign.core.to_bytes())
+    with pytest.raises(ValueError, match=message):
+        pickle.loads(data)
+    # the genuine state still loads
+    assert pickle.loads(forged_pickle(env)).core.n_agents == 2
+
+
+def test_agents_that_do_not_match_the_simulator_are_refused_at_load() -> None:
+    env = coopsearch_env.parallel_env(n_agents=2, max_steps=3)
+    with pytest.raises(ValueError, match="agents"):
+        pickle.loads(forged_pickle(env, agents=["agent_0", "agent_1"]))  # before any reset
+    env.reset(seed=0)
+    for agents in ([], ["agent_0"], ["agent_0", "agent_1", "agent_2"]):
+        with pytest.raises(ValueError, match="do not match its simulator"):
+            pickle.loads(forged_pickle(env, agents=agents))
+    while env.agents:
+        env.step({a: [0.0, 0.0, -1.0] for a in env.agents})
+    with pytest.raises(ValueError, match="no episode running"):
+        pickle.loads(forged_pickle(env, agents=["agent_0", "agent_1"]))
+
+
+@pytest.mark.parametrize("state", [None, [], {"config": None}])
+def test_a_state_that_is_not_an_environment_is_refused(state: Any) -> None:
+    env = coopsearch_env.CoopSearchParallelEnv.__new__(coopsearch_env.CoopSearchParallelEnv)
+    with pytest.raises(ValueError, match="CoopSearchParallelEnv"):
+        env.__setstate__(state)
