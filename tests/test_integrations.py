@@ -1,0 +1,113 @@
+"""The vector env's adapters: Stable-Baselines3 and TorchRL train and roll out on it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import coopsearch_env
+from coopsearch_env.vector import vector_env
+
+SMALL = {"n_agents": 3, "max_steps": 20, "action_mode": "control"}
+
+
+# ---------------------------------------------------------------------------------- SB3
+def test_sb3_slots_are_agents_of_sub_environments_with_terminal_observations():
+    pytest.importorskip("stable_baselines3")
+    from coopsearch_env.vector import sb3_vec_env
+
+    venv = sb3_vec_env(2, **SMALL)
+    assert venv.num_envs == 2 * SMALL["n_agents"]
+    assert venv.seed(10) == [10, 10, 10, 11, 11, 11]
+    obs = venv.reset()
+    reference = vector_env(2, autoreset_mode="same_step", **SMALL)
+    ref_obs, _ = reference.reset(seed=10)
+    assert np.array_equal(obs, ref_obs.reshape(6, -1))
+    rng = np.random.default_rng(0)
+    returns = np.zeros(6)
+    for step in range(SMALL["max_steps"]):
+        actions = rng.uniform(-1, 1, size=(6, 2)).astype(np.float32)
+        obs, rewards, dones, infos = venv.step(actions)
+        ref_obs, ref_rewards, _, _, ref_infos = reference.step(actions.reshape(2, 3, 2))
+        returns += rewards
+        assert np.array_equal(obs, ref_obs.reshape(6, -1))
+        assert np.array_equal(rewards, ref_rewards.reshape(-1))
+        if step < SMALL["max_steps"] - 1:
+            assert not dones.any() and infos == [{}] * 6
+    assert dones.all()
+    for slot, info in enumerate(infos):
+        assert np.array_equal(
+            info["terminal_observation"], ref_infos["final_obs"][slot // 3, slot % 3]
+        )
+        assert info["TimeLimit.truncated"] is True
+        assert info["episode"]["l"] == SMALL["max_steps"]
+        assert info["episode"]["r"] == pytest.approx(returns[slot], rel=1e-5)
+        assert (
+            info["metrics"]["mean_uncertainty"]
+            == ref_infos["episode"]["mean_uncertainty"][slot // 3]
+        )
+
+
+def test_sb3_ppo_trains_on_it_reproducibly_with_a_seed():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from coopsearch_env.vector import sb3_vec_env
+
+    def train() -> np.ndarray:
+        venv = sb3_vec_env(2, **SMALL)
+        model = PPO("MlpPolicy", venv, seed=3, n_steps=32, batch_size=64, n_epochs=1, device="cpu")
+        model.learn(400)  # a few hundred agent-steps: two rollouts, each ending episodes
+        assert len(model.ep_info_buffer) > 0
+        obs = venv.reset()
+        return model.predict(obs, deterministic=True)[0]
+
+    first, second = train(), train()
+    assert first.shape == (6, 2)
+    assert np.array_equal(first, second)
+
+
+# ---------------------------------------------------------------------------------- TorchRL
+@pytest.mark.parametrize("mode", ["control", "hybrid", "discrete"])
+def test_torchrl_env_passes_check_env_specs_and_rolls_out_past_episode_ends(mode):
+    pytest.importorskip("torchrl")
+    from torchrl.envs.utils import check_env_specs
+
+    from coopsearch_env.vector import torchrl_env
+
+    env = torchrl_env(3, **{**SMALL, "action_mode": mode, "max_steps": 8})
+    env.set_seed(0)
+    check_env_specs(env)
+    rollout = env.rollout(20, break_when_any_done=False)
+    assert rollout.batch_size == (3, 20)
+    assert rollout["next", "agents", "reward"].shape == (3, 20, 3, 1)
+    done = rollout["next", "done"].squeeze(-1)
+    assert done[:, 7].all() and done[:, 15].all() and done.sum() == 6
+    # the infos travel: reward terms per agent and the episode summary on the last step
+    terms = rollout["next", "agents", "info", "reward_uncertainty"]
+    assert terms.shape == (3, 20, 3) and (terms > 0).any()
+    summary = rollout["next", "episode", "mean_uncertainty"]
+    assert not summary[:, 7].isnan().any() and summary[:, 6].isnan().all()
+
+
+def test_torchrl_first_episode_is_the_parallel_env_with_seed_plus_index():
+    pytest.importorskip("torchrl")
+    import torch
+
+    from coopsearch_env.vector import torchrl_env
+
+    env = torchrl_env(2, **SMALL)
+    env.set_seed(21)
+    td = env.reset()
+    actions = torch.zeros((2, 3, 2))
+    td.set(("agents", "action"), actions)
+    out = env.step(td)
+    par = coopsearch_env.parallel_env(**SMALL)
+    par.reset(seed=22)
+    p_obs, p_rewards, *_ = par.step(dict.fromkeys(par.possible_agents, np.zeros(2, np.float32)))
+    obs = out["next", "agents", "observation"][1].numpy()
+    assert np.array_equal(obs, np.stack([p_obs[a] for a in par.possible_agents]))
+    rewards = out["next", "agents", "reward"][1, :, 0].numpy()
+    assert np.array_equal(
+        rewards, np.array([p_rewards[a] for a in par.possible_agents], np.float32)
+    )
