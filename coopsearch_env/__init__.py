@@ -6,7 +6,29 @@ version, ``gymnasium.make("coopsearch_env/CoopSearch-v0")`` a single-learner Gym
 
 from __future__ import annotations
 
+from importlib.machinery import EXTENSION_SUFFIXES
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+# First the compiled core: without it Python would say "cannot import name '_core' from
+# partially initialized module (most likely due to a circular import)", which misleads.
+try:
+    from coopsearch_env import _core  # noqa: F401 - imported first, for its error
+except ImportError as _error:
+    _folder = Path(__file__).resolve().parent
+    _built = [p for s in EXTENSION_SUFFIXES if (p := _folder / f"_core{s}").exists()]
+    if _built:
+        raise ImportError(
+            f"coopsearch_env's compiled core {_built[0]} failed to load ({_error}); rebuild "
+            "it: `pip install -e .` in the checkout, or reinstall coopsearch-env"
+        ) from _error
+    raise ImportError(
+        f"coopsearch_env was imported from {_folder}, a source folder without the compiled "
+        "core (coopsearch_env._core). This happens when Python runs in the repository "
+        "checkout, whose source folder shadows the installed package. Run Python from "
+        "another folder, or install the checkout in editable mode (`pip install -e .`, "
+        "which builds the core and puts it beside the sources)."
+    ) from _error
 
 import gymnasium
 import pettingzoo
