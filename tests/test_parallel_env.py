@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+import pydoc
 from typing import Any
 
 import numpy as np
@@ -521,3 +522,24 @@ def test_package_exports() -> None:
     assert isinstance(raw.unwrapped, coopsearch_env.CoopSearchParallelEnv)
     assert coopsearch_env.env is coopsearch_v0.env
     assert coopsearch_env.raw_env is coopsearch_v0.raw_env
+
+
+@pytest.mark.parametrize("factory", ["parallel_env", "env", "raw_env"])
+def test_the_factories_carry_the_environments_documentation(factory: str) -> None:
+    """``help(coopsearch_env.parallel_env)`` is the environment's documentation, not one line."""
+    function = getattr(coopsearch_env.coopsearch_v0, factory)
+    text = pydoc.render_doc(function, renderer=pydoc.plaintext)
+    summary = (function.__doc__ or "").splitlines()[0]
+    assert summary.startswith("Make the") and summary in text
+    for section in (
+        "## Action Space",
+        "## Observation Space",
+        "## Rewards",
+        "## Episode End",
+        "## Info",
+        "## Arguments",
+    ):
+        assert section in text, section
+    assert len(text.splitlines()) > 60
+    if factory != "raw_env":
+        assert getattr(coopsearch_env, factory) is function
