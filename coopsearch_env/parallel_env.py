@@ -17,7 +17,7 @@ from coopsearch_env import _core
 from coopsearch_env.actions import ActionCodec, make_codec
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.observation import ObservationLayout
-from coopsearch_env.rendering import HumanRenderer
+from coopsearch_env.rendering import HumanRenderer, check_display
 
 __all__ = ["CoopSearchParallelEnv"]
 
@@ -174,6 +174,8 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
             config = config.replace(**kwargs)
         self.config = config
         self.render_mode = config.render_mode
+        if self.render_mode == "human":
+            check_display()  # fail here, not silently on an invisible offscreen window
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / config.dt}
         self._sim = _core.Simulator(config.to_core_json())
         self._build()

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import importlib.util
+import pickle
 import sys
 from typing import Any
 
@@ -133,3 +134,121 @@ def test_gym_env_renders(monkeypatch: pytest.MonkeyPatch) -> None:
     frame = env.render()
     assert isinstance(frame, np.ndarray) and frame.ndim == 3
     env.close()
+
+
+def no_display(monkeypatch: pytest.MonkeyPatch, platform: str = "linux") -> None:
+    """A Linux machine without X11 or Wayland and without a chosen SDL driver."""
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "platform", platform)
+
+
+HEADLESS_MESSAGE = (
+    r'render_mode="human" needs a window, but there is no display: neither DISPLAY nor '
+    r'WAYLAND_DISPLAY is set; use render_mode="rgb_array"'
+)
+
+
+def test_human_mode_without_a_display_is_refused_at_construction(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    no_display(monkeypatch)
+    with pytest.raises(RuntimeError, match=HEADLESS_MESSAGE):
+        coopsearch_env.parallel_env(n_agents=2, render_mode="human")
+    with pytest.raises(RuntimeError, match=HEADLESS_MESSAGE):
+        coopsearch_env.CoopSearchEnv(n_agents=2, render_mode="human")
+    # the alternative it names works
+    env = coopsearch_env.parallel_env(n_agents=2, render_mode="rgb_array")
+    env.reset(seed=0)
+    assert env.render() is not None
+
+
+@pytest.mark.parametrize(
+    "environ",
+    [
+        {"DISPLAY": ":0"},
+        {"WAYLAND_DISPLAY": "wayland-0"},
+        {"SDL_VIDEODRIVER": "dummy"},  # headless on purpose
+        {"SDL_VIDEODRIVER": "offscreen"},
+        {"SDL_VIDEODRIVER": "x11", "DISPLAY": ":1"},
+    ],
+)
+def test_a_display_or_a_chosen_driver_is_accepted(
+    monkeypatch: pytest.MonkeyPatch, environ: dict[str, str]
+) -> None:
+    no_display(monkeypatch)
+    for name, value in environ.items():
+        monkeypatch.setenv(name, value)
+    assert rendering.display_problem() is None
+    coopsearch_env.parallel_env(n_agents=2, render_mode="human")  # no window before reset
+
+
+@pytest.mark.parametrize("platform", ["win32", "darwin"])
+def test_other_platforms_have_a_display(monkeypatch: pytest.MonkeyPatch, platform: str) -> None:
+    no_display(monkeypatch, platform)
+    assert rendering.display_problem() is None
+
+
+def test_an_unpickled_env_checks_the_display_at_its_first_frame(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = coopsearch_env.parallel_env(n_agents=2, render_mode="human")
+    clone = pickle.loads(pickle.dumps(env))  # e.g. sent to a headless worker
+    no_display(monkeypatch)
+    with pytest.raises(RuntimeError, match=HEADLESS_MESSAGE):
+        clone.reset(seed=0)  # human mode renders on reset
+    clone.close()
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.ticks = 0
+
+    def tick(self, fps: float) -> None:
+        self.ticks += 1
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pygame") is None, reason="pygame not installed")
+def test_an_sdl_fallback_to_a_headless_driver_is_refused(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """SDL that found no usable display falls back to "offscreen" on its own: an error, not an
+    invisible window that sleeps between frames."""
+    import pygame
+
+    no_display(monkeypatch)
+    monkeypatch.setenv("DISPLAY", ":99")  # set, but SDL cannot use it
+    monkeypatch.setattr(pygame.display, "init", lambda: None)
+    monkeypatch.setattr(pygame.display, "set_mode", lambda size: pygame.Surface(size))
+    monkeypatch.setattr(pygame.display, "get_driver", lambda: "offscreen")
+    quits: list[bool] = []
+    monkeypatch.setattr(pygame.display, "quit", lambda: quits.append(True))
+    renderer = rendering.HumanRenderer(fps=2)
+    with pytest.raises(RuntimeError, match=r"fell back to its 'offscreen' driver.*rgb_array"):
+        renderer.show(np.zeros((10, 20, 3), np.uint8))
+    assert not renderer.is_open and quits
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pygame") is None, reason="pygame not installed")
+@pytest.mark.parametrize(("driver", "ticks"), [("dummy", 0), ("offscreen", 0), ("x11", 2)])
+def test_headless_drivers_do_not_pause_between_frames(
+    monkeypatch: pytest.MonkeyPatch, driver: str, ticks: int
+) -> None:
+    import pygame
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", driver)
+    monkeypatch.setattr(pygame.display, "init", lambda: None)
+    monkeypatch.setattr(pygame.display, "set_mode", lambda size: pygame.Surface(size))
+    monkeypatch.setattr(pygame.display, "get_driver", lambda: driver)
+    monkeypatch.setattr(pygame.display, "flip", lambda: None)
+    monkeypatch.setattr(pygame.event, "pump", lambda: None)
+    monkeypatch.setattr(pygame.display, "set_caption", lambda caption: None)
+    monkeypatch.setattr(pygame.display, "quit", lambda: None)
+    clock = FakeClock()
+    monkeypatch.setattr(pygame.time, "Clock", lambda: clock)
+    renderer = rendering.HumanRenderer(fps=2)
+    for _ in range(2):
+        renderer.show(np.zeros((10, 20, 3), np.uint8))
+    assert clock.ticks == ticks
+    renderer.close()
