@@ -5,7 +5,7 @@ Usage::
     python baselines/compare.py [--policies idc random lawnmower greedy] [--agents 6 8 10]
         [--sigma 0 2 4] [--trials 500] [--steps 400] [--seed 0] [--set key=value ...]
         [--preset default] [--out results/compare] [--workers N] [--backend local|ray]
-        [--ray-address ADDRESS] [--quick]
+        [--ray-address ADDRESS] [--quick] [--record K]
     python baselines/compare.py --plot-only --out results/compare
 
 Each trial is one episode of ``--steps`` steps of the coopsearch ParallelEnv with every agent
@@ -25,6 +25,10 @@ The files are described in ``study_results.py``; the figures in ``study_figures.
 ``--quick`` is a small version of the whole study (every policy and setting, 10 trials of 300
 steps; about 20 s on two cores), written to ``results/compare-quick`` unless ``--out``
 says otherwise.
+
+``--record K`` also records the first K trials of each policy and setting as animated GIFs,
+``<out>/recordings/<policy>_n<n>_s<sigma>_t<trial>.gif`` (``record.py``; the same seeds, so
+each is exactly the episode of its row in ``trials.csv``); recordings already there are kept.
 
 Policies: ``idc``, ``random``, ``lawnmower``, ``greedy``, a ``module:attr`` callable
 ``(env, seed=...) -> policy`` or a ``.py`` file defining ``make_policy(env, seed)`` (see
@@ -64,6 +68,8 @@ import study_results as results  # noqa: E402
 QUICK = {"trials": 10, "steps": 300, "out": Path("results/compare-quick")}
 #: Time-series points kept per trial at most (longer episodes are strided).
 SERIES_POINTS = 200
+#: How ``--record`` draws its GIFs (``record.py`` options): small, a frame every 4 steps.
+RECORD_OPTIONS: dict[str, Any] = {"stride": 4, "size": 360, "fps": 10.0}
 #: Config fields the runner sets itself, from its own options.
 RESERVED = {
     "n_agents": "--agents",
@@ -213,6 +219,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     add("--ray-address", default=None, help="Ray cluster to join (default: a local Ray)")
     add("--quick", action="store_true", help="10 trials of 300 steps of the whole study")
     add("--plot-only", action="store_true", help="only summarise and plot what --out holds")
+    add(
+        "--record",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also record the first K trials of each policy and setting as GIFs into "
+        "<out>/recordings (0)",
+    )
     args = parser.parse_args(argv)
     quick = QUICK if args.quick else {}
     for name, default in (("trials", 500), ("steps", 400), ("out", Path("results/compare"))):
@@ -227,6 +241,8 @@ def study_from_args(args: argparse.Namespace) -> Study:
             raise StudyError(f"--{name} must be at least 1, got {getattr(args, name)}")
     if args.seed < 0:
         raise StudyError(f"--seed must be >= 0, got {args.seed}")
+    if args.record < 0:
+        raise StudyError(f"--record must be >= 0, got {args.record}")
     overrides = {}
     for item in args.set:
         key, eq, text = item.partition("=")
@@ -415,8 +431,11 @@ def run_ray(
 
 
 # ------------------------------------------------------------------------------- the study
-def run_study(study: Study, workers: int, backend: str, address: str | None) -> int:
+def run_study(
+    study: Study, workers: int, backend: str, address: str | None, record: int = 0
+) -> int:
     metrics = validate(study)
+    recorder = _recorder() if record else None
     prepare_out(study)
     csv_path = study.out / "trials.csv"
     try:
@@ -478,8 +497,71 @@ def run_study(study: Study, workers: int, backend: str, address: str | None) -> 
             signal.signal(signal.SIGTERM, previous)
     if total:
         print(f"ran {total} trials in {time.perf_counter() - started:.1f} s", flush=True)
+    if recorder is not None:
+        try:
+            record_trials(study, record, recorder, tqdm)
+        except KeyboardInterrupt:
+            print("interrupted: finished recordings are kept", file=sys.stderr)
+            return 130
     report(study.out)
     return 0
+
+
+def _recorder() -> Any:
+    """``record.py`` as a module, its writers checked (before any trial runs)."""
+    import record as recorder
+
+    try:
+        recorder.check_dependencies([Path("check.gif")])
+    except recorder.RecordError as exc:
+        raise StudyError(f"--record: {exc}") from None
+    return recorder
+
+
+def recording_path(study: Study, label: str, n_agents: int, sigma: float, trial: int) -> Path:
+    """Where ``--record`` puts one trial's GIF."""
+    import record as recorder
+
+    name = f"{recorder.slug(label)}_n{n_agents}_s{sigma:g}_t{trial}.gif"
+    return study.out / "recordings" / name
+
+
+def record_trials(study: Study, k: int, recorder: Any, bar: Any = None) -> list[Path]:
+    """Record the first ``k`` trials of each policy and setting (the seeds of the study, so
+    each GIF is the episode of its row); files already there are kept. Returns the paths
+    written."""
+    jobs = [
+        (label, n, sigma, trial)
+        for trial in range(min(k, study.trials))
+        for n, sigma in study.settings
+        for label in study.policies
+    ]
+    todo = [job for job in jobs if not recording_path(study, *job).exists()]
+    written = []
+    bar = bar or _NoBar
+    with bar(total=len(todo), unit="gif", disable=None, dynamic_ncols=True) as progress:
+        for label, n, sigma, trial in todo:
+            path = recording_path(study, label, n, sigma, trial)
+            try:
+                recorder.record(
+                    [policy_factory(label)],
+                    study.config(n, sigma),
+                    trial_seed(study.seed, n, sigma, trial),
+                    path,
+                    progress=False,
+                    **RECORD_OPTIONS,
+                )
+            except recorder.RecordError as exc:
+                raise StudyError(f"--record {path.name}: {exc}") from None
+            written.append(path)
+            progress.update(1)
+    if jobs:
+        print(
+            f"recorded {len(written)} trials into {study.out / 'recordings'}"
+            f" ({len(jobs) - len(written)} already there)",
+            flush=True,
+        )
+    return written
 
 
 class _NoBar:
@@ -547,12 +629,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parse_args(argv)
         if args.plot_only:
+            if args.record:
+                raise StudyError("--record runs episodes; it does not go with --plot-only")
             if not (args.out / "trials.csv").exists():
                 raise StudyError(f"--plot-only: {args.out / 'trials.csv'} does not exist")
             report(args.out)
             return 0
         study = study_from_args(args)
-        return run_study(study, args.workers, args.backend, args.ray_address)
+        return run_study(study, args.workers, args.backend, args.ray_address, args.record)
     except StudyError as exc:
         print("error: " + " ".join(str(exc).split()), file=sys.stderr)
         return 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable
@@ -237,3 +238,63 @@ def test_a_different_study_in_the_same_folder_is_refused(tiny: Path, capsys: Any
     assert compare.main([*TINY, "--seed", "1", "--workers", "1", "--out", str(tiny)]) == 2
     assert "seed=0" in capsys.readouterr().err
     assert compare.main(["--plot-only", "--out", str(tiny / "nothing")]) == 2
+
+
+# ------------------------------------------------------------------------------ --record
+def test_record_writes_the_first_trials_as_the_episodes_of_their_rows(
+    tiny: Path, tmp_path: Path, capsys: Any
+) -> None:
+    """``--record 1`` on the tiny study (2 trials): one GIF per policy, of trial 0, showing
+    exactly the episode of its row (the same seed; the finer picture changes nothing)."""
+    image = pytest.importorskip("PIL.Image")
+    record = importlib.import_module("record")
+    out = tmp_path / "out"
+    shutil.copytree(tiny, out)  # the trials are done: only the recordings run
+    assert compare.main([*TINY, "--workers", "1", "--out", str(out), "--record", "1"]) == 0
+    assert "recorded 2 trials" in capsys.readouterr().out
+    folder = out / "recordings"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "idc_n6_s0_t0.gif",
+        "random_n6_s0_t0.gif",
+    ]
+    stride = compare.RECORD_OPTIONS["stride"]
+    with image.open(folder / "idc_n6_s0_t0.gif") as gif:
+        assert gif.n_frames == record.frame_count(30, stride)
+        assert compare.RECORD_OPTIONS["size"] < gif.size[0] < compare.RECORD_OPTIONS["size"] + 60
+
+    with (out / "trials.csv").open(newline="") as f:
+        row = next(r for r in csv.DictReader(f) if r["policy"] == "random" and r["trial"] == "0")
+    study = compare.study_from_args(compare.parse_args([*TINY, "--out", str(out)]))
+    again = record.record(
+        ["random"],
+        study.config(6, 0.0),
+        int(row["seed"]),
+        tmp_path / "again.gif",
+        progress=False,
+        **compare.RECORD_OPTIONS,
+    )
+    for name in ("mean_uncertainty", "agent_collisions", "coverage", "mean_distance_travelled"):
+        assert again.metrics[0][name] == float(row[name]), name
+
+    # run again: the recordings are there, nothing is rewritten
+    stamps = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+    assert compare.main([*TINY, "--workers", "1", "--out", str(out), "--record", "1"]) == 0
+    assert "recorded 0 trials" in capsys.readouterr().out
+    assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == stamps
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--record", "-1"], "--record must be >= 0"),
+        (["--record", "2", "--plot-only"], "does not go with --plot-only"),
+    ],
+)
+def test_bad_record_option_is_one_error_line(
+    tmp_path: Path, capsys: Any, extra: list[str], message: str
+) -> None:
+    argv = [*TINY, "--workers", "1", "--out", str(tmp_path / "out"), *extra]
+    assert compare.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and message in err, err
+    assert not (tmp_path / "out" / "recordings").exists()
