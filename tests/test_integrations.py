@@ -111,3 +111,49 @@ def test_torchrl_first_episode_is_the_parallel_env_with_seed_plus_index():
     assert np.array_equal(
         rewards, np.array([p_rewards[a] for a in par.possible_agents], np.float32)
     )
+
+
+# ---------------------------------------------------------------------------------- BenchMARL
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.filterwarnings("ignore::FutureWarning")
+def test_benchmarl_runs_mappo_on_the_task_without_user_code(tmp_path):
+    pytest.importorskip("benchmarl")
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models import MlpConfig
+
+    from coopsearch_env.integrations.benchmarl import CoopSearchTask
+
+    task = CoopSearchTask.COOPSEARCH.get_task(config={"n_agents": 3, "max_steps": 20})
+    config = ExperimentConfig.get_from_yaml()
+    config.max_n_frames = 400
+    config.on_policy_collected_frames_per_batch = 200
+    config.on_policy_n_envs_per_worker = 10
+    config.on_policy_n_minibatch_iters = 1
+    config.on_policy_minibatch_size = 100
+    config.evaluation = False
+    config.loggers = []
+    config.create_json = False
+    config.checkpoint_at_end = False
+    config.save_folder = str(tmp_path)
+    config.sampling_device = config.train_device = config.buffer_device = "cpu"
+    experiment = Experiment(
+        task=task,
+        algorithm_config=MappoConfig.get_from_yaml(),
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=0,
+        config=config,
+    )
+    experiment.run()
+    assert experiment.total_frames == 400
+    assert experiment.n_iters_performed == 2
+    # the task reads the env's own layout: 3 agents, the state for the critic, the infos
+    env = task.get_env_fun(2, True, 0, "cpu")()
+    assert task.group_map(env) == {"agents": ["agent_0", "agent_1", "agent_2"]}
+    assert task.state_spec(env)["state"].shape == (env.venv.state_dim,)
+    assert "reward_uncertainty" in task.info_spec(env)["agents", "info"]
+    rollout = env.rollout(20, break_when_any_done=False)
+    logged = task.log_info(rollout)
+    assert 0.0 < logged["coopsearch/mean_uncertainty"] < 1.0
