@@ -1,8 +1,9 @@
-"""Speed and memory of coopsearch-env beside mpe2's simple_spread_v3, measured in one run.
+"""Speed and memory of coopsearch-env beside mpe2's simple_spread, measured in one run.
 
 Usage::
 
     python baselines/benchmark.py [--steps 20000] [--agents 6 10] [--out results]
+    python baselines/benchmark.py --quick    # a few hundred steps per case: does it still run?
 
 For each team size it measures
 
@@ -10,19 +11,24 @@ For each team size it measures
   and agent-steps/s, the whole Python step: validation, core step, observation, info dicts);
 * the Rust core alone (``_core.bench_core``: random controls drawn in Rust, no Python in the
   loop, one core);
-* mpe2's ``simple_spread_v3`` ParallelEnv with continuous actions and the same number of agents;
+* mpe2's ``simple_spread`` ParallelEnv (``simple_spread_v4`` from mpe2 1.2, ``simple_spread_v3``
+  before) with continuous actions and the same number of agents;
 * the team step rate with every agent on the IDC planner;
 * resident memory per environment instance (RSS growth over 200 reset instances, in a fresh
   interpreter), and the
   size of the core's whole state (``to_bytes``).
 
 Actions are drawn before the timed loop so that only stepping is timed. Figures go to stdout
-and to ``benchmark.json`` in ``--out``.
+and to ``benchmark.json`` in ``--out``. ``--quick`` (300 steps per case, 20 instances for the
+memory probe, one core run) is what CI runs so that the script cannot rot unseen; its figures
+are noisy.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.metadata
 import json
 import os
 import subprocess
@@ -30,6 +36,7 @@ import sys
 import time
 import warnings
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -39,6 +46,16 @@ from coopsearch_env import _core
 
 #: Episode length used for every environment, so resets cost the same share of the time.
 EPISODE_STEPS = 400
+#: mpe2's simple_spread under its names, newest first: mpe2 1.2 renamed simple_spread_v3 to
+#: simple_spread_v4 (mpe2 1.2 needs Python 3.11, so pip still installs 1.1 on Python 3.10).
+MPE_SPREAD_MODULES = ("simple_spread_v4", "simple_spread_v3")
+#: ``--quick``: timed steps per case and instances of the memory probe.
+QUICK_STEPS = 300
+QUICK_INSTANCES = 20
+
+
+class BenchmarkError(RuntimeError):
+    """A case could not be measured; the message says why."""
 
 
 def rss_bytes() -> int:
@@ -62,9 +79,17 @@ def memory_per_instance(kind: str, n: int, count: int = 200) -> float:
         [sys.executable, "-W", "ignore", "-c", probe],
         capture_output=True,
         text=True,
-        check=True,
+        check=False,
         cwd=Path(__file__).parent,
     )
+    if out.returncode != 0:
+        # the child's traceback is the real error (an ImportError, say): show it, then stop
+        sys.stderr.write(out.stderr)
+        last = out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "no output"
+        raise BenchmarkError(
+            f"the memory probe of {kind!r} with n = {n} failed (exit status {out.returncode}; "
+            f"its stderr is above): {last}"
+        )
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -101,10 +126,26 @@ def time_planner_team(n: int, steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def make_mpe(n: int) -> Any:
-    from mpe2 import simple_spread_v3
+def mpe_spread(names: tuple[str, ...] = MPE_SPREAD_MODULES) -> ModuleType:
+    """mpe2's simple_spread module under the first of ``names`` the installed mpe2 has."""
+    try:
+        version = importlib.metadata.version("mpe2")
+    except importlib.metadata.PackageNotFoundError:
+        raise BenchmarkError(
+            'the comparison needs mpe2, which is not installed: pip install "mpe2>=1.1,<2" '
+            '(or pip install -e ".[test]")'
+        ) from None
+    for name in names:
+        try:
+            return importlib.import_module(f"mpe2.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"mpe2.{name}":
+                raise  # the module exists but one of its own imports failed: that is the error
+    raise BenchmarkError(f"mpe2 {version} has none of the modules {', '.join(names)}")
 
-    return simple_spread_v3.parallel_env(N=n, max_cycles=EPISODE_STEPS, continuous_actions=True)
+
+def make_mpe(n: int) -> Any:
+    return mpe_spread().parallel_env(N=n, max_cycles=EPISODE_STEPS, continuous_actions=True)
 
 
 def make_ours(n: int) -> Any:
@@ -114,31 +155,61 @@ def make_ours(n: int) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20000, help="timed env steps per case")
+    parser.add_argument(
+        "--steps", type=int, help="timed env steps per case (20000; 300 with --quick)"
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_STEPS} steps per case, {QUICK_INSTANCES} instances for the memory probe, "
+        "one core run: checks that the benchmark runs, the figures are noisy",
+    )
     parser.add_argument("--agents", type=int, nargs="+", default=[6, 10])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")  # mpe2/pygame import-time deprecation notices
+    if args.steps is None:
+        args.steps = QUICK_STEPS if args.quick else 20000
+    if args.steps < 1 or min(args.agents) < 1:
+        parser.error("--steps and --agents must be positive")
+    try:
+        rows = measure(args.agents, args.steps, args.seed, args.quick)
+    except BenchmarkError as exc:
+        print(f"benchmark.py: {exc}", file=sys.stderr)
+        return 1
+    report(rows)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "benchmark.json").write_text(json.dumps(rows, indent=2))
+    return 0
 
+
+def measure(agents: list[int], steps: int, seed: int, quick: bool) -> list[dict[str, Any]]:
+    """One row of figures per team size."""
+    instances = QUICK_INSTANCES if quick else 200
+    core_runs = 1 if quick else 3
+    # the slower cases (mpe2, the planner) get a tenth of the steps, but at least 500
+    slow_steps = max(steps // 10, min(steps, 500))
+    mpe_module = mpe_spread().__name__
     rows = []
-    for n in args.agents:
+    for n in agents:
         # Memory first, before the timed runs have grown (and freed) the heap.
-        memory = memory_per_instance("ours", n)
-        mpe_memory = memory_per_instance("mpe", n)
+        memory = memory_per_instance("ours", n, instances)
+        mpe_memory = memory_per_instance("mpe", n, instances)
         probe = make_ours(n)
-        probe.reset(seed=args.seed)
+        probe.reset(seed=seed)
         state_bytes = len(probe.core.to_bytes())
-        ours = time_parallel_env(make_ours(n), args.steps, args.seed)
+        ours = time_parallel_env(make_ours(n), steps, seed)
         config = coopsearch_env.CoopSearchConfig.from_kwargs(n_agents=n).to_core_json()
-        core_steps = args.steps * 10
+        core_steps = steps * 10
         # best of three: a single short run is at the mercy of the other core's load
-        core = core_steps / min(_core.bench_core(config, core_steps, args.seed) for _ in range(3))
-        mpe_steps = max(args.steps // 10, 500)
-        mpe = time_parallel_env(make_mpe(n), mpe_steps, args.seed)
+        seconds = min(_core.bench_core(config, core_steps, seed) for _ in range(core_runs))
+        core = core_steps / seconds
+        mpe = time_parallel_env(make_mpe(n), slow_steps, seed)
         rows.append(
             {
                 "n_agents": n,
+                "mpe2_module": mpe_module,
                 "parallel_env_steps_per_s": ours,
                 "parallel_env_agent_steps_per_s": ours * n,
                 "core_steps_per_s": core,
@@ -148,10 +219,15 @@ def main(argv: list[str] | None = None) -> int:
                 "memory_per_env_bytes": memory,
                 "mpe2_memory_per_env_bytes": mpe_memory,
                 "core_state_bytes": state_bytes,
-                "idc_team_steps_per_s": time_planner_team(n, max(args.steps // 10, 500), args.seed),
+                "idc_team_steps_per_s": time_planner_team(n, slow_steps, seed),
             }
         )
+    return rows
 
+
+def report(rows: list[dict[str, Any]]) -> None:
+    """The rows as a table on stdout."""
+    print(f"mpe2 module: {rows[0]['mpe2_module']}")
     header = (
         f"{'n':>3} {'env steps/s':>12} {'agent-steps/s':>14} {'core agent-steps/s':>19} "
         f"{'mpe2 steps/s':>13} {'x mpe2':>7} {'MiB/env':>8} {'mpe2 MiB/env':>13} {'state KiB':>10}"
@@ -173,9 +249,6 @@ def main(argv: list[str] | None = None) -> int:
             f"  n = {r['n_agents']:>2}: {steps:>8,.0f} env steps/s, "
             f"{steps * r['n_agents']:>9,.0f} agent-steps/s"
         )
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "benchmark.json").write_text(json.dumps(rows, indent=2))
-    return 0
 
 
 if __name__ == "__main__":

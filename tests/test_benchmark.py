@@ -1,0 +1,100 @@
+"""``baselines/benchmark.py``: it runs (briefly) with the installed mpe2, takes simple_spread
+under either of its names, and shows a failing child's real error."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+BASELINES = Path(__file__).resolve().parents[1] / "baselines"
+SCRIPT = BASELINES / "benchmark.py"
+sys.path.insert(0, str(BASELINES))
+benchmark = importlib.import_module("benchmark")
+
+
+def test_quick_run_measures_every_case(tmp_path: Path) -> None:
+    run = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--agents", "2", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert run.returncode == 0, run.stderr
+    (row,) = json.loads((tmp_path / "benchmark.json").read_text())
+    assert row["n_agents"] == 2
+    assert row["mpe2_module"] in {f"mpe2.{name}" for name in benchmark.MPE_SPREAD_MODULES}
+    rates = [key for key in row if key.endswith("_per_s")]
+    assert len(rates) == 6
+    for key in [*rates, "speedup_vs_mpe2", "core_state_bytes"]:
+        assert row[key] > 0, key
+    assert f"mpe2 module: {row['mpe2_module']}" in run.stdout
+
+
+def test_makes_simple_spread_of_the_installed_mpe2() -> None:
+    # mpe2 1.2 has only simple_spread_v4; the benchmark asked for simple_spread_v3
+    env = benchmark.make_mpe(2)
+    env.reset(seed=0)
+    assert len(env.possible_agents) == 2
+    env.step({agent: env.action_space(agent).sample() for agent in env.agents})
+    env.close()
+
+
+def test_falls_back_to_simple_spread_v3(monkeypatch: pytest.MonkeyPatch) -> None:
+    # mpe2 before 1.2 (the one pip installs on Python 3.10): simple_spread_v3 only
+    old = ModuleType("mpe2.simple_spread_v3")
+    monkeypatch.setitem(sys.modules, "mpe2.simple_spread_v4", None)  # import of it fails
+    monkeypatch.setitem(sys.modules, "mpe2.simple_spread_v3", old)
+    assert benchmark.mpe_spread() is old
+
+
+def test_names_the_modules_it_tried() -> None:
+    version = importlib.metadata.version("mpe2")
+    with pytest.raises(benchmark.BenchmarkError, match=rf"mpe2 {version} has none of .*_v9, .*_v8"):
+        benchmark.mpe_spread(("simple_spread_v9", "simple_spread_v8"))
+
+
+def test_a_broken_module_is_not_mistaken_for_a_missing_name(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # simple_spread_v4 exists but one of its imports fails: that error, not a fallback
+    def broken(name: str) -> ModuleType:
+        raise ModuleNotFoundError("No module named 'pygame'", name="pygame")
+
+    monkeypatch.setattr(benchmark.importlib, "import_module", broken)
+    with pytest.raises(ModuleNotFoundError, match="pygame"):
+        benchmark.mpe_spread()
+
+
+def test_a_failing_child_shows_its_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(benchmark.BenchmarkError, match="make_nothing") as info:
+        benchmark.memory_per_instance("nothing", 2, count=1)
+    assert "exit status 1" in str(info.value)
+    assert "Traceback" in capsys.readouterr().err  # the child's whole traceback
+
+
+def test_script_reports_a_failure_in_one_line(tmp_path: Path) -> None:
+    # an mpe2 with neither name (an empty package shadowing the installed one): a clear
+    # message and exit status 1, no traceback
+    (tmp_path / "mpe2").mkdir()
+    (tmp_path / "mpe2" / "__init__.py").write_text("")
+    run = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--agents", "2", "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+    )
+    assert run.returncode == 1
+    assert run.stderr.strip().startswith("benchmark.py: mpe2 ")
+    assert "simple_spread_v4, simple_spread_v3" in run.stderr
+    assert "Traceback" not in run.stderr
