@@ -105,7 +105,9 @@ def map_image(
     y = height_m - (np.arange(height) + 0.5) / ppm
     col = np.clip(np.floor(x / (width_m / nx)).astype(np.int64), 0, nx - 1)
     row = np.clip(np.floor(y / (height_m / ny)).astype(np.int64), 0, ny - 1)
-    return eta_colours(eta[row[:, None], col[None, :]])
+    cells: NDArray[np.uint8] = eta_colours(eta)  # colour the cells, then pick the pixels
+    pixels: NDArray[np.uint8] = cells[row[:, None], col[None, :]]
+    return pixels
 
 
 def world_to_pixel(
@@ -146,27 +148,30 @@ class GifQuantizer:
     Colours of the eta ramp (the core's map cells, within rounding of the line from
     ``SCANNED`` to ``UNCERTAIN``) snap to the nearest eta shade, every other colour to the
     nearest palette colour; plain nearest-colour mapping would send some light cells to the
-    greys of the annotations. Each distinct colour is looked up once.
+    greys of the annotations. Each distinct colour is looked up once, then kept in a table
+    of all 2**24 colours (16 MiB), so a frame costs one table look-up per pixel.
     """
+
+    #: Marks a colour not looked up yet (the palette has fewer colours).
+    _UNKNOWN = 255
 
     def __init__(self, eta_levels: int = 8) -> None:
         self.eta_levels = eta_levels
         self.palette = gif_palette(eta_levels)
         self._colours = np.asarray(self.palette, dtype=np.float64)
-        self._known: dict[int, int] = {}
+        self._table = np.full(1 << 24, self._UNKNOWN, dtype=np.uint8)
 
     def __call__(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """``(H, W)`` palette indices of an ``(H, W, 3)`` uint8 frame."""
         rgb = np.asarray(frame, dtype=np.uint32)
         keys = (rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2]
-        unique, inverse = np.unique(keys, return_inverse=True)
-        lut = np.empty(len(unique), dtype=np.uint8)
-        for k, key in enumerate(unique.tolist()):
-            index = self._known.get(key)
-            if index is None:
-                index = self._known[key] = self._index(key)
-            lut[k] = index
-        return lut[inverse].reshape(keys.shape)
+        indices: NDArray[np.uint8] = self._table[keys]
+        unknown = indices == self._UNKNOWN
+        if unknown.any():
+            for key in np.unique(keys[unknown]).tolist():
+                self._table[key] = self._index(key)
+            indices = self._table[keys]
+        return indices
 
     def _index(self, key: int) -> int:
         c = np.array([(key >> 16) & 255, (key >> 8) & 255, key & 255], dtype=np.float64)

@@ -146,6 +146,13 @@ def test_short_episode_gif_has_the_expected_frames_and_size(tmp_path: Path) -> N
     assert not np.array_equal(frames[0], frames[-1])
 
 
+def test_the_same_command_writes_the_same_bytes(tmp_path: Path) -> None:
+    a, b = tmp_path / "a.gif", tmp_path / "b.gif"
+    for path in (a, b):
+        record.record(["idc", "random"], SHORT, 8, path, stride=4, size=SIZE, progress=False)
+    assert a.read_bytes() == b.read_bytes()
+
+
 def test_metrics_are_those_of_the_same_episode_without_recording() -> None:
     """Recording changes nothing in the episode (a finer picture is presentation only)."""
     env = coopsearch_env.parallel_env(**SHORT)
