@@ -37,7 +37,7 @@ from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.coopsearch_v0 import env, parallel_env, raw_env
 from coopsearch_env.gym_env import GYM_ENV_ID, CoopSearchEnv
 from coopsearch_env.observation import split_observation
-from coopsearch_env.parallel_env import CoopSearchParallelEnv
+from coopsearch_env.parallel_env import CoopSearchParallelEnv, FlatInfos
 
 try:
     __version__ = version("coopsearch-env")
@@ -48,6 +48,7 @@ __all__ = [
     "CoopSearchConfig",
     "CoopSearchEnv",
     "CoopSearchParallelEnv",
+    "FlatInfos",
     "__version__",
     "env",
     "parallel_env",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import threading
 from collections.abc import Mapping
 from typing import Any
@@ -12,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from coopsearch_env import _core
 from coopsearch_env.actions import ActionCodec, make_codec
@@ -19,7 +21,7 @@ from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.observation import ObservationLayout
 from coopsearch_env.rendering import HumanRenderer, check_display
 
-__all__ = ["CoopSearchParallelEnv"]
+__all__ = ["BUSY_MESSAGE", "CoopSearchParallelEnv", "FlatInfos"]
 
 _MAX_SEED = 2**64  # the core takes seeds in [0, 2**64)
 
@@ -142,7 +144,26 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
     ``agent_collisions`` (new agent-agent contacts this step), ``obstacle_collisions`` (1 when
     the agent's arc ran into a wall or obstacle this step),
     ``detected_targets`` (indices of the targets this agent detected this step) and
-    ``used_planner`` (whether the IDC planner produced this agent's control).
+    ``used_planner`` (whether the IDC planner produced this agent's control). On the last step
+    also ``episode``, the metric summary (see Episode End).
+
+    ``reset()`` returns empty infos: nothing has happened yet, and SuperSuit's vector env lays
+    the reset infos over the last step's infos (reset infos holding the terms as zeros would
+    overwrite that step's terms and ``used_planner``).
+
+    TorchRL: its ``PettingZooWrapper`` builds its info spec from the reset infos and then
+    writes every key of every step into that spec, so it needs the same keys with fixed shapes
+    from reset to the last step; with empty reset infos it drops the infos, and a list
+    (``detected_targets``) or the last step's ``episode`` dict cannot go into a tensor. Wrap
+    the environment in :class:`FlatInfos` for it: numbers only, the same keys at reset (zeros)
+    and at every step, the episode metrics included. The batched TorchRL env of
+    :mod:`coopsearch_env.vector` carries them as well.
+
+    ## Threads
+
+    Use one environment per thread. A call (``step``, ``reset``, ``render``, ``state``,
+    ``last_plans``, ``close``, pickling) made while another thread is inside one of them raises
+    ``RuntimeError`` at once; the two are never interleaved. ``core`` is not guarded.
 
     ## Arguments
 
@@ -243,6 +264,8 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         self._started = True
         self.agents = self.possible_agents[:]
         observations = dict(zip(self.agents, self._sim.observations(), strict=True))
+        # empty: wrappers such as SuperSuit's vector env lay the reset infos over the last
+        # step's, which zeros would overwrite (FlatInfos gives them a step's keys)
         infos: dict[str, dict[str, Any]] = {a: {} for a in self.agents}
         if self.render_mode == "human":
             self._render()
@@ -480,3 +503,91 @@ def _check_same_config(core: Mapping[str, Any], python: Mapping[str, Any]) -> No
         f"the pickled simulator was made with another config than the environment's: "
         f"{shown}{more}; refusing to load an inconsistent state"
     )
+
+
+#: The per-step info keys :class:`FlatInfos` passes on as they are (all numbers).
+_SCALAR_INFO_KEYS: tuple[str, ...] = (
+    "reward_uncertainty",
+    "reward_target",
+    "penalty_agent_collision",
+    "penalty_obstacle_collision",
+    "agent_collisions",
+    "obstacle_collisions",
+    "used_planner",
+)
+
+
+class FlatInfos(BaseParallelWrapper):  # type: ignore[misc]
+    """The environment with flat infos of fixed layout, for tensor libraries: from reset to
+    the last step every agent's info has the same keys, each a number.
+
+    That is what TorchRL's ``PettingZooWrapper`` needs (it builds its info spec from the reset
+    infos, then writes every step's infos into it)::
+
+        from torchrl.envs import PettingZooWrapper
+        env = PettingZooWrapper(FlatInfos(coopsearch_env.parallel_env(...)))
+
+    Keys: the reward terms ``reward_uncertainty``, ``reward_target``,
+    ``penalty_agent_collision``, ``penalty_obstacle_collision`` (float; ``0.0`` at reset), the
+    counts ``agent_collisions``, ``obstacle_collisions`` and ``detected_targets`` (int: how many
+    targets the agent detected in the step; the indices are in the unwrapped infos),
+    ``used_planner`` (bool), and ``episode_<metric>`` for each metric of ``core.metrics()``
+    (float: the episode's value on its last step, NaN on every other step and where the metric
+    is undefined, e.g. no target detected).
+
+    Not for SuperSuit's vector env, which lays the reset infos over the last step's (the zeros
+    of the next episode's reset would hide the last step's terms): the plain environment's
+    infos suit it.
+    """
+
+    def __init__(self, env: CoopSearchParallelEnv) -> None:
+        if not isinstance(getattr(env, "unwrapped", None), CoopSearchParallelEnv):
+            raise TypeError(
+                f"FlatInfos wraps a coopsearch_env parallel environment, not {type(env).__name__}"
+            )
+        super().__init__(env)
+        self.metric_names: tuple[str, ...] = tuple(env.unwrapped.core.metrics())
+        self._no_episode = {f"episode_{name}": math.nan for name in self.metric_names}
+        # a step's layout with nothing in it: the terms and counts zero, no planner, no episode
+        self._at_reset: dict[str, Any] = {
+            "reward_uncertainty": 0.0,
+            "reward_target": 0.0,
+            "penalty_agent_collision": 0.0,
+            "penalty_obstacle_collision": 0.0,
+            "agent_collisions": 0,
+            "obstacle_collisions": 0,
+            "used_planner": False,
+            "detected_targets": 0,
+            **self._no_episode,
+        }
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
+        observations, infos = self.env.reset(seed=seed, options=options)
+        return observations, {agent: {**self._at_reset} for agent in infos}
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, NDArray[np.float32]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        flat = {agent: self._flat(info) for agent, info in infos.items()}
+        return observations, rewards, terminations, truncations, flat
+
+    def _flat(self, info: Mapping[str, Any]) -> dict[str, Any]:
+        out = {key: info[key] for key in _SCALAR_INFO_KEYS}
+        out["detected_targets"] = len(info["detected_targets"])
+        episode = info.get("episode")
+        if episode is None:
+            out.update(self._no_episode)
+        else:
+            for name in self.metric_names:
+                value = episode[name]
+                out[f"episode_{name}"] = math.nan if value is None else float(value)
+        return out
