@@ -407,7 +407,7 @@ LEGEND = (
     ("planned branch", "plan"),
     ("guessed neighbour branch", "guess"),
     ("sensor range", "sensor"),
-    ("target (red: unfound, yellow: found)", "target"),
+    ("target (red: strong, yellow: just seen)", "target"),
     ("agent contact", "contact"),
     ("wall hit", "wall"),
 )
