@@ -259,13 +259,49 @@ const MAX_TARGETS: usize = 256;
 const MAX_CELLS: usize = 1 << 16;
 const MAX_SUBSTEPS: usize = 32;
 const MAX_IMAGE_PIXELS: f64 = 16.0e6;
-/// Caps on the planner's sizes: far beyond any useful value, they bound the
-/// memory and time one decision can take.
-const MAX_PLANNER_NODES: usize = 100_000;
-const MAX_PLANNER_BRANCHES: usize = 10_000;
+/// Every range below keeps the state finite and the work of one step
+/// bounded (the table is in docs/core-api.md, "Config ranges").
+pub(crate) const MAX_STEPS: usize = 1_000_000;
+/// Area sides, m: a car must fit, and 10 km keeps every march along a wall short.
+const AREA_SIDE: (f64, f64) = (1.0, 10_000.0);
+/// Step length, s.
+const DT: (f64, f64) = (1e-3, 10.0);
+/// Top speed, m/s: with `DT` at most 1 km per step.
+const MAX_SPEED: f64 = 100.0;
+/// Wheelbase, m: below 1 cm the yaw rate `v tan(phi) / L` leaves the range
+/// where the closed-form arc is exact.
+const WHEELBASE: (f64, f64) = (0.01, 100.0);
+/// Sensor and perception radii, m (drawing is clipped, so the cost does not grow with them).
+const MAX_RADIUS: f64 = 100_000.0;
+/// Noise: position m, heading rad, speed m/s.
+const MAX_SIGMA: f64 = 1_000.0;
+const MAX_SIGMA_HEADING: f64 = 10.0;
+const MAX_SIGMA_SPEED: f64 = 100.0;
+/// Contact and spawn distances, m.
+const MAX_DISTANCE: f64 = 10_000.0;
+/// Time constants, s.
+const TAU: (f64, f64) = (1e-3, 1e7);
+/// Reward weights and penalties (absolute value): the sum over 256 agents stays finite.
+const MAX_WEIGHT: f64 = 1e6;
+/// Obstacles, their vertices and the magnitude of their coordinates (m): the
+/// clearance and the drawing cost grow with their number.
+const MAX_OBSTACLES: usize = 64;
+const MAX_VERTICES: usize = 64;
+const MAX_COORDINATE: f64 = 1e6;
+/// Start headings, rad (wrapped to (-pi, pi] exactly only below ~1e15).
+const MAX_HEADING: f64 = 1e6;
+/// Resolution of the picture, pixels per metre.
+const MAX_PIXELS_PER_METER: f64 = 1_000.0;
+/// Caps on the planner's sizes, 50 times the defaults or more: the nearest-
+/// node search grows with the square of the nodes and the Frechet cost with
+/// the product of branch lengths, and at these caps a step with every agent
+/// planning stays under a second at the other defaults.
+const MAX_PLANNER_NODES: usize = 1_000;
+const MAX_PLANNER_BRANCHES: usize = 1_000;
 const MAX_PLANNER_CONTROL_SAMPLES: usize = 1_000;
-const MAX_PLANNER_DURATION_STEPS: usize = 10_000;
-const MAX_REPLAN_EVERY: usize = 10_000_000;
+const MAX_PLANNER_DURATION_STEPS: usize = 100;
+const MAX_GUESS_NODES: usize = 1_000;
+const MAX_REPLAN_EVERY: usize = MAX_STEPS;
 
 impl Config {
     /// A named scenario: `"default"` (the paper's open field) or `"obstacles"`
@@ -297,8 +333,24 @@ impl Config {
     }
 
     /// Parses a JSON object (unknown fields rejected, missing fields default)
-    /// and validates it.
+    /// and validates it. Anything but one object (an array, which serde would
+    /// read field by field, a number, trailing text) is refused.
     pub fn from_json(text: &str) -> Result<Config> {
+        let kind = match text.trim_start().chars().next() {
+            Some('{') => None,
+            Some('[') => Some("a JSON array"),
+            Some('"') => Some("a JSON string"),
+            Some('t' | 'f') => Some("a JSON boolean"),
+            Some('n') => Some("JSON null"),
+            Some('-' | '0'..='9') => Some("a JSON number"),
+            None => Some("empty text"),
+            Some(_) => Some("text that is not JSON"),
+        };
+        if let Some(kind) = kind {
+            return Err(CoreError::ConfigParse(format!(
+                "expected a JSON object {{\"field\": value, ...}}, got {kind}"
+            )));
+        }
         let mut parser = serde_json::Deserializer::from_str(text);
         let config: Config = serde_path_to_error::deserialize(&mut parser).map_err(|e| {
             let field = e.path().to_string();
@@ -309,6 +361,9 @@ impl Config {
                 CoreError::ConfigParse(format!("field `{field}`: {inner}"))
             }
         })?;
+        parser
+            .end()
+            .map_err(|e| CoreError::ConfigParse(format!("text after the config object: {e}")))?;
         config.validate()?;
         Ok(config)
     }
@@ -330,50 +385,61 @@ impl Config {
     pub fn validate(&self) -> Result<()> {
         int_in("n_agents", self.n_agents, 1, MAX_AGENTS)?;
         int_in("n_targets", self.n_targets, 0, MAX_TARGETS)?;
-        positive("width", self.width)?;
-        positive("height", self.height)?;
+        float_in("width", self.width, AREA_SIDE.0, AREA_SIDE.1)?;
+        float_in("height", self.height, AREA_SIDE.0, AREA_SIDE.1)?;
         for (name, count) in [
             ("grid[0] (nx)", self.grid[0]),
             ("grid[1] (ny)", self.grid[1]),
         ] {
             int_in(name, count, 1, 4096)?;
         }
-        if self.n_cells() > MAX_CELLS {
+        if self.grid[0]
+            .checked_mul(self.grid[1])
+            .is_none_or(|c| c > MAX_CELLS)
+        {
             return Err(CoreError::config(
                 "grid",
                 format!("{:?}", self.grid),
                 format!("nx * ny <= {MAX_CELLS}"),
             ));
         }
-        positive("dt", self.dt)?;
-        int_in("max_steps", self.max_steps, 1, 10_000_000)?;
-        finite_at_least("v_min", self.v_min, 0.0)?;
-        positive("v_max", self.v_max)?;
-        if self.v_min > self.v_max {
+        float_in("dt", self.dt, DT.0, DT.1)?;
+        int_in("max_steps", self.max_steps, 1, MAX_STEPS)?;
+        positive_at_most("v_max", self.v_max, MAX_SPEED)?;
+        if !(self.v_min.is_finite() && self.v_min >= 0.0 && self.v_min <= self.v_max) {
             return Err(CoreError::config(
                 "v_min",
-                self.v_min,
+                Num(self.v_min),
                 format!("[0, v_max = {}]", self.v_max),
             ));
         }
         if !(self.phi_max.is_finite() && self.phi_max >= 0.0 && self.phi_max < 1.5) {
-            return Err(CoreError::config("phi_max", self.phi_max, "[0, 1.5) rad"));
+            return Err(CoreError::config(
+                "phi_max",
+                Num(self.phi_max),
+                "[0, 1.5) rad",
+            ));
         }
-        positive("wheelbase", self.wheelbase)?;
-        positive("sensor_radius", self.sensor_radius)?;
+        float_in("wheelbase", self.wheelbase, WHEELBASE.0, WHEELBASE.1)?;
+        positive_at_most("sensor_radius", self.sensor_radius, MAX_RADIUS)?;
         if let Some(radius) = self.neighbor_radius {
-            finite_at_least("neighbor_radius", radius, 0.0)?;
+            float_in("neighbor_radius", radius, 0.0, MAX_RADIUS)?;
         }
-        finite_at_least("sigma", self.sigma, 0.0)?;
-        finite_at_least("sigma_heading", self.sigma_heading, 0.0)?;
-        finite_at_least("sigma_speed", self.sigma_speed, 0.0)?;
-        finite_at_least("collision_distance", self.collision_distance, 0.0)?;
-        positive("tau", self.tau)?;
-        positive("tau_target", self.tau_target)?;
+        float_in("sigma", self.sigma, 0.0, MAX_SIGMA)?;
+        float_in("sigma_heading", self.sigma_heading, 0.0, MAX_SIGMA_HEADING)?;
+        float_in("sigma_speed", self.sigma_speed, 0.0, MAX_SIGMA_SPEED)?;
+        float_in(
+            "collision_distance",
+            self.collision_distance,
+            0.0,
+            MAX_DISTANCE,
+        )?;
+        float_in("tau", self.tau, TAU.0, TAU.1)?;
+        float_in("tau_target", self.tau_target, TAU.0, TAU.1)?;
         if !(0.0..=1.0).contains(&self.detection_probability) {
             return Err(CoreError::config(
                 "detection_probability",
-                self.detection_probability,
+                Num(self.detection_probability),
                 "[0, 1]",
             ));
         }
@@ -386,16 +452,10 @@ impl Config {
                 self.penalty_obstacle_collision,
             ),
         ] {
-            if !weight.is_finite() {
-                return Err(CoreError::config(name, weight, "a finite number"));
-            }
+            float_in(name, weight, -MAX_WEIGHT, MAX_WEIGHT)?;
         }
-        for (k, obstacle) in self.obstacles.iter().enumerate() {
-            obstacle
-                .validate()
-                .map_err(|why| CoreError::config(format!("obstacles[{k}]"), &why, "a circle with finite centre and radius > 0, or a convex polygon of >= 3 finite vertices (rect: min < max)"))?;
-        }
-        finite_at_least("spawn_spacing", self.spawn_spacing, 0.0)?;
+        self.validate_obstacles()?;
+        float_in("spawn_spacing", self.spawn_spacing, 0.0, MAX_DISTANCE)?;
         if self.spawn == SpawnMode::Explicit {
             if self.start_poses.len() != self.n_agents {
                 return Err(CoreError::config(
@@ -408,23 +468,28 @@ impl Config {
                 ));
             }
             for (i, pose) in self.start_poses.iter().enumerate() {
-                if !pose.iter().all(|v| v.is_finite()) {
+                let finite = pose.iter().all(|v| v.is_finite());
+                if !(finite && pose[2].abs() <= MAX_HEADING) {
                     return Err(CoreError::config(
                         format!("start_poses[{i}]"),
                         format!("{pose:?}"),
-                        "finite numbers",
+                        format!("finite numbers [x, y, theta] with |theta| <= {MAX_HEADING:e} rad"),
                     ));
                 }
             }
         }
         int_in("scan_substeps", self.scan_substeps, 1, MAX_SUBSTEPS)?;
         int_in("obs_neighbors", self.obs_neighbors, 0, MAX_AGENTS)?;
-        positive("pixels_per_meter", self.pixels_per_meter)?;
+        positive_at_most(
+            "pixels_per_meter",
+            self.pixels_per_meter,
+            MAX_PIXELS_PER_METER,
+        )?;
         let pixels = self.width * self.height * self.pixels_per_meter * self.pixels_per_meter;
         if pixels > MAX_IMAGE_PIXELS {
             return Err(CoreError::config(
                 "pixels_per_meter",
-                self.pixels_per_meter,
+                Num(self.pixels_per_meter),
                 format!(
                     "a value giving at most {MAX_IMAGE_PIXELS} pixels for a {} x {} m area",
                     self.width, self.height
@@ -432,6 +497,44 @@ impl Config {
             ));
         }
         self.validate_planner()
+    }
+
+    fn validate_obstacles(&self) -> Result<()> {
+        if self.obstacles.len() > MAX_OBSTACLES {
+            return Err(CoreError::config(
+                "obstacles",
+                format!("{} obstacles", self.obstacles.len()),
+                format!("at most {MAX_OBSTACLES} obstacles"),
+            ));
+        }
+        for (k, obstacle) in self.obstacles.iter().enumerate() {
+            let field = format!("obstacles[{k}]");
+            obstacle
+                .validate()
+                .map_err(|why| CoreError::config(&field, &why, "a circle with finite centre and radius > 0, or a convex polygon of >= 3 finite vertices (rect: min < max)"))?;
+            let (numbers, vertices) = match obstacle {
+                Obstacle::Circle { center, radius } => (vec![center[0], center[1], *radius], 1),
+                Obstacle::Rect { min, max } => (vec![min[0], min[1], max[0], max[1]], 4),
+                Obstacle::Polygon { vertices } => {
+                    (vertices.iter().flatten().copied().collect(), vertices.len())
+                }
+            };
+            if vertices > MAX_VERTICES {
+                return Err(CoreError::config(
+                    field,
+                    format!("a polygon of {vertices} vertices"),
+                    format!("at most {MAX_VERTICES} vertices"),
+                ));
+            }
+            if let Some(v) = numbers.iter().find(|v| v.abs() > MAX_COORDINATE) {
+                return Err(CoreError::config(
+                    field,
+                    format!("a coordinate or radius of {v}"),
+                    format!("coordinates and radii in [-{MAX_COORDINATE:e}, {MAX_COORDINATE:e}] m"),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn validate_planner(&self) -> Result<()> {
@@ -465,10 +568,10 @@ impl Config {
             ),
             ("planner_weight_separation", self.planner_weight_separation),
         ] {
-            finite_at_least(name, weight, 0.0)?;
+            float_in(name, weight, 0.0, MAX_WEIGHT)?;
         }
         int_in("replan_every", self.replan_every, 1, MAX_REPLAN_EVERY)?;
-        int_in("guess_nodes", self.guess_nodes, 0, MAX_PLANNER_NODES)?;
+        int_in("guess_nodes", self.guess_nodes, 0, MAX_GUESS_NODES)?;
         Ok(())
     }
 }
@@ -484,19 +587,34 @@ fn int_in(field: &str, value: usize, low: usize, high: usize) -> Result<()> {
     Ok(())
 }
 
-fn positive(field: &str, value: f64) -> Result<()> {
-    if !(value.is_finite() && value > 0.0) {
-        return Err(CoreError::config(field, value, "a finite number > 0"));
+/// A number as Rust's `{:?}` writes it: `1e300`, not 301 digits.
+struct Num(f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.0)
+    }
+}
+
+/// `value` in `[low, high]`, finite.
+fn float_in(field: &str, value: f64, low: f64, high: f64) -> Result<()> {
+    if !(value.is_finite() && value >= low && value <= high) {
+        return Err(CoreError::config(
+            field,
+            Num(value),
+            format!("a finite number in [{low}, {high}]"),
+        ));
     }
     Ok(())
 }
 
-fn finite_at_least(field: &str, value: f64, low: f64) -> Result<()> {
-    if !(value.is_finite() && value >= low) {
+/// `value` in `(0, high]`, finite.
+fn positive_at_most(field: &str, value: f64, high: f64) -> Result<()> {
+    if !(value.is_finite() && value > 0.0 && value <= high) {
         return Err(CoreError::config(
             field,
-            value,
-            format!("a finite number >= {low}"),
+            Num(value),
+            format!("a finite number in (0, {high}]"),
         ));
     }
     Ok(())
@@ -533,7 +651,10 @@ mod tests {
     #[test]
     fn invalid_values_name_field_and_range() {
         let err = Config::from_json(r#"{"dt": -1.0}"#).unwrap_err();
-        assert_eq!(err, CoreError::config("dt", -1.0, "a finite number > 0"),);
+        assert_eq!(
+            err,
+            CoreError::config("dt", "-1.0", "a finite number in [0.001, 10]")
+        );
         let err = Config::from_json(r#"{"v_min": 6.0}"#).unwrap_err();
         assert!(err.to_string().contains("v_min"));
         let err = Config::from_json(r#"{"map_sharing": "some"}"#).unwrap_err();
@@ -647,5 +768,165 @@ mod tests {
             Config::from_json(r#"{"spawn": "explicit", "n_agents": 2, "start_poses": [[1,1,0]]}"#)
                 .unwrap_err();
         assert!(err.to_string().contains("start_poses"));
+    }
+
+    #[test]
+    fn only_one_json_object_is_a_config() {
+        for (text, kind) in [
+            ("[]", "array"),
+            ("[6, 8]", "array"),
+            ("  7", "number"),
+            ("\"n_agents\"", "string"),
+            ("null", "null"),
+            ("true", "boolean"),
+            ("", "empty"),
+        ] {
+            let err = Config::from_json(text).unwrap_err().to_string();
+            assert!(err.contains("expected a JSON object"), "{text}: {err}");
+            assert!(err.contains(kind), "{text}: {err}");
+        }
+        for text in ["{} []", r#"{"n_agents": 2} {"n_agents": 3}"#, "{} x"] {
+            let err = Config::from_json(text).unwrap_err().to_string();
+            assert!(
+                err.contains("text after the config object"),
+                "{text}: {err}"
+            );
+        }
+        assert_eq!(Config::from_json(" \n{}\n ").unwrap(), Config::default());
+    }
+
+    /// Each value beyond its range: refused, naming the field, the value and the range.
+    #[test]
+    fn every_range_is_enforced_with_field_value_and_range() {
+        let cases: Vec<(&str, String, &str)> = vec![
+            ("wheelbase", "5e-324".into(), "5e-324"),
+            ("wheelbase", "101".into(), "101.0"),
+            ("dt", "1e8".into(), "100000000.0"),
+            ("dt", "9223372036854775808".into(), "9.223372036854776e18"),
+            ("dt", "1e-9".into(), "1e-9"),
+            ("v_max", "1e300".into(), "1e300"),
+            ("width", "1e7".into(), "10000000.0"),
+            ("height", "0.5".into(), "0.5"),
+            ("sensor_radius", "1e7".into(), "10000000.0"),
+            ("neighbor_radius", "1e7".into(), "10000000.0"),
+            ("sigma", "1e6".into(), "1000000.0"),
+            ("sigma_heading", "100".into(), "100.0"),
+            ("sigma_speed", "1000".into(), "1000.0"),
+            ("collision_distance", "1e9".into(), "1000000000.0"),
+            ("tau", "1e-9".into(), "1e-9"),
+            ("tau_target", "1e300".into(), "1e300"),
+            ("reward_uncertainty", "1e300".into(), "1e300"),
+            ("penalty_obstacle_collision", "-1e300".into(), "-1e300"),
+            ("spawn_spacing", "1e9".into(), "1000000000.0"),
+            ("pixels_per_meter", "5000".into(), "5000.0"),
+            ("planner_weight_separation", "1e300".into(), "1e300"),
+            ("max_steps", "10000000".into(), "10000000"),
+            ("replan_every", "10000000".into(), "10000000"),
+            ("planner_nodes", "1001".into(), "1001"),
+            ("planner_branches", "1001".into(), "1001"),
+            ("planner_control_samples", "1001".into(), "1001"),
+            ("guess_nodes", "1001".into(), "1001"),
+            (
+                "planner_duration_steps",
+                "[10000, 10000]".into(),
+                "[10000, 10000]",
+            ),
+            ("planner_duration_steps", "[1, 101]".into(), "[1, 101]"),
+        ];
+        for (field, json, shown) in cases {
+            let text = format!(r#"{{"{field}": {json}}}"#);
+            match Config::from_json(&text) {
+                Err(CoreError::InvalidConfig {
+                    field: f,
+                    value,
+                    allowed,
+                }) => {
+                    assert_eq!(f, field, "{text}");
+                    assert_eq!(value, shown, "{text}");
+                    assert!(allowed.contains('[') || allowed.contains('('), "{allowed}");
+                }
+                other => panic!("{text}: expected an invalid {field}, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn obstacles_and_start_poses_are_bounded() {
+        let many = vec![Obstacle::circle([10.0, 10.0], 1.0); 65];
+        let err = Config {
+            obstacles: many,
+            ..Config::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(err.to_string().contains("at most 64 obstacles"), "{err}");
+        let ring: Vec<[f64; 2]> = (0..65)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / 65.0;
+                [50.0 + 5.0 * a.cos(), 50.0 + 5.0 * a.sin()]
+            })
+            .collect();
+        let err = Config {
+            obstacles: vec![Obstacle::polygon(ring)],
+            ..Config::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(err.to_string().contains("obstacles[0]"), "{err}");
+        let err = Config {
+            obstacles: vec![Obstacle::circle([1e7, 10.0], 1.0)],
+            ..Config::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(err.to_string().contains("coordinates and radii"), "{err}");
+        let err = Config {
+            n_agents: 1,
+            spawn: SpawnMode::Explicit,
+            start_poses: vec![[10.0, 10.0, 1e300]],
+            ..Config::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(err.to_string().contains("start_poses[0]"), "{err}");
+    }
+
+    #[test]
+    fn the_range_ends_are_valid() {
+        let ends = [
+            Config {
+                wheelbase: 0.01,
+                dt: 10.0,
+                v_max: 100.0,
+                phi_max: 1.49,
+                sensor_radius: 1e5,
+                neighbor_radius: Some(1e5),
+                tau: 1e-3,
+                tau_target: 1e7,
+                sigma: 1e3,
+                sigma_heading: 10.0,
+                sigma_speed: 100.0,
+                reward_uncertainty: 1e6,
+                penalty_agent_collision: -1e6,
+                ..Config::default()
+            },
+            Config {
+                width: 1.0,
+                height: 1e4,
+                dt: 1e-3,
+                pixels_per_meter: 40.0,
+                planner_nodes: MAX_PLANNER_NODES,
+                planner_branches: MAX_PLANNER_BRANCHES,
+                planner_control_samples: MAX_PLANNER_CONTROL_SAMPLES,
+                planner_duration_steps: [MAX_PLANNER_DURATION_STEPS; 2],
+                guess_nodes: MAX_GUESS_NODES,
+                replan_every: MAX_REPLAN_EVERY,
+                max_steps: MAX_STEPS,
+                ..Config::default()
+            },
+        ];
+        for config in ends {
+            config.validate().unwrap();
+        }
     }
 }
