@@ -136,6 +136,16 @@ impl Arc {
     pub fn speed(&self) -> f64 {
         self.speed
     }
+
+    /// Seconds of one full turn of the circle, infinite for a straight line
+    /// (below the yaw rate that [`Arc::at`] treats as straight).
+    pub fn turn_period(&self) -> f64 {
+        if self.omega.abs() < STRAIGHT_YAW_RATE {
+            f64::INFINITY
+        } else {
+            TAU / self.omega.abs()
+        }
+    }
 }
 
 /// The pose after driving `duration` seconds from `start` with constant `control`.

@@ -104,6 +104,11 @@ impl World {
                 blocked: true,
             };
         }
+        // A circle repeats itself after one turn: when the first turn is free,
+        // so is the rest, so the march never covers more than one turn (a
+        // straight or wide arc meets a wall within the area's size), whatever
+        // the duration.
+        let horizon = duration.min(arc.turn_period());
         let (mut free_time, mut pose) = (0.0, start);
         loop {
             // An advance shorter than the clearance cannot leave free space; once
@@ -114,12 +119,16 @@ impl World {
             } else {
                 MIN_ADVANCE
             };
-            let next = (free_time + advance / speed).min(duration);
+            let next = (free_time + advance / speed).min(horizon);
             let candidate = arc.at(next);
             if self.is_free(candidate.position()) {
-                if next >= duration {
+                if next >= horizon {
                     return Drive {
-                        end: candidate,
+                        end: if horizon < duration {
+                            arc.at(duration)
+                        } else {
+                            candidate
+                        },
                         time: duration,
                         blocked: false,
                     };
@@ -222,5 +231,30 @@ mod tests {
             2.5,
         );
         assert!(!back.blocked);
+    }
+
+    #[test]
+    fn a_free_circle_driven_for_ages_ends_where_the_closed_form_says() {
+        // Radius 2.5 / tan(0.6) = 3.65 m round (50, 53.65): free, one turn is 4.6 s.
+        let w = World::new(100.0, 100.0, vec![]);
+        let (start, control) = (Pose::new(50.0, 50.0, 0.0), Control { v: 5.0, phi: 0.6 });
+        for duration in [3.0, 4.6, 50.0, 1e8] {
+            let d = w.drive(start, control, duration, 2.5);
+            assert!(!d.blocked, "{duration}");
+            assert_eq!(d.time, duration);
+            assert_eq!(d.end, Arc::new(start, control, 2.5).at(duration));
+        }
+    }
+
+    #[test]
+    fn a_circle_that_meets_a_wall_stops_there_whatever_the_duration() {
+        // The same circle 2 m from the top wall: it meets the wall within its first turn.
+        let w = World::new(100.0, 55.0, vec![Obstacle::circle([20.0, 20.0], 2.0)]);
+        let (start, control) = (Pose::new(50.0, 50.0, 0.0), Control { v: 5.0, phi: 0.6 });
+        let short = w.drive(start, control, 4.0, 2.5);
+        assert!(short.blocked && short.time < 4.0);
+        for duration in [10.0, 1e6, 1e9] {
+            assert_eq!(w.drive(start, control, duration, 2.5), short, "{duration}");
+        }
     }
 }
