@@ -4,6 +4,7 @@
 
 use crate::dynamics::Pose;
 use crate::geometry::Vec2;
+use crate::grid::Grid;
 use crate::sim::Simulator;
 use crate::uncertainty::eta;
 
@@ -100,6 +101,22 @@ impl Canvas {
         }
     }
 
+    /// Colours every pixel by the grid cell holding its centre: one cell
+    /// lookup per row and per column, not per pixel.
+    fn fill_cells(&mut self, grid: &Grid, color_of: impl Fn(usize) -> Rgb) {
+        let colors: Vec<Rgb> = (0..grid.len()).map(color_of).collect();
+        let columns: Vec<usize> = (0..self.width)
+            .map(|px| grid.cell_of(self.to_world(px, 0)) % grid.nx)
+            .collect();
+        for py in 0..self.height {
+            let row = grid.cell_of(self.to_world(0, py)) / grid.nx * grid.nx;
+            let line = &mut self.pixels[py * self.width * 3..(py + 1) * self.width * 3];
+            for (pixel, &ix) in line.chunks_exact_mut(3).zip(&columns) {
+                pixel.copy_from_slice(&colors[row + ix]);
+            }
+        }
+    }
+
     fn fill_disc(&mut self, centre: Vec2, radius: f64, color: Rgb) {
         let r = Vec2::new(radius, radius);
         self.fill_where(centre - r, centre + r, color, |p| {
@@ -107,18 +124,51 @@ impl Canvas {
         });
     }
 
+    /// The outline of a circle: where it crosses the middle of each pixel row
+    /// and column of the picture, so the cost is that of the picture's size
+    /// whatever the radius, and nothing outside the picture is visited.
     fn circle(&mut self, centre: Vec2, radius: f64, color: Rgb) {
-        let steps = ((std::f64::consts::TAU * radius * self.ppm).ceil() as usize).max(8);
-        for k in 0..steps {
-            let a = std::f64::consts::TAU * k as f64 / steps as f64;
-            let (x, y) = self.to_px(centre + radius * Vec2::new(a.cos(), a.sin()));
-            self.put(x.floor() as i64, y.floor() as i64, color);
+        let (cx, cy) = self.to_px(centre);
+        let r = radius * self.ppm;
+        if !(cx.is_finite() && cy.is_finite() && r.is_finite() && r >= 0.0) {
+            return;
+        }
+        let span = |c: f64, count: usize| {
+            let lo = (c - r).floor().max(0.0);
+            let hi = (c + r).floor().min(count as f64 - 1.0);
+            (lo as usize, hi as usize, lo <= hi)
+        };
+        let (y0, y1, rows) = span(cy, self.height);
+        for py in (y0..=y1).filter(|_| rows) {
+            let dy = py as f64 + 0.5 - cy;
+            let dx = (r * r - dy * dy).max(0.0).sqrt();
+            for x in [cx - dx, cx + dx] {
+                self.put(x.floor() as i64, py as i64, color);
+            }
+        }
+        let (x0, x1, cols) = span(cx, self.width);
+        for px in (x0..=x1).filter(|_| cols) {
+            let dx = px as f64 + 0.5 - cx;
+            let dy = (r * r - dx * dx).max(0.0).sqrt();
+            for y in [cy - dy, cy + dy] {
+                self.put(px as i64, y.floor() as i64, color);
+            }
         }
     }
 
+    /// A straight line, clipped to the picture first (Liang-Barsky), so a
+    /// far-away end point costs no more than one inside.
     fn line(&mut self, a: Vec2, b: Vec2, color: Rgb) {
         let (ax, ay) = self.to_px(a);
         let (bx, by) = self.to_px(b);
+        let Some(((ax, ay), (bx, by))) = clip_segment(
+            (ax, ay),
+            (bx, by),
+            (-1.0, self.width as f64 + 1.0),
+            (-1.0, self.height as f64 + 1.0),
+        ) else {
+            return;
+        };
         let steps = (bx - ax).abs().max((by - ay).abs()).ceil().max(1.0) as usize;
         for k in 0..=steps {
             let s = k as f64 / steps as f64;
@@ -137,6 +187,43 @@ impl Canvas {
     }
 }
 
+/// The part of segment `a`-`b` inside the box `x in xs, y in ys`, `None` when
+/// none is (or a coordinate is not finite).
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    xs: (f64, f64),
+    ys: (f64, f64),
+) -> Option<((f64, f64), (f64, f64))> {
+    if ![a.0, a.1, b.0, b.1].iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    if !(dx.is_finite() && dy.is_finite()) {
+        return None;
+    }
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    // Each side: p t <= q keeps the point inside.
+    for (p, q) in [
+        (-dx, a.0 - xs.0),
+        (dx, xs.1 - a.0),
+        (-dy, a.1 - ys.0),
+        (dy, ys.1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else if p < 0.0 {
+            t0 = t0.max(q / p);
+        } else {
+            t1 = t1.min(q / p);
+        }
+    }
+    let at = |t: f64| (a.0 + t * dx, a.1 + t * dy);
+    (t0 <= t1).then_some((at(t0), at(t1)))
+}
+
 /// The picture of the current state: uncertainty heat map, obstacles,
 /// targets, the plans of agents on the IDC planner (chosen branch in the
 /// agent's colour, guessed neighbour branches in grey), sensor circles, agents.
@@ -146,14 +233,9 @@ pub fn render(sim: &Simulator) -> Canvas {
     let grid = sim.grid();
     let t = sim.time();
     let map = sim.global_map();
-    for cell in 0..grid.len() {
-        let color = lerp(SCANNED, UNCERTAIN, eta(t, map.last_scan[cell], c.tau));
-        let centre = grid.centre(cell);
-        let half = Vec2::new(0.5 * grid.cell_w, 0.5 * grid.cell_h);
-        canvas.fill_where(centre - half, centre + half, color, |p| {
-            grid.cell_of(p) == cell
-        });
-    }
+    canvas.fill_cells(grid, |cell| {
+        lerp(SCANNED, UNCERTAIN, eta(t, map.last_scan[cell], c.tau))
+    });
     for obstacle in &sim.world().obstacles {
         let (centre, radius) = obstacle.bounding_circle();
         let r = Vec2::new(radius, radius);
@@ -213,5 +295,61 @@ mod tests {
         if far {
             assert_eq!(&canvas.pixels[..3], &UNCERTAIN);
         }
+    }
+
+    #[test]
+    fn segments_are_clipped_to_the_box() {
+        let (xs, ys) = ((0.0, 10.0), (0.0, 5.0));
+        assert_eq!(
+            clip_segment((2.0, 1.0), (4.0, 3.0), xs, ys),
+            Some(((2.0, 1.0), (4.0, 3.0)))
+        );
+        // A far end point: only the part inside remains, so drawing it costs
+        // the box's size, not the distance.
+        assert_eq!(
+            clip_segment((1.0, 1.0), (1.0, 1e9), xs, ys),
+            Some(((1.0, 1.0), (1.0, 5.0)))
+        );
+        let ((x0, y0), (x1, y1)) = clip_segment((-1e12, 2.0), (1e12, 2.0), xs, ys).unwrap();
+        assert!(x0 >= -1e-3 && x1 <= 10.0 + 1e-3 && y0 == 2.0 && y1 == 2.0);
+        assert_eq!(clip_segment((20.0, 1.0), (30.0, 1.0), xs, ys), None);
+        assert_eq!(clip_segment((1.0, 1.0), (f64::NAN, 1.0), xs, ys), None);
+        assert_eq!(clip_segment((-1e308, 1.0), (1e308, 1.0), xs, ys), None);
+    }
+
+    #[test]
+    fn circles_are_drawn_on_their_radius_whatever_its_size() {
+        let mut canvas = Canvas::new(100.0, 100.0, 1.0);
+        let red = [255, 0, 0];
+        canvas.circle(Vec2::new(50.0, 50.0), 20.0, red);
+        let is_red = |c: &Canvas, px: i64, py: i64| {
+            let at = (py as usize * c.width + px as usize) * 3;
+            c.pixels[at..at + 3] == red
+        };
+        let mut drawn = 0;
+        for py in 1..canvas.height as i64 - 1 {
+            for px in 1..canvas.width as i64 - 1 {
+                if !is_red(&canvas, px, py) {
+                    continue;
+                }
+                drawn += 1;
+                let p = canvas.to_world(px as usize, py as usize);
+                let r = (p - Vec2::new(50.0, 50.0)).norm();
+                assert!((r - 20.0).abs() < 1.5, "pixel ({px}, {py}) at {r}");
+                // No gaps: each outline pixel touches two others.
+                let neighbours = (-1..=1)
+                    .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+                    .filter(|&(dx, dy)| (dx, dy) != (0, 0) && is_red(&canvas, px + dx, py + dy))
+                    .count();
+                assert!(neighbours >= 2, "pixel ({px}, {py}) is an end");
+            }
+        }
+        // An 8-connected digital circle has about 4 sqrt(2) r pixels.
+        assert!((100..200).contains(&drawn), "{drawn}");
+        // A circle far larger than the picture: only its part inside is visited.
+        let mut canvas = Canvas::new(100.0, 100.0, 1.0);
+        canvas.circle(Vec2::new(50.0, 50.0), 1e12, red);
+        canvas.circle(Vec2::new(50.0, -1e7 + 60.0), 1e7, red);
+        assert!(canvas.pixels.chunks(3).any(|p| p == red));
     }
 }
