@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::uncertainty::eta_integrals_from_decays;
+use crate::uncertainty::{eta_integrals_from_decays, NEVER};
 
 /// Per-cell integrals of `eta` and `eta^2`, plus the other episode counters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +40,24 @@ pub struct Metrics {
     pub steps: u64,
     /// One entry per step end.
     pub series: TimeSeries,
+}
+
+/// What the counters of a loaded state must agree with.
+pub(crate) struct Expected<'a> {
+    pub cells: usize,
+    pub agents: usize,
+    pub targets: usize,
+    pub instant: f64,
+    pub substeps: usize,
+    pub tau: f64,
+    pub step: u64,
+    pub time: f64,
+    /// Upper bound of each agent's distance, m.
+    pub max_distance: f64,
+    /// Last scan of every cell of the global map.
+    pub scanned: &'a [f64],
+    /// Last detection of every target.
+    pub detected: &'a [f64],
 }
 
 /// Values at the end of every step.
@@ -126,6 +144,101 @@ impl Metrics {
             && self.distance.len() == agents
             && self.planner_steps.len() == agents
             && self.first_detection.len() == targets
+    }
+
+    /// Every invariant of the counters of a stepped episode (for loaded
+    /// states): sizes, the derived constants, integrals within `[0, time]`,
+    /// detection times consistent with the simulator's, series of one entry
+    /// per step within their ranges.
+    pub(crate) fn check(&self, e: &Expected<'_>) -> Result<(), String> {
+        if !self.is_consistent(e.cells, e.agents, e.targets) {
+            return Err("sizes do not match the config".into());
+        }
+        let fresh = Metrics::new(0, 0, 0, e.instant, e.substeps, e.tau);
+        if self.instant != fresh.instant
+            || self.tau != fresh.tau
+            || self.gap_decay != fresh.gap_decay
+        {
+            return Err("the time step or tau does not match the config".into());
+        }
+        let until = e.step * e.substeps as u64;
+        if self.integrated_until.iter().any(|&i| i != until) {
+            return Err(format!("cells not integrated to instant {until}"));
+        }
+        if self.steps != e.step || self.elapsed != e.time {
+            return Err(format!(
+                "{} steps / {} s recorded, the state is at step {} ({} s)",
+                self.steps, self.elapsed, e.step, e.time
+            ));
+        }
+        // Sums of rounded pieces may overshoot by a hair.
+        let slack = 1e-6 * (1.0 + e.time);
+        let integral_ok = |v: &f64| v.is_finite() && *v >= -slack && *v <= e.time + slack;
+        if !(self.eta_integral.iter().all(integral_ok)
+            && self.eta_sq_integral.iter().all(integral_ok)
+            && self.decay_until.iter().all(|d| (0.0..=1.0).contains(d)))
+        {
+            return Err("a cell integral outside [0, time] or a decay outside [0, 1]".into());
+        }
+        let scanned_ok = self
+            .ever_scanned
+            .iter()
+            .zip(e.scanned)
+            .all(|(&s, &last)| s == (last != NEVER));
+        if !scanned_ok {
+            return Err("the scanned cells do not match the global map".into());
+        }
+        let detections_ok = self
+            .first_detection
+            .iter()
+            .zip(e.detected)
+            .all(|(first, &last)| match first {
+                None => last == NEVER,
+                Some(t) => *t >= 0.0 && *t <= last && last != NEVER,
+            });
+        if !detections_ok {
+            return Err("first detection times do not match the detections".into());
+        }
+        let most = e.max_distance * (1.0 + 1e-6);
+        let agents_ok = self
+            .distance
+            .iter()
+            .all(|d| d.is_finite() && *d >= 0.0 && *d <= most)
+            && self.planner_steps.iter().all(|&s| s <= e.step);
+        let n = e.agents as u64;
+        let collisions_ok = self.obstacle_collisions <= e.step * n
+            && self.agent_collisions <= e.step * e.substeps as u64 * n * n;
+        if !(agents_ok && collisions_ok) {
+            return Err(
+                "distances, planner steps or collision counts beyond what the steps allow".into(),
+            );
+        }
+        let s = &self.series;
+        let lengths = [
+            s.time.len(),
+            s.mean_uncertainty.len(),
+            s.total_target_strength.len(),
+            s.coverage.len(),
+            s.agent_collisions.len(),
+        ];
+        if lengths.iter().any(|&l| l as u64 != e.step) {
+            return Err(format!(
+                "series of lengths {lengths:?}, not one entry per step"
+            ));
+        }
+        let within = |v: &[f64], high: f64| v.iter().all(|x| (0.0..=high + 1e-9).contains(x));
+        let rising = |v: &[f64]| v.windows(2).all(|w| w[0] <= w[1]);
+        let series_ok = within(&s.time, e.time)
+            && rising(&s.time)
+            && within(&s.mean_uncertainty, 1.0)
+            && within(&s.total_target_strength, e.targets as f64)
+            && within(&s.coverage, 1.0)
+            && within(&s.agent_collisions, self.agent_collisions as f64)
+            && rising(&s.agent_collisions);
+        if !series_ok {
+            return Err("a series value outside its range".into());
+        }
+        Ok(())
     }
 
     pub fn coverage(&self) -> f64 {
