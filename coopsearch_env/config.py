@@ -293,6 +293,16 @@ def _explain(error: ValueError, values: Mapping[str, Any]) -> str:
     culprit.
     """
     message = str(error)
+    parsed = _PARSE_ERROR_RE.match(message)
+    if parsed is not None and parsed.group(2) in _KINDS:
+        # a parser error inside a field (an obstacle's contents): name the part, show the
+        # value, say what the field takes; the JSON position means nothing to the caller
+        path, name, detail = parsed.groups()
+        shown = f"got {_shown(values[name])}: " if name in values else ""
+        return (
+            f"invalid config field `{path}`: {shown}{detail}; allowed "
+            f"{_allowed(name, _KINDS[name])}"
+        )
     if any(re.search(rf"\b{name}\b", message) for name in RUST_FIELDS):
         return message
     for name, value in values.items():
@@ -355,6 +365,9 @@ _OBSTACLE_FORMS = (
     '{"type": "polygon", "vertices": [[x, y], ...]}'
 )
 _U64_MAX = 2**64 - 1
+_PARSE_ERROR_RE = re.compile(
+    r"invalid config: field `(([a-z_]+)[^`]*)`: (.*?)(?: at line \d+ column \d+)?$", re.S
+)
 _ALLOWED_RE = re.compile(r"invalid config field `([^`]*)`: got .*?, allowed (.*)$", re.S)
 
 

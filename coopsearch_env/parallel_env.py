@@ -40,7 +40,7 @@ class _Exclusive:
         self._lock = threading.RLock()
 
     def __enter__(self) -> None:
-        if not self._lock.acquire(blocking=False):
+        if not self._lock.acquire(False):  # never wait
             raise RuntimeError(BUSY_MESSAGE)
 
     def __exit__(self, *exc: object) -> None:

@@ -422,3 +422,27 @@ def test_numpy_and_plain_values_of_the_right_type(
     )
     cfg = CoopSearchConfig.from_kwargs(**extra, **{field: value})
     assert getattr(cfg, field) == stored
+
+
+@pytest.mark.parametrize(
+    ("obstacle", "problem"),
+    [
+        ({"kind": "circle"}, "missing field `type`"),
+        ({"type": "hexagon", "center": [1, 1]}, "unknown variant `hexagon`"),
+        ({"type": "circle", "center": [40, 40], "radius": 1, "x": 2}, "unknown field `x`"),
+        ({"type": "circle", "center": [40], "radius": 1}, "invalid length 1"),
+    ],
+)
+def test_bad_obstacle_contents_name_the_obstacle_and_the_allowed_forms(
+    obstacle: dict[str, object], problem: str
+) -> None:
+    for make in (
+        lambda: CoopSearchConfig.from_kwargs(obstacles=[obstacle]),
+        lambda: CoopSearchConfig(obstacles=(obstacle,)),
+    ):
+        with pytest.raises(ValueError, match=r"invalid config field `obstacles\[0\]") as info:
+            make()
+        message = str(info.value)
+        assert problem in message and repr(obstacle) in message
+        assert 'allowed a list of obstacle dicts: {"type": "circle"' in message
+        assert "line 1 column" not in message
