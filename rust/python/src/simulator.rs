@@ -1,13 +1,14 @@
 //! `Simulator`: one episode of the core, stepped with a `(n, 2)` array of
 //! physical controls.
 
+use std::sync::{Mutex, MutexGuard, TryLockError};
 use std::time::Instant;
 
 use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyIndexError, PyValueError};
+use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
@@ -18,11 +19,25 @@ use coopsearch_core::{render, Config, Control, Pose, Simulator as CoreSimulator}
 
 use crate::error::to_py;
 
-/// One environment instance of the Rust core.
-#[pyclass(module = "coopsearch_env._core")]
+/// One environment instance of the Rust core. The state sits behind a mutex
+/// (the class is frozen, so pyo3 keeps no borrow flag): a call made while
+/// another thread is inside one (a step releases the interpreter lock while
+/// agents plan) gets [`BUSY`] instead of waiting or pyo3's "Already borrowed".
+#[pyclass(module = "coopsearch_env._core", frozen)]
 pub struct Simulator {
-    inner: CoreSimulator,
+    inner: Mutex<CoreSimulator>,
 }
+
+/// The error of a call that meets another thread's call on the same simulator.
+pub const BUSY: &str =
+    "this environment is being stepped by another thread; use one environment per thread";
+
+/// Longest `free_time` horizon, s: the closed-form arc keeps its heading exact
+/// to well under a degree up to there at any allowed yaw rate.
+const MAX_FREE_TIME: f64 = 1e9;
+
+/// Relative slack on `free_time`'s controls, as the step allows.
+const CONTROL_SLACK: f64 = 1e-9;
 
 type StepResult<'py> = (
     Bound<'py, PyArray1<f64>>,
@@ -32,6 +47,9 @@ type StepResult<'py> = (
     Bound<'py, PyArray2<i64>>,
     Bound<'py, PyArray1<bool>>,
 );
+
+/// `(low, high)` float32 arrays.
+type Bounds<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>);
 
 fn layout(parts: Vec<Part>) -> Vec<(String, usize, usize)> {
     parts
@@ -56,20 +74,20 @@ impl Simulator {
     fn new(config_json: &str) -> PyResult<Self> {
         let config = Config::from_json(config_json).map_err(to_py)?;
         let inner = CoreSimulator::new(config).map_err(to_py)?;
-        Ok(Simulator { inner })
+        Ok(Simulator::wrap(inner))
     }
 
     /// Rebuilds a simulator from `to_bytes()`.
     #[staticmethod]
     fn from_bytes(data: &[u8]) -> PyResult<Self> {
         CoreSimulator::from_bytes(data)
-            .map(|inner| Simulator { inner })
+            .map(Simulator::wrap)
             .map_err(to_py)
     }
 
     /// The whole state as bytes.
-    fn to_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
-        PyBytes::new(py, &self.inner.to_bytes())
+    fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        Ok(PyBytes::new(py, &self.lock()?.to_bytes()))
     }
 
     /// Pickles through `to_bytes` / `from_bytes`.
@@ -77,90 +95,84 @@ impl Simulator {
         slf: &Bound<'py, Self>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
         let from_bytes = slf.get_type().getattr("from_bytes")?;
-        Ok((from_bytes, (slf.borrow().to_bytes(slf.py()),)))
+        Ok((from_bytes, (slf.get().to_bytes(slf.py())?,)))
     }
 
     /// The full config, as JSON.
-    fn config_json(&self) -> String {
-        self.inner.config().to_json()
+    fn config_json(&self) -> PyResult<String> {
+        Ok(self.lock()?.config().to_json())
     }
 
     #[getter]
-    fn n_agents(&self) -> usize {
-        self.inner.config().n_agents
+    fn n_agents(&self) -> PyResult<usize> {
+        Ok(self.lock()?.config().n_agents)
     }
 
     #[getter]
-    fn n_targets(&self) -> usize {
-        self.inner.config().n_targets
+    fn n_targets(&self) -> PyResult<usize> {
+        Ok(self.lock()?.config().n_targets)
     }
 
     #[getter]
-    fn obs_dim(&self) -> usize {
-        observation::obs_dim(&self.inner)
+    fn obs_dim(&self) -> PyResult<usize> {
+        Ok(observation::obs_dim(&*self.lock()?))
     }
 
     #[getter]
-    fn state_dim(&self) -> usize {
-        observation::state_dim(&self.inner)
+    fn state_dim(&self) -> PyResult<usize> {
+        Ok(observation::state_dim(&*self.lock()?))
     }
 
     #[getter]
-    fn step_count(&self) -> usize {
-        self.inner.step_count()
+    fn step_count(&self) -> PyResult<usize> {
+        Ok(self.lock()?.step_count())
     }
 
     #[getter]
-    fn time(&self) -> f64 {
-        self.inner.time()
+    fn time(&self) -> PyResult<f64> {
+        Ok(self.lock()?.time())
     }
 
     #[getter]
-    fn is_reset(&self) -> bool {
-        self.inner.is_started()
+    fn is_reset(&self) -> PyResult<bool> {
+        Ok(self.lock()?.is_started())
     }
 
     #[getter]
-    fn is_truncated(&self) -> bool {
-        self.inner.is_truncated()
+    fn is_truncated(&self) -> PyResult<bool> {
+        Ok(self.lock()?.is_truncated())
     }
 
     #[getter]
-    fn is_terminated(&self) -> bool {
-        self.inner.is_terminated()
+    fn is_terminated(&self) -> PyResult<bool> {
+        Ok(self.lock()?.is_terminated())
     }
 
     /// `(name, start, length)` of each part of one agent's observation.
-    fn obs_layout(&self) -> Vec<(String, usize, usize)> {
-        layout(observation::obs_layout(&self.inner))
+    fn obs_layout(&self) -> PyResult<Vec<(String, usize, usize)>> {
+        Ok(layout(observation::obs_layout(&*self.lock()?)))
     }
 
     /// `(name, start, length)` of each part of the state.
-    fn state_layout(&self) -> Vec<(String, usize, usize)> {
-        layout(observation::state_layout(&self.inner))
+    fn state_layout(&self) -> PyResult<Vec<(String, usize, usize)>> {
+        Ok(layout(observation::state_layout(&*self.lock()?)))
     }
 
     /// `(low, high)` of the observation, float32.
-    fn obs_bounds<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
-        let (low, high) = observation::obs_bounds(&self.inner);
-        (PyArray1::from_vec(py, low), PyArray1::from_vec(py, high))
+    fn obs_bounds<'py>(&self, py: Python<'py>) -> PyResult<Bounds<'py>> {
+        let (low, high) = observation::obs_bounds(&*self.lock()?);
+        Ok((PyArray1::from_vec(py, low), PyArray1::from_vec(py, high)))
     }
 
     /// `(low, high)` of the state, float32.
-    fn state_bounds<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
-        let (low, high) = observation::state_bounds(&self.inner);
-        (PyArray1::from_vec(py, low), PyArray1::from_vec(py, high))
+    fn state_bounds<'py>(&self, py: Python<'py>) -> PyResult<Bounds<'py>> {
+        let (low, high) = observation::state_bounds(&*self.lock()?);
+        Ok((PyArray1::from_vec(py, low), PyArray1::from_vec(py, high)))
     }
 
     /// Starts a new episode determined by `seed` alone.
-    fn reset(&mut self, seed: u64) -> PyResult<()> {
-        self.inner.reset(seed).map_err(to_py)
+    fn reset(&self, seed: u64) -> PyResult<()> {
+        self.lock()?.reset(seed).map_err(to_py)
     }
 
     /// Steps every agent with `controls`, a float64 `(n, 2)` array of `(v, phi)`;
@@ -170,12 +182,13 @@ impl Simulator {
     /// The interpreter lock is released while agents plan.
     #[pyo3(signature = (controls, use_planner=None))]
     fn step<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         controls: &Bound<'py, PyAny>,
         use_planner: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<StepResult<'py>> {
-        let n = self.inner.config().n_agents;
+        let mut guard = self.lock()?;
+        let n = guard.config().n_agents;
         let array: PyReadonlyArray2<f64> = controls.extract().map_err(|_| {
             PyValueError::new_err(format!(
                 "controls must be a float64 numpy array of shape ({n}, 2) holding (v, phi) per agent"
@@ -219,13 +232,14 @@ impl Simulator {
             }
             actions.push(AgentAction::Control(Control { v, phi }));
         }
-        let inner = &mut self.inner;
+        let inner: &mut CoreSimulator = &mut guard;
         let out = if planner_mask.iter().any(|&p| p) {
             py.detach(|| inner.step_actions(&actions))
         } else {
             inner.step_actions(&actions)
         }
         .map_err(to_py)?;
+        drop(guard);
         let terms: Vec<f64> = out.terms.iter().flat_map(|t| t.as_array()).collect();
         let detections: Vec<i64> = out
             .detections
@@ -256,13 +270,14 @@ impl Simulator {
         py: Python<'py>,
         agent: usize,
     ) -> PyResult<Option<Bound<'py, PyDict>>> {
-        let n = self.inner.config().n_agents;
+        let sim = self.lock()?;
+        let n = sim.config().n_agents;
         if agent >= n {
             return Err(PyIndexError::new_err(format!(
                 "agent index {agent} outside [0, {n})"
             )));
         }
-        let Some(plan) = self.inner.last_plan(agent) else {
+        let Some(plan) = sim.last_plan(agent) else {
             return Ok(None);
         };
         let states = |poses: &[Pose]| {
@@ -286,7 +301,9 @@ impl Simulator {
 
     /// Seconds a car starting at `(x, y, theta)` could drive with `(v, phi)`
     /// before a wall or obstacle stops it, at most `duration`: the binary
-    /// collision checker of the planner, for scripted policies.
+    /// collision checker of the planner, for scripted policies. `(v, phi)`
+    /// must be within the car's limits and `duration` in `[0, 1e9]` s; the
+    /// cost does not grow with `duration` (a free circle is checked once round).
     fn free_time(
         &self,
         x: f64,
@@ -296,46 +313,58 @@ impl Simulator {
         phi: f64,
         duration: f64,
     ) -> PyResult<f64> {
+        let sim = self.lock()?;
+        let c = sim.config();
         let finite = [x, y, theta, v, phi, duration]
             .iter()
             .all(|a| a.is_finite());
-        if !finite || duration < 0.0 {
+        if !finite || !(0.0..=MAX_FREE_TIME).contains(&duration) {
             return Err(PyValueError::new_err(format!(
-                "free_time needs finite numbers and duration >= 0, got ({x}, {y}, {theta}, {v}, {phi}, {duration})"
+                "free_time needs finite numbers and duration in [0, {MAX_FREE_TIME:e}] s, got ({x}, {y}, {theta}, {v}, {phi}, {duration})"
             )));
         }
-        let c = self.inner.config();
-        let drive = self.inner.world().drive(
-            Pose::new(x, y, theta),
-            Control { v, phi },
-            duration,
-            c.wheelbase,
-        );
+        let slack_v = CONTROL_SLACK * c.v_max.max(1.0);
+        let slack_phi = CONTROL_SLACK * c.phi_max.max(1.0);
+        let v_ok = v >= c.v_min - slack_v && v <= c.v_max + slack_v;
+        if !(v_ok && phi.abs() <= c.phi_max + slack_phi) {
+            return Err(PyValueError::new_err(format!(
+                "free_time: control (v = {v}, phi = {phi}) outside v in [{}, {}] m/s, phi in [-{}, {}] rad",
+                c.v_min, c.v_max, c.phi_max, c.phi_max
+            )));
+        }
+        let control = Control {
+            v: v.clamp(c.v_min, c.v_max),
+            phi: phi.clamp(-c.phi_max, c.phi_max),
+        };
+        let drive = sim
+            .world()
+            .drive(Pose::new(x, y, theta), control, duration, c.wheelbase);
         Ok(drive.time)
     }
 
     /// Every agent's observation, a fresh float32 `(n, obs_dim)` array.
     fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let n = self.inner.config().n_agents;
-        let dim = observation::obs_dim(&self.inner);
-        matrix(py, observation::observations(&self.inner), n, dim)
+        let sim = self.lock()?;
+        let n = sim.config().n_agents;
+        let dim = observation::obs_dim(&sim);
+        matrix(py, observation::observations(&sim), n, dim)
     }
 
     /// The global state, a fresh float32 `(state_dim,)` array.
-    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        PyArray1::from_vec(py, observation::state(&self.inner))
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        Ok(PyArray1::from_vec(py, observation::state(&*self.lock()?)))
     }
 
     /// A picture of the current state, uint8 `(height_px, width_px, 3)`.
     fn render_rgb<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        let canvas = render::render(&self.inner);
+        let canvas = render::render(&*self.lock()?);
         PyArray1::from_vec(py, canvas.pixels).reshape([canvas.height, canvas.width, 3])
     }
 
     /// The episode summary so far (SPEC section 5).
     fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let dict = PyDict::new(py);
-        for (name, value) in self.inner.metrics().summary() {
+        for (name, value) in self.lock()?.metrics().summary() {
             dict.set_item(name, value)?;
         }
         Ok(dict)
@@ -345,7 +374,8 @@ impl Simulator {
     /// agent collisions so far; and per-cell time averages and variances of eta,
     /// per-target first detection times (NaN if never) and per-agent distances.
     fn time_series<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let m = self.inner.metrics();
+        let sim = self.lock()?;
+        let m = sim.metrics();
         let s = &m.series;
         let dict = PyDict::new(py);
         for (name, values) in [
@@ -377,29 +407,26 @@ impl Simulator {
 
     /// Agent poses, float64 `(n, 3)`: `x, y, theta`.
     fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let data: Vec<f64> = self
-            .inner
+        let sim = self.lock()?;
+        let data: Vec<f64> = sim
             .poses()
             .iter()
             .flat_map(|p| [p.x, p.y, p.theta])
             .collect();
-        matrix(py, data, self.inner.poses().len(), 3)
+        matrix(py, data, sim.poses().len(), 3)
     }
 
     /// Target positions, float64 `(m, 2)`.
     fn targets<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let data: Vec<f64> = self
-            .inner
-            .targets()
-            .iter()
-            .flat_map(|p| [p.x, p.y])
-            .collect();
-        matrix(py, data, self.inner.targets().len(), 2)
+        let sim = self.lock()?;
+        let data: Vec<f64> = sim.targets().iter().flat_map(|p| [p.x, p.y]).collect();
+        matrix(py, data, sim.targets().len(), 2)
     }
 
     /// The global uncertainty map, float64 `(ny, nx)`.
     fn global_uncertainty<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        self.uncertainty(py, self.inner.global_map())
+        let sim = self.lock()?;
+        uncertainty(py, &sim, sim.global_map())
     }
 
     /// Agent `agent`'s own uncertainty map `U_i`, float64 `(ny, nx)`.
@@ -408,26 +435,44 @@ impl Simulator {
         py: Python<'py>,
         agent: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let n = self.inner.config().n_agents;
+        let sim = self.lock()?;
+        let n = sim.config().n_agents;
         if agent >= n {
             return Err(PyIndexError::new_err(format!(
                 "agent index {agent} outside [0, {n})"
             )));
         }
-        self.uncertainty(py, self.inner.agent_map(agent))
+        uncertainty(py, &sim, sim.agent_map(agent))
     }
 }
 
 impl Simulator {
-    fn uncertainty<'py>(
-        &self,
-        py: Python<'py>,
-        map: &coopsearch_core::uncertainty::ScanMap,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let c = self.inner.config();
-        let t = self.inner.time();
-        matrix(py, map.etas(t, c.tau).collect(), c.grid[1], c.grid[0])
+    fn wrap(inner: CoreSimulator) -> Self {
+        Simulator {
+            inner: Mutex::new(inner),
+        }
     }
+
+    /// The state, or [`BUSY`] when another thread is inside a call on it.
+    fn lock(&self) -> PyResult<MutexGuard<'_, CoreSimulator>> {
+        self.inner.try_lock().map_err(|e| match e {
+            TryLockError::WouldBlock => PyRuntimeError::new_err(BUSY),
+            // Nothing in the core panics; should it, the state may be half-stepped.
+            TryLockError::Poisoned(_) => PyRuntimeError::new_err(
+                "this environment was interrupted by an internal error in the middle of a call and cannot be used; build a new one",
+            ),
+        })
+    }
+}
+
+fn uncertainty<'py>(
+    py: Python<'py>,
+    sim: &CoreSimulator,
+    map: &coopsearch_core::uncertainty::ScanMap,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let c = sim.config();
+    let t = sim.time();
+    matrix(py, map.etas(t, c.tau).collect(), c.grid[1], c.grid[0])
 }
 
 /// Seconds taken by `steps` core steps with uniform random controls drawn in
