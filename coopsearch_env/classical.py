@@ -39,6 +39,8 @@ SeedLike = int | np.random.SeedSequence | None
 
 #: Names :func:`make_policy` knows without a module or file path.
 BUILTIN_POLICIES: tuple[str, ...] = ("random", "idc", "lawnmower", "greedy")
+#: The trained policies shipped with the package (``coopsearch_env.learned``).
+LEARNED_POLICIES: tuple[str, ...] = ("learned", "learned-hybrid")
 
 #: Smallest clearance (m) any sampled point of a step may keep from a wall or obstacle.
 _ARC_MARGIN = 0.3
@@ -431,8 +433,9 @@ def make_policy(name: str, env: Any, seed: int | None = None) -> Policy:
 
     Args:
         name: one of :data:`BUILTIN_POLICIES` (``"random"``, ``"idc"``, ``"lawnmower"``,
-            ``"greedy"``); or ``"module:attr"``, an importable callable called as
-            ``attr(env, seed=seed)`` (a policy class such as
+            ``"greedy"``); ``"learned"`` or ``"learned-hybrid"``, the trained policies of
+            :mod:`coopsearch_env.learned` (numpy only); or ``"module:attr"``, an importable
+            callable called as ``attr(env, seed=seed)`` (a policy class such as
             ``coopsearch_env.policies:RandomSearchPolicy`` or a factory function); or the path
             of a saved policy: a Python file (``.py``) that defines
             ``make_policy(env, seed)`` returning an object with ``reset(seed)`` and
@@ -455,6 +458,10 @@ def make_policy(name: str, env: Any, seed: int | None = None) -> Policy:
         raise ValueError(_unknown(name))
     if name in BUILTIN_POLICIES:
         return _builtin(name, env, seed)
+    if name in LEARNED_POLICIES:
+        from coopsearch_env.learned import LearnedPolicy
+
+        return LearnedPolicy(env, seed=seed, weights=name)
     factory = _external_factory(name)
     try:
         policy = factory(env, seed=seed)
@@ -526,7 +533,8 @@ def _file_factory(path: Path) -> Any:
 
 def _unknown(name: object) -> str:
     return (
-        f"unknown policy {name!r}; allowed: {', '.join(BUILTIN_POLICIES)}, a 'module:attr' "
+        f"unknown policy {name!r}; allowed: {', '.join(BUILTIN_POLICIES + LEARNED_POLICIES)}, "
+        "a 'module:attr' "
         "path of a callable (env, seed=...) -> policy, or a .py file defining "
         "make_policy(env, seed)"
     )
