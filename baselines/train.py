@@ -1,0 +1,928 @@
+"""Parameter-sharing PPO on the vector environment; exports the actor for numpy inference.
+
+Usage::
+
+    python baselines/train.py [--action-mode control|hybrid] [--agents 6] [--sigma 0]
+        [--config key=value ...] [--total-steps 20000000] [--num-envs 32] [--seed 0]
+        [--out results/train/control] [--eval-every 1000000] [--eval-episodes 32]
+        [--export coopsearch_env/weights/learned.npz] [--resume] [PPO options]
+
+One Stable-Baselines3 PPO ``MlpPolicy`` learns for every agent (parameter sharing): the SB3
+adapter of the vector env (``coopsearch_env.vector.sb3_vec_env``) makes each agent of each of
+``--num-envs`` sub-environments one slot, all stepped in one call into the Rust core.
+``--total-steps`` counts agent-steps (one agent acting once), SB3's ``num_timesteps``.
+Observations and rewards are the environment's own; ``--config reward_mode=team`` gives the
+team reward, ``--normalize-reward`` (default) scales rewards by a running estimate of the
+return's spread (SB3's ``VecNormalize``; the environment is unchanged), ``--normalize-obs``
+standardises observations (the statistics are exported with the actor).
+
+Every ``--eval-every`` agent-steps (at the first rollout boundary after it that is also an
+episode boundary, so no training episode is cut) the actor is exported to numpy and evaluated
+deterministically (the Gaussian's mean) on ``--eval-episodes`` held-out episodes, seeds
+10,000,000 + k, which training never uses (training episodes are seeded from
+``(--seed, checkpoint)`` into [2**62, 2**63) and onwards by the core's episode seeds). Then a
+checkpoint is written: SB3's ``model.zip``, the exported ``policy.npz``, the random states and
+the reward statistics, and the training environments restart at fresh seeded episodes (the
+same in an uninterrupted and in a resumed run). ``--resume`` continues an interrupted run
+from its latest checkpoint, bit for bit as if it had not stopped, up to the same total.
+
+Output folder: ``progress.csv`` (one ``train`` row per rollout: the finished episodes' return
+and metrics, PPO's losses, the throughput; one ``eval`` row per evaluation), ``run.json`` (the
+options), ``checkpoints/``, ``policy.npz`` (the final actor), ``best.npz`` (the actor of the
+evaluation with the lowest ``M'[eta]``), ``learning_curves.png``, ``summary.json``, and
+``tb/`` (TensorBoard, if ``tensorboard`` is installed). ``--export PATH`` copies ``best.npz``
+(``--export-which final``: ``policy.npz``) to PATH at the end, e.g. into
+``coopsearch_env/weights/`` for the shipped ``learned`` / ``learned-hybrid`` policies.
+
+Needs the ``[train]`` extra (torch, stable-baselines3; matplotlib and tqdm for the figure and
+the progress bar). Bad options exit with status 2 and a one-line error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import json
+import math
+import os
+import pickle
+import platform
+import random
+import shlex
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+# The parallelism is the Rust pool's and torch's (--torch-threads); a multithreaded BLAS under
+# numpy's evaluation matmuls only adds contention (25x slower on a busy 2-core machine).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.learned import LearnedPolicy, LearnedWeights, save_weights
+from coopsearch_env.vector import CoopSearchVectorEnv
+
+#: First seed of the held-out evaluation episodes (episode k: EVAL_SEED + k).
+EVAL_SEED = 10_000_000
+#: Training sub-environments are seeded in [TRAIN_SEED_BASE, 2 * TRAIN_SEED_BASE).
+TRAIN_SEED_BASE = 1 << 62
+#: Options that do not change the run (so they may differ between a run and its resume).
+RUN_ONLY = (
+    "resume",
+    "stop_after",
+    "export",
+    "export_which",
+    "keep_checkpoints",
+    "progress",
+    "num_threads",  # results never depend on the Rust pool's size
+)
+#: Config fields with their own option.
+RESERVED = {
+    "n_agents": "--agents",
+    "sigma": "--sigma",
+    "action_mode": "--action-mode",
+    "render_mode": "nothing (training never renders)",
+}
+#: Episode metrics logged from ``infos[slot]["metrics"]`` and from the evaluations.
+METRICS = (
+    "mean_uncertainty",
+    "agent_collisions",
+    "obstacle_collisions",
+    "coverage",
+    "targets_detected",
+    "planner_share",
+)
+CSV_FIELDS = (
+    "kind",
+    "step",
+    "wall_s",
+    "episodes",
+    "return_mean",
+    *METRICS,
+    "mean_uncertainty_ci95",
+    "agent_steps_per_s",
+    "rollout_s",
+    "update_s",
+    "eval_s",
+    "policy_loss",
+    "value_loss",
+    "entropy_loss",
+    "approx_kl",
+    "clip_fraction",
+    "explained_variance",
+    "std",
+)
+_LOSSES = {
+    "policy_loss": "train/policy_gradient_loss",
+    "value_loss": "train/value_loss",
+    "entropy_loss": "train/entropy_loss",
+    "approx_kl": "train/approx_kl",
+    "clip_fraction": "train/clip_fraction",
+    "explained_variance": "train/explained_variance",
+    "std": "train/std",
+}
+
+
+class TrainError(Exception):
+    """A bad option or an output folder that does not fit: exit status 2, one line."""
+
+
+# ------------------------------------------------------------------------------- options
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise TrainError(message)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text.replace("_", ""))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return value
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="train.py",
+        description=__doc__.splitlines()[0] if __doc__ else None,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add = parser.add_argument
+    env = parser.add_argument_group("environment")
+    env.add_argument("--action-mode", choices=["control", "hybrid"], default="control")
+    env.add_argument("--agents", type=_positive_int, default=6, help="n_agents")
+    env.add_argument("--sigma", type=_fraction, default=0.0, help="perception noise (m)")
+    env.add_argument(
+        "--config",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any CoopSearchConfig field, the value parsed as JSON when it parses (repeatable)",
+    )
+    run = parser.add_argument_group("run")
+    run.add_argument("--total-steps", type=_positive_int, default=20_000_000, help="agent-steps")
+    run.add_argument("--num-envs", type=_positive_int, default=32, help="sub-environments")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--out", type=Path, default=None, help="(results/train/<action-mode>)")
+    run.add_argument("--eval-every", type=_positive_int, default=1_000_000, help="agent-steps")
+    run.add_argument("--eval-episodes", type=_positive_int, default=32)
+    run.add_argument("--resume", action="store_true", help="continue the run in --out")
+    run.add_argument(
+        "--stop-after",
+        type=_positive_int,
+        default=None,
+        metavar="STEPS",
+        help="stop at the first checkpoint at or after STEPS (continue with --resume), e.g. "
+        "for time-limited job slots",
+    )
+    run.add_argument("--export", type=Path, default=None, help="copy the actor here at the end")
+    run.add_argument("--export-which", choices=["best", "final"], default="best")
+    run.add_argument("--keep-checkpoints", type=_positive_int, default=3)
+    run.add_argument("--num-threads", type=_positive_int, default=None, help="Rust threads")
+    run.add_argument("--torch-threads", type=_positive_int, default=1)
+    run.add_argument(
+        "--progress", action=argparse.BooleanOptionalAction, default=True, help="tqdm bar"
+    )
+    ppo = parser.add_argument_group("PPO")
+    ppo.add_argument("--n-steps", type=_positive_int, default=200, help="rollout steps per slot")
+    ppo.add_argument("--batch-size", type=_positive_int, default=6400)
+    ppo.add_argument("--n-epochs", type=_positive_int, default=4)
+    ppo.add_argument("--learning-rate", type=_fraction, default=3e-4)
+    ppo.add_argument("--anneal-lr", action=argparse.BooleanOptionalAction, default=False)
+    ppo.add_argument("--gamma", type=_fraction, default=0.99)
+    ppo.add_argument("--gae-lambda", type=_fraction, default=0.95)
+    ppo.add_argument("--clip-range", type=_fraction, default=0.2)
+    ppo.add_argument("--ent-coef", type=_fraction, default=0.001)
+    ppo.add_argument("--vf-coef", type=_fraction, default=0.5)
+    ppo.add_argument("--max-grad-norm", type=_fraction, default=0.5)
+    ppo.add_argument("--target-kl", type=_fraction, default=None)
+    ppo.add_argument("--log-std-init", type=float, default=-0.5)
+    ppo.add_argument(
+        "--net", type=_positive_int, nargs="+", default=[128, 128], help="hidden layers"
+    )
+    ppo.add_argument("--activation", choices=["tanh", "relu"], default="tanh")
+    ppo.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=True)
+    ppo.add_argument("--normalize-obs", action=argparse.BooleanOptionalAction, default=False)
+    del add
+    return parser
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    args = build_parser().parse_args(argv)
+    if args.out is None:
+        args.out = Path("results/train") / args.action_mode
+    if args.seed < 0:
+        raise TrainError(f"--seed must be >= 0, got {args.seed}")
+    for name in ("gamma", "gae_lambda"):
+        if getattr(args, name) > 1:
+            raise TrainError(f"--{name.replace('_', '-')} must be in [0, 1]")
+    return args
+
+
+def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:
+    overrides: dict[str, Any] = {}
+    for item in args.config:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise TrainError(f"--config {item!r}: expected KEY=VALUE")
+        if key in RESERVED:
+            raise TrainError(f"--config {key}: use {RESERVED[key]} for it")
+        try:
+            overrides[key] = json.loads(text)
+        except json.JSONDecodeError:
+            overrides[key] = text
+    try:
+        return CoopSearchConfig.from_kwargs(
+            n_agents=args.agents, sigma=args.sigma, action_mode=args.action_mode, **overrides
+        )
+    except (ValueError, TypeError) as exc:
+        raise TrainError(f"--config: {exc}") from None
+
+
+def run_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The options that define a run (compared on resume)."""
+    skip = {*RUN_ONLY, "out"}
+    return {
+        k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in skip
+    }
+
+
+# ------------------------------------------------------------------------------- the model
+def _import_training() -> Any:
+    try:
+        import stable_baselines3
+        import torch
+    except ImportError as exc:
+        raise TrainError(
+            f"training needs torch and stable-baselines3 ({exc}); pip install "
+            "'coopsearch-env[train]'"
+        ) from None
+    return torch, stable_baselines3
+
+
+def train_seed(seed: int, checkpoint: int) -> int:
+    """The first seed of the training sub-environments after checkpoint ``checkpoint``."""
+    low, high = np.random.SeedSequence((int(seed), int(checkpoint))).generate_state(2, np.uint32)
+    return TRAIN_SEED_BASE + ((int(high) << 32 | int(low)) % TRAIN_SEED_BASE)
+
+
+def make_venv(args: argparse.Namespace, config: CoopSearchConfig) -> Any:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from coopsearch_env.vector import sb3_vec_env
+
+    venv = sb3_vec_env(args.num_envs, num_threads=args.num_threads, config=config)
+    if args.normalize_reward or args.normalize_obs:
+        venv = VecNormalize(
+            venv,
+            norm_obs=args.normalize_obs,
+            norm_reward=args.normalize_reward,
+            gamma=args.gamma,
+        )
+    return venv
+
+
+def make_model(args: argparse.Namespace, venv: Any, tensorboard: str | None) -> Any:
+    import torch
+    from stable_baselines3 import PPO
+
+    activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[args.activation]
+    rate: Any = args.learning_rate
+    if args.anneal_lr:
+        from stable_baselines3.common.utils import LinearSchedule
+
+        rate = LinearSchedule(float(args.learning_rate), 0.0, 1.0)
+    return PPO(
+        "MlpPolicy",
+        venv,
+        learning_rate=rate,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
+        clip_range=args.clip_range,
+        ent_coef=args.ent_coef,
+        vf_coef=args.vf_coef,
+        max_grad_norm=args.max_grad_norm,
+        target_kl=args.target_kl,
+        policy_kwargs={
+            "net_arch": {"pi": list(args.net), "vf": list(args.net)},
+            "activation_fn": activation,
+            "log_std_init": args.log_std_init,
+        },
+        tensorboard_log=tensorboard,
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def export_actor(model: Any, vecnorm: Any, metadata: dict[str, Any]) -> LearnedWeights:
+    """The SB3 actor (``mlp_extractor.policy_net`` + ``action_net``) as numpy layers."""
+    import torch
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    policy = model.policy
+    if not isinstance(policy.pi_features_extractor, FlattenExtractor) or policy.squash_output:
+        raise TrainError("only MlpPolicy actors (flat features, no squashing) can be exported")
+    weights: list[np.ndarray] = []
+    biases: list[np.ndarray] = []
+    activations: list[str] = []
+    names = {torch.nn.Tanh: "tanh", torch.nn.ReLU: "relu"}
+    for module in [*policy.mlp_extractor.policy_net, policy.action_net]:
+        if isinstance(module, torch.nn.Linear):
+            weights.append(module.weight.detach().cpu().numpy().astype(np.float32).copy())
+            biases.append(module.bias.detach().cpu().numpy().astype(np.float32).copy())
+            activations.append("identity")
+        elif type(module) in names and activations and activations[-1] == "identity":
+            activations[-1] = names[type(module)]
+        else:
+            raise TrainError(f"cannot export layer {module!r}")
+    extra: dict[str, Any] = {}
+    if vecnorm is not None and vecnorm.norm_obs:
+        extra = {
+            "obs_mean": vecnorm.obs_rms.mean.astype(np.float32),
+            "obs_var": vecnorm.obs_rms.var.astype(np.float32),
+            "obs_clip": float(vecnorm.clip_obs),
+            "obs_epsilon": float(vecnorm.epsilon),
+        }
+    mode = "control" if policy.action_space.shape == (2,) else "hybrid"
+    return LearnedWeights(
+        weights=tuple(weights),
+        biases=tuple(biases),
+        activations=tuple(activations),
+        action_mode=mode,
+        metadata=metadata,
+        **extra,
+    )
+
+
+def evaluate(
+    weights: LearnedWeights,
+    config: CoopSearchConfig,
+    episodes: int,
+    num_threads: int | None = None,
+) -> dict[str, float]:
+    """The exported actor, deterministic, on held-out episodes ``EVAL_SEED + k``: mean return
+    per agent and the mean of each metric of :data:`METRICS`, with the 95 % CI of M'[eta]."""
+    venv = CoopSearchVectorEnv(
+        episodes, num_threads=num_threads, autoreset_mode="next_step", copy=False, config=config
+    )
+    policy = LearnedPolicy(venv, weights=weights)
+    obs, _ = venv.reset(seed=[EVAL_SEED + k for k in range(episodes)])
+    returns = np.zeros(episodes)
+    done = np.zeros(episodes, dtype=bool)
+    found: dict[str, np.ndarray] = {m: np.full(episodes, np.nan) for m in METRICS}
+    while not done.all():
+        obs, rewards, _, _, infos = venv.step(policy.act(obs))
+        live = ~done
+        returns[live] += rewards[live].mean(axis=1)
+        ended = infos["_episode"] & live
+        for name in METRICS:
+            found[name][ended] = infos["episode"][name][ended]
+        done |= ended
+    venv.close()
+    result = {name: float(np.mean(values)) for name, values in found.items()}
+    result["return_mean"] = float(returns.mean())
+    spread = float(np.std(found["mean_uncertainty"], ddof=1)) if episodes > 1 else 0.0
+    result["mean_uncertainty_ci95"] = 1.96 * spread / math.sqrt(episodes)
+    result["episodes"] = float(episodes)
+    return result
+
+
+# ------------------------------------------------------------------------------- the run
+def _versions() -> dict[str, str]:
+    import coopsearch_env
+
+    out = {"python": platform.python_version(), "numpy": np.__version__}
+    out["coopsearch_env"] = coopsearch_env.__version__
+    for name in ("torch", "stable_baselines3", "gymnasium"):
+        module = sys.modules.get(name)
+        if module is not None:
+            out[name] = str(getattr(module, "__version__", "?"))
+    return out
+
+
+def _rng_state() -> dict[str, Any]:
+    import torch
+
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),  # noqa: NPY002 - SB3 shuffles minibatches with it
+        "torch": torch.get_rng_state().numpy().copy(),
+    }
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    import torch
+
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])  # noqa: NPY002
+    torch.set_rng_state(torch.from_numpy(state["torch"]))
+
+
+@dataclass
+class RunState:
+    """What a checkpoint holds besides SB3's model."""
+
+    checkpoint: int = 0  # checkpoints written so far
+    step: int = 0
+    wall_s: float = 0.0  # training wall time over every session of the run
+    best_step: int = -1
+    best_value: float = math.inf
+    evaluations: list[dict[str, float]] = field(default_factory=list)
+
+
+class Trainer:
+    """One run: the model, its environments, the log, checkpoints and evaluations."""
+
+    def __init__(self, args: argparse.Namespace, argv: Sequence[str]) -> None:
+        self.args = args
+        self.out: Path = args.out
+        self.config = config_from_args(args)
+        self.slots = args.num_envs * self.config.n_agents
+        rollout = self.slots * args.n_steps
+        if rollout % args.batch_size:
+            raise TrainError(
+                f"--batch-size {args.batch_size} must divide the rollout, --num-envs x agents "
+                f"x --n-steps = {args.num_envs} x {self.config.n_agents} x {args.n_steps} = "
+                f"{rollout}"
+            )
+        self.aligned = not self.config.terminate_on_all_detected
+        self.command = "python baselines/train.py " + shlex.join(list(argv))
+        self.state = RunState()
+        self.wall_base = 0.0
+        self.process_start = time.perf_counter()
+        self.session_start = self.process_start  # of the training loop, set in run()
+        self.session_steps = 0
+        self.timings = {"rollout_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
+        self.stopped = False
+        self.model: Any = None
+        self.venv: Any = None
+        self.base_env: Any = None
+        self.bar: Any = None
+
+    # -------------------------------------------------------------------- folder and resume
+    def prepare(self) -> bool:
+        """Create or check the output folder; True if resuming from a checkpoint."""
+        run_file = self.out / "run.json"
+        options = run_options(self.args)
+        latest = self._latest()
+        if run_file.exists():
+            if not self.args.resume:
+                raise TrainError(
+                    f"{self.out} already holds a run; pass --resume to continue it or choose "
+                    "another --out"
+                )
+            saved = json.loads(run_file.read_text())
+            differ = sorted(
+                k
+                for k in set(saved["options"]) | set(options)
+                if saved["options"].get(k) != options.get(k)
+            )
+            if differ:
+                shown = ", ".join(
+                    f"{k}: {saved['options'].get(k)!r} -> {options.get(k)!r}" for k in differ
+                )
+                raise TrainError(f"--resume with other options than the run in {self.out}: {shown}")
+            self.command = saved["command"]
+            if latest is None:
+                print(f"{self.out}: no checkpoint yet, starting the run afresh", flush=True)
+            return latest is not None
+        if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
+            raise TrainError(f"--out {self.out} exists and is not empty; choose another folder")
+        self.out.mkdir(parents=True, exist_ok=True)
+        record = {"options": options, "command": self.command, "config": self.config.to_dict()}
+        run_file.write_text(json.dumps(record, indent=2) + "\n")
+        return False
+
+    def _latest(self) -> Path | None:
+        pointer = self.out / "checkpoints" / "latest"
+        if not pointer.is_file():
+            return None
+        folder = self.out / "checkpoints" / pointer.read_text().strip()
+        return folder if (folder / "state.pkl").is_file() else None
+
+    # -------------------------------------------------------------------- setup
+    def setup(self, resume: bool) -> None:
+        torch, _ = _import_training()
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        torch.set_num_threads(self.args.torch_threads)
+        tensorboard = None
+        if importlib.util.find_spec("tensorboard") is not None:
+            tensorboard = str(self.out / "tb")
+        self.venv = make_venv(self.args, self.config)
+        self.base_env = self.venv.venv if isinstance(self.venv, VecNormalize) else self.venv
+        if resume:
+            folder = self._latest()
+            assert folder is not None
+            with open(folder / "state.pkl", "rb") as handle:
+                saved = pickle.load(handle)
+            self.state = RunState(**saved["run"])
+            self.wall_base = self.state.wall_s
+            if isinstance(self.venv, VecNormalize):
+                self.venv = VecNormalize.load(str(folder / "vecnormalize.pkl"), self.base_env)
+            self.model = PPO.load(
+                folder / "model.zip", env=self.venv, device="cpu", tensorboard_log=tensorboard
+            )
+            self._truncate_log(self.state.step)
+            self._restart_envs(reset_stats=False)
+            _set_rng_state(saved["rng"])
+            print(f"resuming {self.out} from step {self.state.step:,}", flush=True)
+        else:
+            self.model = make_model(self.args, self.venv, tensorboard)
+            self._restart_envs(reset_stats=True)
+            with open(self.out / "progress.csv", "w", newline="") as handle:
+                csv.DictWriter(handle, CSV_FIELDS).writeheader()
+
+    def _restart_envs(self, reset_stats: bool) -> None:
+        """Every training sub-environment at a fresh episode seeded from (seed, checkpoint)."""
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        self.base_env.seed(train_seed(self.args.seed, self.state.checkpoint))
+        if isinstance(self.venv, VecNormalize):
+            if reset_stats:
+                obs = self.venv.reset()  # updates the statistics, as every reset does
+            else:
+                # a resumed run: the statistics were saved after this very reset
+                raw = self.base_env.reset()
+                self.venv.old_obs = raw
+                self.venv.returns = np.zeros(self.venv.num_envs)
+                obs = self.venv.normalize_obs(raw)
+        else:
+            obs = self.venv.reset()
+        self.model._last_obs = obs
+        self.model._last_episode_starts = np.ones(self.slots, dtype=bool)
+
+    def _truncate_log(self, step: int) -> None:
+        """Drop log rows written after the checkpoint (they are written again)."""
+        path = self.out / "progress.csv"
+        with open(path, newline="") as handle:
+            rows = [r for r in csv.DictReader(handle) if int(r["step"]) <= step]
+        with open(path, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, CSV_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    # -------------------------------------------------------------------- training
+    def run(self) -> None:
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        trainer = self
+
+        class Hooks(BaseCallback):  # type: ignore[misc]
+            def _on_rollout_start(self) -> None:
+                trainer.on_rollout_start()
+
+            def _on_step(self) -> bool:
+                return trainer.on_step(self.locals)
+
+            def _on_rollout_end(self) -> None:
+                trainer.on_rollout_end()
+
+        total = self.args.total_steps
+        self.episodes: list[tuple[float, dict[str, float]]] = []
+        self.returns: list[float] = []
+        self.mark = self.session_start = time.perf_counter()
+        self.next_eval = (self.state.step // self.args.eval_every + 1) * self.args.eval_every
+        if self.state.checkpoint == 0:
+            self.next_eval = 0  # evaluate the untrained actor too
+        self.pending: dict[str, Any] | None = None
+        self.bar = _progress(total, self.state.step, self.args.progress)
+        try:
+            if self.model.num_timesteps < total:
+                self.model.learn(
+                    total - self.model.num_timesteps,
+                    callback=Hooks(),
+                    reset_num_timesteps=False,
+                    tb_log_name="ppo",
+                )
+        finally:
+            if self.bar is not None:
+                self.bar.close()
+        self.timings["update_s"] += time.perf_counter() - self.mark
+        self._write_pending()
+        if self.stopped:
+            print(
+                f"stopped at the checkpoint of step {self.state.step:,} (--stop-after); "
+                "continue with the same command and --resume",
+                flush=True,
+            )
+            return
+        if self.state.step != self.model.num_timesteps or self.state.checkpoint == 0:
+            self.checkpoint()
+        self.finish()
+
+    def on_rollout_start(self) -> None:
+        now = time.perf_counter()
+        self.timings["update_s"] += now - self.mark
+        self.mark = now
+        self._write_pending()
+        step = self.model.num_timesteps
+        boundary = not self.aligned or (step // self.slots) % self.config.max_steps == 0
+        if step >= self.next_eval and boundary and not self.stopped:
+            self.checkpoint()
+            self.next_eval = (step // self.args.eval_every + 1) * self.args.eval_every
+            if self.args.stop_after is not None and step >= self.args.stop_after:
+                self.stopped = True
+        self.mark = time.perf_counter()
+
+    def on_step(self, local: dict[str, Any]) -> bool:
+        if self.stopped:
+            return False
+        dones = local["dones"]
+        if dones.any():
+            infos = local["infos"]
+            n = self.config.n_agents
+            for slot in np.flatnonzero(dones):
+                info = infos[slot]
+                if "episode" not in info:
+                    continue
+                self.returns.append(float(info["episode"]["r"]))
+                if slot % n == 0:  # the metrics are the sub-environment's, once per episode
+                    self.episodes.append(info["metrics"])
+        self.session_steps += self.slots
+        if self.bar is not None:
+            self.bar.update(self.slots)
+        return True
+
+    def on_rollout_end(self) -> None:
+        now = time.perf_counter()
+        self.timings["rollout_s"] += now - self.mark
+        self.mark = now
+        row: dict[str, Any] = {"kind": "train", "step": self.model.num_timesteps}
+        row["episodes"] = len(self.episodes)
+        if self.episodes:
+            row["return_mean"] = float(np.mean(self.returns))
+            for name in METRICS:
+                row[name] = float(np.mean([m[name] for m in self.episodes]))
+            for name in ("return_mean", *METRICS):
+                self.model.logger.record(f"coopsearch/{name}", row[name])
+        speed = self._speed()
+        self.model.logger.record("coopsearch/agent_steps_per_s", speed)
+        if self.bar is not None and self.episodes:
+            self.bar.set_postfix(
+                ret=f"{row['return_mean']:.2f}",
+                eta=f"{row['mean_uncertainty']:.3f}",
+                sps=f"{speed:.0f}",
+                refresh=False,
+            )
+        self.episodes, self.returns = [], []
+        self.pending = row
+
+    def _write_pending(self) -> None:
+        """The last rollout's row, with the losses of the update made on it."""
+        row, self.pending = self.pending, None
+        if row is None:
+            return
+        logged = self.model.logger.name_to_value
+        for column, key in _LOSSES.items():
+            if key in logged:
+                row[column] = float(logged[key])
+        row.update({k: round(v, 3) for k, v in self.timings.items()})
+        row["agent_steps_per_s"] = round(self._speed(), 1)
+        self._write(row)
+
+    def _speed(self) -> float:
+        return self.session_steps / max(time.perf_counter() - self.session_start, 1e-9)
+
+    def _wall(self) -> float:
+        return self.wall_base + (time.perf_counter() - self.process_start)
+
+    def _write(self, row: dict[str, Any]) -> None:
+        row.setdefault("wall_s", round(self._wall(), 2))
+        with open(self.out / "progress.csv", "a", newline="") as handle:
+            csv.DictWriter(handle, CSV_FIELDS).writerow(row)
+
+    # -------------------------------------------------------------------- checkpoints
+    def metadata(self) -> dict[str, Any]:
+        return {
+            "config": self.config.to_dict(),
+            "action_mode": self.config.action_mode,
+            "command": self.command,
+            "total_steps": int(self.model.num_timesteps),
+            "planned_total_steps": int(self.args.total_steps),
+            "wall_time_s": round(self._wall(), 1),
+            "seed": int(self.args.seed),
+            "options": run_options(self.args),
+            "versions": _versions(),
+            "eval_seeds": [EVAL_SEED, EVAL_SEED + self.args.eval_episodes - 1],
+        }
+
+    def checkpoint(self) -> None:
+        """Evaluate the exported actor, restart the environments, write a checkpoint."""
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        start = time.perf_counter()
+        step = int(self.model.num_timesteps)
+        vecnorm = self.venv if isinstance(self.venv, VecNormalize) else None
+        weights = export_actor(self.model, vecnorm, self.metadata())
+        result = evaluate(weights, self.config, self.args.eval_episodes, self.args.num_threads)
+        result["step"] = step
+        weights = replace(weights, metadata={**weights.metadata, "evaluation": result})
+        self.state.evaluations.append(result)
+        self.timings["eval_s"] += time.perf_counter() - start
+        row = {"kind": "eval", **result, "eval_s": round(time.perf_counter() - start, 3)}
+        row["episodes"] = int(result["episodes"])
+        self._write(row)
+        for name in ("return_mean", *METRICS):
+            self.model.logger.record(f"eval/{name}", result[name])
+        message = (
+            f"step {step:,}: held-out M'[eta] {result['mean_uncertainty']:.4f} "
+            f"+- {result['mean_uncertainty_ci95']:.4f}, return {result['return_mean']:.3f}, "
+            f"collisions {result['agent_collisions']:.2f} agent / "
+            f"{result['obstacle_collisions']:.2f} obstacle, planner {result['planner_share']:.2f}"
+        )
+        if self.bar is not None:
+            self.bar.write(message)
+        else:
+            print(message, flush=True)
+        if result["mean_uncertainty"] < self.state.best_value:
+            self.state.best_value = result["mean_uncertainty"]
+            self.state.best_step = step
+            save_weights(self.out / "best.npz", weights)
+        # the environments restart here in every run, so that a resumed run is this one
+        self.state.checkpoint += 1
+        self.state.step = step
+        self._restart_envs(reset_stats=True)
+        folder = self.out / "checkpoints" / f"step_{step:012d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        self.model.save(folder / "model.zip")
+        if vecnorm is not None:
+            vecnorm.save(str(folder / "vecnormalize.pkl"))
+        save_weights(folder / "policy.npz", weights)
+        self.state.wall_s = self._wall()
+        with open(folder / "state.pkl.partial", "wb") as handle:
+            pickle.dump({"run": asdict(self.state), "rng": _rng_state()}, handle)
+        (folder / "state.pkl.partial").replace(folder / "state.pkl")
+        pointer = self.out / "checkpoints" / "latest"
+        (pointer.with_suffix(".partial")).write_text(folder.name + "\n")
+        pointer.with_suffix(".partial").replace(pointer)
+        self._prune()
+
+    def _prune(self) -> None:
+        folders = sorted((self.out / "checkpoints").glob("step_*"))
+        for old in folders[: -self.args.keep_checkpoints]:
+            shutil.rmtree(old, ignore_errors=True)
+
+    # -------------------------------------------------------------------- the end
+    def finish(self) -> None:
+        final = self._latest()
+        assert final is not None
+        shutil.copyfile(final / "policy.npz", self.out / "policy.npz")
+        elapsed = time.perf_counter() - self.session_start
+        speed = self._speed()
+        summary = {
+            "steps": int(self.model.num_timesteps),
+            "wall_time_s": round(self.state.wall_s, 1),
+            "session_steps": self.session_steps,
+            "session_s": round(elapsed, 1),
+            "agent_steps_per_s": round(speed, 1),
+            **{k: round(v, 1) for k, v in self.timings.items()},
+            "best_step": self.state.best_step,
+            "best_mean_uncertainty": self.state.best_value,
+            "final_evaluation": self.state.evaluations[-1] if self.state.evaluations else None,
+            "command": self.command,
+        }
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        plot_curves(self.out / "progress.csv", self.out / "learning_curves.png", self.command)
+        if self.args.export is not None:
+            source = self.out / ("best.npz" if self.args.export_which == "best" else "policy.npz")
+            self.args.export.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(source, self.args.export)
+            print(f"exported {source} to {self.args.export}", flush=True)
+        print(
+            f"trained {self.model.num_timesteps:,} agent-steps ({self.session_steps:,} in this "
+            f"session, {elapsed:.1f} s): {speed:,.0f} agent-steps/s end to end (rollouts "
+            f"{self.timings['rollout_s']:.1f} s, updates {self.timings['update_s']:.1f} s, "
+            f"evaluations and checkpoints {self.timings['eval_s']:.1f} s); "
+            f"best held-out M'[eta] {self.state.best_value:.4f} at step {self.state.best_step:,}",
+            flush=True,
+        )
+
+
+def _progress(total: int, initial: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="step",
+        unit_scale=True,
+        dynamic_ncols=True,
+        disable=None,  # no bar when stderr is not a terminal
+        smoothing=0.05,
+    )
+
+
+# ------------------------------------------------------------------------------- figures
+def plot_curves(csv_path: Path, png_path: Path, title: str = "") -> None:
+    """Training and held-out curves of a run's ``progress.csv`` into a PNG."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib is not installed; no learning_curves.png", file=sys.stderr)
+        return
+    with open(csv_path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+
+    def series(kind: str, name: str) -> tuple[np.ndarray, np.ndarray]:
+        pairs = [(int(r["step"]), float(r[name])) for r in rows if r["kind"] == kind and r[name]]
+        if not pairs:
+            return np.zeros(0), np.zeros(0)
+        x, y = zip(*pairs, strict=True)
+        return np.asarray(x, dtype=float), np.asarray(y)
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    panels = [
+        (axes[0, 0], "return_mean", "episode return per agent"),
+        (axes[0, 1], "mean_uncertainty", "M'[eta] (lower is better)"),
+        (axes[1, 0], "agent_collisions", "collisions per episode"),
+        (axes[1, 1], "coverage", "coverage"),
+    ]
+    for ax, name, label in panels:
+        prefix = "agent, " if name == "agent_collisions" else ""
+        x, y = series("train", name)
+        if len(x):
+            ax.plot(x, y, color="0.6", lw=0.8, label=f"{prefix}training episodes")
+        x, y = series("eval", name)
+        if len(x):
+            ax.plot(x, y, "o-", color="C0", ms=3, label=f"{prefix}held-out, deterministic")
+            if name == "mean_uncertainty":
+                _, ci = series("eval", "mean_uncertainty_ci95")
+                ax.fill_between(x, y - ci, y + ci, color="C0", alpha=0.2, lw=0)
+        if name == "agent_collisions":
+            x, y = series("eval", "obstacle_collisions")
+            if len(x):
+                ax.plot(x, y, "s-", color="C3", ms=3, label="obstacle, held-out, deterministic")
+            x, y = series("train", "obstacle_collisions")
+            if len(x):
+                ax.plot(x, y, color="C3", alpha=0.4, lw=0.8, label="obstacle, training episodes")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes[1]:
+        ax.set_xlabel("agent-steps")
+    x, speed = series("train", "agent_steps_per_s")
+    if len(speed):
+        title = f"{title}\n{speed[-1]:,.0f} agent-steps/s end to end"
+    fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------- main
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = parse_args(argv)
+        trainer = Trainer(args, argv)
+        resume = trainer.prepare()
+        trainer.setup(resume)
+    except TrainError as exc:
+        print(f"train.py: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        trainer.run()
+    except KeyboardInterrupt:
+        print(
+            f"\ninterrupted; the latest checkpoint is step {trainer.state.step:,}: run the "
+            "same command with --resume to continue",
+            file=sys.stderr,
+        )
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""End-to-end PPO training throughput: the vector env against SuperSuit over the ParallelEnv.
+
+Usage::
+
+    python baselines/train_speed.py [--seconds 60] [--supersuit-cpus 0 2] [train.py options]
+
+Runs the same Stable-Baselines3 PPO (``baselines/train.py``'s model and options: network,
+``--n-steps``, ``--batch-size``, ``--n-epochs``, reward normalisation, ...) for about
+``--seconds`` each over
+
+- ``vector``: the vector env's SB3 adapter (``coopsearch_env.vector.sb3_vec_env``), every
+  sub-environment stepped in one call into Rust;
+- ``supersuit``: ``supersuit.pettingzoo_env_to_vec_env_v1(parallel_env(...))`` and
+  ``concat_vec_envs_v1(..., num_cpus=c)`` (``c = 0``: in this process; ``c >= 1``: that
+  many worker processes), with SB3's ``VecMonitor`` for the episode returns the adapter gives,
+
+with the same number of agent slots (``--num-envs`` sub-environments of ``--agents`` agents),
+and prints agent-steps per second over whole PPO iterations (rollout and update; the model
+building and the first reset are not counted) and the ratio to the vector env.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+BASELINES = Path(__file__).resolve().parent
+if str(BASELINES) not in sys.path:
+    sys.path.insert(0, str(BASELINES))
+
+import train  # noqa: E402
+
+
+def supersuit_venv(args: argparse.Namespace, config: Any, cpus: int) -> Any:
+    """SuperSuit's parameter-sharing SB3 VecEnv over ``args.num_envs`` ParallelEnvs."""
+    import supersuit as ss
+    from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor, VecNormalize
+
+    import coopsearch_env
+
+    class Seedable(VecEnvWrapper):  # type: ignore[misc]
+        # SuperSuit 3.11's SB3 wrapper forwards seed() to a ConcatVecEnv that has none
+        def __init__(self, venv: Any) -> None:
+            super().__init__(venv)
+            self._seed: int | None = None
+
+        def seed(self, seed: int | None = None) -> list[int | None]:
+            self._seed = seed
+            return [None] * self.num_envs
+
+        def reset(self) -> Any:
+            observations, self.venv.reset_infos = self.venv.venv.reset(seed=self._seed)
+            self._seed = None
+            return observations
+
+        def step_wait(self) -> Any:
+            return self.venv.step_wait()
+
+    env = coopsearch_env.parallel_env(**config.to_dict())
+    venv = ss.pettingzoo_env_to_vec_env_v1(env)
+    venv = ss.concat_vec_envs_v1(venv, args.num_envs, num_cpus=cpus, base_class="stable_baselines3")
+    venv = VecMonitor(Seedable(venv))
+    if args.normalize_reward or args.normalize_obs:
+        venv = VecNormalize(
+            venv, norm_obs=args.normalize_obs, norm_reward=args.normalize_reward, gamma=args.gamma
+        )
+    return venv
+
+
+def measure(args: argparse.Namespace, venv: Any, seconds: float) -> dict[str, float]:
+    """Agent-steps per second of PPO on ``venv`` over whole iterations after ``seconds``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    model = train.make_model(args, venv, None)
+    marks: list[tuple[float, int]] = []
+    phases = {"rollout": 0.0}
+
+    class Clock(BaseCallback):  # type: ignore[misc]
+        def _on_rollout_start(self) -> None:
+            marks.append((time.perf_counter(), self.model.num_timesteps))
+            self.started = marks[-1][0]
+
+        def _on_step(self) -> bool:
+            return len(marks) < 2 or marks[-1][0] - marks[0][0] < seconds
+
+        def _on_rollout_end(self) -> None:
+            if len(marks) >= 1:
+                phases["rollout"] += time.perf_counter() - self.started
+
+    model.learn(10**12, callback=Clock())
+    venv.close()
+    (t0, s0), (t1, s1) = marks[0], marks[-1]
+    return {
+        "agent_steps_per_s": (s1 - s0) / (t1 - t0),
+        "iterations": len(marks) - 1,
+        "seconds": t1 - t0,
+        "rollout_share": phases["rollout"] / max(t1 - t0, 1e-9),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = train.build_parser()
+    parser.prog = "train_speed.py"
+    parser.add_argument("--seconds", type=float, default=60.0, help="per variant")
+    parser.add_argument("--supersuit-cpus", type=int, nargs="+", default=[0, 2])
+    try:
+        args = parser.parse_args(argv)
+        config = train.config_from_args(args)
+    except train.TrainError as exc:
+        print(f"train_speed.py: error: {exc}", file=sys.stderr)
+        return 2
+    torch, _ = train._import_training()
+    torch.set_num_threads(args.torch_threads)
+    slots = args.num_envs * config.n_agents
+    print(
+        f"PPO {args.net} {args.activation}, n_steps {args.n_steps}, batch {args.batch_size}, "
+        f"{args.n_epochs} epochs, {args.num_envs} sub-environments x {config.n_agents} agents = "
+        f"{slots} slots, action_mode {config.action_mode}, ~{args.seconds:g} s each",
+        flush=True,
+    )
+    results: list[tuple[str, dict[str, float]]] = []
+    results.append(
+        ("vector (SB3 adapter)", measure(args, train.make_venv(args, config), args.seconds))
+    )
+    print(f"  vector: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
+    for cpus in args.supersuit_cpus:
+        label = f"SuperSuit, num_cpus={cpus}"
+        results.append((label, measure(args, supersuit_venv(args, config, cpus), args.seconds)))
+        print(f"  {label}: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
+    base = results[0][1]["agent_steps_per_s"]
+    print()
+    print("| env | agent-steps/s | iterations | rollout share | vector env is |")
+    print("|---|---:|---:|---:|---:|")
+    for label, r in results:
+        speed = r["agent_steps_per_s"]
+        print(
+            f"| {label} | {speed:,.0f} | {r['iterations']:.0f} | {r['rollout_share']:.0%} | "
+            f"{base / speed:.1f}x |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

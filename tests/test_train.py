@@ -1,0 +1,230 @@
+"""baselines/train.py: a tiny task that it learns, checkpoints that resume bit for bit, the
+exported actor against SB3's own predictions, the CLI's errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coopsearch_env.learned import LearnedPolicy, load_weights
+
+pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+SCRIPT = Path(__file__).resolve().parents[1] / "baselines" / "train.py"
+BASELINES = SCRIPT.parent
+
+#: A task small enough to learn in a few thousand agent-steps: two agents in a 60 m x 40 m
+#: box, a 6 x 4 grid, no targets and no wall penalty, so the return is the ground swept; the
+#: untrained actor drives straight at mid speed into a wall.
+TINY = [
+    "--agents", "2", "--num-envs", "4", "--n-steps", "25", "--batch-size", "100",
+    "--learning-rate", "1e-3", "--net", "32", "32", "--no-normalize-reward",
+    "--config", "max_steps=50", "--config", "width=60", "--config", "height=40",
+    "--config", "grid=[6,4]", "--config", "n_targets=0",
+    "--config", "penalty_obstacle_collision=0",
+    "--total-steps", "6000", "--eval-every", "2000", "--eval-episodes", "8", "--no-progress",
+]  # fmt: skip
+
+
+def run_train(*args: str | Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=Path(__file__).resolve().parent,
+    )
+
+
+def rows(out: Path, kind: str) -> list[dict[str, str]]:
+    with open(out / "progress.csv", newline="") as handle:
+        return [r for r in csv.DictReader(handle) if r["kind"] == kind]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("train") / "run"
+    done = run_train(*TINY, "--out", out, "--export", out.parent / "shipped.npz")
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_a_tiny_run_writes_its_log_checkpoints_actor_and_figure(trained: Path) -> None:
+    out = trained
+    for name in ("progress.csv", "run.json", "policy.npz", "best.npz", "summary.json"):
+        assert (out / name).is_file(), name
+    assert (out / "learning_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    latest = (out / "checkpoints" / "latest").read_text().strip()
+    assert latest == "step_000000006000"
+    for name in ("model.zip", "policy.npz", "state.pkl"):
+        assert (out / "checkpoints" / latest / name).is_file()
+    assert len(list((out / "checkpoints").glob("step_*"))) == 3  # --keep-checkpoints 3
+    evals = rows(out, "eval")
+    assert [int(r["step"]) for r in evals] == [0, 2000, 4000, 6000]
+    train = rows(out, "train")
+    assert [int(r["step"]) for r in train] == list(range(200, 6001, 200))  # 8 slots x 25
+    finished = [r for r in train if int(r["episodes"])]
+    assert finished and all(
+        r[m] != "" for r in finished for m in ("return_mean", "mean_uncertainty", "coverage")
+    )
+    assert all(float(r["agent_steps_per_s"]) > 0 for r in train)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 6000 and summary["agent_steps_per_s"] > 0
+    # the exported actor records how it was made
+    meta = load_weights(out / "policy.npz").metadata
+    assert meta["command"].startswith("python baselines/train.py --agents 2")
+    assert meta["config"]["width"] == 60.0 and meta["action_mode"] == "control"
+    assert meta["total_steps"] == 6000 and meta["wall_time_s"] > 0
+    assert {"torch", "stable_baselines3", "numpy"} <= set(meta["versions"])
+    assert meta["evaluation"]["step"] == 6000
+    best = min(evals, key=lambda r: float(r["mean_uncertainty"]))
+    assert load_weights(out.parent / "shipped.npz").metadata["evaluation"]["step"] == int(
+        best["step"]
+    )
+
+
+def test_the_tiny_task_is_learned(trained: Path) -> None:
+    """Held-out (deterministic, seeds 10,000,000 + k) return and M'[eta] improve clearly:
+    untrained about 0.67 and 0.37, after 6000 agent-steps about 0.99 and 0.23."""
+    evals = rows(trained, "eval")
+    first, last = evals[0], evals[-1]
+    assert float(last["return_mean"]) > float(first["return_mean"]) + 0.15
+    assert float(last["mean_uncertainty"]) < float(first["mean_uncertainty"]) - 0.05
+    train = [r for r in rows(trained, "train") if r["value_loss"]]
+    assert float(train[-1]["value_loss"]) < 0.2 * float(train[0]["value_loss"])
+
+
+def test_an_interrupted_run_resumes_bit_for_bit(trained: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    first = run_train(*TINY, "--out", out, "--stop-after", "2000")
+    assert first.returncode == 0, first.stderr
+    assert "stopped at the checkpoint of step 2,000" in first.stdout
+    assert (out / "checkpoints" / "latest").read_text().strip() == "step_000000002000"
+    assert not (out / "policy.npz").exists()
+    again = run_train(*TINY, "--out", out)
+    assert again.returncode == 2 and "pass --resume" in again.stderr
+    resumed = run_train(*TINY, "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resuming" in resumed.stdout
+    a, b = load_weights(trained / "policy.npz"), load_weights(out / "policy.npz")
+    for x, y in zip(a.weights + a.biases, b.weights + b.biases):
+        np.testing.assert_array_equal(x, y)
+    timing = {"wall_s", "agent_steps_per_s", "rollout_s", "update_s", "eval_s"}
+    for kind in ("train", "eval"):
+        left, right = rows(trained, kind), rows(out, kind)
+        assert len(left) == len(right)
+        for r, s in zip(left, right):
+            assert {k: v for k, v in r.items() if k not in timing} == {
+                k: v for k, v in s.items() if k not in timing
+            }
+    # a finished run resumes to nothing new
+    done = run_train(*TINY, "--out", out, "--resume")
+    assert done.returncode == 0, done.stderr
+    assert len(rows(out, "eval")) == 4
+
+
+def test_resume_refuses_other_options(trained: Path) -> None:
+    done = run_train(
+        *TINY[:-3], "--eval-episodes", "9", "--no-progress", "--out", trained, "--resume"
+    )
+    assert done.returncode == 2
+    assert "eval_episodes: 8 -> 9" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_a_trained_control_actor_never_plans(trained: Path) -> None:
+    import coopsearch_env
+
+    for mode in ("hybrid", "discrete"):
+        env = coopsearch_env.parallel_env(
+            n_agents=3, width=60, height=40, grid=(6, 4), n_targets=0, max_steps=30,
+            action_mode=mode,
+        )  # fmt: skip
+        policy = LearnedPolicy(env, seed=0, weights=trained / "policy.npz")
+        obs, _ = env.reset(seed=5)
+        while env.agents:
+            obs, _, _, _, infos = env.step(policy(obs))
+            assert not any(info["used_planner"] for info in infos.values())
+        env.close()
+
+
+# ------------------------------------------------------------------------------ export
+@pytest.mark.parametrize(
+    ("mode", "extra"),
+    [
+        ("control", []),
+        ("hybrid", ["--activation", "relu", "--normalize-obs"]),
+    ],
+)
+def test_the_exported_actor_is_sb3s_deterministic_policy(
+    tmp_path: Path, mode: str, extra: list[str]
+) -> None:
+    sys.path.insert(0, str(BASELINES))
+    try:
+        import train
+    finally:
+        sys.path.remove(str(BASELINES))
+    import torch
+
+    args = train.parse_args(
+        ["--action-mode", mode, "--agents", "3", "--num-envs", "2", "--n-steps", "16",
+         "--batch-size", "32", "--n-epochs", "2", "--net", "64", "48", "--out", str(tmp_path),
+         *extra]
+    )  # fmt: skip
+    config = train.config_from_args(args)
+    venv = train.make_venv(args, config)
+    model = train.make_model(args, venv, None)
+    torch.set_num_threads(1)
+    model.learn(2 * 6 * 16)  # weights and statistics away from their initial values
+    vecnorm = venv if args.normalize_obs else None
+    weights = train.export_actor(model, vecnorm, {"command": "test"})
+    assert weights.action_mode == mode
+    assert weights.activations == (args.activation, args.activation, "identity")
+    rng = np.random.default_rng(0)
+    space = venv.observation_space
+    obs = rng.uniform(space.low, space.high, size=(500, space.shape[0])).astype(np.float32)
+    obs[:50] = np.stack([space.sample() for _ in range(50)])
+    seen = obs if vecnorm is None else vecnorm.normalize_obs(obs).astype(np.float32)
+    expected, _ = model.predict(seen, deterministic=True)
+    np.testing.assert_allclose(weights.forward(obs), expected, atol=1e-5, rtol=0)
+    venv.close()
+
+
+# ------------------------------------------------------------------------------ the CLI
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--agents", "0"], "--agents: '0' must be at least 1"),
+        (["--action-mode", "discrete"], "--action-mode: invalid choice: 'discrete'"),
+        (["--config", "nosuch=1"], "nosuch"),
+        (["--config", "n_agents=3"], "--config n_agents: use --agents for it"),
+        (["--config", "grid"], "expected KEY=VALUE"),
+        (["--config", "tau=-1"], "tau"),
+        (["--sigma", "nan"], "--sigma"),
+        (["--batch-size", "7", "--num-envs", "2"], "must divide the rollout"),
+        (["--total-steps", "ten"], "--total-steps: 'ten' is not an integer"),
+        (["--gamma", "1.5"], "--gamma must be in [0, 1]"),
+        (["--seed", "-1"], "--seed must be >= 0"),
+        (["--bogus"], "unrecognized arguments: --bogus"),
+    ],
+)
+def test_bad_options_exit_2_with_one_line(tmp_path: Path, args: list[str], message: str) -> None:
+    done = run_train(*args, "--out", tmp_path / "out", timeout=120)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith("train.py: error: ") and message in lines[0], lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_used_out_folder_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "notes.txt").write_text("mine")
+    done = run_train("--out", tmp_path / "out", timeout=120)
+    assert done.returncode == 2 and "not empty" in done.stderr
