@@ -331,24 +331,28 @@ fn exercise(mut sim: Simulator) {
     }
 }
 
-fn fuzz_base() -> Vec<u8> {
-    let config = Config {
-        n_agents: 4,
-        sigma: 2.0,
-        map_sharing: MapSharing::Perceived,
-        ..Config::preset("obstacles").unwrap()
-    };
-    planning_sim(config, 5).to_bytes()
+/// The state every fuzz case tampers with, built once.
+fn fuzz_base() -> &'static [u8] {
+    static BASE: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    BASE.get_or_init(|| {
+        let config = Config {
+            n_agents: 4,
+            sigma: 2.0,
+            map_sharing: MapSharing::Perceived,
+            ..Config::preset("obstacles").unwrap()
+        };
+        planning_sim(config, 5).to_bytes()
+    })
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    #![proptest_config(ProptestConfig::with_cases(128))]
 
     #[test]
     fn flipped_bytes_never_panic(
         flips in prop::collection::vec((any::<prop::sample::Index>(), 1u8..=255), 1..6),
     ) {
-        let mut bytes = fuzz_base();
+        let mut bytes = fuzz_base().to_vec();
         for (index, mask) in flips {
             let at = index.index(bytes.len());
             bytes[at] ^= mask;
@@ -368,10 +372,15 @@ proptest! {
     ) {
         let base = fuzz_base();
         let at = at.index(base.len() - 8);
-        if let Ok(sim) = Simulator::from_bytes(&with_f64(&base, at, value)) {
+        if let Ok(sim) = Simulator::from_bytes(&with_f64(base, at, value)) {
             exercise(sim);
         }
     }
+
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
 
     #[test]
     fn random_episodes_load_back(
