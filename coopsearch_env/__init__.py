@@ -1,7 +1,8 @@
 """coopsearch-env: multi-agent cooperative target search without communication.
 
 ``parallel_env(**config)`` makes the PettingZoo ParallelEnv, ``env(**config)`` its AEC
-version, ``gymnasium.make("coopsearch_env/CoopSearch-v0")`` a single-learner Gymnasium view.
+version, ``gymnasium.make("coopsearch_env/CoopSearch-v0")`` a single-learner Gymnasium view,
+``vector_env(num_envs, **config)`` many copies stepped in one call into the Rust core.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from coopsearch_env.coopsearch_v0 import env, parallel_env, raw_env
 from coopsearch_env.gym_env import GYM_ENV_ID, CoopSearchEnv
 from coopsearch_env.observation import split_observation
 from coopsearch_env.parallel_env import CoopSearchParallelEnv, FlatInfos
+from coopsearch_env.vector import CoopSearchVectorEnv, vector_env
 
 try:
     __version__ = version("coopsearch-env")
@@ -48,12 +50,14 @@ __all__ = [
     "CoopSearchConfig",
     "CoopSearchEnv",
     "CoopSearchParallelEnv",
+    "CoopSearchVectorEnv",
     "FlatInfos",
     "__version__",
     "env",
     "parallel_env",
     "raw_env",
     "split_observation",
+    "vector_env",
 ]
 
 # Gymnasium registry (guarded: a re-import must not register twice and warn).
