@@ -157,3 +157,16 @@ def test_benchmarl_runs_mappo_on_the_task_without_user_code(tmp_path):
     rollout = env.rollout(20, break_when_any_done=False)
     logged = task.log_info(rollout)
     assert 0.0 < logged["coopsearch/mean_uncertainty"] < 1.0
+
+
+def test_the_package_never_imports_the_learning_libraries_itself():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, coopsearch_env, coopsearch_env.vector, coopsearch_env.policies; "
+        "heavy = [m for m in ('torch', 'stable_baselines3', 'torchrl', 'benchmarl') "
+        "if m in sys.modules]; print(heavy); sys.exit(1 if heavy else 0)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
