@@ -228,3 +228,56 @@ def test_a_used_out_folder_is_refused(tmp_path: Path) -> None:
     (tmp_path / "out" / "notes.txt").write_text("mine")
     done = run_train("--out", tmp_path / "out", timeout=120)
     assert done.returncode == 2 and "not empty" in done.stderr
+
+
+# ------------------------------------------------------------------------------ RLlib
+RLLIB_SCRIPT = BASELINES / "train_rllib.py"
+
+
+def _rllib_importable() -> bool:
+    # in a subprocess: a half-installed ray[rllib] raises ImportError (or warnings, which this
+    # suite turns into errors) deep inside its imports
+    probe = subprocess.run(
+        [sys.executable, "-c", "import ray.rllib.algorithms.ppo, ray.tune.registry"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return probe.returncode == 0
+
+
+def test_rllib_example_trains_a_few_hundred_steps_on_a_local_ray(tmp_path: Path) -> None:
+    if not _rllib_importable():
+        pytest.skip("ray[rllib] is not installed (it needs dm_tree, pandas, pyarrow, lz4, ...)")
+    out = tmp_path / "rllib"
+    done = subprocess.run(
+        [
+            sys.executable, str(RLLIB_SCRIPT), "--env-runners", "1", "--agents", "2",
+            "--config", "max_steps=50", "--total-steps", "400", "--train-batch", "100",
+            "--minibatch", "50", "--epochs", "1", "--net", "32", "32", "--out", str(out),
+        ],
+        capture_output=True, text=True, timeout=900, cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "iteration 1: 200 agent-steps" in done.stdout
+    with open(out / "progress.csv", newline="") as handle:
+        logged = list(csv.DictReader(handle))
+    assert [int(r["agent_steps"]) for r in logged] == [200, 400]
+    assert all(0 < float(r["mean_uncertainty"]) < 1 for r in logged)  # from the env's infos
+    assert (out / "checkpoint").is_dir() and any((out / "checkpoint").iterdir())
+
+
+def test_rllib_example_bad_options_exit_2(tmp_path: Path) -> None:
+    for args, message in (
+        (["--agents", "0"], "--agents: '0' must be at least 1"),
+        (["--config", "sigma=2"], "--config sigma: use its own option"),
+        (["--config", "nosuch=1"], "nosuch"),
+    ):
+        done = subprocess.run(
+            [sys.executable, str(RLLIB_SCRIPT), *args, "--out", str(tmp_path / "o")],
+            capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        )  # fmt: skip
+        assert done.returncode == 2
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("train_rllib.py: error: ")
+        assert message in lines[0], lines[0]
