@@ -267,6 +267,8 @@ def pyproject_requirements() -> dict[str, list[Requirement]]:
 def test_every_dependency_has_a_bounded_range() -> None:
     for group, requirements in pyproject_requirements().items():
         for req in requirements:
+            if req.name == "coopsearch-env":
+                continue  # the package's own extras, bounded where they are listed
             operators = {spec.operator for spec in req.specifier}
             assert operators & {">=", ">", "~=", "=="}, f"{group}: {req} has no lower bound"
             assert operators & {"<", "<=", "~=", "=="}, f"{group}: {req} has no upper bound"
