@@ -16,12 +16,26 @@ For each team size it measures
 * the team step rate with every agent on the IDC planner;
 * resident memory per environment instance (RSS growth over 200 reset instances, in a fresh
   interpreter), and the
-  size of the core's whole state (``to_bytes``).
+  size of the core's whole state (``to_bytes``);
+* the batched vector env (``coopsearch_env.vector_env``) at 1024 sub-environments with 1 and 2
+  threads, each with ``copy=False`` (preallocated output arrays) and ``copy=True`` (fresh
+  arrays, the default), under random ``"control"`` actions from a pool drawn beforehand;
+* the Stable-Baselines3 adapter (``coopsearch_env.vector.sb3_vec_env``, one slot per agent):
+  its ``step_async``/``step_wait`` rollout rate at 1024 sub-environments, no learning;
+* VMAS's ``discovery`` scenario beside it where vmas and torch are installed (CPU, 1024
+  environments, continuous actions, ``torch.set_num_threads(1)``, VMAS's defaults otherwise:
+  7 targets, no time limit, so no resets in the timed window), with the vector env's ratio to it
+  and to the ParallelEnv above.
 
 Actions are drawn before the timed loop so that only stepping is timed. Figures go to stdout
-and to ``benchmark.json`` in ``--out``. ``--quick`` (300 steps per case, 20 instances for the
-memory probe, one core run) is what CI runs so that the script cannot rot unseen; its figures
-are noisy.
+and to ``benchmark.json`` in ``--out``: one row per team size, the batched cases under
+``"vector_env"`` (one entry per thread count and copy mode) and ``"sb3_agent_steps_per_s"``,
+``"vmas_discovery_steps_per_s"`` (``None`` with the reason in ``"vmas_note"`` when VMAS is not
+installed). The batched cases time ``--vector-steps`` batch steps (100) after a few untimed
+ones; their episodes are ``EPISODE_STEPS`` long, so the timed window holds no autoreset.
+``--quick`` (300 steps per case, 20 instances for the memory probe, one core run, 64
+sub-environments for 20 batch steps) is what CI runs so that the script cannot rot unseen; its
+figures are noisy.
 """
 
 from __future__ import annotations
@@ -29,6 +43,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.metadata
+import importlib.util
 import json
 import os
 import subprocess
@@ -52,6 +67,18 @@ MPE_SPREAD_MODULES = ("simple_spread_v4", "simple_spread_v3")
 #: ``--quick``: timed steps per case and instances of the memory probe.
 QUICK_STEPS = 300
 QUICK_INSTANCES = 20
+#: Sub-environments of the batched cases (the vector env, its SB3 adapter, VMAS), and for --quick.
+VECTOR_ENVS = 1024
+QUICK_VECTOR_ENVS = 64
+#: Timed batch steps of the batched cases (and for --quick); VMAS gets a fifth, at least 10.
+VECTOR_STEPS = 100
+QUICK_VECTOR_STEPS = 20
+#: Untimed batch steps before each batched timing (first-touch of the buffers, thread pool start).
+WARMUP_STEPS = 3
+#: Pre-drawn action arrays the batched cases cycle through.
+ACTION_POOL = 8
+#: Thread counts of the vector env.
+VECTOR_THREADS = (1, 2)
 
 
 class BenchmarkError(RuntimeError):
@@ -126,6 +153,94 @@ def time_planner_team(n: int, steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def _action_pool(low: Any, high: Any, shape: tuple[int, ...], seed: int) -> list[Any]:
+    rng = np.random.default_rng(seed)
+    return [rng.uniform(low, high, size=shape).astype(np.float32) for _ in range(ACTION_POOL)]
+
+
+def time_vector_env(
+    n: int, num_envs: int, steps: int, seed: int, num_threads: int, copy: bool
+) -> float:
+    """Env steps per second (sub-environment steps) of ``vector_env`` under pre-drawn random
+    controls."""
+    env = coopsearch_env.vector_env(
+        num_envs,
+        num_threads=num_threads,
+        copy=copy,
+        n_agents=n,
+        max_steps=EPISODE_STEPS,
+        action_mode="control",
+    )
+    space = env.single_action_space
+    plan = _action_pool(space.low, space.high, (num_envs, n, *space.shape), seed)
+    env.reset(seed=seed)
+    for k in range(WARMUP_STEPS):
+        env.step(plan[k % len(plan)])
+    start = time.perf_counter()
+    for k in range(steps):
+        env.step(plan[k % len(plan)])
+    seconds = time.perf_counter() - start
+    env.close()
+    return steps * num_envs / seconds
+
+
+def time_sb3_rollout(n: int, num_envs: int, steps: int, seed: int) -> float | None:
+    """Agent-steps per second (SB3 slot steps) of ``sb3_vec_env``'s ``step_async``/``step_wait``
+    under pre-drawn random controls, or ``None`` without stable-baselines3."""
+    if importlib.util.find_spec("stable_baselines3") is None:
+        return None
+    from coopsearch_env.vector import sb3_vec_env
+
+    venv = sb3_vec_env(num_envs, n_agents=n, max_steps=EPISODE_STEPS, action_mode="control")
+    space = venv.action_space
+    plan = _action_pool(space.low, space.high, (venv.num_envs, *space.shape), seed)
+    venv.seed(seed)
+    venv.reset()
+    for k in range(WARMUP_STEPS):
+        venv.step_async(plan[k % len(plan)])
+        venv.step_wait()
+    start = time.perf_counter()
+    for k in range(steps):
+        venv.step_async(plan[k % len(plan)])
+        venv.step_wait()
+    seconds = time.perf_counter() - start
+    slots = venv.num_envs
+    venv.close()
+    return steps * slots / seconds
+
+
+def time_vmas_discovery(n: int, num_envs: int, steps: int, seed: int) -> float | str:
+    """Env steps per second of VMAS's ``discovery`` on the CPU with one torch thread under
+    pre-drawn random actions, or the reason it could not be measured (vmas or torch missing)."""
+    try:
+        import torch
+        import vmas
+    except ImportError as exc:
+        return f"skipped: {exc.name or exc} is not installed (pip install vmas)"
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        env = vmas.make_env(
+            "discovery",
+            num_envs=num_envs,
+            device="cpu",
+            continuous_actions=True,
+            n_agents=n,
+            seed=seed,
+        )
+        env.reset()
+        plan = [[env.get_random_action(agent) for agent in env.agents] for _ in range(ACTION_POOL)]
+        for k in range(WARMUP_STEPS):
+            env.step(plan[k % len(plan)])
+        start = time.perf_counter()
+        for k in range(steps):
+            env.step(plan[k % len(plan)])
+        seconds = time.perf_counter() - start
+    finally:
+        torch.set_num_threads(threads)
+    return steps * num_envs / seconds
+
+
 def mpe_spread(names: tuple[str, ...] = MPE_SPREAD_MODULES) -> ModuleType:
     """mpe2's simple_spread module under the first of ``names`` the installed mpe2 has."""
     try:
@@ -165,16 +280,34 @@ def main(argv: list[str] | None = None) -> int:
         "one core run: checks that the benchmark runs, the figures are noisy",
     )
     parser.add_argument("--agents", type=int, nargs="+", default=[6, 10])
+    parser.add_argument(
+        "--vector-steps",
+        type=int,
+        help=f"timed batch steps of the batched cases ({VECTOR_STEPS}; {QUICK_VECTOR_STEPS} "
+        "with --quick)",
+    )
+    parser.add_argument(
+        "--num-envs",
+        type=int,
+        help=f"sub-environments of the batched cases ({VECTOR_ENVS}; {QUICK_VECTOR_ENVS} "
+        "with --quick)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")  # mpe2/pygame import-time deprecation notices
     if args.steps is None:
         args.steps = QUICK_STEPS if args.quick else 20000
-    if args.steps < 1 or min(args.agents) < 1:
-        parser.error("--steps and --agents must be positive")
+    if args.vector_steps is None:
+        args.vector_steps = QUICK_VECTOR_STEPS if args.quick else VECTOR_STEPS
+    if args.num_envs is None:
+        args.num_envs = QUICK_VECTOR_ENVS if args.quick else VECTOR_ENVS
+    if min(args.steps, args.vector_steps, args.num_envs, *args.agents) < 1:
+        parser.error("--steps, --vector-steps, --num-envs and --agents must be positive")
     try:
-        rows = measure(args.agents, args.steps, args.seed, args.quick)
+        rows = measure(
+            args.agents, args.steps, args.seed, args.quick, args.num_envs, args.vector_steps
+        )
     except BenchmarkError as exc:
         print(f"benchmark.py: {exc}", file=sys.stderr)
         return 1
@@ -184,7 +317,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def measure(agents: list[int], steps: int, seed: int, quick: bool) -> list[dict[str, Any]]:
+def measure(
+    agents: list[int],
+    steps: int,
+    seed: int,
+    quick: bool,
+    num_envs: int = VECTOR_ENVS,
+    vector_steps: int = VECTOR_STEPS,
+) -> list[dict[str, Any]]:
     """One row of figures per team size."""
     instances = QUICK_INSTANCES if quick else 200
     core_runs = 1 if quick else 3
@@ -206,6 +346,23 @@ def measure(agents: list[int], steps: int, seed: int, quick: bool) -> list[dict[
         seconds = min(_core.bench_core(config, core_steps, seed) for _ in range(core_runs))
         core = core_steps / seconds
         mpe = time_parallel_env(make_mpe(n), slow_steps, seed)
+        sb3 = time_sb3_rollout(n, num_envs, vector_steps, seed)
+        vmas = time_vmas_discovery(n, num_envs, max(vector_steps // 5, 10), seed)
+        vmas_rate = vmas if isinstance(vmas, float) else None
+        vector = []
+        for threads in VECTOR_THREADS:
+            for copy in (False, True):
+                rate = time_vector_env(n, num_envs, vector_steps, seed, threads, copy)
+                vector.append(
+                    {
+                        "num_threads": threads,
+                        "copy": copy,
+                        "env_steps_per_s": rate,
+                        "agent_steps_per_s": rate * n,
+                        "speedup_vs_vmas": None if vmas_rate is None else rate / vmas_rate,
+                        "speedup_vs_parallel_env": rate / ours,
+                    }
+                )
         rows.append(
             {
                 "n_agents": n,
@@ -220,6 +377,11 @@ def measure(agents: list[int], steps: int, seed: int, quick: bool) -> list[dict[
                 "mpe2_memory_per_env_bytes": mpe_memory,
                 "core_state_bytes": state_bytes,
                 "idc_team_steps_per_s": time_planner_team(n, slow_steps, seed),
+                "num_envs": num_envs,
+                "vector_env": vector,
+                "sb3_agent_steps_per_s": sb3,
+                "vmas_discovery_steps_per_s": vmas_rate,
+                "vmas_note": "measured" if vmas_rate is not None else vmas,
             }
         )
     return rows
@@ -249,6 +411,41 @@ def report(rows: list[dict[str, Any]]) -> None:
             f"  n = {r['n_agents']:>2}: {steps:>8,.0f} env steps/s, "
             f"{steps * r['n_agents']:>9,.0f} agent-steps/s"
         )
+    print(
+        f"\nBatched, {rows[0]['num_envs']} sub-environments (x VMAS: env steps/s over VMAS "
+        "discovery's; x ParallelEnv: over the ParallelEnv's above):"
+    )
+    print(
+        f"{'n':>3} {'case':<34} {'env steps/s':>12} {'agent-steps/s':>14} {'x VMAS':>7} "
+        f"{'x ParallelEnv':>14}"
+    )
+    for r in rows:
+        n = r["n_agents"]
+        for v in r["vector_env"]:
+            case = f"vector_env {v['num_threads']} thread{'s' if v['num_threads'] > 1 else ''}"
+            case += f", copy={v['copy']}"
+            ratio = "-" if v["speedup_vs_vmas"] is None else f"{v['speedup_vs_vmas']:.1f}"
+            print(
+                f"{n:>3} {case:<34} {v['env_steps_per_s']:>12,.0f} "
+                f"{v['agent_steps_per_s']:>14,.0f} {ratio:>7} "
+                f"{v['speedup_vs_parallel_env']:>14.1f}"
+            )
+        sb3 = r["sb3_agent_steps_per_s"]
+        if sb3 is None:
+            print(f"{n:>3} {'SB3 VecEnv rollout':<34} skipped: stable-baselines3 is not installed")
+        else:
+            print(
+                f"{n:>3} {'SB3 VecEnv rollout':<34} {sb3 / n:>12,.0f} {sb3:>14,.0f} "
+                f"{'':>7} {sb3 / n / r['parallel_env_steps_per_s']:>14.1f}"
+            )
+        vmas = r["vmas_discovery_steps_per_s"]
+        if vmas is None:
+            print(f"{n:>3} {'VMAS discovery (CPU)':<34} {r['vmas_note']}")
+        else:
+            print(
+                f"{n:>3} {'VMAS discovery (CPU)':<34} {vmas:>12,.0f} {vmas * n:>14,.0f} "
+                f"{1.0:>7.1f} {vmas / r['parallel_env_steps_per_s']:>14.1f}"
+            )
 
 
 if __name__ == "__main__":

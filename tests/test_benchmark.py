@@ -1,10 +1,12 @@
 """``baselines/benchmark.py``: it runs (briefly) with the installed mpe2, takes simple_spread
-under either of its names, and shows a failing child's real error."""
+under either of its names, shows a failing child's real error, and measures the batched vector
+env, its SB3 adapter and VMAS beside them (or says VMAS was skipped)."""
 
 from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import importlib.util
 import json
 import os
 import subprocess
@@ -32,11 +34,58 @@ def test_quick_run_measures_every_case(tmp_path: Path) -> None:
     (row,) = json.loads((tmp_path / "benchmark.json").read_text())
     assert row["n_agents"] == 2
     assert row["mpe2_module"] in {f"mpe2.{name}" for name in benchmark.MPE_SPREAD_MODULES}
-    rates = [key for key in row if key.endswith("_per_s")]
+    optional = {"sb3_agent_steps_per_s", "vmas_discovery_steps_per_s"}
+    rates = [key for key in row if key.endswith("_per_s") and key not in optional]
     assert len(rates) == 6
     for key in [*rates, "speedup_vs_mpe2", "core_state_bytes"]:
         assert row[key] > 0, key
     assert f"mpe2 module: {row['mpe2_module']}" in run.stdout
+    # the batched cases: every thread count with both copy modes, in the table too
+    assert row["num_envs"] == benchmark.QUICK_VECTOR_ENVS
+    cases = {(v["num_threads"], v["copy"]): v for v in row["vector_env"]}
+    assert set(cases) == {(t, c) for t in benchmark.VECTOR_THREADS for c in (False, True)}
+    vmas = row["vmas_discovery_steps_per_s"]
+    for (threads, copy), v in cases.items():
+        assert v["env_steps_per_s"] > 0
+        assert v["agent_steps_per_s"] == pytest.approx(2 * v["env_steps_per_s"])
+        assert v["speedup_vs_parallel_env"] == pytest.approx(
+            v["env_steps_per_s"] / row["parallel_env_steps_per_s"]
+        )
+        if vmas is None:
+            assert v["speedup_vs_vmas"] is None
+        else:
+            assert v["speedup_vs_vmas"] == pytest.approx(v["env_steps_per_s"] / vmas)
+        plural = "s" if threads > 1 else ""
+        assert f"vector_env {threads} thread{plural}, copy={copy}" in run.stdout
+    # SB3 and VMAS: measured where installed, otherwise a printed note
+    sb3_installed = importlib.util.find_spec("stable_baselines3") is not None
+    assert (row["sb3_agent_steps_per_s"] is not None) == sb3_installed
+    if sb3_installed:
+        assert row["sb3_agent_steps_per_s"] > 0
+    (sb3_line,) = [line for line in run.stdout.splitlines() if "SB3 VecEnv rollout" in line]
+    assert ("skipped" in sb3_line) != sb3_installed
+    (vmas_line,) = [line for line in run.stdout.splitlines() if "VMAS discovery (CPU)" in line]
+    if vmas is None:
+        assert row["vmas_note"].startswith("skipped: ")
+        assert row["vmas_note"] in vmas_line
+    else:
+        assert vmas > 0
+        assert row["vmas_note"] == "measured"
+        assert "skipped" not in vmas_line
+
+
+def test_vmas_is_skipped_with_a_reason_when_missing(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "vmas", None)  # import vmas fails
+    note = benchmark.time_vmas_discovery(2, num_envs=4, steps=1, seed=0)
+    assert isinstance(note, str)
+    assert note.startswith("skipped: vmas is not installed")
+
+
+def test_vector_env_rate_for_both_copy_modes() -> None:
+    for copy in (False, True):
+        assert (
+            benchmark.time_vector_env(2, num_envs=4, steps=2, seed=0, num_threads=1, copy=copy) > 0
+        )
 
 
 def test_makes_simple_spread_of_the_installed_mpe2() -> None:
