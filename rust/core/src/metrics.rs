@@ -128,6 +128,38 @@ impl Metrics {
         e1
     }
 
+    /// Integrates every cell up to sensing instant `until` (at or after each
+    /// cell's last integration, at most the table's gap before it, as at a step
+    /// end) and returns `sum_c eta_c` there, in cell order. The same arithmetic
+    /// as [`Metrics::integrate_cell`], in one pass over the arrays.
+    pub fn integrate_all(&mut self, until: u64) -> f64 {
+        let (instant, tau) = (self.instant, self.tau);
+        let mut eta_sum = 0.0;
+        let cells = self
+            .eta_integral
+            .iter_mut()
+            .zip(self.eta_sq_integral.iter_mut())
+            .zip(self.integrated_until.iter_mut())
+            .zip(self.decay_until.iter_mut());
+        for (((i1, i2), from), decay) in cells {
+            if until > *from {
+                let gap = (until - *from) as usize;
+                let factor = match self.gap_decay.get(gap) {
+                    Some(&f) => f,
+                    None => (-(gap as f64) * instant / tau).exp(),
+                };
+                let (e0, e1) = (*decay, *decay * factor);
+                let (a, b) = eta_integrals_from_decays(gap as f64 * instant, e0, e1, tau);
+                *i1 += a;
+                *i2 += b;
+                *from = until;
+                *decay = e1;
+            }
+            eta_sum += 1.0 - *decay;
+        }
+        eta_sum
+    }
+
     /// Records a scan of `cell` at the time it was last integrated to.
     pub fn mark_scanned(&mut self, cell: usize) {
         self.ever_scanned[cell] = true;
@@ -355,6 +387,28 @@ mod tests {
         // Gaps longer than the table fall back to exp.
         let later = m.integrate_cell(0, 20);
         assert!((later - (-4.75f64 / 3.0).exp()).abs() < 1e-14);
+    }
+
+    #[test]
+    fn integrating_all_cells_matches_one_by_one() {
+        let mut one = Metrics::new(3, 1, 0, 0.25, 4, 3.0);
+        one.integrate_cell(1, 2);
+        one.mark_scanned(1);
+        one.integrate_cell(2, 3);
+        one.mark_scanned(2);
+        let mut all = one.clone();
+        let mut sum = 0.0;
+        for c in 0..3 {
+            sum += 1.0 - one.integrate_cell(c, 4);
+        }
+        assert_eq!(all.integrate_all(4), sum);
+        assert_eq!(all, one);
+        // Past the table: exp, as one by one.
+        for c in 0..3 {
+            one.integrate_cell(c, 30);
+        }
+        all.integrate_all(30);
+        assert_eq!(all, one);
     }
 
     #[test]

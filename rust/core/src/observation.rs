@@ -151,7 +151,8 @@ pub fn write_observation(sim: &Simulator, agent: usize, out: &mut impl Extend<f3
     let t = sim.time();
     push_pose(sim, agent, out);
     let map = sim.agent_map(agent);
-    out.extend(map.etas(t, c.tau).map(|eta| eta as f32));
+    let table = sim.eta_table();
+    out.extend(map.last_scan.iter().map(|&last| table.eta(t, last) as f32));
     let me = sim.poses()[agent];
     let radius = c.perception_radius().max(f64::MIN_POSITIVE);
     let clip = |v: f64| (v as f32).clamp(-NEIGHBOR_CLIP, NEIGHBOR_CLIP);
@@ -244,7 +245,8 @@ pub fn write_state(sim: &Simulator, out: &mut impl Extend<f32>) {
         push_pose(sim, i, out);
     }
     let map = sim.global_map();
-    out.extend(map.etas(t, c.tau).map(|eta| eta as f32));
+    let table = sim.eta_table();
+    out.extend(map.last_scan.iter().map(|&last| table.eta(t, last) as f32));
     for (k, target) in sim.targets().iter().enumerate() {
         out.extend([
             (target.x / c.width) as f32,

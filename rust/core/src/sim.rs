@@ -21,7 +21,7 @@ use crate::perception::{perceive, Noise, Perceived};
 use crate::planner::{self, Plan, PlanInput, PlannerSettings};
 use crate::rng::{stream, stream_at, Stream};
 use crate::spawn::{start_poses, target_positions};
-use crate::uncertainty::{eta, ScanMap, NEVER};
+use crate::uncertainty::{eta, EtaTable, ScanMap, NEVER};
 use crate::world::World;
 
 /// Controls may exceed their range by this (relative) rounding slack; they are clamped.
@@ -139,6 +139,9 @@ pub struct Simulator {
     last_plans: Vec<Option<Plan>>,
     #[serde(skip)]
     scratch: Scratch,
+    /// Cell `eta` by whole instants (derived from the config, not stored).
+    #[serde(skip)]
+    eta_table: EtaTable,
 }
 
 impl Simulator {
@@ -175,6 +178,7 @@ impl Simulator {
             active_plans: vec![None; n],
             last_plans: vec![None; n],
             scratch: Scratch::default(),
+            eta_table: EtaTable::default(),
             config,
         };
         sim.reset(0)?;
@@ -203,6 +207,9 @@ impl Simulator {
         self.agent_target_last.fill(NEVER);
         let cfg = &self.config;
         let instant = cfg.dt / cfg.scan_substeps as f64;
+        if self.eta_table.is_empty() {
+            self.eta_table = EtaTable::new(instant, cfg.tau);
+        }
         self.metrics = Metrics::new(
             self.grid.len(),
             n,
@@ -554,10 +561,7 @@ impl Simulator {
 
     fn finish_metrics(&mut self, t: f64) {
         let instant = (self.step * self.config.scan_substeps) as u64;
-        let mut eta_sum = 0.0;
-        for c in 0..self.grid.len() {
-            eta_sum += 1.0 - self.metrics.integrate_cell(c, instant);
-        }
+        let eta_sum = self.metrics.integrate_all(instant);
         self.metrics.elapsed = t;
         self.metrics.steps = self.step as u64;
         let mean_uncertainty = eta_sum / self.grid.len() as f64;
@@ -707,6 +711,16 @@ impl Simulator {
         &self.metrics
     }
 
+    /// `eta` of a cell of a map at the current time, from its last-scan time.
+    pub fn cell_eta(&self, last: f64) -> f64 {
+        self.eta_table.eta(self.time(), last)
+    }
+
+    /// The table behind [`Simulator::cell_eta`].
+    pub fn eta_table(&self) -> &EtaTable {
+        &self.eta_table
+    }
+
     pub fn global_map(&self) -> &ScanMap {
         &self.global
     }
@@ -759,6 +773,7 @@ impl Simulator {
             postcard::from_bytes(bytes).map_err(|e| CoreError::Serialization(e.to_string()))?;
         let c = &sim.config;
         sim.world = World::new(c.width, c.height, c.obstacles.clone());
+        sim.eta_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau);
         sim.check_state().map_err(CoreError::Serialization)?;
         Ok(sim)
     }

@@ -36,6 +36,70 @@ pub fn eta_integrals_from_decays(span: f64, e0: f64, e1: f64, tau: f64) -> (f64,
     (first, second)
 }
 
+/// Longest table of [`EtaTable`]; longer memories fall back to `exp`.
+const MAX_TABLE: usize = 1 << 16;
+
+/// `eta` after a whole number of sensing instants, from a table instead of
+/// `exp`. Scans and step ends fall on instants `i * h`, so `t - last` is a
+/// whole number `g` of instants for every stored time, and `eta` is
+/// `1 - exp(-g h / tau)` up to rounding; past the table's end it is 1
+/// exactly (the decay is below half an ulp of 1). Times off the instant grid
+/// (a hand-built state) take the exact formula.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EtaTable {
+    /// `1 - exp(-g h / tau)`, `g = 0 ..`.
+    etas: Vec<f64>,
+    inv_instant: f64,
+    tau: f64,
+    /// Whether gaps past the table give 1 exactly.
+    saturates: bool,
+}
+
+impl EtaTable {
+    pub fn new(instant: f64, tau: f64) -> Self {
+        let mut etas = Vec::new();
+        let mut saturates = false;
+        while etas.len() < MAX_TABLE {
+            let decay = (-(etas.len() as f64) * instant / tau).exp();
+            if 1.0 - decay == 1.0 {
+                saturates = true;
+                break;
+            }
+            etas.push(1.0 - decay);
+        }
+        EtaTable {
+            etas,
+            inv_instant: 1.0 / instant,
+            tau,
+            saturates,
+        }
+    }
+
+    /// No entries (a placeholder before the config is known).
+    pub fn is_empty(&self) -> bool {
+        self.etas.is_empty()
+    }
+
+    /// `eta(t, last, tau)` for a `last` and `t` on the instant grid.
+    #[inline]
+    pub fn eta(&self, t: f64, last: f64) -> f64 {
+        if last == NEVER {
+            return 1.0;
+        }
+        let gap = (t - last) * self.inv_instant;
+        // Rounded by truncation (`round` is a library call without SSE4.1).
+        let g = (gap + 0.5) as usize;
+        if gap > -0.5 && (gap - g as f64).abs() <= 1e-6 {
+            match self.etas.get(g) {
+                Some(&e) => return e,
+                None if self.saturates => return 1.0,
+                None => {}
+            }
+        }
+        eta(t, last, self.tau)
+    }
+}
+
 /// Last-scan times of every cell of a grid: the global map or one agent's `U_i`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScanMap {
@@ -100,6 +164,26 @@ mod tests {
     #[test]
     fn never_scanned_integrates_to_the_span() {
         assert_eq!(eta_integrals(2.0, 5.0, NEVER, 10.0), (3.0, 3.0));
+    }
+
+    #[test]
+    fn table_matches_the_formula() {
+        let (h, tau) = (0.125, 10.0);
+        let table = EtaTable::new(h, tau);
+        assert_eq!(table.eta(3.0, NEVER), 1.0);
+        assert_eq!(table.eta(3.0, 3.0), 0.0);
+        for g in [1u64, 7, 80, 2000, 2990, 3100, 100_000] {
+            let (last, t) = (0.5, 0.5 + g as f64 * h);
+            let (a, b) = (table.eta(t, last), eta(t, last, tau));
+            assert!((a - b).abs() <= 4.0 * f64::EPSILON, "{g}: {a} {b}");
+        }
+        assert_eq!(table.eta(0.5 + 1e5 * h, 0.5), 1.0);
+        // Off the instant grid: the exact formula.
+        assert_eq!(table.eta(1.3, 0.2), eta(1.3, 0.2, tau));
+        // A memory too long to tabulate falls back to exp past the table.
+        let long = EtaTable::new(1e-3, 1e3);
+        let t = (MAX_TABLE + 10) as f64 * 1e-3;
+        assert!((long.eta(t, 0.0) - eta(t, 0.0, 1e3)).abs() < 1e-12);
     }
 
     #[test]
