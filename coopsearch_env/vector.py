@@ -81,21 +81,25 @@ _BUSY = "this vector environment is being stepped by another thread; use one env
 
 
 class _Buffers:
-    """The arrays one step writes (allocated once when reused, or anew per call)."""
+    """The arrays one step writes (allocated once when reused, or anew per call).
 
-    def __init__(self, e: int, n: int, d: int, k: int) -> None:
-        self.obs = np.zeros((e, n, d), dtype=np.float32)
-        self.rewards = np.zeros((e, n), dtype=np.float32)
-        self.terminated = np.zeros((e, n), dtype=np.bool_)
-        self.truncated = np.zeros((e, n), dtype=np.bool_)
-        self.terms = np.zeros((e, n, 4), dtype=np.float32)
-        self.agent_collisions = np.zeros((e, n), dtype=np.int32)
-        self.obstacle_collisions = np.zeros((e, n), dtype=np.int32)
-        self.detections = np.zeros((e, n), dtype=np.int32)
-        self.used_planner = np.zeros((e, n), dtype=np.bool_)
+    Every array but ``final_obs`` is written in full by each step, so they start empty;
+    ``final_obs`` (zeros where no episode ended) exists only in same-step mode.
+    """
+
+    def __init__(self, e: int, n: int, d: int, k: int, final_obs: bool) -> None:
+        self.obs = np.empty((e, n, d), dtype=np.float32)
+        self.rewards = np.empty((e, n), dtype=np.float32)
+        self.terminated = np.empty((e, n), dtype=np.bool_)
+        self.truncated = np.empty((e, n), dtype=np.bool_)
+        self.terms = np.empty((e, n, 4), dtype=np.float32)
+        self.agent_collisions = np.empty((e, n), dtype=np.int32)
+        self.obstacle_collisions = np.empty((e, n), dtype=np.int32)
+        self.detections = np.empty((e, n), dtype=np.int32)
+        self.used_planner = np.empty((e, n), dtype=np.bool_)
         self.finished = np.zeros(e, dtype=np.bool_)
         self.was_reset = np.zeros(e, dtype=np.bool_)
-        self.final_obs = np.zeros((e, n, d), dtype=np.float32)
+        self.final_obs = np.zeros((e, n, d) if final_obs else (0,), dtype=np.float32)
         self.episode = np.full((e, k), np.nan, dtype=np.float64)
 
     def arguments(self) -> tuple[NDArray[Any], ...]:
@@ -219,7 +223,7 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self.state_space = batch_space(self.single_state_space, self.num_envs)
         self._discrete = config.action_mode == "discrete"
         self._width = 1 if self._discrete else int(self.single_action_space.shape[0])
-        self._reused = _Buffers(self.num_envs, self.n_agents, self.obs_dim, len(self.metric_names))
+        self._reused = self._new_buffers()
         self._lock = threading.Lock()
         self._seed_rng: np.random.Generator | None = None
         self._first_seeds: NDArray[np.uint64] | None = None
@@ -388,9 +392,13 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
             self._lock.release()
 
     def _buffers(self) -> _Buffers:
-        if self.copy:
-            return _Buffers(self.num_envs, self.n_agents, self.obs_dim, len(self.metric_names))
-        return self._reused
+        return self._new_buffers() if self.copy else self._reused
+
+    def _new_buffers(self) -> _Buffers:
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        return _Buffers(
+            self.num_envs, self.n_agents, self.obs_dim, len(self.metric_names), same_step
+        )
 
     def _infos(self, buffers: _Buffers, reset: bool) -> dict[str, Any]:
         if reset:

@@ -90,7 +90,7 @@ pub struct StepBuffers<'a> {
     /// `E`: the sub-environment was reset in this step instead of stepped (next-step mode).
     pub was_reset: &'a mut [bool],
     /// `E * n * d`: the last observation of an episode that ended in this step
-    /// (same-step mode; zeros elsewhere).
+    /// (same-step mode, other rows untouched); may be empty in the other modes.
     pub final_obs: &'a mut [f32],
     /// `E * k`: the metric summary of an episode that ended in this step (NaN elsewhere).
     pub episode: &'a mut [f64],
@@ -307,7 +307,16 @@ impl VectorSim {
         let agent_rows = e * n;
         for (name, len, want) in [
             ("observations", out.obs.len(), agent_rows * d),
-            ("final observations", out.final_obs.len(), agent_rows * d),
+            (
+                "final observations",
+                out.final_obs.len(),
+                // optional (empty) where no final observation is ever written
+                if self.autoreset == Autoreset::SameStep || !out.final_obs.is_empty() {
+                    agent_rows * d
+                } else {
+                    0
+                },
+            ),
             ("rewards", out.rewards.len(), agent_rows),
             ("terminations", out.terminated.len(), agent_rows),
             ("truncations", out.truncated.len(), agent_rows),
@@ -463,6 +472,7 @@ fn slots<'a>(out: StepBuffers<'a>, n: usize, d: usize, k: usize) -> Vec<Slot<'a>
     let mut obstacle_collisions = obstacle_collisions.chunks_mut(n);
     let mut detections = detections.chunks_mut(n);
     let mut used_planner = used_planner.chunks_mut(n);
+    // empty outside same-step mode, where no final observation is written
     let mut final_obs = final_obs.chunks_mut(n * d);
     let mut episode = episode.chunks_mut(k.max(1));
     finished
@@ -480,7 +490,7 @@ fn slots<'a>(out: StepBuffers<'a>, n: usize, d: usize, k: usize) -> Vec<Slot<'a>
             used_planner: used_planner.next().expect("sized"),
             finished,
             was_reset,
-            final_obs: final_obs.next().expect("sized"),
+            final_obs: final_obs.next().unwrap_or_default(),
             episode: episode.next().unwrap_or_default(),
         })
         .collect()
