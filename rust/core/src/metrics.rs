@@ -109,6 +109,7 @@ impl Metrics {
 
     /// Integrates cell `cell` up to sensing instant `until` and returns
     /// `exp(-(t - last) / tau)` there, i.e. `1 - eta_c(t)`.
+    #[inline]
     pub fn integrate_cell(&mut self, cell: usize, until: u64) -> f64 {
         let from = self.integrated_until[cell];
         if until <= from {

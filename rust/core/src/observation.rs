@@ -204,9 +204,24 @@ impl<'a> SliceWriter<'a> {
 
 impl Extend<f32> for SliceWriter<'_> {
     fn extend<I: IntoIterator<Item = f32>>(&mut self, values: I) {
-        for v in values {
-            self.buf[self.at] = v;
-            self.at += 1;
+        let values = values.into_iter();
+        match values.size_hint() {
+            // A known length (the map part): one bounds check for the run.
+            (len, Some(high)) if len == high => {
+                let run = &mut self.buf[self.at..self.at + len];
+                let mut written = 0;
+                for (slot, v) in run.iter_mut().zip(values) {
+                    *slot = v;
+                    written += 1;
+                }
+                self.at += written;
+            }
+            _ => {
+                for v in values {
+                    self.buf[self.at] = v;
+                    self.at += 1;
+                }
+            }
         }
     }
 }
@@ -256,4 +271,36 @@ pub fn write_state(sim: &Simulator, out: &mut impl Extend<f32>) {
         ]);
     }
     out.extend([time_left(sim)]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Config;
+
+    #[test]
+    fn slice_writer_writes_runs_of_known_and_unknown_length() {
+        let mut buf = [0.0f32; 6];
+        let mut w = SliceWriter::new(&mut buf);
+        w.extend([1.0, 2.0]);
+        w.extend((3..6).map(|v| v as f32).filter(|_| true));
+        w.extend([6.0]);
+        assert_eq!(w.written(), 6);
+        assert_eq!(buf, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    }
+
+    #[test]
+    fn written_observations_match_the_collected_ones() {
+        let mut sim = Simulator::new(Config::default()).unwrap();
+        sim.reset(3).unwrap();
+        let mut rng = crate::rng::stream(1, crate::rng::Stream::Controls);
+        for _ in 0..5 {
+            let controls = sim.random_controls(&mut rng);
+            sim.step(&controls).unwrap();
+        }
+        let collected = observations(&sim);
+        let mut buf = vec![f32::NAN; collected.len()];
+        write_observations(&sim, &mut buf);
+        assert_eq!(buf, collected);
+    }
 }

@@ -21,7 +21,7 @@ use crate::perception::{perceive, Noise, Perceived};
 use crate::planner::{self, Plan, PlanInput, PlannerSettings};
 use crate::rng::{stream, stream_at, Stream};
 use crate::spawn::{start_poses, target_positions};
-use crate::uncertainty::{eta, EtaTable, ScanMap, NEVER};
+use crate::uncertainty::{EtaTable, ScanMap, NEVER};
 use crate::world::World;
 
 /// Controls may exceed their range by this (relative) rounding slack; they are clamped.
@@ -142,6 +142,9 @@ pub struct Simulator {
     /// Cell `eta` by whole instants (derived from the config, not stored).
     #[serde(skip)]
     eta_table: EtaTable,
+    /// Target strength by whole instants (`tau_target`).
+    #[serde(skip)]
+    target_table: EtaTable,
 }
 
 impl Simulator {
@@ -179,6 +182,7 @@ impl Simulator {
             last_plans: vec![None; n],
             scratch: Scratch::default(),
             eta_table: EtaTable::default(),
+            target_table: EtaTable::default(),
             config,
         };
         sim.reset(0)?;
@@ -209,6 +213,7 @@ impl Simulator {
         let instant = cfg.dt / cfg.scan_substeps as f64;
         if self.eta_table.is_empty() {
             self.eta_table = EtaTable::new(instant, cfg.tau);
+            self.target_table = EtaTable::new(instant, cfg.tau_target);
         }
         self.metrics = Metrics::new(
             self.grid.len(),
@@ -527,7 +532,7 @@ impl Simulator {
             }
         }
         for &(k, i) in &hits {
-            let before = eta(t, self.target_last[k], self.config.tau_target);
+            let before = self.target_table.eta(t, self.target_last[k]);
             strength[i] += before / (self.scratch.detectors_of_target[k] as f64 * m as f64);
             self.agent_target_last[i * m + k] = t;
             if !self.scratch.detected_this_step[i * m + k] {
@@ -732,11 +737,7 @@ impl Simulator {
 
     /// Current strength of target `k` as seen globally.
     pub fn target_strength(&self, target: usize) -> f64 {
-        eta(
-            self.time(),
-            self.target_last[target],
-            self.config.tau_target,
-        )
+        self.target_table.eta(self.time(), self.target_last[target])
     }
 
     /// Strength of target `k` from agent `i`'s own detections, and whether it knows the target.
@@ -745,7 +746,7 @@ impl Simulator {
             MapSharing::Global => self.target_last[target],
             _ => self.agent_target_last[agent * self.targets.len() + target],
         };
-        (last > NEVER).then(|| eta(self.time(), last, self.config.tau_target))
+        (last > NEVER).then(|| self.target_table.eta(self.time(), last))
     }
 
     pub fn ever_detected(&self, target: usize) -> bool {
@@ -774,6 +775,7 @@ impl Simulator {
         let c = &sim.config;
         sim.world = World::new(c.width, c.height, c.obstacles.clone());
         sim.eta_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau);
+        sim.target_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau_target);
         sim.check_state().map_err(CoreError::Serialization)?;
         Ok(sim)
     }
