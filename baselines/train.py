@@ -14,7 +14,10 @@ adapter of the vector env (``coopsearch_env.vector.sb3_vec_env``) makes each age
 Observations and rewards are the environment's own; ``--config reward_mode=team`` gives the
 team reward, ``--normalize-reward`` (default) scales rewards by a running estimate of the
 return's spread (SB3's ``VecNormalize``; the environment is unchanged), ``--normalize-obs``
-standardises observations (the statistics are exported with the actor).
+standardises observations (the statistics are exported with the actor), ``--features
+egocentric`` appends features of the observation in each agent's own frame (the own map by
+direction and distance, wall distances, neighbours and targets rotated into the heading;
+``coopsearch_env.learned.egocentric_features``, which the exported actor computes as well).
 
 Every ``--eval-every`` agent-steps (at the first rollout boundary after it that is also an
 episode boundary, so no training episode is cut) the actor is exported to numpy and evaluated
@@ -33,6 +36,18 @@ evaluation with the lowest ``M'[eta]``), ``learning_curves.png``, ``summary.json
 ``tb/`` (TensorBoard, if ``tensorboard`` is installed). ``--export PATH`` copies ``best.npz``
 (``--export-which final``: ``policy.npz``) to PATH at the end, e.g. into
 ``coopsearch_env/weights/`` for the shipped ``learned`` / ``learned-hybrid`` policies.
+
+The shipped policies (``coopsearch_env/weights/``) are made by::
+
+    python baselines/train.py --action-mode control --features egocentric \
+        --total-steps 20000000 --out results/train/learned \
+        --export coopsearch_env/weights/learned.npz
+    python baselines/train.py --action-mode hybrid --features egocentric \
+        --total-steps 10000000 --out results/train/learned-hybrid \
+        --export coopsearch_env/weights/learned-hybrid.npz
+
+(on the raw observation, ``--features none``, PPO learns far slower here: held-out M'[eta]
+0.50 against 0.38 after 1.5 M agent-steps).
 
 Needs the ``[train]`` extra (torch, stable-baselines3; matplotlib and tqdm for the figure and
 the progress bar). Bad options exit with status 2 and a one-line error.
@@ -65,7 +80,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from coopsearch_env.config import CoopSearchConfig
-from coopsearch_env.learned import LearnedPolicy, LearnedWeights, save_weights
+from coopsearch_env.learned import (
+    FEATURES,
+    LearnedPolicy,
+    LearnedWeights,
+    ObsLayout,
+    egocentric_features,
+    save_weights,
+)
 from coopsearch_env.vector import CoopSearchVectorEnv
 
 #: First seed of the held-out evaluation episodes (episode k: EVAL_SEED + k).
@@ -221,6 +243,14 @@ def build_parser() -> argparse.ArgumentParser:
     ppo.add_argument("--activation", choices=["tanh", "relu"], default="tanh")
     ppo.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=True)
     ppo.add_argument("--normalize-obs", action=argparse.BooleanOptionalAction, default=False)
+    ppo.add_argument(
+        "--features",
+        choices=FEATURES,
+        default="none",
+        help="egocentric: append the own map by direction and distance, wall distances and "
+        "neighbours and targets in the agent's frame (coopsearch_env.learned."
+        "egocentric_features; the exported actor computes them too)",
+    )
     del add
     return parser
 
@@ -285,12 +315,46 @@ def train_seed(seed: int, checkpoint: int) -> int:
     return TRAIN_SEED_BASE + ((int(high) << 32 | int(low)) % TRAIN_SEED_BASE)
 
 
+def feature_wrapper(venv: Any, layout: ObsLayout) -> Any:
+    """``venv`` with :func:`coopsearch_env.learned.egocentric_features` appended to every
+    observation (terminal observations included), as the exported actor computes them."""
+    from gymnasium import spaces
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    def augment(obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([obs, egocentric_features(obs, layout)], axis=1)
+
+    class Egocentric(VecEnvWrapper):  # type: ignore[misc]
+        def __init__(self) -> None:
+            base = venv.observation_space
+            extra = np.full(layout.extra_dim, np.inf, dtype=np.float32)
+            space = spaces.Box(
+                np.concatenate([base.low, -extra]), np.concatenate([base.high, extra])
+            )
+            super().__init__(venv, observation_space=space)
+
+        def reset(self) -> np.ndarray:
+            return augment(self.venv.reset())
+
+        def step_wait(self) -> Any:
+            obs, rewards, dones, infos = self.venv.step_wait()
+            for slot in np.flatnonzero(dones):
+                final = infos[slot].get("terminal_observation")
+                if final is not None:
+                    infos[slot]["terminal_observation"] = augment(final[None])[0]
+            return augment(obs), rewards, dones, infos
+
+    return Egocentric()
+
+
 def make_venv(args: argparse.Namespace, config: CoopSearchConfig) -> Any:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from coopsearch_env.vector import sb3_vec_env
 
     venv = sb3_vec_env(args.num_envs, num_threads=args.num_threads, config=config)
+    if args.features == "egocentric":
+        venv = feature_wrapper(venv, ObsLayout.from_config(config))
     if args.normalize_reward or args.normalize_obs:
         venv = VecNormalize(
             venv,
@@ -337,8 +401,15 @@ def make_model(args: argparse.Namespace, venv: Any, tensorboard: str | None) -> 
     )
 
 
-def export_actor(model: Any, vecnorm: Any, metadata: dict[str, Any]) -> LearnedWeights:
-    """The SB3 actor (``mlp_extractor.policy_net`` + ``action_net``) as numpy layers."""
+def export_actor(
+    model: Any,
+    vecnorm: Any,
+    metadata: dict[str, Any],
+    features: str = "none",
+    layout: ObsLayout | None = None,
+) -> LearnedWeights:
+    """The SB3 actor (``mlp_extractor.policy_net`` + ``action_net``) as numpy layers, with
+    the observation features it was trained on."""
     import torch
     from stable_baselines3.common.torch_layers import FlattenExtractor
 
@@ -373,6 +444,8 @@ def export_actor(model: Any, vecnorm: Any, metadata: dict[str, Any]) -> LearnedW
         activations=tuple(activations),
         action_mode=mode,
         metadata=metadata,
+        features=features,
+        layout=layout,
         **extra,
     )
 
@@ -738,7 +811,13 @@ class Trainer:
         start = time.perf_counter()
         step = int(self.model.num_timesteps)
         vecnorm = self.venv if isinstance(self.venv, VecNormalize) else None
-        weights = export_actor(self.model, vecnorm, self.metadata())
+        weights = export_actor(
+            self.model,
+            vecnorm,
+            self.metadata(),
+            self.args.features,
+            ObsLayout.from_config(self.config),
+        )
         result = evaluate(weights, self.config, self.args.eval_episodes, self.args.num_threads)
         result["step"] = step
         weights = replace(weights, metadata={**weights.metadata, "evaluation": result})

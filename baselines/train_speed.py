@@ -16,7 +16,9 @@ Runs the same Stable-Baselines3 PPO (``baselines/train.py``'s model and options:
 
 with the same number of agent slots (``--num-envs`` sub-environments of ``--agents`` agents),
 and prints agent-steps per second over whole PPO iterations (rollout and update; the model
-building and the first reset are not counted) and the ratio to the vector env.
+building and the first reset are not counted), the same for the rollouts alone (stepping
+and the policy's forward passes, without the updates, which cost the same for both), and
+the vector env's ratio to each.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ def supersuit_venv(args: argparse.Namespace, config: Any, cpus: int) -> Any:
     venv = ss.pettingzoo_env_to_vec_env_v1(env)
     venv = ss.concat_vec_envs_v1(venv, args.num_envs, num_cpus=cpus, base_class="stable_baselines3")
     venv = VecMonitor(Seedable(venv))
+    if args.features == "egocentric":
+        venv = train.feature_wrapper(venv, train.ObsLayout.from_config(config))
     if args.normalize_reward or args.normalize_obs:
         venv = VecNormalize(
             venv, norm_obs=args.normalize_obs, norm_reward=args.normalize_reward, gamma=args.gamma
@@ -95,6 +99,7 @@ def measure(args: argparse.Namespace, venv: Any, seconds: float) -> dict[str, fl
     (t0, s0), (t1, s1) = marks[0], marks[-1]
     return {
         "agent_steps_per_s": (s1 - s0) / (t1 - t0),
+        "collection_steps_per_s": (s1 - s0) / max(phases["rollout"], 1e-9),
         "iterations": len(marks) - 1,
         "seconds": t1 - t0,
         "rollout_share": phases["rollout"] / max(t1 - t0, 1e-9),
@@ -130,15 +135,18 @@ def main(argv: list[str] | None = None) -> int:
         label = f"SuperSuit, num_cpus={cpus}"
         results.append((label, measure(args, supersuit_venv(args, config, cpus), args.seconds)))
         print(f"  {label}: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
-    base = results[0][1]["agent_steps_per_s"]
+    base, collect = (results[0][1][k] for k in ("agent_steps_per_s", "collection_steps_per_s"))
     print()
-    print("| env | agent-steps/s | iterations | rollout share | vector env is |")
-    print("|---|---:|---:|---:|---:|")
+    print(
+        "| env | end to end, agent-steps/s | vector env is | rollouts only, agent-steps/s | "
+        "vector env is | share of time in rollouts | PPO iterations |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for label, r in results:
-        speed = r["agent_steps_per_s"]
+        speed, rollout = r["agent_steps_per_s"], r["collection_steps_per_s"]
         print(
-            f"| {label} | {speed:,.0f} | {r['iterations']:.0f} | {r['rollout_share']:.0%} | "
-            f"{base / speed:.1f}x |"
+            f"| {label} | {speed:,.0f} | {base / speed:.1f}x | {rollout:,.0f} | "
+            f"{collect / rollout:.1f}x | {r['rollout_share']:.0%} | {r['iterations']:.0f} |"
         )
     return 0
 

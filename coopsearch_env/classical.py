@@ -434,7 +434,8 @@ def make_policy(name: str, env: Any, seed: int | None = None) -> Policy:
     Args:
         name: one of :data:`BUILTIN_POLICIES` (``"random"``, ``"idc"``, ``"lawnmower"``,
             ``"greedy"``); ``"learned"`` or ``"learned-hybrid"``, the trained policies of
-            :mod:`coopsearch_env.learned` (numpy only); or ``"module:attr"``, an importable
+            :mod:`coopsearch_env.learned` (numpy only), or the path of an actor exported by
+            ``baselines/train.py`` (``.npz``); or ``"module:attr"``, an importable
             callable called as ``attr(env, seed=seed)`` (a policy class such as
             ``coopsearch_env.policies:RandomSearchPolicy`` or a factory function); or the path
             of a saved policy: a Python file (``.py``) that defines
@@ -458,7 +459,7 @@ def make_policy(name: str, env: Any, seed: int | None = None) -> Policy:
         raise ValueError(_unknown(name))
     if name in BUILTIN_POLICIES:
         return _builtin(name, env, seed)
-    if name in LEARNED_POLICIES:
+    if name in LEARNED_POLICIES or name.endswith(".npz"):
         from coopsearch_env.learned import LearnedPolicy
 
         return LearnedPolicy(env, seed=seed, weights=name)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -37,11 +37,14 @@ from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
 
 __all__ = [
     "ACTIVATIONS",
+    "FEATURES",
     "FORMAT",
     "SHIPPED",
     "LearnedPolicy",
     "LearnedWeights",
     "MissingWeightsError",
+    "ObsLayout",
+    "egocentric_features",
     "load_weights",
     "save_weights",
     "shipped_path",
@@ -55,10 +58,12 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 SHIPPED: dict[str, str] = {"learned": "control", "learned-hybrid": "hybrid"}
 #: Training commands of the shipped policies (also recorded inside each file).
 TRAIN_COMMANDS: dict[str, str] = {
-    "learned": "python baselines/train.py --action-mode control --out results/train/learned "
+    "learned": "python baselines/train.py --action-mode control --features egocentric "
+    "--total-steps 20000000 --out results/train/learned "
     "--export coopsearch_env/weights/learned.npz",
-    "learned-hybrid": "python baselines/train.py --action-mode hybrid "
-    "--out results/train/learned-hybrid --export coopsearch_env/weights/learned-hybrid.npz",
+    "learned-hybrid": "python baselines/train.py --action-mode hybrid --features egocentric "
+    "--total-steps 10000000 --out results/train/learned-hybrid "
+    "--export coopsearch_env/weights/learned-hybrid.npz",
 }
 
 _ACTIVATION_FUNCTIONS = {
@@ -69,6 +74,129 @@ _ACTIVATION_FUNCTIONS = {
 #: Activations an exported layer may use.
 ACTIVATIONS: tuple[str, ...] = tuple(_ACTIVATION_FUNCTIONS)
 _TRAINED_MODES = ("control", "hybrid")
+
+
+#: Observation features an actor may be trained on: the observation as the env gives it, or
+#: with :func:`egocentric_features` appended.
+FEATURES: tuple[str, ...] = ("none", "egocentric")
+#: Egocentric map bins: angular sectors around the heading, and ring edges in metres.
+SECTORS = 8
+RINGS_M: tuple[float, ...] = (15.0, 40.0)
+#: Directions (relative to the heading) of the wall distances, and their scale in metres.
+RAY_ANGLES: tuple[float, ...] = (0.0, 0.5236, -0.5236, 1.0472, -1.0472, 1.5708, -1.5708, 3.1416)
+RAY_SCALE_M = 50.0
+#: Scale (m) of the egocentric target offsets.
+TARGET_SCALE_M = 50.0
+
+
+@dataclass(frozen=True)
+class ObsLayout:
+    """What :func:`egocentric_features` needs to decode an observation: the area, the grid,
+    the neighbour slots ``k``, the targets ``m`` and the perception radius."""
+
+    width: float
+    height: float
+    nx: int
+    ny: int
+    k: int
+    m: int
+    radius: float
+
+    @classmethod
+    def from_config(cls, config: Any) -> ObsLayout:
+        """From a ``CoopSearchConfig`` (or its ``to_dict()``)."""
+        get = config.get if isinstance(config, Mapping) else lambda key: getattr(config, key)
+        radius = get("neighbor_radius")
+        return cls(
+            width=float(get("width")),
+            height=float(get("height")),
+            nx=int(get("grid")[0]),
+            ny=int(get("grid")[1]),
+            k=int(get("obs_neighbors")),
+            m=int(get("n_targets")),
+            radius=float(get("sensor_radius") if radius is None else radius),
+        )
+
+    @property
+    def obs_dim(self) -> int:
+        return 6 + self.nx * self.ny + 6 * self.k + 4 * self.m + 1
+
+    @property
+    def extra_dim(self) -> int:
+        """Entries :func:`egocentric_features` appends."""
+        return 2 * SECTORS * (len(RINGS_M) + 1) + len(RAY_ANGLES) + 4 * self.k + 2 * self.m
+
+    @cached_property
+    def _cells(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # cell centres in the map's order: row-major from the bottom-left cell
+        cx = (np.arange(self.nx) + 0.5) * (self.width / self.nx)
+        cy = (np.arange(self.ny) + 0.5) * (self.height / self.ny)
+        return np.tile(cx, self.ny), np.repeat(cy, self.nx)
+
+
+def egocentric_features(obs: NDArray[Any], layout: ObsLayout) -> NDArray[np.float32]:
+    """Features of observations ``(B, obs_dim)`` in each agent's own frame, ``(B, extra_dim)``.
+
+    - own map by direction and distance: for each of :data:`SECTORS` sectors around the
+      heading times the rings :data:`RINGS_M` (and beyond), the mean ``eta`` of its cells and
+      its uncertainty mass (the sum of ``eta`` over the cells, over the cells per bin on
+      average); a function of the agent's own map and pose, as the observation gives them;
+    - the distance to the walls of the area along :data:`RAY_ANGLES`, over
+      :data:`RAY_SCALE_M`, clipped to 1;
+    - each neighbour slot rotated into the agent's frame: forward and left offset (over the
+      perception radius, as given) and the cosine and sine of its heading relative to the
+      agent's (zero for empty slots);
+    - each known target's forward and left offset over :data:`TARGET_SCALE_M`, in [-3, 3].
+    """
+    x = np.asarray(obs, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != layout.obs_dim:
+        raise ValueError(f"observations must have shape (B, {layout.obs_dim}), got {x.shape}")
+    b = x.shape[0]
+    px, py = x[:, 0:1] * layout.width, x[:, 1:2] * layout.height
+    c, s = x[:, 2:3], x[:, 3:4]
+    cells = layout.nx * layout.ny
+    eta = x[:, 6 : 6 + cells]
+    cx, cy = layout._cells
+    dx, dy = cx - px, cy - py
+    forward, left = dx * c + dy * s, dy * c - dx * s
+    sector = np.floor((np.arctan2(left, forward) + np.pi) * (SECTORS / (2 * np.pi))).astype(
+        np.int64
+    )
+    sector = np.clip(sector, 0, SECTORS - 1)
+    ring = np.searchsorted(np.asarray(RINGS_M), np.hypot(dx, dy))
+    bins = SECTORS * (len(RINGS_M) + 1)
+    flat = (ring * SECTORS + sector + np.arange(b)[:, None] * bins).ravel()
+    sums = np.bincount(flat, weights=eta.ravel(), minlength=b * bins).reshape(b, bins)
+    counts = np.bincount(flat, minlength=b * bins).reshape(b, bins)
+    mean = sums / np.maximum(counts, 1)
+    mass = sums * (bins / cells)
+    # wall distances along rays from the agent (the area is [0, W] x [0, H])
+    angles = np.asarray(RAY_ANGLES)
+    ca, sa = np.cos(angles), np.sin(angles)
+    rx, ry = c * ca - s * sa, s * ca + c * sa  # (B, rays)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(rx > 1e-9, (layout.width - px) / rx, np.where(rx < -1e-9, -px / rx, np.inf))
+        ty = np.where(ry > 1e-9, (layout.height - py) / ry, np.where(ry < -1e-9, -py / ry, np.inf))
+    walls = np.clip(np.minimum(tx, ty) / RAY_SCALE_M, 0.0, 1.0)
+    start = 6 + cells
+    nb = x[:, start : start + 6 * layout.k].reshape(b, layout.k, 6)
+    present, ndx, ndy, hc, hs = nb[..., 0], nb[..., 1], nb[..., 2], nb[..., 3], nb[..., 4]
+    neighbours = (
+        np.stack([ndx * c + ndy * s, ndy * c - ndx * s, hc * c + hs * s, hs * c - hc * s], axis=-1)
+        * present[..., None]
+    )
+    start += 6 * layout.k
+    tg = x[:, start : start + 4 * layout.m].reshape(b, layout.m, 4)
+    tdx, tdy = tg[..., 1] * layout.width, tg[..., 2] * layout.height
+    targets = (
+        np.clip(
+            np.stack([tdx * c + tdy * s, tdy * c - tdx * s], axis=-1) / TARGET_SCALE_M, -3.0, 3.0
+        )
+        * tg[..., 0:1]
+    )
+    return np.concatenate(
+        [mean, mass, walls, neighbours.reshape(b, -1), targets.reshape(b, -1)], axis=1
+    ).astype(np.float32)
 
 
 class MissingWeightsError(FileNotFoundError, ValueError):
@@ -95,8 +223,14 @@ class LearnedWeights:
     obs_var: NDArray[np.float32] | None = None
     obs_clip: float = 10.0
     obs_epsilon: float = 1e-8
+    features: str = "none"
+    layout: ObsLayout | None = None
 
     def __post_init__(self) -> None:
+        if self.features not in FEATURES:
+            raise ValueError(f"features {self.features!r}; allowed: {', '.join(FEATURES)}")
+        if self.features != "none" and self.layout is None:
+            raise ValueError(f"features {self.features!r} need the observation layout")
         if not self.weights or len(self.weights) != len(self.biases):
             raise ValueError("an exported actor needs at least one layer and one bias per layer")
         if len(self.activations) != len(self.weights):
@@ -126,10 +260,20 @@ class LearnedWeights:
             )
         if (self.obs_mean is None) != (self.obs_var is None):
             raise ValueError("obs_mean and obs_var come together")
+        width = self.input_dim
         if self.obs_mean is not None and (
-            self.obs_mean.shape != (self.obs_dim,) or self.obs_var.shape != (self.obs_dim,)
+            self.obs_mean.shape != (width,) or self.obs_var.shape != (width,)
         ):
-            raise ValueError(f"obs_mean and obs_var must have shape ({self.obs_dim},)")
+            raise ValueError(f"obs_mean and obs_var must have shape ({width},)")
+        if (
+            self.layout is not None
+            and self.features != "none"
+            and self.obs_dim != self.layout.obs_dim
+        ):
+            raise ValueError(
+                f"the network takes {width} inputs: {self.obs_dim} observation entries, "
+                f"but the layout's observation has {self.layout.obs_dim}"
+            )
 
     @cached_property
     def _transposed(self) -> tuple[NDArray[np.float32], ...]:
@@ -144,8 +288,15 @@ class LearnedWeights:
         )
 
     @property
-    def obs_dim(self) -> int:
+    def input_dim(self) -> int:
+        """Entries the network takes (the observation and its features)."""
         return int(self.weights[0].shape[1])
+
+    @property
+    def obs_dim(self) -> int:
+        """Entries of the env's observation."""
+        extra = 0 if self.features == "none" or self.layout is None else self.layout.extra_dim
+        return self.input_dim - extra
 
     @property
     def action_dim(self) -> int:
@@ -162,6 +313,9 @@ class LearnedWeights:
             )
         lead = x.shape[:-1]
         x = x.reshape(-1, self.obs_dim)
+        if self.features == "egocentric":
+            assert self.layout is not None
+            x = np.concatenate([x, egocentric_features(x, self.layout)], axis=1)
         if self.obs_mean is not None:
             x = np.clip((x - self.obs_mean) * self._obs_scale, -self.obs_clip, self.obs_clip)
         for w_t, b, act in zip(self._transposed, self.biases, self.activations, strict=True):
@@ -177,7 +331,16 @@ def save_weights(path: str | Path, weights: LearnedWeights) -> None:
         "activations": np.array(json.dumps(list(weights.activations))),
         "metadata": np.array(json.dumps(weights.metadata, sort_keys=True)),
         "n_layers": np.array(len(weights.weights)),
+        "features": np.array(weights.features),
     }
+    if weights.layout is not None:
+        arrays["feature_layout"] = np.array(json.dumps(asdict(weights.layout)))
+    # the provenance once more as plain entries, readable with np.load alone
+    for key in ("command", "total_steps", "wall_time_s"):
+        if key in weights.metadata:
+            arrays[key] = np.array(weights.metadata[key])
+    if "config" in weights.metadata:
+        arrays["config"] = np.array(json.dumps(weights.metadata["config"], sort_keys=True))
     for k, (w, b) in enumerate(zip(weights.weights, weights.biases, strict=True)):
         arrays[f"weight_{k}"] = np.asarray(w, dtype=np.float32)
         arrays[f"bias_{k}"] = np.asarray(b, dtype=np.float32)
@@ -195,10 +358,24 @@ def save_weights(path: str | Path, weights: LearnedWeights) -> None:
 
 
 def load_weights(path: str | Path) -> LearnedWeights:
-    """Read an exported actor (``.npz`` written by :func:`save_weights`)."""
+    """Read an exported actor (``.npz`` written by :func:`save_weights`); a file read before
+    and unchanged since comes from a cache (studies build a policy per trial)."""
     source = Path(path)
     if not source.is_file():
-        raise FileNotFoundError(f"no exported policy at {str(source)!r}")
+        raise MissingWeightsError(f"no exported policy at {str(source)!r}")
+    stat = source.stat()
+    key = (str(source.resolve()), stat.st_ino, stat.st_mtime_ns, stat.st_size)
+    if key not in _LOADED:
+        if len(_LOADED) >= 16:
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = _read(source)
+    return _LOADED[key]
+
+
+_LOADED: dict[tuple[str, int, int, int], LearnedWeights] = {}
+
+
+def _read(source: Path) -> LearnedWeights:
     try:
         with np.load(source, allow_pickle=False) as data:
             if "format" not in data or str(data["format"]) != FORMAT:
@@ -209,8 +386,12 @@ def load_weights(path: str | Path) -> LearnedWeights:
             weights = tuple(data[f"weight_{k}"].astype(np.float32) for k in range(n_layers))
             biases = tuple(data[f"bias_{k}"].astype(np.float32) for k in range(n_layers))
             extra: dict[str, Any] = {}
+            if "features" in data:
+                extra["features"] = str(data["features"])
+            if "feature_layout" in data:
+                extra["layout"] = ObsLayout(**json.loads(str(data["feature_layout"])))
             if "obs_mean" in data:
-                extra = {
+                extra |= {
                     "obs_mean": data["obs_mean"].astype(np.float32),
                     "obs_var": data["obs_var"].astype(np.float32),
                     "obs_clip": float(data["obs_clip"]),
@@ -244,7 +425,8 @@ def _resolve(weights: str | Path | LearnedWeights) -> LearnedWeights:
             raise MissingWeightsError(
                 f"policy {weights!r}: its trained weights {str(path)!r} are not installed. "
                 f"Train them with `{TRAIN_COMMANDS[weights]}` (needs the [train] extra), or "
-                "pass weights='path/to/policy.npz' from a training run."
+                "use an actor exported by a training run by its path (the policy name "
+                "'run/best.npz', or weights='run/best.npz')."
             )
         return load_weights(path)
     if isinstance(weights, (str, Path)):
@@ -322,6 +504,9 @@ class LearnedPolicy:
             )
         self.calls_planner = self.weights.action_mode == "hybrid"
         config = getattr(getattr(env, "unwrapped", env), "config", None)
+        if self.weights.features != "none" and config is not None:
+            # decode the observation with this env's geometry (its area may differ)
+            self.weights = replace(self.weights, layout=ObsLayout.from_config(config))
         v_min = float(getattr(config, "v_min", 0.0))
         v_max = float(getattr(config, "v_max", 1.0))
         # primitives as the actor's normalised controls: a0 = 2 (v - v_min) / (v_max - v_min) - 1

@@ -25,6 +25,8 @@ from coopsearch_env.learned import (
     LearnedPolicy,
     LearnedWeights,
     MissingWeightsError,
+    ObsLayout,
+    egocentric_features,
     load_weights,
     save_weights,
 )
@@ -34,11 +36,17 @@ OBS_DIM = 269  # the default config's
 
 
 def synthetic(
-    mode: str, seed: int = 0, hidden: tuple[int, ...] = (16, 16), normalise: bool = False
+    mode: str,
+    seed: int = 0,
+    hidden: tuple[int, ...] = (16, 16),
+    normalise: bool = False,
+    features: str = "none",
 ) -> LearnedWeights:
     """A random actor of the exported format (tanh layers, a linear head)."""
     rng = np.random.default_rng(seed)
-    sizes = [OBS_DIM, *hidden, 2 if mode == "control" else 3]
+    layout = ObsLayout.from_config(coopsearch_env.CoopSearchConfig())
+    width = OBS_DIM + (layout.extra_dim if features == "egocentric" else 0)
+    sizes = [width, *hidden, 2 if mode == "control" else 3]
     weights = tuple(
         (rng.normal(size=(o, i)) / np.sqrt(i)).astype(np.float32)
         for i, o in itertools.pairwise(sizes)
@@ -47,8 +55,8 @@ def synthetic(
     extra: dict[str, Any] = {}
     if normalise:
         extra = {
-            "obs_mean": rng.uniform(0, 0.5, OBS_DIM).astype(np.float32),
-            "obs_var": rng.uniform(0.01, 1.0, OBS_DIM).astype(np.float32),
+            "obs_mean": rng.uniform(0, 0.5, width).astype(np.float32),
+            "obs_var": rng.uniform(0.01, 1.0, width).astype(np.float32),
             "obs_clip": 5.0,
         }
     return LearnedWeights(
@@ -57,6 +65,8 @@ def synthetic(
         activations=(*["tanh"] * len(hidden), "identity"),
         action_mode=mode,
         metadata={"command": "synthetic", "seed": seed},
+        features=features,
+        layout=layout if features != "none" else None,
         **extra,
     )
 
@@ -75,6 +85,8 @@ def with_planner_bias(weights: LearnedWeights, bias: float) -> LearnedWeights:
 def reference_forward(weights: LearnedWeights, obs: np.ndarray) -> np.ndarray:
     """The actor in float64, written out plainly."""
     x = np.asarray(obs, dtype=np.float64)
+    if weights.features == "egocentric":
+        x = np.concatenate([x, egocentric_features(obs, weights.layout)], axis=1)
     if weights.obs_mean is not None:
         x = (x - weights.obs_mean) / np.sqrt(weights.obs_var.astype(np.float64) + 1e-8)
         x = np.clip(x, -weights.obs_clip, weights.obs_clip)
@@ -91,18 +103,20 @@ def random_obs(env: Any, count: int, seed: int = 0) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------ the file
+@pytest.mark.parametrize("features", ["none", "egocentric"])
 @pytest.mark.parametrize("normalise", [False, True])
 @pytest.mark.parametrize("mode", ["control", "hybrid"])
 def test_saved_weights_load_back_exactly_and_compute_the_same(
-    tmp_path: Path, make_env: Any, mode: str, normalise: bool
+    tmp_path: Path, make_env: Any, mode: str, normalise: bool, features: str
 ) -> None:
-    weights = synthetic(mode, normalise=normalise)
+    weights = synthetic(mode, normalise=normalise, features=features)
     path = tmp_path / "actor.npz"
     save_weights(path, weights)
     loaded = load_weights(path)
     assert loaded.action_mode == mode
     assert loaded.activations == weights.activations
     assert loaded.metadata == weights.metadata
+    assert (loaded.features, loaded.layout, loaded.obs_dim) == (features, weights.layout, 269)
     for a, b in zip(loaded.weights + loaded.biases, weights.weights + weights.biases):
         np.testing.assert_array_equal(a, b)
     obs = random_obs(make_env(), 64)
@@ -132,6 +146,27 @@ def test_bad_files_and_layers_are_named(tmp_path: Path) -> None:
         replace(good, action_mode="hybrid")
     with pytest.raises(ValueError, match="must end in \\(269,\\)"):
         good.forward(np.zeros((3, 10), dtype=np.float32))
+
+
+def test_egocentric_features_are_in_the_agents_frame(make_env: Any) -> None:
+    env = make_env(n_agents=2, spawn="explicit", start_poses=[[20, 50, 0.0], [30, 55, np.pi / 2]])
+    obs, _ = env.reset(seed=1)
+    layout = ObsLayout.from_config(env.config)
+    features = egocentric_features(np.stack([obs["agent_0"], obs["agent_1"]]), layout)
+    assert features.shape == (2, layout.extra_dim) == (2, 48 + 8 + 4 * 5 + 2 * 8)
+    walls = features[:, 48:56] * learned.RAY_SCALE_M  # rays 0, +-30, +-60, +-90, 180 degrees
+    # agent 0 at (20, 50) facing +x: the far wall is beyond the 50 m scale, 20 m behind
+    np.testing.assert_allclose(walls[0], [50, 50, 50, 50, 50, 50, 50, 20], atol=1e-4)
+    # agent 1 at (30, 55) facing +y: 45 m ahead, the x = 0 wall 30 m to its left
+    np.testing.assert_allclose(walls[1][[0, 3, 5]], [45, 30 / np.cos(np.pi / 6), 30], atol=1e-3)
+    # each sees the other: agent 1 is 10 m ahead and 5 m left of agent 0 (R = 20 m) and
+    # heads 90 degrees to its left; agent 0 is 5 m behind and 10 m left of agent 1
+    np.testing.assert_allclose(features[0, 56:60], [0.5, 0.25, 0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(features[1, 56:60], [-0.25, 0.5, 0.0, -1.0], atol=1e-6)
+    # just after the reset the ground within the sensor radius is swept: the inner ring is 0
+    np.testing.assert_array_equal(features[:, :8], 0.0)
+    far = features[:, 16:24]  # beyond 40 m: untouched ground (or no cells in that sector)
+    assert ((far == 0) | (far > 0.9)).all() and (far > 0.9).sum() >= 8
 
 
 # ------------------------------------------------------------------------------ the policy
@@ -235,6 +270,17 @@ def test_one_network_drives_any_team_size(make_env: Any, n_agents: int) -> None:
         obs = env.step(policy(obs))[0]
 
 
+def test_egocentric_actors_decode_with_the_envs_geometry(make_env: Any) -> None:
+    weights = synthetic("control", features="egocentric")
+    env = make_env(width=90.0, height=60.0, action_mode="control")
+    policy = LearnedPolicy(env, weights=weights)
+    assert policy.weights.layout == ObsLayout.from_config(env.config)
+    obs, _ = env.reset(seed=0)
+    batch = np.stack([obs[a] for a in env.possible_agents])
+    expected = reference_forward(replace(weights, layout=policy.weights.layout), batch)
+    np.testing.assert_allclose(policy.act(batch), expected, atol=1e-5)
+
+
 def test_an_env_with_another_observation_size_is_refused(make_env: Any) -> None:
     env = make_env(grid=(10, 5))
     with pytest.raises(ValueError, match=r"observations have 119 entries.*trained on 269"):
@@ -272,6 +318,11 @@ def test_make_policy_loads_the_shipped_files(
     assert isinstance(hybrid, LearnedPolicy) and hybrid.calls_planner
     obs, _ = env.reset(seed=0)
     assert all(0 <= a < PLANNER_ACTION for a in control(obs).values())
+    # an exported file by its path (as baselines/compare.py --policies passes it)
+    by_path = make_policy(str(tmp_path / "learned-hybrid.npz"), env, seed=0)
+    assert isinstance(by_path, LearnedPolicy) and by_path.calls_planner
+    with pytest.raises(FileNotFoundError, match="no exported policy"):
+        make_policy(str(tmp_path / "missing.npz"), env, seed=0)
 
 
 @pytest.mark.parametrize("name", ["learned", "learned-hybrid"])
@@ -317,10 +368,14 @@ def test_loads_and_runs_where_importing_torch_fails(tmp_path: Path) -> None:
         obs, _ = env.reset(seed=0)
         while env.agents:
             obs = env.step(policy(obs))[0]
-        try:
-            make_policy("learned", env, seed=0)
-        except ValueError:
-            pass  # not shipped yet: the error, not torch
+        for name in ("learned", "learned-hybrid"):
+            if coopsearch_env.learned.shipped_path(name).is_file():
+                make_policy(name, env, seed=0)(obs)
+            else:  # not shipped: the clear error, not an ImportError
+                try:
+                    make_policy(name, env, seed=0)
+                except coopsearch_env.learned.MissingWeightsError:
+                    pass
         assert not any(m == "torch" or m.startswith("torch.") for m in sys.modules)
         print("ok")
         """

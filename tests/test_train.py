@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coopsearch_env.learned import LearnedPolicy, load_weights
+from coopsearch_env.learned import LearnedPolicy, egocentric_features, load_weights
+from coopsearch_env.vector import CoopSearchVectorEnv
 
 pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
@@ -84,6 +85,9 @@ def test_a_tiny_run_writes_its_log_checkpoints_actor_and_figure(trained: Path) -
     assert meta["total_steps"] == 6000 and meta["wall_time_s"] > 0
     assert {"torch", "stable_baselines3", "numpy"} <= set(meta["versions"])
     assert meta["evaluation"]["step"] == 6000
+    with np.load(out / "policy.npz", allow_pickle=False) as data:  # plain entries too
+        assert str(data["command"]) == meta["command"] and int(data["total_steps"]) == 6000
+        assert json.loads(str(data["config"]))["grid"] == [6, 4]
     best = min(evals, key=lambda r: float(r["mean_uncertainty"]))
     assert load_weights(out.parent / "shipped.npz").metadata["evaluation"]["step"] == int(
         best["step"]
@@ -160,6 +164,7 @@ def test_a_trained_control_actor_never_plans(trained: Path) -> None:
     [
         ("control", []),
         ("hybrid", ["--activation", "relu", "--normalize-obs"]),
+        ("control", ["--features", "egocentric", "--normalize-obs"]),
     ],
 )
 def test_the_exported_actor_is_sb3s_deterministic_policy(
@@ -183,14 +188,19 @@ def test_the_exported_actor_is_sb3s_deterministic_policy(
     torch.set_num_threads(1)
     model.learn(2 * 6 * 16)  # weights and statistics away from their initial values
     vecnorm = venv if args.normalize_obs else None
-    weights = train.export_actor(model, vecnorm, {"command": "test"})
-    assert weights.action_mode == mode
+    layout = train.ObsLayout.from_config(config)
+    weights = train.export_actor(model, vecnorm, {"command": "test"}, args.features, layout)
+    assert weights.action_mode == mode and weights.obs_dim == 269
     assert weights.activations == (args.activation, args.activation, "identity")
     rng = np.random.default_rng(0)
-    space = venv.observation_space
+    space = CoopSearchVectorEnv(1, config=config).single_observation_space  # the env's own
     obs = rng.uniform(space.low, space.high, size=(500, space.shape[0])).astype(np.float32)
     obs[:50] = np.stack([space.sample() for _ in range(50)])
-    seen = obs if vecnorm is None else vecnorm.normalize_obs(obs).astype(np.float32)
+    seen = obs
+    if args.features == "egocentric":
+        seen = np.concatenate([obs, egocentric_features(obs, layout)], axis=1)
+    if vecnorm is not None:
+        seen = vecnorm.normalize_obs(seen).astype(np.float32)
     expected, _ = model.predict(seen, deterministic=True)
     np.testing.assert_allclose(weights.forward(obs), expected, atol=1e-5, rtol=0)
     venv.close()
