@@ -15,6 +15,10 @@ Two trained policies ship with the package (``coopsearch_env/weights/``):
   third output is positive (in ``"discrete"`` mode: the planner action), and in
   ``"control"`` mode, which has no planner, it gives its own two controls.
 
+An actor trained with ``--features egocentric`` also computes :func:`egocentric_features`
+from each observation (its own map by direction and distance from the agent, wall
+distances, neighbours and targets in the agent's frame), with the driven env's geometry.
+
 The observation does not depend on the number of agents, so a policy trained at one ``n``
 drives any ``n``; it needs the observation size it was trained on (``grid``,
 ``obs_neighbors`` and ``n_targets`` fix it).
@@ -127,11 +131,16 @@ class ObsLayout:
         return 2 * SECTORS * (len(RINGS_M) + 1) + len(RAY_ANGLES) + 4 * self.k + 2 * self.m
 
     @cached_property
-    def _cells(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _cells(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         # cell centres in the map's order: row-major from the bottom-left cell
         cx = (np.arange(self.nx) + 0.5) * (self.width / self.nx)
         cy = (np.arange(self.ny) + 0.5) * (self.height / self.ny)
-        return np.tile(cx, self.ny), np.repeat(cy, self.nx)
+        return np.tile(cx, self.ny).astype(np.float32), np.repeat(cy, self.nx).astype(np.float32)
+
+    @cached_property
+    def _rays(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        angles = np.asarray(RAY_ANGLES)
+        return np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
 
 
 def egocentric_features(obs: NDArray[Any], layout: ObsLayout) -> NDArray[np.float32]:
@@ -148,35 +157,38 @@ def egocentric_features(obs: NDArray[Any], layout: ObsLayout) -> NDArray[np.floa
       agent's (zero for empty slots);
     - each known target's forward and left offset over :data:`TARGET_SCALE_M`, in [-3, 3].
     """
-    x = np.asarray(obs, dtype=np.float64)
+    # float32 throughout: this runs on every training step (192 agents x 200 cells)
+    x = np.asarray(obs, dtype=np.float32)
     if x.ndim != 2 or x.shape[1] != layout.obs_dim:
         raise ValueError(f"observations must have shape (B, {layout.obs_dim}), got {x.shape}")
     b = x.shape[0]
-    px, py = x[:, 0:1] * layout.width, x[:, 1:2] * layout.height
+    px, py = x[:, 0:1] * np.float32(layout.width), x[:, 1:2] * np.float32(layout.height)
     c, s = x[:, 2:3], x[:, 3:4]
     cells = layout.nx * layout.ny
     eta = x[:, 6 : 6 + cells]
     cx, cy = layout._cells
     dx, dy = cx - px, cy - py
-    forward, left = dx * c + dy * s, dy * c - dx * s
-    sector = np.floor((np.arctan2(left, forward) + np.pi) * (SECTORS / (2 * np.pi))).astype(
-        np.int64
-    )
-    sector = np.clip(sector, 0, SECTORS - 1)
-    ring = np.searchsorted(np.asarray(RINGS_M), np.hypot(dx, dy))
+    # the sector of each cell around the heading, from -pi (straight behind) anticlockwise
+    sector = np.arctan2(dy * c - dx * s, dx * c + dy * s)
+    sector += np.float32(np.pi)
+    sector *= np.float32(SECTORS / (2 * np.pi))
+    index = np.minimum(sector.astype(np.int32), SECTORS - 1)
+    distance2 = dx * dx + dy * dy
+    for edge in RINGS_M:
+        np.add(index, SECTORS, out=index, where=distance2 > np.float32(edge * edge))
     bins = SECTORS * (len(RINGS_M) + 1)
-    flat = (ring * SECTORS + sector + np.arange(b)[:, None] * bins).ravel()
+    index += (np.arange(b, dtype=np.int32) * bins)[:, None]
+    flat = index.ravel()
     sums = np.bincount(flat, weights=eta.ravel(), minlength=b * bins).reshape(b, bins)
     counts = np.bincount(flat, minlength=b * bins).reshape(b, bins)
     mean = sums / np.maximum(counts, 1)
     mass = sums * (bins / cells)
     # wall distances along rays from the agent (the area is [0, W] x [0, H])
-    angles = np.asarray(RAY_ANGLES)
-    ca, sa = np.cos(angles), np.sin(angles)
+    ca, sa = layout._rays
     rx, ry = c * ca - s * sa, s * ca + c * sa  # (B, rays)
     with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(rx > 1e-9, (layout.width - px) / rx, np.where(rx < -1e-9, -px / rx, np.inf))
-        ty = np.where(ry > 1e-9, (layout.height - py) / ry, np.where(ry < -1e-9, -py / ry, np.inf))
+        tx = np.where(rx > 1e-6, (layout.width - px) / rx, np.where(rx < -1e-6, -px / rx, np.inf))
+        ty = np.where(ry > 1e-6, (layout.height - py) / ry, np.where(ry < -1e-6, -py / ry, np.inf))
     walls = np.clip(np.minimum(tx, ty) / RAY_SCALE_M, 0.0, 1.0)
     start = 6 + cells
     nb = x[:, start : start + 6 * layout.k].reshape(b, layout.k, 6)

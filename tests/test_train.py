@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -170,11 +171,7 @@ def test_a_trained_control_actor_never_plans(trained: Path) -> None:
 def test_the_exported_actor_is_sb3s_deterministic_policy(
     tmp_path: Path, mode: str, extra: list[str]
 ) -> None:
-    sys.path.insert(0, str(BASELINES))
-    try:
-        import train
-    finally:
-        sys.path.remove(str(BASELINES))
+    train = _train_module()
     import torch
 
     args = train.parse_args(
@@ -224,20 +221,32 @@ def test_the_exported_actor_is_sb3s_deterministic_policy(
         (["--bogus"], "unrecognized arguments: --bogus"),
     ],
 )
-def test_bad_options_exit_2_with_one_line(tmp_path: Path, args: list[str], message: str) -> None:
-    done = run_train(*args, "--out", tmp_path / "out", timeout=120)
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1, done.stderr
+def test_bad_options_exit_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    assert _train_module().main([*args, "--out", str(tmp_path / "out")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
     assert lines[0].startswith("train.py: error: ") and message in lines[0], lines[0]
     assert not (tmp_path / "out").exists()
 
 
-def test_a_used_out_folder_is_refused(tmp_path: Path) -> None:
+def test_the_script_exits_2_and_a_used_out_folder_is_refused(tmp_path: Path) -> None:
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "notes.txt").write_text("mine")
     done = run_train("--out", tmp_path / "out", timeout=120)
     assert done.returncode == 2 and "not empty" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert (tmp_path / "out" / "notes.txt").read_text() == "mine"
+
+
+def _train_module() -> Any:
+    sys.path.insert(0, str(BASELINES))
+    try:
+        import train
+    finally:
+        sys.path.remove(str(BASELINES))
+    return train
 
 
 # ------------------------------------------------------------------------------ RLlib
