@@ -37,7 +37,8 @@ evaluation with the lowest ``M'[eta]``), ``learning_curves.png``, ``summary.json
 (``--export-which final``: ``policy.npz``) to PATH at the end, e.g. into
 ``coopsearch_env/weights/`` for the shipped ``learned`` / ``learned-hybrid`` policies.
 
-The shipped policies (``coopsearch_env/weights/``) are made by::
+Each shipped policy (``coopsearch_env/weights/``) records the command that made it in its
+file. To train them with the egocentric features (recommended)::
 
     python baselines/train.py --action-mode control --features egocentric \
         --total-steps 20000000 --out results/train/learned \

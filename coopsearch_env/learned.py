@@ -60,7 +60,8 @@ FORMAT = "coopsearch-mlp-v1"
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 #: Shipped policy names and the action mode each was trained in.
 SHIPPED: dict[str, str] = {"learned": "control", "learned-hybrid": "hybrid"}
-#: Training commands of the shipped policies (also recorded inside each file).
+#: How to train the shipped policies when their files are missing (the command that made a
+#: shipped file is recorded inside it, ``metadata["command"]``).
 TRAIN_COMMANDS: dict[str, str] = {
     "learned": "python baselines/train.py --action-mode control --features egocentric "
     "--total-steps 20000000 --out results/train/learned "
