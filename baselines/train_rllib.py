@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 import time
 from collections.abc import Sequence
@@ -37,6 +36,11 @@ from pathlib import Path
 from typing import Any
 
 from coopsearch_env.config import CoopSearchConfig
+
+# the option types of the trainer beside this script (the same rules for the same options)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train import _fraction as _number
+from train import _positive_int as _positive
 
 #: Episode metrics logged per iteration (from the last step's infos).
 METRICS = (
@@ -60,16 +64,6 @@ class _Parser(argparse.ArgumentParser):
         raise RLlibTrainError(message)
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text.replace("_", ""))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return value
-
-
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -77,16 +71,6 @@ def _non_negative_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return value
-
-
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
     return value
 
 
