@@ -159,7 +159,7 @@ def test_benchmarl_runs_mappo_on_the_task_without_user_code(tmp_path):
     assert 0.0 < logged["coopsearch/mean_uncertainty"] < 1.0
 
 
-def test_the_package_never_imports_the_learning_libraries_itself():
+def test_the_package_never_imports_the_learning_libraries_itself(tmp_path):
     import subprocess
     import sys
 
@@ -168,5 +168,8 @@ def test_the_package_never_imports_the_learning_libraries_itself():
         "heavy = [m for m in ('torch', 'stable_baselines3', 'torchrl', 'benchmarl') "
         "if m in sys.modules]; print(heavy); sys.exit(1 if heavy else 0)"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    # from outside the checkout, whose source folder would shadow the installed package
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path
+    )
     assert result.returncode == 0, result.stdout + result.stderr

@@ -269,13 +269,17 @@ def test_script_writes_gif_and_mp4_without_a_suffix(tmp_path: Path) -> None:
     assert imageio_ffmpeg.count_frames_and_secs(str(mp4))[0] == 5
 
 
-def test_importing_the_module_and_the_script_does_not_import_the_writers() -> None:
+def test_importing_the_module_and_the_script_does_not_import_the_writers(tmp_path: Path) -> None:
     code = (
         "import sys; sys.path.insert(0, sys.argv[1]); import coopsearch_env.animation, record; "
         "print(sorted(m for m in ('PIL', 'imageio_ffmpeg', 'tqdm') if m in sys.modules))"
     )
     done = subprocess.run(
-        [sys.executable, "-c", code, str(BASELINES)], capture_output=True, text=True, check=True
+        [sys.executable, "-c", code, str(BASELINES)],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tmp_path,  # not the checkout, whose source folder would shadow the installed package
     )
     assert done.stdout.strip() == "[]"
 
