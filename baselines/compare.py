@@ -63,6 +63,7 @@ if str(BASELINES) not in sys.path:  # the sibling modules, also when imported fr
     sys.path.insert(0, str(BASELINES))
 
 import study_results as results  # noqa: E402
+from script_options import config_overrides  # noqa: E402
 
 #: What ``--quick`` changes (unless given explicitly).
 QUICK = {"trials": 10, "steps": 300, "out": Path("results/compare-quick")}
@@ -243,18 +244,7 @@ def study_from_args(args: argparse.Namespace) -> Study:
         raise StudyError(f"--seed must be >= 0, got {args.seed}")
     if args.record < 0:
         raise StudyError(f"--record must be >= 0, got {args.record}")
-    overrides = {}
-    for item in args.set:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        if not eq or not key:
-            raise StudyError(f"--set {item!r}: expected KEY=VALUE")
-        if key in RESERVED:
-            raise StudyError(f"--set {key}: use {RESERVED[key]} for it")
-        try:
-            overrides[key] = json.loads(text)
-        except json.JSONDecodeError:
-            overrides[key] = text
+    overrides = config_overrides(args.set, "--set", RESERVED, StudyError)
     return Study(
         policies=tuple(dict.fromkeys(args.policies)),
         agents=tuple(dict.fromkeys(args.agents)),

@@ -34,7 +34,6 @@ exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import sys
@@ -45,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from script_options import config_overrides  # a sibling: this folder is on sys.path
 
 from coopsearch_env.animation import EpisodePanel, GifQuantizer, compose
 from coopsearch_env.classical import make_policy
@@ -463,18 +463,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def config_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    config: dict[str, Any] = {}
-    for item in args.config:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        if not eq or not key:
-            raise RecordError(f"--config {item!r}: expected KEY=VALUE")
-        if key in RESERVED:
-            raise RecordError(f"--config {key}: use {RESERVED[key]} for it")
-        try:
-            config[key] = json.loads(text)
-        except json.JSONDecodeError:
-            config[key] = text
+    config = config_overrides(args.config, "--config", RESERVED, RecordError)
     config.update(n_agents=args.agents, sigma=args.sigma)
     if args.steps is not None:
         if args.steps < 1:

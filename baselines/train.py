@@ -79,6 +79,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
+from script_options import config_overrides  # a sibling: this folder is on sys.path
 
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.learned import (
@@ -269,18 +270,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:
-    overrides: dict[str, Any] = {}
-    for item in args.config:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        if not eq or not key:
-            raise TrainError(f"--config {item!r}: expected KEY=VALUE")
-        if key in RESERVED:
-            raise TrainError(f"--config {key}: use {RESERVED[key]} for it")
-        try:
-            overrides[key] = json.loads(text)
-        except json.JSONDecodeError:
-            overrides[key] = text
+    overrides = config_overrides(args.config, "--config", RESERVED, TrainError)
     try:
         return CoopSearchConfig.from_kwargs(
             n_agents=args.agents, sigma=args.sigma, action_mode=args.action_mode, **overrides

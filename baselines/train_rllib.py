@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 import time
 from collections.abc import Sequence
@@ -39,6 +38,7 @@ from coopsearch_env.config import CoopSearchConfig
 
 # the option types of the trainer beside this script (the same rules for the same options)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from script_options import config_overrides
 from train import _fraction as _number
 from train import _positive_int as _positive
 
@@ -106,15 +106,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:
-    overrides: dict[str, Any] = {}
-    for item in args.config:
-        key, eq, text = item.partition("=")
-        if not eq or not key.strip():
-            raise RLlibTrainError(f"--config {item!r}: expected KEY=VALUE")
-        try:
-            overrides[key.strip()] = json.loads(text)
-        except json.JSONDecodeError:
-            overrides[key.strip()] = text
+    overrides = config_overrides(args.config, "--config", {}, RLlibTrainError)
     for key in ("n_agents", "sigma", "action_mode", "render_mode"):
         if key in overrides:
             raise RLlibTrainError(f"--config {key}: use its own option")
