@@ -50,6 +50,7 @@ import subprocess
 import sys
 import time
 import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -158,6 +159,17 @@ def _action_pool(low: Any, high: Any, shape: tuple[int, ...], seed: int) -> list
     return [rng.uniform(low, high, size=shape).astype(np.float32) for _ in range(ACTION_POOL)]
 
 
+def _time_steps(step: Callable[[Any], object], plan: Sequence[Any], steps: int) -> float:
+    """Seconds taken by ``steps`` calls of ``step`` cycling through the pre-drawn ``plan``,
+    after ``WARMUP_STEPS`` untimed ones."""
+    for k in range(WARMUP_STEPS):
+        step(plan[k % len(plan)])
+    start = time.perf_counter()
+    for k in range(steps):
+        step(plan[k % len(plan)])
+    return time.perf_counter() - start
+
+
 def time_vector_env(
     n: int, num_envs: int, steps: int, seed: int, num_threads: int, copy: bool
 ) -> float:
@@ -174,12 +186,7 @@ def time_vector_env(
     space = env.single_action_space
     plan = _action_pool(space.low, space.high, (num_envs, n, *space.shape), seed)
     env.reset(seed=seed)
-    for k in range(WARMUP_STEPS):
-        env.step(plan[k % len(plan)])
-    start = time.perf_counter()
-    for k in range(steps):
-        env.step(plan[k % len(plan)])
-    seconds = time.perf_counter() - start
+    seconds = _time_steps(env.step, plan, steps)
     env.close()
     return steps * num_envs / seconds
 
@@ -196,14 +203,7 @@ def time_sb3_rollout(n: int, num_envs: int, steps: int, seed: int) -> float | No
     plan = _action_pool(space.low, space.high, (venv.num_envs, *space.shape), seed)
     venv.seed(seed)
     venv.reset()
-    for k in range(WARMUP_STEPS):
-        venv.step_async(plan[k % len(plan)])
-        venv.step_wait()
-    start = time.perf_counter()
-    for k in range(steps):
-        venv.step_async(plan[k % len(plan)])
-        venv.step_wait()
-    seconds = time.perf_counter() - start
+    seconds = _time_steps(venv.step, plan, steps)  # VecEnv.step: step_async, then step_wait
     slots = venv.num_envs
     venv.close()
     return steps * slots / seconds
@@ -230,12 +230,7 @@ def time_vmas_discovery(n: int, num_envs: int, steps: int, seed: int) -> float |
         )
         env.reset()
         plan = [[env.get_random_action(agent) for agent in env.agents] for _ in range(ACTION_POOL)]
-        for k in range(WARMUP_STEPS):
-            env.step(plan[k % len(plan)])
-        start = time.perf_counter()
-        for k in range(steps):
-            env.step(plan[k % len(plan)])
-        seconds = time.perf_counter() - start
+        seconds = _time_steps(env.step, plan, steps)
     finally:
         torch.set_num_threads(threads)
     return steps * num_envs / seconds
