@@ -42,7 +42,9 @@ impl ActionMode {
 
 /// The discrete control primitives as `(speed / v_max, steering / phi_max)`:
 /// stop, then two speeds times five steering angles. Mirrors
-/// `coopsearch_env.actions.CONTROL_PRIMITIVES` (a Python test compares them).
+/// `coopsearch_env.actions.CONTROL_PRIMITIVES`: `tests/test_vector.py` checks, in
+/// discrete mode, that the vector env (this table) and the ParallelEnv (that one)
+/// drive bit-identical episodes.
 pub const CONTROL_PRIMITIVES: [(f64, f64); 11] = [
     (0.0, 0.0),
     (0.5, -1.0),
