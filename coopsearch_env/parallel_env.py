@@ -25,6 +25,15 @@ __all__ = ["BUSY_MESSAGE", "CoopSearchParallelEnv", "FlatInfos"]
 
 _MAX_SEED = 2**64  # the core takes seeds in [0, 2**64)
 
+#: What ``step`` returns: observations, rewards, terminations, truncations, infos per agent.
+StepResult = tuple[
+    dict[str, NDArray[np.float32]],
+    dict[str, float],
+    dict[str, bool],
+    dict[str, bool],
+    dict[str, dict[str, Any]],
+]
+
 #: What a call made while another thread is inside the same environment raises.
 BUSY_MESSAGE = "this environment is being stepped by another thread; use one environment per thread"
 
@@ -293,27 +302,11 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         return self._last_seed
 
     # ------------------------------------------------------------------------------ step
-    def step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, NDArray[np.float32]],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, Any]) -> StepResult:
         with self._exclusive:
             return self._step(actions)
 
-    def _step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, NDArray[np.float32]],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def _step(self, actions: dict[str, Any]) -> StepResult:
         agents = self.agents
         if not agents:
             if not self._started:
@@ -567,15 +560,7 @@ class FlatInfos(BaseParallelWrapper):  # type: ignore[misc]
         observations, infos = self.env.reset(seed=seed, options=options)
         return observations, {agent: {**self._at_reset} for agent in infos}
 
-    def step(
-        self, actions: dict[str, Any]
-    ) -> tuple[
-        dict[str, NDArray[np.float32]],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, Any]],
-    ]:
+    def step(self, actions: dict[str, Any]) -> StepResult:
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         flat = {agent: self._flat(info) for agent, info in infos.items()}
         return observations, rewards, terminations, truncations, flat
