@@ -65,6 +65,24 @@ def _episode_metrics(metrics: Mapping[str, float]) -> dict[str, float | None]:
     return {k: (None if v != v else v) for k, v in metrics.items()}
 
 
+def next_seed(seed: object, rng: np.random.Generator | None) -> tuple[int, np.random.Generator]:
+    """The core seed of a reset with ``seed`` (``None``: drawn from ``rng``, the generator of
+    the previous reset, or from fresh entropy), and the generator of the next unseeded reset."""
+    if seed is None:
+        rng = rng if rng is not None else np.random.default_rng()
+        return int(rng.integers(0, _MAX_SEED, dtype=np.uint64)), rng
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(
+            f"seed must be None or a non-negative int below 2**64, not "
+            f"{type(seed).__name__} {seed!r}"
+        )
+    value = int(seed)
+    if not 0 <= value < _MAX_SEED:
+        raise ValueError(f"seed must be a non-negative int below 2**64, got {value}")
+    # seed=None resets after this one continue reproducibly from this seed
+    return value, np.random.default_rng(value)
+
+
 class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type: ignore[misc]
     """Cooperative target search by car-like agents that do not communicate.
 
@@ -282,19 +300,7 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
 
     def _next_seed(self, seed: object) -> tuple[int, np.random.Generator]:
         """The core seed of this reset and the generator that draws the next unseeded one."""
-        if seed is None:
-            rng = self._seed_rng if self._seed_rng is not None else np.random.default_rng()
-            return int(rng.integers(0, _MAX_SEED, dtype=np.uint64)), rng
-        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-            raise TypeError(
-                f"seed must be None or a non-negative int below 2**64, not "
-                f"{type(seed).__name__} {seed!r}"
-            )
-        value = int(seed)
-        if not 0 <= value < _MAX_SEED:
-            raise ValueError(f"seed must be a non-negative int below 2**64, got {value}")
-        # seed=None resets after this one continue reproducibly from this seed
-        return value, np.random.default_rng(value)
+        return next_seed(seed, self._seed_rng)
 
     @property
     def last_seed(self) -> int | None:

@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 from coopsearch_env import _core
 from coopsearch_env.actions import make_codec
 from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.parallel_env import next_seed
 
 if TYPE_CHECKING:
     from coopsearch_env.integrations.sb3 import CoopSearchSB3VecEnv
@@ -273,17 +274,11 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
 
     def _seeds(self, seed: object) -> NDArray[np.uint64]:
         e = self.num_envs
-        if seed is None:
-            rng = self._seed_rng if self._seed_rng is not None else np.random.default_rng()
-            self._seed_rng = rng
-            base = int(rng.integers(0, _MAX_SEED, dtype=np.uint64))
+        single = isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_))
+        if seed is None or single:
+            # the ParallelEnv's rule for sub-environment 0; the others follow it
+            base, self._seed_rng = next_seed(seed, self._seed_rng)
             return _consecutive(base, e)
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            value = int(seed)
-            if not 0 <= value < _MAX_SEED:
-                raise ValueError(f"seed must be a non-negative int below 2**64, got {value}")
-            self._seed_rng = np.random.default_rng(value)
-            return _consecutive(value, e)
         if isinstance(seed, (Sequence, np.ndarray)):
             values = list(seed)
             if len(values) != e:
