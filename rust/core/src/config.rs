@@ -53,6 +53,21 @@ pub enum PlannerCost {
     Uncertainty,
 }
 
+/// Which IDC planner runs (SPEC section 8): ours or the paper's literal algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerVariant {
+    /// The project's planner: every measured change of docs/planner.md on
+    /// (candidates ranked by uncertainty rate, the rate as a score term,
+    /// extreme root edges, live candidate ends, the separation term).
+    Tuned,
+    /// The paper's algorithm as written: `d` randomly selected root-to-leaf
+    /// branches of a plain RRT, chosen by the Frechet (or hull) cost alone,
+    /// guesses of `l` nodes; the choices the paper leaves open are listed in
+    /// docs/planner.md.
+    Paper,
+}
+
 /// How the planner's RRT samples configurations (SPEC section 8, step 3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -139,6 +154,10 @@ pub struct Config {
     pub terminate_on_all_detected: bool,
     /// Resolution of `render_rgb`.
     pub pixels_per_meter: f64,
+    /// Planner: `"tuned"` (ours, the default) or `"paper"` (the literal
+    /// algorithm; it ignores the weights, `guess_nodes` and the tuned-only
+    /// choices, and needs `planner_cost` `"frechet"` or `"hull"`).
+    pub planner_variant: PlannerVariant,
     /// Planner: RRT nodes `l` grown from the agent's pose (root not counted).
     /// 20: in closed-loop episodes (docs/planner.md; 6 agents, 30 seeds) 10-20
     /// nodes gave `M'[eta]` 0.332-0.338 and almost no contacts, 30 gave 0.345
@@ -234,6 +253,7 @@ impl Default for Config {
             obs_neighbors: 5,
             terminate_on_all_detected: false,
             pixels_per_meter: 4.0,
+            planner_variant: PlannerVariant::Tuned,
             planner_nodes: 20,
             planner_branches: 6,
             planner_control_samples: 1,
@@ -572,6 +592,16 @@ impl Config {
         }
         int_in("replan_every", self.replan_every, 1, MAX_REPLAN_EVERY)?;
         int_in("guess_nodes", self.guess_nodes, 0, MAX_GUESS_NODES)?;
+        if self.planner_variant == PlannerVariant::Paper
+            && self.planner_cost == PlannerCost::Uncertainty
+        {
+            // The paper scores by interaction alone; "uncertainty" would leave nothing to score.
+            return Err(CoreError::config(
+                "planner_cost",
+                "\"uncertainty\" with planner_variant = \"paper\"",
+                "\"frechet\" or \"hull\" (the paper's costs) with the paper variant",
+            ));
+        }
         Ok(())
     }
 }

@@ -24,7 +24,8 @@ pub mod vector;
 pub mod world;
 
 pub use config::{
-    Config, MapSharing, NeighborGuess, PlannerCost, PlannerSampling, RewardMode, SpawnMode,
+    Config, MapSharing, NeighborGuess, PlannerCost, PlannerSampling, PlannerVariant, RewardMode,
+    SpawnMode,
 };
 pub use dynamics::{Control, Pose};
 pub use error::{CoreError, Result};

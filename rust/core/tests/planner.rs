@@ -527,3 +527,201 @@ fn odd_inputs_never_panic() {
         }
     }
 }
+
+// --- The paper variant (`planner_variant = "paper"`): one test per departure it turns off. ---
+
+fn paper(config: Config) -> Config {
+    Config {
+        planner_variant: coopsearch_core::PlannerVariant::Paper,
+        ..config
+    }
+}
+
+#[test]
+fn the_paper_scores_by_the_nearest_guess_frechet_distance_alone() {
+    let sim = scene(paper(Config::default()), 3, [75.0, 50.0], 0);
+    for seed in 0..10 {
+        let p = plan_for(&sim, 0, seed);
+        assert_eq!(p.guesses.len(), 3);
+        // J_k = min_j Frechet(P_k, Q_j) in metres: no rate, no separation, no weight.
+        for (k, candidate) in p.candidates.iter().enumerate() {
+            let points: Vec<Vec2> = candidate.iter().map(Pose::position).collect();
+            let nearest = p
+                .guesses
+                .iter()
+                .map(|g| {
+                    discrete_frechet(&points, &g.iter().map(Pose::position).collect::<Vec<_>>())
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert_eq!(p.scores[k], nearest, "seed {seed}, candidate {k}");
+        }
+        let best = p.scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let first_best = p.scores.iter().position(|&s| s == best);
+        assert_eq!(
+            p.chosen_index, first_best,
+            "seed {seed}: argmax, first on ties"
+        );
+        // Weights do not enter the paper's rule.
+        let heavy = Config {
+            planner_weight_uncertainty: 1000.0,
+            planner_weight_separation: 1000.0,
+            planner_weight_frechet: 0.001,
+            ..sim.config().clone()
+        };
+        let input = PlanInput::from_sim(&sim, 0).unwrap();
+        let weighted = plan(
+            &input,
+            &PlannerSettings::from_config(&heavy),
+            &mut stream_at(seed, Stream::Planner as u64),
+        );
+        assert_eq!(weighted, p);
+    }
+}
+
+#[test]
+fn the_paper_hull_cost_is_the_area_of_the_candidate_and_all_guesses() {
+    let config = paper(Config {
+        planner_cost: PlannerCost::Hull,
+        ..Config::default()
+    });
+    let sim = scene(config, 2, [75.0, 50.0], 0);
+    let p = plan_for(&sim, 0, 4);
+    let guessed: Vec<Vec2> = p.guesses.iter().flatten().map(Pose::position).collect();
+    for (k, candidate) in p.candidates.iter().enumerate() {
+        let mut points: Vec<Vec2> = candidate.iter().map(Pose::position).collect();
+        points.extend(&guessed);
+        let area = hull_area(&points);
+        assert!(
+            (p.scores[k] - area).abs() <= 1e-9 * area.max(1.0),
+            "candidate {k}"
+        );
+    }
+}
+
+#[test]
+fn alone_the_paper_drives_its_first_randomly_selected_branch() {
+    // Nobody perceived: the paper has no rule; every J_k ties at 0 and the first
+    // of the randomly selected branches is driven (the tuned planner ranks by rate).
+    let sim = scene(paper(Config::default()), 0, [75.0, 50.0], 0);
+    let mut chosen_ends = std::collections::BTreeSet::new();
+    for seed in 0..20 {
+        let p = plan_for(&sim, 0, seed);
+        assert!(p.scores.iter().all(|&s| s == 0.0));
+        assert_eq!(p.chosen_index, Some(0));
+        assert_eq!(p.chosen, p.candidates[0]);
+        assert_eq!(p.evaluations, 0);
+        let end = p.chosen.last().unwrap();
+        chosen_ends.insert(((end.x * 1e6) as i64, (end.y * 1e6) as i64));
+    }
+    assert!(
+        chosen_ends.len() >= 15,
+        "random branches: {} distinct",
+        chosen_ends.len()
+    );
+    // The tuned planner picks the best rate instead.
+    let tuned = plan_for(&scene(Config::default(), 0, [75.0, 50.0], 0), 0, 0);
+    let best = tuned
+        .removal_rates
+        .iter()
+        .cloned()
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(tuned.removal_rates[tuned.chosen_index.unwrap()], best);
+}
+
+#[test]
+fn the_paper_has_no_extreme_root_edges() {
+    // One node: the tuned tree starts with the three extreme edges (full left,
+    // straight, full right at v_max); the paper's grows one random edge.
+    let one = |c: Config| Config {
+        planner_nodes: 1,
+        ..c
+    };
+    let sim = scene(one(Config::default()), 0, [75.0, 50.0], 0);
+    let cfg = sim.config().clone();
+    for seed in 0..10 {
+        let tuned = plan_for(&sim, 0, seed);
+        assert_eq!(tuned.candidates.len(), 3);
+        let u = tuned.controls[0];
+        assert!(
+            u.v == cfg.v_max && (u.phi.abs() == cfg.phi_max || u.phi == 0.0),
+            "{u:?}"
+        );
+    }
+    let sim = scene(paper(one(Config::default())), 0, [75.0, 50.0], 0);
+    for seed in 0..10 {
+        let p = plan_for(&sim, 0, seed);
+        assert_eq!(p.candidates.len(), 1);
+        let u = p.controls[0];
+        assert!(
+            u.v < cfg.v_max && u.phi.abs() < cfg.phi_max,
+            "seed {seed}: {u:?}"
+        );
+    }
+}
+
+#[test]
+fn the_paper_keeps_dead_end_candidates() {
+    // Nose-on to the east wall, 9 m away: many branches end where no arc can
+    // turn away in time. The tuned planner never offers them while a live end
+    // exists; the paper's random selection does.
+    let config = Config {
+        n_agents: 1,
+        spawn: SpawnMode::Explicit,
+        start_poses: vec![[141.0, 50.0, 0.0]],
+        ..Config::default()
+    };
+    let dead_ends = |config: Config| -> usize {
+        let sim = Simulator::new(config).unwrap();
+        let car = Car::from_config(sim.config());
+        let mut rrt = Rrt::new(
+            sim.world(),
+            car,
+            RrtSettings {
+                control_samples: 1,
+                duration_steps: sim.config().planner_duration_steps,
+                heading_weight: car.heading_weight(),
+            },
+        );
+        (0..30)
+            .map(|seed| {
+                let p = plan_for(&sim, 0, seed);
+                p.candidates
+                    .iter()
+                    .filter(|c| !rrt.is_live(*c.last().unwrap()))
+                    .count()
+            })
+            .sum()
+    };
+    assert_eq!(dead_ends(config.clone()), 0);
+    assert!(dead_ends(paper(config)) > 0);
+}
+
+#[test]
+fn the_paper_grows_guesses_of_l_nodes() {
+    // One step per edge: a guess of k nodes has k + 1 states (open field).
+    let config = Config {
+        planner_duration_steps: [1, 1],
+        planner_nodes: 9,
+        guess_nodes: 3,
+        ..Config::default()
+    };
+    let tuned = plan_for(&scene(config.clone(), 2, [75.0, 50.0], 0), 0, 1);
+    assert!(tuned.guesses.iter().all(|g| g.len() == 4));
+    let p = plan_for(&scene(paper(config), 2, [75.0, 50.0], 0), 0, 1);
+    assert!(p.guesses.iter().all(|g| g.len() == 10));
+}
+
+#[test]
+fn the_paper_variant_needs_one_of_the_papers_costs() {
+    let err = Config::from_json(r#"{"planner_variant": "paper", "planner_cost": "uncertainty"}"#)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("planner_cost") && err.contains("frechet"),
+        "{err}"
+    );
+    let err = Config::from_json(r#"{"planner_variant": "literal"}"#)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("planner_variant"), "{err}");
+}

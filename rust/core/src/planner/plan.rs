@@ -4,7 +4,7 @@
 
 use rand::Rng;
 
-use crate::config::{Config, NeighborGuess, PlannerCost, PlannerSampling};
+use crate::config::{Config, NeighborGuess, PlannerCost, PlannerSampling, PlannerVariant};
 use crate::dynamics::{Control, Pose};
 use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
@@ -68,6 +68,8 @@ impl<'a> PlanInput<'a> {
 /// `replan_every`, `neighbor_guess` and `guess_nodes` fields).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlannerSettings {
+    /// Ours (`Tuned`) or the paper's literal algorithm (`Paper`).
+    pub variant: PlannerVariant,
     /// RRT nodes `l` besides the root.
     pub nodes: usize,
     /// Candidate strategies `d`.
@@ -92,6 +94,7 @@ impl PlannerSettings {
     /// The settings of `config`'s planner fields.
     pub fn from_config(config: &Config) -> PlannerSettings {
         PlannerSettings {
+            variant: config.planner_variant,
             nodes: config.planner_nodes,
             branches: config.planner_branches,
             control_samples: config.planner_control_samples,
@@ -172,6 +175,14 @@ pub struct Plan {
 ///    `eta` (at the current time, on `U_i`) of the distinct cells whose centre
 ///    comes within the sensor radius of a state of the branch, divided by the
 ///    number of cells and by the branch's duration in seconds.
+///
+/// The paper variant ([`PlannerVariant::Paper`]) runs the algorithm as the
+/// paper writes it: a plain RRT of `l` nodes (no extreme root edges), `d`
+/// leaves selected at random as the candidates (no ranking, no dead-end
+/// filter), guesses of `l` nodes too, and `J_k` the bare interaction cost:
+/// `min_j Frechet(k, j)` in metres or the hull area in square metres (no
+/// uncertainty or separation term, no weights). With no neighbour perceived
+/// every `J_k` is 0 and the first selected leaf, a random branch, is driven.
 pub fn plan<R: Rng + ?Sized>(
     input: &PlanInput<'_>,
     settings: &PlannerSettings,
@@ -197,12 +208,19 @@ pub fn plan<R: Rng + ?Sized>(
             heading_weight: car.heading_weight(),
         },
     );
+    let paper = settings.variant == PlannerVariant::Paper;
     let mut tree = Tree::new(input.pose);
-    rrt.add_extremes(&mut tree);
+    if !paper {
+        rrt.add_extremes(&mut tree);
+    }
     rrt.grow(&mut tree, &sampler, settings.nodes, Growth::Tree, rng);
     let mut nodes_expanded = tree.len() - 1;
     let gains = branch_gains(&tree, grid, &eta, cfg.sensor_radius);
-    let picks = pick_candidates(&mut rrt, &tree, &gains, settings.branches);
+    let picks = if paper {
+        random_leaves(&tree, settings.branches, rng)
+    } else {
+        pick_candidates(&mut rrt, &tree, &gains, settings.branches)
+    };
     if picks.is_empty() {
         return fallback(input, &car, nodes_expanded);
     }
@@ -210,12 +228,17 @@ pub fn plan<R: Rng + ?Sized>(
     let branches: Vec<(Vec<Pose>, Vec<Control>)> = picks.iter().map(|&k| tree.branch(k)).collect();
     let horizon = branches.iter().map(|b| b.1.len()).max().unwrap_or(0);
 
+    // The paper grows every guess with the same `l` as the agent's own tree.
+    let guess_nodes = if paper {
+        settings.nodes
+    } else {
+        settings.guess_nodes
+    };
     let mut guesses = Vec::with_capacity(input.perceived.len());
     for seen in input.perceived {
         guesses.push(match settings.neighbor_guess {
             NeighborGuess::Rrt => {
-                let (states, grown) =
-                    rrt_guess(&mut rrt, &sampler, seen.pose, settings.guess_nodes, rng);
+                let (states, grown) = rrt_guess(&mut rrt, &sampler, seen.pose, guess_nodes, rng);
                 nodes_expanded += grown;
                 states
             }
@@ -237,7 +260,20 @@ pub fn plan<R: Rng + ?Sized>(
         let mut all: Vec<Vec2> = guess_points.iter().flatten().copied().collect();
         convex_hull_into(&mut all, &mut guess_hull);
     }
-    let pairwise = settings.cost == PlannerCost::Frechet || settings.weight_separation > 0.0;
+    // The paper variant's score is the bare cost: no weights, no other terms.
+    let (w_uncertainty, w_frechet, w_hull, w_separation, frechet_scale, hull_scale) = if paper {
+        (0.0, 1.0, 1.0, 0.0, 1.0, 1.0)
+    } else {
+        (
+            settings.weight_uncertainty,
+            settings.weight_frechet,
+            settings.weight_hull,
+            settings.weight_separation,
+            radius,
+            area,
+        )
+    };
+    let pairwise = settings.cost == PlannerCost::Frechet || w_separation > 0.0;
     let (mut row, mut buffer, mut hull) = (Vec::new(), Vec::new(), Vec::new());
     let mut removal_rates = Vec::with_capacity(branches.len());
     for (k, (states, controls)) in branches.iter().enumerate() {
@@ -247,11 +283,12 @@ pub fn plan<R: Rng + ?Sized>(
         let rate = gains[picks[k]] / cells / seconds;
         removal_rates.push(rate);
         if guesses.is_empty() {
-            // Nobody perceived: the uncertainty term decides, whatever its weight.
-            scores.push(rate);
+            // Nobody perceived: the uncertainty term decides, whatever its weight;
+            // the paper gives no rule, so its candidates tie (the first is driven).
+            scores.push(if paper { 0.0 } else { rate });
             continue;
         }
-        let mut score = settings.weight_uncertainty * rate;
+        let mut score = w_uncertainty * rate;
         if pairwise {
             evaluations += guess_points.len();
         }
@@ -263,7 +300,7 @@ pub fn plan<R: Rng + ?Sized>(
                 for g in &guess_points {
                     nearest = nearest.min(discrete_frechet_below(&points, g, nearest, &mut row));
                 }
-                score += settings.weight_frechet * nearest / radius;
+                score += w_frechet * nearest / frechet_scale;
             }
             PlannerCost::Hull => {
                 buffer.clear();
@@ -271,16 +308,16 @@ pub fn plan<R: Rng + ?Sized>(
                 buffer.extend_from_slice(&guess_hull);
                 convex_hull_into(&mut buffer, &mut hull);
                 evaluations += 1;
-                score += settings.weight_hull * polygon_area(&hull) / area;
+                score += w_hull * polygon_area(&hull) / hull_scale;
             }
             PlannerCost::Uncertainty => {}
         }
-        if settings.weight_separation > 0.0 {
+        if w_separation > 0.0 {
             let closest = guess_points
                 .iter()
                 .map(|g| closest_approach(&points, g))
                 .fold(f64::INFINITY, f64::min);
-            score += settings.weight_separation * closest.min(radius) / radius;
+            score += w_separation * closest.min(radius) / radius;
         }
         scores.push(score);
     }
@@ -325,6 +362,20 @@ fn argmax(scores: &[f64]) -> usize {
         }
     }
     best
+}
+
+/// The paper variant's candidates: `d` leaves of the tree drawn uniformly
+/// without replacement ("a random selection over possible decision
+/// strategies"), in the order drawn; every leaf when there are at most `d`.
+fn random_leaves<R: Rng + ?Sized>(tree: &Tree, d: usize, rng: &mut R) -> Vec<usize> {
+    let mut leaves = tree.leaves();
+    let d = d.min(leaves.len());
+    for k in 0..d {
+        let j = rng.random_range(k..leaves.len());
+        leaves.swap(k, j);
+    }
+    leaves.truncate(d);
+    leaves
 }
 
 /// The candidate end nodes: the `d` best live nodes (leaves by gain per step,
