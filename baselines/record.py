@@ -47,7 +47,7 @@ import numpy as np
 from script_options import config_overrides  # a sibling: this folder is on sys.path
 
 from coopsearch_env.animation import EpisodePanel, GifQuantizer, compose
-from coopsearch_env.classical import make_policy
+from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.parallel_env import CoopSearchParallelEnv
 
@@ -187,7 +187,8 @@ class SideBySide:
         self.config = config
         self.runs: list[_Run] = []
         for label in policies:
-            env = CoopSearchParallelEnv(config)
+            # a policy name may fix config fields: "idc-paper" runs the paper's planner
+            env = CoopSearchParallelEnv(config.replace(**policy_config(label)))
             try:
                 policy = make_policy(label, env, seed)
             except (TypeError, ValueError) as exc:

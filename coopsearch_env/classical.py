@@ -32,13 +32,26 @@ from coopsearch_env.actions import primitive_controls
 if TYPE_CHECKING:  # policies.py re-exports this module: import it lazily at run time
     from coopsearch_env.policies import Policy
 
-__all__ = ["BUILTIN_POLICIES", "GreedyPolicy", "LawnmowerPolicy", "make_policy"]
+__all__ = [
+    "BUILTIN_POLICIES",
+    "POLICY_CONFIG",
+    "GreedyPolicy",
+    "LawnmowerPolicy",
+    "make_policy",
+    "policy_config",
+]
 
 FloatArray = NDArray[np.float64]
 SeedLike = int | np.random.SeedSequence | None
 
 #: Names :func:`make_policy` knows without a module or file path.
-BUILTIN_POLICIES: tuple[str, ...] = ("random", "idc", "lawnmower", "greedy")
+BUILTIN_POLICIES: tuple[str, ...] = ("random", "idc", "idc-paper", "lawnmower", "greedy")
+#: Config fields a policy name needs in its env (``compare.py`` and ``record.py`` set them):
+#: ``"idc-paper"`` is the planner action on an env with the paper's planner.
+POLICY_CONFIG: dict[str, dict[str, Any]] = {
+    "idc": {"planner_variant": "tuned"},
+    "idc-paper": {"planner_variant": "paper"},
+}
 #: The trained policies shipped with the package (``coopsearch_env.learned``).
 LEARNED_POLICIES: tuple[str, ...] = ("learned", "learned-hybrid")
 
@@ -432,8 +445,10 @@ def make_policy(name: str, env: Any, seed: int | None = None) -> Policy:
     """Build a policy for ``env`` by name.
 
     Args:
-        name: one of :data:`BUILTIN_POLICIES` (``"random"``, ``"idc"``, ``"lawnmower"``,
-            ``"greedy"``); ``"learned"`` or ``"learned-hybrid"``, the trained policies of
+        name: one of :data:`BUILTIN_POLICIES` (``"random"``, ``"idc"``, ``"idc-paper"``,
+            ``"lawnmower"``, ``"greedy"``; the two IDC names need an env made with
+            ``planner_variant="tuned"`` or ``"paper"``, see :func:`policy_config`);
+            ``"learned"`` or ``"learned-hybrid"``, the trained policies of
             :mod:`coopsearch_env.learned` (numpy only), or the path of an actor exported by
             ``baselines/train.py`` (``.npz``); or ``"module:attr"``, an importable
             callable called as ``attr(env, seed=seed)`` (a policy class such as
@@ -481,11 +496,20 @@ def _builtin(name: str, env: Any, seed: int | None) -> Policy:
 
     if name == "random":
         return RandomSearchPolicy(env, seed=seed)
-    if name == "idc":
-        return IdcPolicy(env)
+    if name in POLICY_CONFIG:
+        return IdcPolicy(env, variant=POLICY_CONFIG[name]["planner_variant"])
     if name == "lawnmower":
         return LawnmowerPolicy(env, seed=seed)
     return GreedyPolicy(env, seed=seed)
+
+
+def policy_config(name: str) -> dict[str, Any]:
+    """The config fields the env of policy ``name`` must have (empty for most policies).
+
+    ``make_policy("idc-paper", env)`` needs ``env`` made with ``planner_variant="paper"``:
+    the planner runs inside the env, so its variant is part of the env's config.
+    """
+    return dict(POLICY_CONFIG.get(name, {}))
 
 
 def _external_factory(name: str) -> Any:

@@ -35,6 +35,7 @@ MapSharing = Literal["none", "perceived", "global"]
 RewardMode = Literal["individual", "team"]
 Spawn = Literal["random", "edge", "explicit"]
 ActionMode = Literal["hybrid", "control", "discrete"]
+PlannerVariant = Literal["tuned", "paper"]
 PlannerCost = Literal["frechet", "hull", "uncertainty"]
 PlannerSampling = Literal["importance", "uniform"]
 NeighborGuess = Literal["rrt", "constant_velocity"]
@@ -98,6 +99,7 @@ class CoopSearchConfig:
     terminate_on_all_detected: bool = False
     pixels_per_meter: float = 4.0
     # the IDC planner (SPEC section 8; the measured reasons for these defaults: docs/planner.md)
+    planner_variant: PlannerVariant = "tuned"  # "paper": the literal algorithm, no tuning
     planner_nodes: int = 20  # l: RRT nodes per decision
     planner_branches: int = 6  # d: candidate root-to-leaf branches
     planner_control_samples: int = 1  # controls tried per RRT extension
@@ -351,6 +353,7 @@ _LITERALS: dict[str, tuple[str, ...]] = {
     "RewardMode": typing.get_args(RewardMode),
     "Spawn": typing.get_args(Spawn),
     "PlannerCost": typing.get_args(PlannerCost),
+    "PlannerVariant": typing.get_args(PlannerVariant),
     "PlannerSampling": typing.get_args(PlannerSampling),
     "NeighborGuess": typing.get_args(NeighborGuess),
 }

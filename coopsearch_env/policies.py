@@ -63,9 +63,27 @@ class IdcPolicy:
     Args:
         env: the environment (``"hybrid"`` or ``"discrete"`` action mode).
         agents: the agents this policy drives (default: all of them).
+        variant: ``"tuned"`` or ``"paper"`` to insist that the env's planner is that
+            variant (its config's ``planner_variant``), so that results are never credited
+            to the wrong planner; ``None`` (default) drives whichever the env has.
     """
 
-    def __init__(self, env: _EnvLike, *, agents: Sequence[str] | None = None) -> None:
+    def __init__(
+        self,
+        env: _EnvLike,
+        *,
+        agents: Sequence[str] | None = None,
+        variant: str | None = None,
+    ) -> None:
+        if variant is not None:
+            config = getattr(getattr(env, "unwrapped", env), "config", None)
+            has = getattr(config, "planner_variant", None)
+            if has != variant:
+                raise ValueError(
+                    f"this IDC policy is the {variant!r} planner, but the env's planner_variant "
+                    f"is {has!r}; make the env with planner_variant={variant!r} "
+                    "(coopsearch_env.classical.policy_config gives the fields)"
+                )
         self.agents = names = _driven_agents(env, agents)
         self._actions: dict[str, Any] = {}
         for agent in names:

@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from coopsearch_env.actions import PLANNER_ACTION
-from coopsearch_env.classical import BUILTIN_POLICIES, GreedyPolicy, LawnmowerPolicy, make_policy
+from coopsearch_env.classical import (
+    BUILTIN_POLICIES,
+    GreedyPolicy,
+    LawnmowerPolicy,
+    make_policy,
+    policy_config,
+)
 from coopsearch_env.policies import IdcPolicy, Policy, RandomSearchPolicy
 
 CLASSICAL = [LawnmowerPolicy, GreedyPolicy]
@@ -155,11 +161,11 @@ def test_bad_parameters_are_rejected(make_env: Any) -> None:
 
 # ----------------------------------------------------------------------------- make_policy
 def test_make_policy_builds_every_builtin(make_env: Any) -> None:
-    env = make_env(n_agents=3)
-    kinds = {"random": RandomSearchPolicy, "idc": IdcPolicy}
+    kinds = {"random": RandomSearchPolicy, "idc": IdcPolicy, "idc-paper": IdcPolicy}
     kinds |= {"lawnmower": LawnmowerPolicy, "greedy": GreedyPolicy}
     assert set(BUILTIN_POLICIES) == set(kinds)
     for name, kind in kinds.items():
+        env = make_env(n_agents=3, **policy_config(name))
         assert isinstance(make_policy(name, env, seed=1), kind)
 
 

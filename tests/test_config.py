@@ -14,6 +14,7 @@ from coopsearch_env.config import ACTION_MODES, PYTHON_ONLY_FIELDS, RUST_FIELDS
 
 #: The IDC planner's fields and their defaults (SPEC section 8, docs/planner.md).
 PLANNER_DEFAULTS: dict[str, object] = {
+    "planner_variant": "tuned",
     "planner_nodes": 20,
     "planner_branches": 6,
     "planner_control_samples": 1,
@@ -191,6 +192,7 @@ def test_unknown_field_is_rejected_by_the_env_constructor() -> None:
         ("planner_duration_steps", [0, 2]),
         ("planner_duration_steps", [2]),
         ("planner_cost", "cheapest"),
+        ("planner_variant", "literal"),
         ("planner_weight_frechet", -1.0),
         ("planner_weight_hull", float("inf")),
         ("planner_weight_uncertainty", -0.5),

@@ -169,3 +169,40 @@ def test_idc_beats_random_search(sigma: float) -> None:
     assert idc["mean_uncertainty"] < random["mean_uncertainty"] - 0.1, (idc, random)
     # collisions (agent-agent and wall/obstacle): IDC at most half of random's
     assert idc["collisions"] < 0.5 * random["collisions"], (idc, random)
+
+
+def test_idc_paper_runs_the_papers_planner_and_the_name_must_match_the_env() -> None:
+    from coopsearch_env.classical import make_policy, policy_config
+
+    tuned = coopsearch_env.parallel_env(n_agents=4, max_steps=40)
+    paper = coopsearch_env.parallel_env(n_agents=4, max_steps=40, **policy_config("idc-paper"))
+    assert paper.config.planner_variant == "paper" and tuned.config.planner_variant == "tuned"
+    # a policy name never runs the other variant unnoticed
+    with pytest.raises(ValueError, match="planner_variant"):
+        make_policy("idc-paper", tuned)
+    with pytest.raises(ValueError, match="planner_variant"):
+        make_policy("idc", paper)
+    traces = {}
+    for name, env in (("idc", tuned), ("idc-paper", paper)):
+        policy = make_policy(name, env, seed=5)
+        obs, _ = env.reset(seed=5)
+        poses, alone, together = [], 0, 0
+        while env.agents:
+            obs, *_ = env.step(policy(obs))
+            poses.append(env.core.poses())
+            for plan in env.last_plans().values():
+                if plan is None or plan["chosen_index"] is None or name != "idc-paper":
+                    continue
+                if len(plan["guesses"]) == 0:
+                    # nobody perceived: the paper has no rule, every candidate ties at 0
+                    assert list(plan["scores"]) == [0.0] * len(plan["scores"])
+                    assert plan["chosen_index"] == 0
+                    alone += 1
+                else:
+                    assert plan["chosen_index"] == int(np.argmax(plan["scores"]))
+                    together += 1
+        traces[name] = np.array(poses)
+        if name == "idc-paper":
+            assert alone > 0 and together > 0, (alone, together)
+    # the same world, another planner: the episodes part ways
+    assert not np.array_equal(traces["idc"], traces["idc-paper"])
