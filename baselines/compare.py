@@ -4,8 +4,8 @@ Usage::
 
     python baselines/compare.py [--policies idc random lawnmower greedy] [--agents 6 8 10]
         [--sigma 0 2 4] [--trials 500] [--steps 400] [--seed 0] [--set key=value ...]
-        [--preset default] [--out results/compare] [--workers N] [--backend local|ray]
-        [--ray-address ADDRESS] [--quick] [--record K]
+        [--sweep field=v1,v2,... ...] [--preset default] [--out results/compare]
+        [--workers N] [--backend local|ray] [--ray-address ADDRESS] [--quick] [--record K]
     python baselines/compare.py --plot-only --out results/compare
 
 Each trial is one episode of ``--steps`` steps of the coopsearch ParallelEnv with every agent
@@ -14,6 +14,19 @@ map_sharing=perceived``, ``--set tau=5``, ``--set 'grid=[10,5]'``: values are JS
 parse, else strings). A trial's seed depends only on ``(--seed, n_agents, sigma, trial)``:
 every policy meets the same worlds (targets, starts, noise), and the results do not depend on
 the number of workers or the backend.
+
+``--sweep FIELD=V1,V2,...`` (a sensitivity study) runs every setting once per value of a config
+field, e.g. ``--sweep tau=1,5,10,20``; the values are parsed like ``--set`` (JSON when they
+parse; commas inside ``[...]``, ``{...}`` or quotes do not split: ``--sweep
+'grid=[10,5],[20,10]'``). Several ``--sweep`` options run every combination of their values.
+The swept values are one more setting axis beside ``(n_agents, sigma)``: ``trials.csv`` has a
+column per swept field, the summary a result per policy, setting and swept values, and the
+trial seeds do not depend on them, so every value meets the same worlds. The figures then
+also show M'[eta] against each swept field (``sensitivity_<field>.png`` and ``.md``, see
+``study_figures.py``). A field with an option of its own (``n_agents``, ``sigma``,
+``max_steps``, ``max_cycles``, ``preset``), a field also given with ``--set``, an unknown field
+or a value the config refuses is an error before any trial runs. The swept fields are part of
+a study's identity: its folder resumes (and takes more values) only with the same fields.
 
 Trials run in parallel (``--backend local``: worker processes; ``ray``: Ray tasks, on the
 cluster at ``--ray-address`` or on a local Ray) and are appended to ``trials.csv`` as they
@@ -30,10 +43,13 @@ says otherwise.
 ``<out>/recordings/<policy>_n<n>_s<sigma>_t<trial>.gif`` (``record.py``; the same seeds, so
 each is exactly the episode of its row in ``trials.csv``); recordings already there are kept.
 
-Policies: ``idc``, ``random``, ``lawnmower``, ``greedy``, a ``module:attr`` callable
-``(env, seed=...) -> policy`` or a ``.py`` file defining ``make_policy(env, seed)`` (see
-``coopsearch_env.classical.make_policy``). On a Ray cluster every node needs coopsearch_env
-(and any policy module) installed.
+Policies: ``idc``, ``idc-paper``, ``random``, ``lawnmower``, ``greedy``, a ``module:attr``
+callable ``(env, seed=...) -> policy`` or a ``.py`` file defining ``make_policy(env, seed)``
+(see ``coopsearch_env.classical.make_policy``). A policy name's env gets the config fields the
+name needs (``coopsearch_env.classical.policy_config``: ``idc-paper`` runs on
+``planner_variant="paper"``, ``idc`` on ``"tuned"``), so both run side by side on the same
+worlds; ``--set`` or ``--sweep`` giving such a field another value is an error. On a Ray
+cluster every node needs coopsearch_env (and any policy module) installed.
 """
 
 from __future__ import annotations
@@ -56,7 +72,8 @@ from typing import Any
 import numpy as np
 
 import coopsearch_env
-from coopsearch_env.classical import make_policy
+from coopsearch_env.classical import make_policy, policy_config
+from coopsearch_env.config import CoopSearchConfig
 
 BASELINES = Path(__file__).resolve().parent
 if str(BASELINES) not in sys.path:  # the sibling modules, also when imported from elsewhere
@@ -81,6 +98,10 @@ RESERVED = {
 }
 
 
+#: The swept fields and their values (CSV texts, ``study_results.sweep_cell``), in order.
+Sweep = tuple[tuple[str, tuple[str, ...]], ...]
+Point = results.Point
+
 #: A chunk of trials for a worker (see :func:`run_chunk`), and one trial's result
 #: (``{"row": CSV row, "series": time series}``).
 Task = dict[str, Any]
@@ -104,23 +125,40 @@ class Study:
     preset: str
     overrides: dict[str, Any] = field(default_factory=dict)
     out: Path = Path("results/compare")
+    sweep: Sweep = ()
 
     @property
-    def settings(self) -> list[tuple[int, float]]:
-        return [(n, s) for n in self.agents for s in self.sigmas]
+    def sweep_fields(self) -> list[str]:
+        return [name for name, _ in self.sweep]
 
-    def config(self, n_agents: int, sigma: float) -> dict[str, Any]:
+    @property
+    def settings(self) -> list[tuple[int, float, Point]]:
+        """Every (n_agents, sigma, sweep point); the point is ``()`` without ``--sweep``."""
+        points = results.sweep_points(self.sweep)
+        return [(n, s, p) for n in self.agents for s in self.sigmas for p in points]
+
+    def config(self, n_agents: int, sigma: float, point: Point = ()) -> dict[str, Any]:
         """The env keywords of one setting."""
         return {
             **self.overrides,
+            **results.point_values(point),
             "preset": self.preset,
             "n_agents": n_agents,
             "sigma": sigma,
             "max_steps": self.steps,
         }
 
+    def env_config(
+        self, label: str, n_agents: int, sigma: float, point: Point = ()
+    ) -> dict[str, Any]:
+        """The env keywords of one policy on one setting: the setting's, and the fields the
+        policy name needs (``idc-paper``: ``planner_variant="paper"``, see
+        ``coopsearch_env.classical.policy_config``)."""
+        return {**self.config(n_agents, sigma, point), **policy_config(label)}
+
     def identity(self) -> dict[str, Any]:
-        """What defines the worlds: a rerun into the same folder must agree on it."""
+        """What defines the worlds: a rerun into the same folder must agree on it (and on the
+        swept fields, :meth:`sweep_fields`)."""
         return {
             "seed": self.seed,
             "steps": self.steps,
@@ -148,13 +186,16 @@ def run_chunk(task: Task) -> list[Result]:
     """Run some trials of one policy on one setting; returns a CSV row and series each.
 
     ``task``: ``config`` (env keywords), ``policy`` (label), ``factory`` (what
-    ``make_policy`` builds), ``trials`` (``[(trial, seed), ...]``), ``stride``.
+    ``make_policy`` builds), ``trials`` (``[(trial, seed), ...]``), ``stride``, ``point``
+    (the sweep point, ``[[field, CSV text], ...]``; its values are in ``config`` already).
     """
     key = json.dumps(task["config"], sort_keys=True)
     if key not in _ENVS:
         _ENVS[key] = coopsearch_env.parallel_env(**task["config"])
     env = _ENVS[key]
     stride = int(task["stride"])
+    point = [list(pair) for pair in task.get("point", ())]
+    swept = {name: results.sweep_value(text) for name, text in point}
     out = []
     for trial, seed in task["trials"]:
         start = time.perf_counter()
@@ -173,12 +214,17 @@ def run_chunk(task: Task) -> list[Result]:
             "policy": task["policy"],
             "n_agents": env.config.n_agents,
             "sigma": env.config.sigma,
+            **swept,
             "trial": trial,
             "seed": seed,
             **metrics,
             results.SECONDS: seconds,
         }
-        out.append({"row": row, "series": series})
+        out.append(
+            {"row": row, "series": series, "point": point}
+            if point
+            else {"row": row, "series": series}
+        )
     return out
 
 
@@ -199,7 +245,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--policies",
         nargs="+",
         default=["idc", "random", "lawnmower", "greedy"],
-        help="idc, random, lawnmower, greedy, module:attr or a .py file (all four)",
+        help="idc, idc-paper, random, lawnmower, greedy, module:attr or a .py file "
+        "(default: idc random lawnmower greedy)",
     )
     add("--agents", nargs="+", type=int, default=[6, 8, 10], help="team sizes n")
     add("--sigma", nargs="+", type=float, default=[0.0, 2.0, 4.0], help="perception noise (m)")
@@ -212,6 +259,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=[],
         metavar="KEY=VALUE",
         help="config override, the value parsed as JSON when it parses (repeatable)",
+    )
+    add(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="FIELD=V1,V2,...",
+        help="run every setting once per value of a config field, each value parsed like "
+        "--set (repeatable: every combination); adds sensitivity figures",
     )
     add("--preset", default="default", help="scenario preset (default, obstacles)")
     add("--out", type=Path, default=None, help="output folder (results/compare)")
@@ -245,17 +300,87 @@ def study_from_args(args: argparse.Namespace) -> Study:
     if args.record < 0:
         raise StudyError(f"--record must be >= 0, got {args.record}")
     overrides = config_overrides(args.set, "--set", RESERVED, StudyError)
+    agents = tuple(dict.fromkeys(args.agents))
+    sigmas = tuple(dict.fromkeys(float(s) for s in args.sigma))
+    sweep = parse_sweep(args.sweep, overrides, args.preset, agents[0], sigmas[0])
     return Study(
         policies=tuple(dict.fromkeys(args.policies)),
-        agents=tuple(dict.fromkeys(args.agents)),
-        sigmas=tuple(dict.fromkeys(float(s) for s in args.sigma)),
+        agents=agents,
+        sigmas=sigmas,
         trials=args.trials,
         steps=args.steps,
         seed=args.seed,
         preset=args.preset,
         overrides=overrides,
         out=args.out,
+        sweep=sweep,
     )
+
+
+def split_values(text: str) -> list[str]:
+    """``V1,V2,...`` split at the commas outside ``[...]``, ``{...}`` and double quotes."""
+    items, depth, start, quoted, escaped = [], 0, 0, False, False
+    for k, char in enumerate(text):
+        if quoted:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                quoted = False
+        elif char == '"':
+            quoted = True
+        elif char in "[{":
+            depth += 1
+        elif char in "]}":
+            depth = max(0, depth - 1)
+        elif char == "," and depth == 0:
+            items.append(text[start:k])
+            start = k + 1
+    items.append(text[start:])
+    return [item.strip() for item in items]
+
+
+def parse_sweep(
+    items: Sequence[str], overrides: dict[str, Any], preset: str, n_agents: int, sigma: float
+) -> Sweep:
+    """The ``--sweep`` options as (field, CSV texts of the values), each value checked and
+    normalised by the config (``1`` and ``1.0`` are one value of ``tau``), in the context of
+    the study's first setting."""
+    sweep: dict[str, tuple[str, ...]] = {}
+    base = {**overrides, "preset": preset, "n_agents": n_agents, "sigma": sigma}
+    try:
+        CoopSearchConfig.from_kwargs(**base)
+        checkable = True
+    except (ValueError, TypeError):  # the study's own config is bad: validate() says so
+        checkable = False
+    for item in items:
+        name, eq, text = item.partition("=")
+        name = name.strip()
+        if not eq or not name:
+            raise StudyError(f"--sweep {item!r}: expected FIELD=V1,V2,...")
+        pieces = split_values(text)
+        if any(not piece for piece in pieces):
+            raise StudyError(f"--sweep {item!r}: empty value; expected FIELD=V1,V2,...")
+        values = [
+            config_overrides([f"{name}={piece}"], "--sweep", RESERVED, StudyError)[name]
+            for piece in pieces
+        ]
+        if name in sweep:
+            raise StudyError(f"--sweep {name} given twice; list its values in one --sweep")
+        if name in overrides:
+            raise StudyError(f"--sweep {name}: also given with --set; give one of them")
+        texts = []
+        for piece, value in zip(pieces, values, strict=True):
+            if checkable:
+                try:
+                    config = CoopSearchConfig.from_kwargs(**{**base, name: value})
+                except (ValueError, TypeError) as exc:
+                    raise StudyError(f"--sweep {name}={piece}: {exc}") from None
+                value = config.to_dict().get(name, value)
+            texts.append(results.sweep_cell(value))
+        sweep[name] = tuple(dict.fromkeys(texts))
+    return tuple(sweep.items())
 
 
 def policy_factory(label: str) -> str:
@@ -266,21 +391,46 @@ def policy_factory(label: str) -> str:
     return label
 
 
+def check_policy_fields(study: Study) -> None:
+    """A field a policy name fixes (``idc-paper``: ``planner_variant``) must not be given
+    otherwise by ``--set`` or ``--sweep``: the policy would not run on it."""
+    swept = dict(study.sweep)
+    for label in study.policies:
+        for name, value in policy_config(label).items():
+            given = [("--set", study.overrides[name])] if name in study.overrides else []
+            given += [("--sweep", results.sweep_value(t)) for t in swept.get(name, ())]
+            for option, other in given:
+                if other != value:
+                    raise StudyError(
+                        f"policy {label!r} runs with {name}={value!r}, but {option} gives "
+                        f"{name}={other!r}; the policy name chooses it, drop {option} {name}"
+                    )
+
+
 def validate(study: Study) -> list[str]:
-    """Build one env per setting and every policy on it; returns the metric names."""
+    """Build each env of every setting and every policy on it; returns the metric names."""
+    check_policy_fields(study)
     metrics: list[str] = []
-    for n, sigma in study.settings:
-        try:
-            env = coopsearch_env.parallel_env(**study.config(n, sigma))
-        except (ValueError, TypeError) as exc:
-            raise StudyError(f"setting n_agents={n}, sigma={sigma:g}: {exc}") from None
+    for n, sigma, point in study.settings:
+        where = ", ".join(
+            filter(None, [f"n_agents={n}", f"sigma={sigma:g}", results.point_label(point)])
+        )
+        envs: dict[str, Any] = {}
         for label in study.policies:
+            config = study.env_config(label, n, sigma, point)
+            key = json.dumps(config, sort_keys=True)
+            if key not in envs:
+                try:
+                    envs[key] = coopsearch_env.parallel_env(**config)
+                except (ValueError, TypeError) as exc:
+                    raise StudyError(f"setting {where}: {exc}") from None
+            env = envs[key]
             try:
                 make_policy(policy_factory(label), env, 0)
             except (ValueError, TypeError) as exc:
                 if str(exc).startswith("unknown policy"):  # a bad name, whatever the setting
                     raise StudyError(str(exc)) from None
-                raise StudyError(f"policy {label!r} (n_agents={n}): {exc}") from None
+                raise StudyError(f"policy {label!r} ({where}): {exc}") from None
         if not metrics:
             env.reset(seed=0)
             metrics = list(env.core.metrics())
@@ -297,7 +447,7 @@ def prepare_out(study: Study) -> None:
     except OSError as exc:
         raise StudyError(f"cannot write to --out {str(out)!r}: {exc.strerror or exc}") from None
     study_file = out / "study.json"
-    record = {
+    record: dict[str, Any] = {
         **study.identity(),
         "policies": list(study.policies),
         "agents": list(study.agents),
@@ -305,45 +455,67 @@ def prepare_out(study: Study) -> None:
         "trials": study.trials,
         "version": coopsearch_env.__version__,
     }
+    sweep = {name: [results.sweep_value(t) for t in texts] for name, texts in study.sweep}
+    if sweep:  # only in a sweep: a study without one writes what it always wrote
+        record["sweep"] = sweep
+    before: dict[str, Any] = {}
     if study_file.exists():
         try:
             before = json.loads(study_file.read_text())
         except (OSError, json.JSONDecodeError):
             before = {}
+    if before:
         for key, value in study.identity().items():
             if key in before and before[key] != value:
                 raise StudyError(
                     f"{out} holds a study with {key}={before[key]!r}, not {value!r}; use "
                     "another --out, or the same settings to resume it"
                 )
+        swept_before = list(before.get("sweep") or {})
+        if swept_before != study.sweep_fields:
+            raise StudyError(
+                f"{out} holds a study swept over {_fields(swept_before)}, not "
+                f"{_fields(study.sweep_fields)}; use another --out, or the same --sweep fields "
+                "to resume it"
+            )
         for key in ("policies", "agents", "sigma"):  # remember everything ever run here
             record[key] = list(dict.fromkeys([*before.get(key, []), *record[key]]))
+        for name, values in sweep.items():
+            known = [*before["sweep"][name], *values]
+            texts = dict.fromkeys(results.sweep_cell(v) for v in known)
+            record["sweep"][name] = [results.sweep_value(t) for t in texts]
         record["trials"] = max(study.trials, int(before.get("trials", 0)))
     results.write_json(study_file, record)
+
+
+def _fields(names: Sequence[str]) -> str:
+    return " x ".join(names) if names else "no field (no --sweep)"
 
 
 def pending_tasks(study: Study, done: set[results.TrialKey], workers: int) -> list[Task]:
     """The trials still to run, in chunks of one policy and setting, round-robin over settings
     so that an interrupted study has results everywhere."""
-    todo: dict[tuple[str, int, float], list[tuple[int, int]]] = {}
+    todo: dict[tuple[str, int, float, Point], list[tuple[int, int]]] = {}
     for trial in range(study.trials):
-        for n, sigma in study.settings:
+        for n, sigma, point in study.settings:
             for label in study.policies:
-                if results.trial_key(label, n, sigma, trial) not in done:
+                if results.trial_key(label, n, sigma, trial, point) not in done:
+                    # not the point: every swept value meets the same worlds
                     seed = trial_seed(study.seed, n, sigma, trial)
-                    todo.setdefault((label, n, sigma), []).append((trial, seed))
+                    todo.setdefault((label, n, sigma, point), []).append((trial, seed))
     total = sum(len(v) for v in todo.values())
     size = max(1, min(10, math.ceil(total / (workers * 20))))
     chunks: list[Task] = []
-    for (label, n, sigma), trials in todo.items():
+    for (label, n, sigma, point), trials in todo.items():
         for k in range(0, len(trials), size):
             chunks.append(
                 {
-                    "config": study.config(n, sigma),
+                    "config": study.env_config(label, n, sigma, point),
                     "policy": label,
                     "factory": policy_factory(label),
                     "trials": trials[k : k + size],
                     "stride": study.stride,
+                    "point": [list(pair) for pair in point],
                 }
             )
     chunks.sort(key=lambda c: c["trials"][0][0])  # stable: settings keep their order
@@ -397,7 +569,7 @@ def run_ray(
     code = tempfile.TemporaryDirectory(prefix="coopsearch-ray-")
     try:
         if started:
-            for name in ("compare.py", "study_results.py"):
+            for name in ("compare.py", "study_results.py", "script_options.py"):
                 shutil.copy(BASELINES / name, code.name)
             runtime_env = {"working_dir": code.name, "env_vars": {"RAYON_NUM_THREADS": "1"}}
             options: dict[str, Any] = {"runtime_env": runtime_env, "log_to_driver": False}
@@ -429,16 +601,17 @@ def run_study(
     prepare_out(study)
     csv_path = study.out / "trials.csv"
     try:
-        table = results.TrialCsv(csv_path, metrics)
+        table = results.TrialCsv(csv_path, metrics, study.sweep_fields)
     except (ValueError, OSError) as exc:
         raise StudyError(str(exc)) from None
     store = results.SeriesStore(study.out / "series")
     rows = results.read_rows(csv_path)
     done = set()
     for row in rows:
-        stored = store.load(row["policy"], row["n_agents"], row["sigma"])
-        if row["trial"] in stored:  # only trials with both their row and their series
-            done.add(results.trial_key(row["policy"], row["n_agents"], row["sigma"], row["trial"]))
+        key = (row["policy"], row["n_agents"], row["sigma"])
+        point = results.row_point(row, study.sweep_fields)
+        if row["trial"] in store.load(*key, point):  # only trials with a row and a series
+            done.add(results.trial_key(*key, row["trial"], point))
     tasks = pending_tasks(study, done, workers)
     total = sum(len(t["trials"]) for t in tasks)
     where = f"{workers} local worker{'s' * (workers > 1)}" if backend == "local" else "Ray"
@@ -508,11 +681,14 @@ def _recorder() -> Any:
     return recorder
 
 
-def recording_path(study: Study, label: str, n_agents: int, sigma: float, trial: int) -> Path:
+def recording_path(
+    study: Study, label: str, n_agents: int, sigma: float, trial: int, point: Point = ()
+) -> Path:
     """Where ``--record`` puts one trial's GIF."""
     import record as recorder
 
-    name = f"{recorder.slug(label)}_n{n_agents}_s{sigma:g}_t{trial}.gif"
+    swept = f"_{results.point_slug(point)}" if point else ""
+    name = f"{recorder.slug(label)}_n{n_agents}_s{sigma:g}{swept}_t{trial}.gif"
     return study.out / "recordings" / name
 
 
@@ -521,21 +697,21 @@ def record_trials(study: Study, k: int, recorder: Any, bar: Any = None) -> list[
     each GIF is the episode of its row); files already there are kept. Returns the paths
     written."""
     jobs = [
-        (label, n, sigma, trial)
+        (label, n, sigma, trial, point)
         for trial in range(min(k, study.trials))
-        for n, sigma in study.settings
+        for n, sigma, point in study.settings
         for label in study.policies
     ]
     todo = [job for job in jobs if not recording_path(study, *job).exists()]
     written = []
     bar = bar or _NoBar
     with bar(total=len(todo), unit="gif", disable=None, dynamic_ncols=True) as progress:
-        for label, n, sigma, trial in todo:
-            path = recording_path(study, label, n, sigma, trial)
+        for label, n, sigma, trial, point in todo:
+            path = recording_path(study, label, n, sigma, trial, point)
             try:
                 recorder.record(
                     [policy_factory(label)],
-                    study.config(n, sigma),
+                    study.config(n, sigma, point),
                     trial_seed(study.seed, n, sigma, trial),
                     path,
                     progress=False,
@@ -586,14 +762,17 @@ def report(out: Path) -> None:
     rows = results.read_rows(csv_path)
     if not rows:
         raise StudyError(f"{out} holds no finished trials (no rows in {csv_path})")
-    with csv_path.open() as f:
-        header = f.readline().strip().split(",")
-    metrics = [c for c in header if c not in results.KEY_COLUMNS and c != results.SECONDS]
+    header = results.read_header(csv_path)
+    fields = results.sweep_columns(header)
+    skip = {*results.KEY_COLUMNS, *fields, results.SECONDS}
+    metrics = [c for c in header if c not in skip]
     try:
         study = json.loads((out / "study.json").read_text())
     except (OSError, json.JSONDecodeError):
         study = {}
-    summary = results.summarise(rows, metrics, study.get("policies", ()))
+    known = study.get("sweep") if isinstance(study.get("sweep"), dict) else {}
+    sweep = {name: list(known.get(name, ())) for name in fields}  # the study's value order
+    summary = results.summarise(rows, metrics, study.get("policies", ()), fields, sweep)
     results.write_json(
         out / "summary.json",
         {"study": study, "confidence": 0.95, "metrics": metrics, "results": summary},
@@ -603,9 +782,11 @@ def report(out: Path) -> None:
     print("\nmean ± 95% CI over trials:\n" + table)
     store = results.SeriesStore(out / "series")
     order = study.get("policies", ())
-    written, skipped = study_figures.make_figures(out / "figures", rows, store, order)
+    written, skipped = study_figures.make_figures(out / "figures", rows, store, order, sweep)
     collisions = (out / "figures" / "collisions.md").read_text()
     print("\nmean agent-agent collisions per trial:\n" + collisions)
+    for name in fields:
+        print("\n" + (out / "figures" / f"sensitivity_{name}.md").read_text().rstrip())
     for line in skipped:
         print(f"skipped figure: {line}")
     print(

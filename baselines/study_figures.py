@@ -17,6 +17,18 @@ Into ``<out>/figures``:
     Mean agent-agent collisions per trial (± 95% CI), one row per policy, one column per
     setting and one over all settings (the paper: IDC 0.7, random 6).
 
+In a ``--sweep`` study the five figures above are drawn once per combination of swept values,
+into ``<out>/figures/<field>=<value>[__<field>=<value>...]/``; ``collisions.md`` has a column
+per setting and swept values, and for each swept field there are also:
+
+``sensitivity_<field>.png``
+    M'[eta] (the time mean of the mean cell uncertainty) with its 95% CI error bars against
+    the field's value, one line per policy, one panel per team size (one row of panels per
+    sigma and value of the other swept fields).
+``sensitivity_<field>.md``
+    The same as tables: M'[eta] and agent-agent collisions per trial (mean ± 95% CI), one row
+    per policy and setting, one column per value of the field.
+
 Lines are means over trials with their 95% confidence band. A figure whose policies or
 settings were not run is skipped, with the reason returned.
 """
@@ -41,15 +53,69 @@ def make_figures(
     rows: Sequence[Mapping[str, Any]],
     store: results.SeriesStore,
     policies: Sequence[str] = (),
+    sweep: Mapping[str, Sequence[Any]] | None = None,
 ) -> tuple[list[Path], list[str]]:
     """Draw every figure the results allow; returns the files written and the reasons for
-    the figures skipped. The collision table lists ``policies`` first, in that order."""
+    the figures skipped. The collision table lists ``policies`` first, in that order.
+
+    ``sweep`` maps the swept fields of the rows (in the order of their CSV columns) to their
+    values in the study's order (which the figures and tables follow; others after them).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
 
+    sweep = dict(sweep or {})
     folder.mkdir(parents=True, exist_ok=True)
-    groups = store.groups()
+    written: list[Path] = []
+    skipped: list[str] = []
+    everything = store.groups()
+    points = {g[3] for g in everything} | {results.row_point(r, list(sweep)) for r in rows}
+    points = points or {()}  # nothing stored: the figures say why they are skipped
+    ranks = results.point_ranks(points, sweep)
+    for point in sorted(points, key=lambda p: ranks[p]):
+        view = _PointView(store, point)
+        groups = [g[:3] for g in everything if g[3] == point]
+        where = folder / results.point_slug(point) if point else folder
+        done, missed = _series_figures(where, groups, view)
+        written += done
+        skipped += [f"{where.name}/{line}" if point else line for line in missed]
+    collisions = folder / "collisions.md"
+    collisions.write_text(collision_table(rows, policies, sweep) + "\n")
+    written.append(collisions)
+    for field in sweep:
+        figure = folder / f"sensitivity_{field}.png"
+        drawn = sensitivity_figure(figure, rows, field, policies, sweep)
+        if isinstance(drawn, str):
+            skipped.append(f"{figure.name}: {drawn}")
+        else:
+            written.append(figure)
+        table = folder / f"sensitivity_{field}.md"
+        table.write_text(sensitivity_table(rows, field, policies, sweep) + "\n")
+        written.append(table)
+    return written, skipped
+
+
+class _PointView:
+    """The series of one sweep point, read like a store without sweeps."""
+
+    def __init__(self, store: results.SeriesStore, point: results.Point) -> None:
+        self.store, self.point = store, point
+
+    def stacked(self, policy: str, n: int, sigma: float, name: str) -> np.ndarray | None:
+        return self.store.stacked(policy, n, sigma, name, point=self.point)
+
+    def time(self, policy: str, n: int, sigma: float) -> np.ndarray | None:
+        return self.store.time(policy, n, sigma, point=self.point)
+
+
+def _series_figures(
+    folder: Path, groups: Groups, store: _PointView
+) -> tuple[list[Path], list[str]]:
+    """The five time-series and per-cell figures of one sweep point (or of a study without)."""
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     skipped: list[str] = []
     drawers = (
@@ -66,8 +132,6 @@ def make_figures(
         "cell_mean_uncertainty_sigma.png",
         "cell_variance_sigma.png",
     )
-    import matplotlib.pyplot as plt
-
     for name, draw in zip(names, drawers, strict=True):
         figure = draw(groups, store)
         if isinstance(figure, str):
@@ -77,9 +141,6 @@ def make_figures(
         figure.savefig(folder / name, dpi=120)
         plt.close(figure)
         written.append(folder / name)
-    collisions = folder / "collisions.md"
-    collisions.write_text(collision_table(rows, policies) + "\n")
-    written.append(collisions)
     return written, skipped
 
 
@@ -99,7 +160,7 @@ def _band(ax: Any, time: np.ndarray, values: np.ndarray, label: str, **style: An
 
 def _curve(
     ax: Any,
-    store: results.SeriesStore,
+    store: _PointView,
     key: tuple[str, int, float],
     name: str,
     label: str,
@@ -120,7 +181,7 @@ def _teams(groups: Groups, policy: str) -> list[int]:
     return sorted({n for p, n, _ in groups if p == policy})
 
 
-def _uncertainty_by_team(groups: Groups, store: results.SeriesStore) -> Any:
+def _uncertainty_by_team(groups: Groups, store: _PointView) -> Any:
     import matplotlib.pyplot as plt
 
     teams = _teams(groups, FOCUS)
@@ -137,7 +198,7 @@ def _uncertainty_by_team(groups: Groups, store: results.SeriesStore) -> Any:
     return figure
 
 
-def _target_strength(groups: Groups, store: results.SeriesStore) -> Any:
+def _target_strength(groups: Groups, store: _PointView) -> Any:
     import matplotlib.pyplot as plt
 
     teams = _teams(groups, FOCUS)
@@ -155,7 +216,7 @@ def _target_strength(groups: Groups, store: results.SeriesStore) -> Any:
     return figure
 
 
-def _idc_against_random(groups: Groups, store: results.SeriesStore) -> Any:
+def _idc_against_random(groups: Groups, store: _PointView) -> Any:
     import matplotlib.pyplot as plt
 
     teams = sorted(set(_teams(groups, FOCUS)) & set(_teams(groups, "random")))
@@ -175,7 +236,7 @@ def _idc_against_random(groups: Groups, store: results.SeriesStore) -> Any:
     return figure
 
 
-def _per_sigma(groups: Groups, store: results.SeriesStore, name: str, label: str) -> Any:
+def _per_sigma(groups: Groups, store: _PointView, name: str, label: str) -> Any:
     import matplotlib.pyplot as plt
 
     teams = _teams(groups, FOCUS)
@@ -196,26 +257,180 @@ def _per_sigma(groups: Groups, store: results.SeriesStore, name: str, label: str
     return figure
 
 
-def collision_table(rows: Sequence[Mapping[str, Any]], order: Sequence[str] = ()) -> str:
-    """Markdown: mean agent-agent collisions per trial, per policy and setting."""
-    settings = sorted({(r["n_agents"], r["sigma"]) for r in rows})
-    present = {r["policy"] for r in rows}
-    policies = [p for p in dict.fromkeys([*order, *(r["policy"] for r in rows)]) if p in present]
-    header = ["policy", *(f"n={n}, sigma={s:g}" for n, s in settings), "all"]
+def collision_table(
+    rows: Sequence[Mapping[str, Any]],
+    order: Sequence[str] = (),
+    sweep: Mapping[str, Sequence[Any]] | None = None,
+) -> str:
+    """Markdown: mean agent-agent collisions per trial, per policy and setting (and values of
+    the swept fields of ``sweep``, see :func:`make_figures`)."""
+    fields = list(sweep or {})
+
+    def setting(r: Mapping[str, Any]) -> tuple[int, float, results.Point]:
+        return (r["n_agents"], r["sigma"], results.row_point(r, fields))
+
+    ranks = results.point_ranks((setting(r)[2] for r in rows), sweep)
+    settings = sorted({setting(r) for r in rows}, key=lambda k: (k[0], k[1], ranks[k[2]]))
+    policies = _policies(rows, order)
+    header = ["policy"]
+    for n, s, point in settings:
+        header.append(
+            ", ".join([f"n={n}", f"sigma={s:g}", *filter(None, [results.point_label(point)])])
+        )
+    header.append("all")
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     for policy in policies:
         mine = [r for r in rows if r["policy"] == policy]
         cells = [policy]
-        for n, s in settings:
-            values = [r["agent_collisions"] for r in mine if (r["n_agents"], r["sigma"]) == (n, s)]
+        for key in settings:
+            values = [r["agent_collisions"] for r in mine if setting(r) == key]
             cells.append(_mean_ci(values))
         cells.append(_mean_ci([r["agent_collisions"] for r in mine]))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def _mean_ci(values: Sequence[float]) -> str:
+def _policies(rows: Sequence[Mapping[str, Any]], order: Sequence[str]) -> list[str]:
+    present = {r["policy"] for r in rows}
+    return [p for p in dict.fromkeys([*order, *(r["policy"] for r in rows)]) if p in present]
+
+
+def _mean_ci(values: Sequence[float], digits: int = 2) -> str:
     stat = results.mean_ci(values)
     if stat["mean"] is None:
         return "-"
-    return f"{stat['mean']:.2f} ± {stat['ci95']:.2f}"
+    return f"{stat['mean']:.{digits}f} ± {stat['ci95']:.{digits}f}"
+
+
+# ------------------------------------------------------------------------------- sensitivity
+#: What the sensitivity figure plots: the metric and its axis label.
+SENSITIVITY_METRIC = ("mean_uncertainty", "M'[eta]")
+#: The tables of ``sensitivity_<field>.md``: metric, title, decimals.
+SENSITIVITY_TABLES = (
+    ("mean_uncertainty", "M'[eta]", 3),
+    ("agent_collisions", "agent-agent collisions per trial", 2),
+)
+
+Cell = tuple[str, int, float, results.Point]  # policy, n, sigma, the other swept fields
+
+
+def _by_value(
+    rows: Sequence[Mapping[str, Any]], field: str, sweep: Mapping[str, Sequence[Any]]
+) -> tuple[list[str], dict[Cell, dict[str, list[Mapping[str, Any]]]]]:
+    """The field's values (CSV texts) in order, and the rows per (policy, n, sigma, other
+    swept values) and value of ``field``."""
+    fields = list(sweep)
+    others = [f for f in fields if f != field]
+    values = results.value_order((results.sweep_cell(r[field]) for r in rows), sweep[field])
+    cells: dict[Cell, dict[str, list[Mapping[str, Any]]]] = {}
+    for r in rows:
+        key = (r["policy"], r["n_agents"], r["sigma"], results.row_point(r, others))
+        cells.setdefault(key, {}).setdefault(results.sweep_cell(r[field]), []).append(r)
+    return values, cells
+
+
+def _panels(
+    cells: Mapping[Cell, Any], sweep: Mapping[str, Sequence[Any]], field: str
+) -> tuple[list[int], list[tuple[float, results.Point]]]:
+    """Panel columns (team sizes) and rows (sigma and the other swept values), in order."""
+    ranks = results.point_ranks(
+        (k[3] for k in cells), {f: v for f, v in sweep.items() if f != field}
+    )
+    teams = sorted({k[1] for k in cells})
+    lines = sorted({(k[2], k[3]) for k in cells}, key=lambda x: (x[0], ranks[x[1]]))
+    return teams, lines
+
+
+def sensitivity_figure(
+    path: Path,
+    rows: Sequence[Mapping[str, Any]],
+    field: str,
+    order: Sequence[str],
+    sweep: Mapping[str, Sequence[Any]],
+) -> Path | str:
+    """``sensitivity_<field>.png``: M'[eta] ± 95% CI against the field's value, one line per
+    policy, one panel per team size (and row per sigma and other swept values)."""
+    import matplotlib.pyplot as plt
+
+    metric, label = SENSITIVITY_METRIC
+    values, cells = _by_value(rows, field, sweep)
+    if not values:
+        return f"no rows with {field!r}"
+    parsed = [results.sweep_value(t) for t in values]
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in parsed)
+    where = [float(v) for v in parsed] if numeric else list(range(len(values)))
+    span = (max(where) - min(where)) or 1.0
+    teams, lines = _panels(cells, sweep, field)
+    policies = _policies(rows, order)
+    figure, axes = plt.subplots(
+        len(lines),
+        len(teams),
+        figsize=(max(6.4, 5.0 * len(teams)), 3.8 * len(lines)),
+        squeeze=False,
+    )
+    for i, (sigma, point) in enumerate(lines):
+        for j, n in enumerate(teams):
+            ax = axes[i][j]
+            for k, policy in enumerate(policies):
+                by_value = cells.get((policy, n, sigma, point), {})
+                xs, means, halves = [], [], []
+                for x, text in zip(where, values, strict=True):
+                    stat = results.mean_ci(r.get(metric, math.nan) for r in by_value.get(text, ()))
+                    if stat["mean"] is not None:
+                        # policies side by side around each value, so that their bars do not hide
+                        xs.append(x + (k - (len(policies) - 1) / 2) * 0.012 * span)
+                        means.append(stat["mean"])
+                        halves.append(stat["ci95"])
+                if xs:
+                    ax.errorbar(xs, means, yerr=halves, marker="o", capsize=3, label=policy)
+            title = ", ".join(
+                filter(None, [f"n = {n}", f"sigma = {sigma:g}", results.point_label(point)])
+            )
+            ax.set_title(title)
+            ax.set(xlabel=field, ylabel=label)
+            if not numeric:
+                ax.set_xticks(where, [results.show_value(v) for v in parsed])
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    figure.suptitle(f"{label} (mean ± 95% CI over trials) against {field}")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def sensitivity_table(
+    rows: Sequence[Mapping[str, Any]],
+    field: str,
+    order: Sequence[str],
+    sweep: Mapping[str, Sequence[Any]],
+) -> str:
+    """Markdown: M'[eta] and collisions (mean ± 95% CI) per policy and setting, one column
+    per value of ``field``."""
+    values, cells = _by_value(rows, field, sweep)
+    teams, lines = _panels(cells, sweep, field)
+    policies = _policies(rows, order)
+    others = [f for f in sweep if f != field]
+    shown = [results.show_value(results.sweep_value(t)) for t in values]
+    header = ["policy", "n", "sigma", *others, "trials", *(f"{field}={v}" for v in shown)]
+    out = []
+    for metric, title, digits in SENSITIVITY_TABLES:
+        out += [f"{title} (mean ± 95% CI over trials) against {field}", ""]
+        out += ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+        for n in teams:
+            for sigma, point in lines:
+                for policy in policies:
+                    by_value = cells.get((policy, n, sigma, point))
+                    if not by_value:
+                        continue
+                    counts = sorted({len(by_value.get(t, ())) for t in values})
+                    trials = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+                    row = [policy, str(n), f"{sigma:g}"]
+                    row += [results.show_value(v) for v in results.point_values(point).values()]
+                    row.append(trials)
+                    for text in values:
+                        metrics = [r.get(metric, math.nan) for r in by_value.get(text, ())]
+                        row.append(_mean_ci(metrics, digits))
+                    out.append("| " + " | ".join(row) + " |")
+        out.append("")
+    return "\n".join(out).rstrip("\n")

@@ -298,3 +298,307 @@ def test_bad_record_option_is_one_error_line(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("error: ") and message in err, err
     assert not (tmp_path / "out" / "recordings").exists()
+
+
+# ------------------------------------------------------------------------------ --sweep
+#: The tiny study swept over two values of tau.
+SWEPT = [*TINY, "--sweep", "tau=1,5"]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny study with ``--sweep tau=1,5``, run once in this process with one worker."""
+    out = tmp_path_factory.mktemp("swept")
+    assert compare.main([*SWEPT, "--workers", "1", "--out", str(out)]) == 0
+    return out
+
+
+def csv_rows(folder: Path) -> list[dict[str, str]]:
+    with (folder / "trials.csv").open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_sweep_adds_a_column_and_a_setting_per_value(swept: Path) -> None:
+    env = coopsearch_env.parallel_env()
+    env.reset(seed=0)
+    metrics = list(env.core.metrics())
+    with (swept / "trials.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    assert reader.fieldnames == ["policy", "n_agents", "sigma", "tau", "trial", "seed",
+                                 *metrics, "seconds"]  # fmt: skip
+    assert sorted((r["policy"], r["tau"], r["trial"]) for r in rows) == sorted(
+        (p, tau, t) for p in ("idc", "random") for tau in ("1.0", "5.0") for t in ("0", "1")
+    )
+    # every value meets the same worlds: the seed of a trial is the one without a sweep
+    for r in rows:
+        assert int(r["seed"]) == compare.trial_seed(0, 6, 0.0, int(r["trial"]))
+    by = {(r["policy"], r["tau"], r["trial"]): r for r in rows}
+    assert by["idc", "1.0", "0"]["seed"] == by["idc", "5.0", "0"]["seed"]
+    # ... and the value is applied: a longer memory (tau) leaves less uncertainty
+    for policy in ("idc", "random"):
+        for trial in ("0", "1"):
+            low, high = (
+                float(by[policy, tau, trial]["mean_uncertainty"]) for tau in ("1.0", "5.0")
+            )
+            assert high < low, (policy, trial)
+
+    study = json.loads((swept / "study.json").read_text())
+    assert study["sweep"] == {"tau": [1.0, 5.0]}
+    summary = json.loads((swept / "summary.json").read_text())
+    assert summary["study"]["sweep"] == {"tau": [1.0, 5.0]}
+    assert [(e["policy"], e["n_agents"], e["sigma"], e["sweep"]) for e in summary["results"]] == [
+        ("idc", 6, 0.0, {"tau": 1.0}),
+        ("random", 6, 0.0, {"tau": 1.0}),
+        ("idc", 6, 0.0, {"tau": 5.0}),
+        ("random", 6, 0.0, {"tau": 5.0}),
+    ]
+    for entry in summary["results"]:
+        assert set(entry) == {"policy", "n_agents", "sigma", "sweep", "trials", "metrics"}
+        assert entry["trials"] == 2 and set(entry["metrics"]) == {*metrics, "seconds"}
+        key = (entry["policy"], entry["sweep"]["tau"])
+        values = [
+            float(r["mean_uncertainty"]) for r in rows if (r["policy"], float(r["tau"])) == key
+        ]
+        stat = entry["metrics"]["mean_uncertainty"]
+        assert stat["mean"] == pytest.approx(np.mean(values))
+        assert stat["ci95"] == pytest.approx(12.706 * np.std(values, ddof=1) / np.sqrt(2))
+    table = (swept / "summary.md").read_text()
+    assert table.startswith("| policy | n | sigma | tau | trials | M'[eta] |")
+    assert "| idc | 6 | 0 | 5 | 2 |" in table
+    assert sorted(p.name for p in (swept / "series").glob("*.npz")) == [
+        f"{p}__n6__sigma0__tau={t}.npz" for p in ("idc", "random") for t in (1, 5)
+    ]
+
+
+def test_without_a_sweep_nothing_says_sweep(tiny: Path) -> None:
+    assert "sweep" not in json.loads((tiny / "study.json").read_text())
+    summary = json.loads((tiny / "summary.json").read_text())
+    assert all("sweep" not in entry for entry in summary["results"])
+    assert not list((tiny / "figures").glob("sensitivity_*"))
+
+
+def test_a_sweep_value_is_the_study_set_to_that_value(swept: Path, tmp_path: Path) -> None:
+    assert compare.main([*TINY, "--set", "tau=5", "--workers", "1", "--out", str(tmp_path)]) == 0
+    mine = [r for r in csv_rows(swept) if r.pop("tau") == "5.0"]
+    theirs = csv_rows(tmp_path)
+    for row in (*mine, *theirs):
+        del row["seconds"]
+    assert sorted(map(sorted, (r.items() for r in mine))) == sorted(
+        map(sorted, (r.items() for r in theirs))
+    )
+
+
+def test_sweep_results_do_not_depend_on_workers(swept: Path, tmp_path: Path) -> None:
+    done = run_script(*SWEPT, "--workers", "2", "--out", tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "2 local workers" in done.stdout
+    assert_same_results(swept, tmp_path)
+
+
+def test_sweep_results_do_not_depend_on_the_backend(swept: Path, tmp_path: Path) -> None:
+    if importlib.util.find_spec("ray") is None:
+        pytest.skip("ray is not installed (pip install 'ray>=2.9'); the Ray backend is untested")
+    done = run_script(*SWEPT, "--workers", "2", "--backend", "ray", "--out", tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert_same_results(swept, tmp_path)
+
+
+def test_a_swept_study_resumes_and_takes_more_values(
+    swept: Path, tmp_path: Path, capsys: Any
+) -> None:
+    base = [*TINY[:-4], "--steps", "30", "--workers", "1", "--out", str(tmp_path)]
+    # 1.0 and 1 are one value of tau: the config normalises it
+    assert compare.main([*base, "--trials", "1", "--sweep", "tau=1.0"]) == 0
+    assert len(csv_rows(tmp_path)) == 2
+    assert compare.main([*base, "--trials", "2", "--sweep", "tau=1,5"]) == 0
+    assert "6 to run" in capsys.readouterr().out
+    assert_same_results(swept, tmp_path)
+    assert json.loads((tmp_path / "study.json").read_text())["sweep"] == {"tau": [1.0, 5.0]}
+    assert compare.main([*base, "--trials", "2", "--sweep", "tau=5,1"]) == 0
+    assert "0 to run" in capsys.readouterr().out
+    assert len(csv_rows(tmp_path)) == 8
+    assert json.loads((tmp_path / "study.json").read_text())["sweep"] == {"tau": [1.0, 5.0]}
+
+    # the swept fields are part of the study's identity
+    assert compare.main([*base, "--trials", "2"]) == 2
+    assert "swept over tau, not no field" in capsys.readouterr().err
+    assert compare.main([*base, "--trials", "2", "--sweep", "collision_distance=1"]) == 2
+    assert "swept over tau, not collision_distance" in capsys.readouterr().err
+    assert compare.main([*SWEPT, "--workers", "1", "--out", str(tmp_path / "x")]) == 0
+    assert compare.main([*TINY, "--workers", "1", "--out", str(tmp_path / "x")]) == 2
+    unswept = tmp_path / "y"
+    assert compare.main([*TINY, "--trials", "1", "--workers", "1", "--out", str(unswept)]) == 0
+    assert compare.main([*SWEPT, "--workers", "1", "--out", str(unswept)]) == 2
+    assert "swept over no field (no --sweep), not tau" in capsys.readouterr().err
+    assert len(csv_rows(unswept)) == 2
+
+
+def test_two_sweeps_run_every_combination_on_the_same_worlds(tmp_path: Path) -> None:
+    argv = ["--policies", "random", "--agents", "3", "--sigma", "0", "--trials", "2", "--steps",
+            "10", "--sweep", "tau=1,5", "--sweep", "collision_distance=1,4", "--workers", "1",
+            "--out", str(tmp_path)]  # fmt: skip
+    assert compare.main(argv) == 0
+    rows = csv_rows(tmp_path)
+    assert list(rows[0])[:6] == ["policy", "n_agents", "sigma", "tau", "collision_distance",
+                                 "trial"]  # fmt: skip
+    combos = {(r["tau"], r["collision_distance"], r["trial"]): r["seed"] for r in rows}
+    assert sorted(combos) == sorted(
+        (t, c, k) for t in ("1.0", "5.0") for c in ("1.0", "4.0") for k in ("0", "1")
+    )
+    for trial in ("0", "1"):
+        assert len({seed for key, seed in combos.items() if key[2] == trial}) == 1
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [e["sweep"] for e in summary["results"]] == [
+        {"tau": t, "collision_distance": c} for t in (1.0, 5.0) for c in (1.0, 4.0)
+    ]
+    for field in ("tau", "collision_distance"):
+        assert (tmp_path / "figures" / f"sensitivity_{field}.png").read_bytes()[:8] == PNG
+    table = (tmp_path / "figures" / "sensitivity_collision_distance.md").read_text()
+    assert (
+        "| policy | n | sigma | tau | trials | collision_distance=1 | collision_distance=4 |"
+        in table
+    )
+    assert "| random | 3 | 0 | 5 | 2 |" in table
+
+
+def test_sensitivity_figure_and_table(swept: Path) -> None:
+    figures = swept / "figures"
+    figure = figures / "sensitivity_tau.png"
+    assert figure.read_bytes()[:8] == PNG and figure.stat().st_size > 1000
+    table = (figures / "sensitivity_tau.md").read_text()
+    assert "| policy | n | sigma | trials | tau=1 | tau=5 |" in table
+    summary = json.loads((swept / "summary.json").read_text())
+    stat = {(e["policy"], e["sweep"]["tau"]): e["metrics"]["mean_uncertainty"]
+            for e in summary["results"]}  # fmt: skip
+    cells = [f"{stat['idc', t]['mean']:.3f} ± {stat['idc', t]['ci95']:.3f}" for t in (1.0, 5.0)]
+    assert f"| idc | 6 | 0 | 2 | {cells[0]} | {cells[1]} |" in table
+    assert "agent-agent collisions per trial" in table
+    # the time-series figures once per swept value, the collision table over all of them
+    for value in ("tau=1", "tau=5"):
+        assert (figures / value / "idc_vs_random.png").read_bytes()[:8] == PNG
+    assert "n=6, sigma=0, tau=5" in (figures / "collisions.md").read_text()
+
+
+def test_plot_only_redraws_a_sweep(swept: Path, capsys: Any) -> None:
+    figure = swept / "figures" / "sensitivity_tau.png"
+    figure.unlink()
+    assert compare.main(["--plot-only", "--out", str(swept)]) == 0
+    assert figure.read_bytes()[:8] == PNG
+    assert "M'[eta] (mean ± 95% CI over trials) against tau" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("text", "values"),
+    [
+        ("tau=1,5,10,20", ("1.0", "5.0", "10.0", "20.0")),
+        ("tau=1,1.0,5", ("1.0", "5.0")),  # one value, as the config normalises it
+        ("grid=[10,5],[20, 10]", ("[10,5]", "[20,10]")),
+        ("map_sharing=none, perceived", ("none", "perceived")),
+        ("neighbor_radius=null,8", ("null", "8.0")),
+    ],
+)
+def test_sweep_values_parse_like_set(text: str, values: tuple[str, ...]) -> None:
+    ((field, texts),) = compare.parse_sweep([text], {}, "default", 6, 0.0)
+    assert field == text.partition("=")[0] and texts == values
+
+
+def test_swept_values_round_trip_through_the_csv_text() -> None:
+    for value in ["perceived", "1", "a,b", "", 1, 1.5, [10, 5], None, True, {"a": 1}]:
+        text = study_results.sweep_cell(value)
+        back = study_results.sweep_value(text)
+        assert back == value and type(back) is type(value), (value, text)
+    assert study_results.sweep_cell("perceived") == "perceived"  # a plain string stays plain
+    assert compare.split_values('"a,b",[1,2],{"c": [3,4]},x') == ['"a,b"', "[1,2]",
+                                                                   '{"c": [3,4]}', "x"]  # fmt: skip
+    # a string that reads as a number ("1") and that number (1) do not share a file name
+    one = (("f", study_results.sweep_cell("1")),)
+    other = (("f", study_results.sweep_cell(1)),)
+    assert study_results.point_slug(one) != study_results.point_slug(other)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--sweep", "n_agents=3,4"], "--sweep n_agents: use --agents for it"),
+        (["--sweep", "sigma=1,2"], "--sweep sigma: use --sigma for it"),
+        (["--sweep", "max_cycles=10,20"], "--sweep max_cycles: use --steps for it"),
+        (["--sweep", "max_steps=10"], "--sweep max_steps: use --steps for it"),
+        (["--sweep", "preset=default,obstacles"], "--sweep preset: use --preset for it"),
+        (["--sweep", "not_a_field=1,2"], "unknown config field(s) 'not_a_field'"),
+        (["--sweep", "tau=1,-1"], "--sweep tau=-1: invalid config field `tau`"),
+        (["--sweep", "map_sharing=none,everyone"], "--sweep map_sharing=everyone:"),
+        (["--sweep", "tau"], "expected FIELD=V1,V2,..."),
+        (["--sweep", "=1,2"], "expected FIELD=V1,V2,..."),
+        (["--sweep", "tau=1,,5"], "empty value"),
+        (["--sweep", "tau="], "empty value"),
+        (["--sweep", "tau=1", "--sweep", "tau=5"], "--sweep tau given twice"),
+        (["--sweep", "tau=1,5", "--set", "tau=3"], "--sweep tau: also given with --set"),
+        # the config takes it, the policy does not: still before any trial
+        (["--sweep", "action_mode=hybrid,control"], "IdcPolicy needs"),
+    ],
+)
+def test_bad_sweep_is_one_error_line_before_any_trial(
+    tmp_path: Path, capsys: Any, extra: list[str], message: str
+) -> None:
+    argv = [*TINY, "--workers", "1", "--out", str(tmp_path / "out"), *extra]
+    assert compare.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and message in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_sweep_from_the_command_line_exits_with_2(tmp_path: Path) -> None:
+    done = run_script(*TINY, "--sweep", "sigma=1,2", "--out", tmp_path / "out")
+    assert done.returncode == 2
+    assert done.stderr == "error: --sweep sigma: use --sigma for it\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_record_names_a_sweep_value(swept: Path, tmp_path: Path, capsys: Any) -> None:
+    pytest.importorskip("PIL.Image")
+    out = tmp_path / "out"
+    shutil.copytree(swept, out)
+    argv = [*SWEPT, "--policies", "random", "--workers", "1", "--out", str(out), "--record", "1"]
+    assert compare.main(argv) == 0
+    assert "recorded 2 trials" in capsys.readouterr().out
+    assert sorted(p.name for p in (out / "recordings").iterdir()) == [
+        "random_n6_s0_tau=1_t0.gif",
+        "random_n6_s0_tau=5_t0.gif",
+    ]
+
+
+# ------------------------------------------------------------------------------ idc-paper
+def test_idc_and_idc_paper_run_side_by_side_on_the_same_worlds(tiny: Path, tmp_path: Path) -> None:
+    """Each policy name's env gets its planner_variant: idc stays the tiny study's idc."""
+    argv = [*TINY, "--policies", "idc", "idc-paper", "--workers", "1", "--out", str(tmp_path)]
+    assert compare.main(argv) == 0
+    rows = {(r["policy"], r["trial"]): r for r in csv_rows(tmp_path)}
+    before = {(r["policy"], r["trial"]): r for r in csv_rows(tiny)}
+    for trial in ("0", "1"):
+        assert rows["idc", trial]["seed"] == rows["idc-paper", trial]["seed"]
+        assert rows["idc", trial]["mean_uncertainty"] == before["idc", trial]["mean_uncertainty"]
+    assert any(
+        rows["idc", t]["mean_distance_travelled"] != rows["idc-paper", t]["mean_distance_travelled"]
+        for t in ("0", "1")
+    )  # a different planner drives
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--policies", "idc-paper", "--set", "planner_variant=tuned"],
+         "policy 'idc-paper' runs with planner_variant='paper', but --set gives"),
+        (["--policies", "idc", "--sweep", "planner_variant=tuned,paper"],
+         "policy 'idc' runs with planner_variant='tuned', but --sweep gives"),
+    ],
+)  # fmt: skip
+def test_a_field_the_policy_name_fixes_cannot_be_set_otherwise(
+    tmp_path: Path, capsys: Any, extra: list[str], message: str
+) -> None:
+    argv = [*TINY, "--workers", "1", "--out", str(tmp_path / "out"), *extra]
+    assert compare.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    assert not (tmp_path / "out").exists()
