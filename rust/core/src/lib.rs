@@ -7,6 +7,7 @@
 
 pub mod action;
 pub mod config;
+pub mod controllers;
 pub mod dynamics;
 pub mod error;
 pub mod geometry;
