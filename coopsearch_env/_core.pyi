@@ -131,3 +131,51 @@ class VectorSimulator:
     def episode_indices(self) -> NDArray[np.uint64]: ...
     @staticmethod
     def episode_seed(first: int, episode: int) -> int: ...
+
+@final
+class ScriptedController:
+    """A scripted controller of the core (random search, lawnmower, greedy)."""
+
+    def __new__(cls, kind: str, args: tuple[Any, ...]) -> ScriptedController: ...
+    @staticmethod
+    def random_search(
+        config_json: str | None,
+        action_mode: str,
+        n_agents: int,
+        hold_steps: tuple[int, int],
+        collision_aware: bool,
+        attempts: int,
+        lookahead: float | None,
+        choices: int,
+        seed: int,
+    ) -> ScriptedController: ...
+    @staticmethod
+    def lawnmower(
+        config_json: str,
+        action_mode: str,
+        orientation: str,
+        lane_spacing: float | None,
+        lookahead: float | None,
+        end_margin: float | None,
+    ) -> ScriptedController: ...
+    @staticmethod
+    def greedy(
+        config_json: str, action_mode: str, horizon: int, samples_per_step: int
+    ) -> ScriptedController: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def n_agents(self) -> int: ...
+    @property
+    def action_mode(self) -> str: ...
+    @property
+    def obs_dim(self) -> int: ...
+    def settings(self) -> dict[str, Any]: ...
+    def reset(self, seed: int | None = None) -> None: ...
+    def actions(
+        self, agents: NDArray[np.int64], observations: NDArray[np.float32] | None = None
+    ) -> NDArray[Any]: ...
+    def __reduce__(self) -> tuple[object, tuple[str, tuple[Any, ...]], bytes]: ...
+    def __setstate__(self, state: bytes) -> None: ...
+
+__all__ += ["ScriptedController"]

@@ -2,6 +2,7 @@
 //! `coopsearch-core`. Arrays cross as numpy arrays; every core error becomes a
 //! Python exception in one place (`error.rs`).
 
+mod controllers;
 mod error;
 mod simulator;
 mod vector;
@@ -46,5 +47,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
     m.add_class::<simulator::Simulator>()?;
     m.add_class::<vector::VectorSimulator>()?;
+    m.add_class::<controllers::ScriptedController>()?;
     Ok(())
 }
