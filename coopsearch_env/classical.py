@@ -7,9 +7,11 @@ produce actions inside the env's action space in every ``action_mode`` (``"hybri
 ``a[2] = -1``; ``"control"``; ``"discrete"``: the nearest control primitive). They draw
 nothing at random: the same episode gives the same actions, whatever the seed.
 
-Both keep every agent out of the walls and the config's obstacles with a safe-circle filter
-(see :mod:`coopsearch_env._car`): the car has no reverse gear, and one that a wall stops while
-facing it stays there for the rest of the episode.
+Both run in the Rust core (``rust/core/src/controllers``), with its dynamics and collision
+checks, and keep every agent out of the walls and the config's obstacles: every step they
+drive is free and ends where the car can still circle clear of everything. The car has no
+reverse gear, and one that a wall stops while facing it stays there for the rest of the
+episode.
 
 :func:`make_policy` builds any policy of the package, or a user's, by name.
 """
@@ -19,15 +21,13 @@ from __future__ import annotations
 import hashlib
 import importlib
 import importlib.util
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from coopsearch_env._car import CarModel, Clearance, ControlEncoder, poses_from_observations
-from coopsearch_env.actions import primitive_controls
+from coopsearch_env import _core
 
 if TYPE_CHECKING:  # policies.py re-exports this module: import it lazily at run time
     from coopsearch_env.policies import Policy
@@ -41,7 +41,6 @@ __all__ = [
     "policy_config",
 ]
 
-FloatArray = NDArray[np.float64]
 SeedLike = int | np.random.SeedSequence | None
 
 #: Names :func:`make_policy` knows without a module or file path.
@@ -55,97 +54,49 @@ POLICY_CONFIG: dict[str, dict[str, Any]] = {
 #: The trained policies shipped with the package (``coopsearch_env.learned``).
 LEARNED_POLICIES: tuple[str, ...] = ("learned", "learned-hybrid")
 
-#: Smallest clearance (m) any sampled point of a step may keep from a wall or obstacle.
-_ARC_MARGIN = 0.3
-#: Points sampled along each step's arc for the wall test.
-_STEP_SAMPLES = 4
-
 
 class _ScriptedPolicy:
-    """What both classical policies share: config, observation parsing, encoding, safety."""
+    """What both classical policies share: the env's config, a core controller driven with
+    the agents' observations, the encoding of its actions."""
 
-    def __init__(self, env: Any, agents: Sequence[str] | None, seed: SeedLike) -> None:
+    def __init__(
+        self,
+        env: Any,
+        agents: Sequence[str] | None,
+        seed: SeedLike,
+        build: Callable[[str, str], _core.ScriptedController],
+    ) -> None:
+        from coopsearch_env.policies import (
+            _action_mode,
+            _common_space,
+            _ControllerDriver,
+            _driven_agents,
+        )
+
         base = getattr(env, "unwrapped", env)
         config = getattr(base, "config", None)
-        layout = getattr(base, "obs_layout", None)
-        if config is None or layout is None:
+        if config is None or not callable(getattr(config, "to_core_json", None)):
             raise ValueError(
-                f"{type(self).__name__} needs the coopsearch ParallelEnv (an env with "
-                "`config` and `obs_layout`)"
+                f"{type(self).__name__} needs the coopsearch ParallelEnv (an env with its `config`)"
             )
         self.config = config
-        self._layout = layout
-        self._all_agents = list(env.possible_agents)
-        names = list(self._all_agents if agents is None else agents)
-        unknown = [a for a in names if a not in self._all_agents]
-        if unknown:
-            raise ValueError(f"unknown agents {unknown}; agents are {', '.join(self._all_agents)}")
-        self.agents = names
-        space = env.action_space(self._all_agents[0])
-        if any(env.action_space(a) != space for a in names):
-            raise ValueError(f"{type(self).__name__} needs one action space for all its agents")
-        # one encoder for all: every agent of the env has the same action space
-        self.encoder = ControlEncoder(space, config.v_min, config.v_max, config.phi_max)
-        self._driven = frozenset(names)
-        self.car = CarModel(
-            config.wheelbase,
-            config.phi_max,
-            Clearance(config.width, config.height, config.obstacles),
-        )
-        self._step_times = config.dt * np.arange(1, _STEP_SAMPLES + 1) / _STEP_SAMPLES
+        self.agents = _driven_agents(env, agents)
+        owner = type(self).__name__
+        # one action space for all: every agent of the env has the same
+        space = _common_space(owner, env, list(env.possible_agents))
+        controller = build(config.to_core_json(), _action_mode(owner, space))
+        self._driver = _ControllerDriver(owner, env, self.agents, space, controller)
+        self._settings = controller.settings()
         self.seed = seed
 
     def reset(self, seed: SeedLike = None) -> None:
         """Forget the episode (the policies draw nothing at random: ``seed`` is only kept)."""
         if seed is not None:
             self.seed = seed
+        self._driver.controller.reset()
 
     def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
-        names = list(observations)
-        if not names:
-            return {}
-        strangers = [a for a in names if a not in self._driven]
-        if strangers:
-            raise ValueError(
-                f"{type(self).__name__} does not drive {strangers}; it drives "
-                f"{', '.join(self.agents)}"
-            )
-        stacked = np.stack([np.asarray(observations[a], dtype=np.float64) for a in names])
-        parts = self._layout.split(stacked)
-        poses = poses_from_observations(parts["own_pose"], self.config.width, self.config.height)
-        controls = self._controls(names, poses, parts)
-        return dict(zip(names, self.encoder.encode(controls), strict=True))
-
-    def _controls(
-        self, names: list[str], poses: FloatArray, parts: Mapping[str, FloatArray]
-    ) -> FloatArray:
-        """``(n, 2)`` physical controls for the agents ``names`` at ``poses``."""
-        raise NotImplementedError
-
-    def _step_is_safe(self, poses: FloatArray, controls: FloatArray) -> NDArray[np.bool_]:
-        """Whether one step of each control keeps clear and ends in a safe pose.
-
-        ``poses`` ``(n, 3)``, ``controls`` ``(n, K, 2)``; returns ``(n, K)``.
-        """
-        path = self.car.arcs(poses, controls, self._step_times)
-        clear = self.car.clearance(path[..., :2]).min(-1) >= _ARC_MARGIN
-        safe: NDArray[np.bool_] = clear & self.car.is_safe(path[..., -1, :])
-        return safe
-
-    def _fallback_rank(self, poses: FloatArray, controls: FloatArray) -> FloatArray:
-        """Order of the controls ``(n, K, 2)`` when none is safe (higher is better).
-
-        A move whose step stays clear comes first, the roomier its end pose's circles the
-        better (it may still escape); then stopping (a car that can no longer avoid the wall
-        waits instead of pressing into it for the rest of the episode); then the moves that
-        hit, the later the better.
-        """
-        path = self.car.arcs(poses, controls, self._step_times)
-        arc_room = self.car.clearance(path[..., :2]).min(-1)
-        circle_room = self.car.circle_room(path[..., -1, :])
-        moving = controls[..., 0] > 1e-9
-        clear = moving & (arc_room >= _ARC_MARGIN)
-        return np.where(clear, 1e6 + circle_room, np.where(moving, arc_room - 1e3, 0.0))
+        return self._driver(observations)
 
 
 class LawnmowerPolicy(_ScriptedPolicy):
@@ -162,10 +113,11 @@ class LawnmowerPolicy(_ScriptedPolicy):
     end of its lane sequence.
 
     Steering is pure pursuit on a carrot ``lookahead`` metres down the current leg, clipped to
-    ``phi_max`` (full lock when the carrot is behind). The speed is ``v_max``. A safe-circle
-    filter overrides a steering that would lead into a wall or obstacle with the nearest
-    safe one; a leg that is not finished within a generous budget of steps (a waypoint that
-    an obstacle hides) is skipped.
+    ``phi_max`` (full lock when the carrot is behind). The speed is ``v_max``. A step that is
+    not safe (its arc free of walls and obstacles, its end pose one the car can circle from)
+    is replaced by the safe one nearest in steering; a leg that is not finished within a
+    generous budget of steps (a waypoint that an obstacle hides) is skipped. The controller
+    runs in the Rust core (``rust/core/src/controllers/lawnmower.rs``).
 
     Args:
         env: the coopsearch ParallelEnv.
@@ -191,164 +143,28 @@ class LawnmowerPolicy(_ScriptedPolicy):
         lookahead: float | None = None,
         end_margin: float | None = None,
     ) -> None:
-        super().__init__(env, agents, seed)
         if orientation not in ("auto", "vertical", "horizontal"):
             raise ValueError(
                 f"orientation={orientation!r}; allowed values: 'auto', 'vertical', 'horizontal'"
             )
-        cfg = self.config
-        radius = self.car.turn_radius
-        spacing = 1.8 * cfg.sensor_radius if lane_spacing is None else float(lane_spacing)
-        self.lookahead = max(2.0 * radius, 1.0) if lookahead is None else float(lookahead)
-        step = cfg.v_max * cfg.dt
-        margin = radius + step + 1.5 if end_margin is None else float(end_margin)
-        if orientation == "auto":
-            orientation = "vertical" if cfg.width >= cfg.height else "horizontal"
-        self.orientation = orientation
-        n = len(self._all_agents)
-        self._waypoints = {
-            a: _band_waypoints(
-                self._all_agents.index(a), n, cfg.width, cfg.height, orientation, spacing, margin
+        metres = {"lane_spacing": lane_spacing, "lookahead": lookahead, "end_margin": end_margin}
+        for name, value in metres.items():
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, (int, float, np.number))
+            ):
+                raise ValueError(f"{name}={value!r} must be None or a number (m)")
+
+        def build(config_json: str, mode: str) -> _core.ScriptedController:
+            return _core.ScriptedController.lawnmower(
+                config_json,
+                mode,
+                orientation,
+                *(None if v is None else float(v) for v in metres.values()),
             )
-            for a in self.agents
-        }
-        self._legs: dict[str, _Leg] = {}
 
-    def reset(self, seed: SeedLike = None) -> None:
-        super().reset(seed)
-        self._legs.clear()
-
-    def _controls(
-        self, names: list[str], poses: FloatArray, parts: Mapping[str, FloatArray]
-    ) -> FloatArray:
-        cfg = self.config
-        desired = np.zeros((len(names), 2))
-        desired[:, 0] = cfg.v_max
-        for i, agent in enumerate(names):
-            leg = self._legs.get(agent)
-            if leg is None:
-                leg = self._legs[agent] = _Leg.start(self._waypoints[agent], poses[i, :2])
-            leg.advance_past(poses[i, :2], accept=max(cfg.v_max * cfg.dt, 1.0))
-            desired[i, 1] = self._pursue(poses[i], leg.carrot(poses[i, :2], self.lookahead))
-        return self._filtered(names, poses, desired)
-
-    def _pursue(self, pose: FloatArray, carrot: FloatArray) -> float:
-        """Pure-pursuit steering angle toward ``carrot``, clipped to ``phi_max``."""
-        phi_max = float(self.config.phi_max)
-        gap = carrot - pose[:2]
-        distance = float(np.hypot(*gap))
-        alpha = _wrap(np.arctan2(gap[1], gap[0]) - pose[2])
-        if abs(alpha) > np.pi / 2 or distance < 1e-9:
-            return phi_max if alpha >= 0 else -phi_max  # carrot behind: turn at full lock
-        phi = np.arctan(2.0 * self.config.wheelbase * np.sin(alpha) / distance)
-        return float(np.clip(phi, -phi_max, phi_max))
-
-    def _filtered(self, names: list[str], poses: FloatArray, desired: FloatArray) -> FloatArray:
-        """The desired controls where they are safe, else the nearest safe steering."""
-        cfg = self.config
-        encoder = self.encoder
-        if encoder.mode == "discrete":
-            # judge what will really be driven: the primitive the action will name
-            desired = encoder.primitives[encoder.nearest_primitive(desired)]
-            options = np.broadcast_to(encoder.primitives, (len(names), *encoder.primitives.shape))
-        else:
-            steering = np.linspace(-cfg.phi_max, cfg.phi_max, 9)
-            grid = np.stack([np.full_like(steering, cfg.v_max), steering], axis=1)
-            # and the slowest speed: when every move loses room (a start pose facing a wall
-            # too closely to turn), waiting beats pressing into the wall for the whole episode
-            grid = np.vstack([grid, [cfg.v_min, 0.0]])
-            options = np.broadcast_to(grid, (len(names), *grid.shape))
-        candidates = np.concatenate([desired[:, None, :], options], axis=1)
-        safe = self._step_is_safe(poses, candidates)
-        if safe[:, 0].all():
-            return desired
-        # prefer safe, then moving, then the steering closest to the desired one
-        closeness = -np.abs(candidates[..., 1] - desired[:, None, 1])
-        moving = candidates[..., 0] > 1e-9
-        rank = np.where(
-            safe, 1e9 + 10.0 * moving + closeness, self._fallback_rank(poses, candidates)
-        )
-        rank[:, 0] = np.where(safe[:, 0], np.inf, rank[:, 0])
-        best = rank.argmax(1)
-        chosen: FloatArray = candidates[np.arange(len(names)), best]
-        return chosen
-
-
-class _Leg:
-    """An agent's progress along its waypoints: they are visited back and forth forever."""
-
-    def __init__(self, waypoints: FloatArray, target: int, direction: int, origin: FloatArray):
-        self.waypoints = waypoints
-        self.target = target
-        self.direction = direction
-        self.origin = origin.copy()
-        self.budget = self._budget()
-
-    @classmethod
-    def start(cls, waypoints: FloatArray, position: FloatArray) -> _Leg:
-        """First leg: to the nearer end of the waypoint sequence."""
-        ends = np.linalg.norm(waypoints[[0, -1]] - position, axis=1)
-        if ends[0] <= ends[1]:
-            return cls(waypoints, 0, 1, position)
-        return cls(waypoints, len(waypoints) - 1, -1, position)
-
-    def _budget(self) -> int:
-        # steps allowed for this leg, in calls: generous (a detour round the U-turn counts)
-        return int(3 * np.hypot(*(self.waypoints[self.target] - self.origin))) + 60
-
-    def advance_past(self, position: FloatArray, accept: float) -> None:
-        """Move on to the next waypoint when the current one is reached or passed."""
-        self.budget -= 1
-        goal = self.waypoints[self.target]
-        leg = goal - self.origin
-        length2 = float(leg @ leg)
-        passed = length2 < 1e-12 or float((position - self.origin) @ leg) >= length2
-        if passed or np.hypot(*(goal - position)) < accept or self.budget <= 0:
-            skipped = self.budget <= 0
-            self.origin = position.copy() if skipped else goal.copy()
-            last = len(self.waypoints) - 1
-            if last == 0:
-                return
-            if not 0 <= self.target + self.direction <= last:
-                self.direction = -self.direction
-            self.target += self.direction
-            self.budget = self._budget()
-
-    def carrot(self, position: FloatArray, lookahead: float) -> FloatArray:
-        """The point ``lookahead`` metres beyond the position's projection on the leg."""
-        goal = self.waypoints[self.target]
-        leg = goal - self.origin
-        length = float(np.hypot(*leg))
-        along = float((position - self.origin) @ leg) / max(length, 1e-9)
-        ahead = max(along, 0.0) + lookahead
-        point: FloatArray = goal if ahead >= length else self.origin + leg * (ahead / length)
-        return point
-
-
-def _band_waypoints(
-    band: int,
-    bands: int,
-    width: float,
-    height: float,
-    orientation: str,
-    spacing: float,
-    end_margin: float,
-) -> FloatArray:
-    """Lane ends of one band, in driving order (``(2 * lanes, 2)``)."""
-    across, along = (width, height) if orientation == "vertical" else (height, width)
-    low = across * band / bands
-    size = across / bands
-    lanes = max(1, int(np.ceil(size / max(spacing, 1e-9) - 1e-9)))
-    # lanes spread evenly over the band, none closer to a wall than allows turning there
-    offsets = low + (np.arange(lanes) + 0.5) * size / lanes
-    offsets = np.clip(offsets, min(end_margin, across / 2), max(across - end_margin, across / 2))
-    near, far = min(end_margin, along / 2), max(along - end_margin, along / 2)
-    points: list[tuple[float, float]] = []
-    for k, offset in enumerate(offsets):
-        ends = (near, far) if k % 2 == 0 else (far, near)
-        points.extend((offset, e) for e in ends)
-    out = np.array(points, dtype=np.float64)
-    return out if orientation == "vertical" else out[:, ::-1].copy()
+        super().__init__(env, agents, seed, build)
+        self.orientation: str = self._settings["orientation"]
+        self.lookahead: float = self._settings["lookahead"]
 
 
 class GreedyPolicy(_ScriptedPolicy):
@@ -358,16 +174,17 @@ class GreedyPolicy(_ScriptedPolicy):
     :data:`~coopsearch_env.actions.CONTROL_PRIMITIVES` held for ``horizon`` steps along the
     car's exact arc: the sum of ``eta`` (from its own map ``U_i`` in the observation) over the
     distinct cells whose centre comes within ``sensor_radius`` of the arc's points (taken
-    ``samples_per_step`` times a step). The wall penalty is lexicographic: a rollout that
-    comes within 0.3 m of a wall or obstacle, or ends where the car could not circle clear of
-    them, ranks below every safe one (and, when none is safe, by the room its first step
-    leaves). The agent drives the first step of the best primitive and decides again at the
-    next step.
+    ``samples_per_step`` times a step). The wall penalty is lexicographic: a rollout that is
+    not free of walls and obstacles, or leaves the car after some step where it could not
+    circle clear of them, ranks below every safe one (and, when none is safe, by the room its
+    first step leaves). The agent drives the first step of the best primitive and decides
+    again at the next step. The controller runs in the Rust core
+    (``rust/core/src/controllers/greedy.rs``).
 
     Measured on the open field (n = 6, 20 seeds of 400 steps), ``M'[eta]`` for horizon 3, 4, 6
     and 8: 0.336, 0.340, 0.347, 0.351 (4 has fewer agent contacts than 3: 8.6 against 11.3);
     2 samples a step instead of 1: 0.345; adding a pull toward distant uncertain cells made it
-    worse (0.37).
+    worse (0.37). (Measured with the numpy version this replaced.)
 
     Args:
         env: the coopsearch ParallelEnv.
@@ -375,7 +192,7 @@ class GreedyPolicy(_ScriptedPolicy):
         seed: kept for the :class:`~coopsearch_env.policies.Policy` protocol; nothing is
             random (ties go to moving before stopping, then to straighter steering).
         horizon: steps each primitive is rolled out.
-        samples_per_step: arc points per step that are tested against the cells and walls.
+        samples_per_step: arc points per step that are scored against the cells.
     """
 
     def __init__(
@@ -387,54 +204,18 @@ class GreedyPolicy(_ScriptedPolicy):
         horizon: int = 4,
         samples_per_step: int = 1,
     ) -> None:
-        super().__init__(env, agents, seed)
         if int(horizon) < 1 or int(samples_per_step) < 1:
             raise ValueError(
                 f"horizon={horizon!r} and samples_per_step={samples_per_step!r} must be >= 1"
             )
-        cfg = self.config
         self.horizon = int(horizon)
-        nx, ny = cfg.grid
-        # cell (row j, column i) of own_map (ny, nx) has its centre at (xs[i], ys[j])
-        self._xs = (np.arange(nx) + 0.5) * cfg.width / nx
-        self._ys = (np.arange(ny) + 0.5) * cfg.height / ny
-        self._samples_per_step = int(samples_per_step)
-        samples = self.horizon * int(samples_per_step)
-        self._times = cfg.dt * np.arange(1, samples + 1) / int(samples_per_step)
-        self._primitives = primitive_controls(cfg.v_min, cfg.v_max, cfg.phi_max)
-        # tie-breaks, far below one cell's eta: moving beats stopping, straight beats turning
-        speed, steer = self._primitives[:, 0], self._primitives[:, 1]
-        self._tie_break = 1e-6 * speed / max(cfg.v_max, 1e-9) - 1e-7 * np.abs(steer)
 
-    def _controls(
-        self, names: list[str], poses: FloatArray, parts: Mapping[str, FloatArray]
-    ) -> FloatArray:
-        eta = np.clip(np.nan_to_num(parts["own_map"].reshape(len(names), -1)), 0.0, 1.0)
-        path = self.car.arcs(poses, self._primitives, self._times)  # (n, K, T, 3)
-        points = path[..., :2]
-        # squared distance of each arc point to each cell centre, (n, K, T, ny, nx), from the
-        # grid's separable form dx^2 + dy^2 (a third of the work of a dense point-cell array)
-        dx2 = (points[..., 0, None] - self._xs) ** 2
-        dy2 = (points[..., 1, None] - self._ys) ** 2
-        nearest = (dy2[..., :, None] + dx2[..., None, :]).min(axis=2)
-        reach = nearest.reshape(*nearest.shape[:2], -1) <= self.config.sensor_radius**2
-        gain = (reach @ eta[:, :, None])[..., 0] + self._tie_break
-        clear = self.car.clearance(points).min(-1) >= _ARC_MARGIN
-        # safe at the end of every step, not only the last: the agent replans after the first
-        step_ends = path[:, :, self._samples_per_step - 1 :: self._samples_per_step, :]
-        safe = clear & self.car.is_safe(step_ends).all(-1)
-        if safe.any(axis=1).all():
-            best = np.where(safe, gain, -np.inf).argmax(axis=1)
-        else:  # some agent has no safe rollout
-            options = np.broadcast_to(self._primitives, (len(names), *self._primitives.shape))
-            best = np.where(safe, 1e9 + gain, self._fallback_rank(poses, options)).argmax(axis=1)
-        chosen: FloatArray = self._primitives[best]
-        return chosen
+        def build(config_json: str, mode: str) -> _core.ScriptedController:
+            return _core.ScriptedController.greedy(
+                config_json, mode, int(horizon), int(samples_per_step)
+            )
 
-
-def _wrap(angle: float) -> float:
-    """``angle`` wrapped to ``(-pi, pi]``."""
-    return float(np.pi - (np.pi - angle) % (2 * np.pi))
+        super().__init__(env, agents, seed, build)
 
 
 # ----------------------------------------------------------------------------- the factory

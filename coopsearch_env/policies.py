@@ -11,8 +11,10 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import NDArray
 
-from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION, primitive_controls
+from coopsearch_env import _core
+from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -114,28 +116,41 @@ class IdcPolicy:
 
 
 class RandomSearchPolicy:
-    """The paper's random search "modified to include the dynamics".
+    """The paper's random search "modified to include the dynamics", run in the Rust core.
 
-    Each agent draws a random control (uniform over the action space; in ``"discrete"`` mode a
+    Each agent draws a random action (uniform over the action space; in ``"discrete"`` mode a
     uniform primitive of :data:`~coopsearch_env.actions.CONTROL_PRIMITIVES`) and holds it for a
     random number of steps, uniform in ``hold_steps = (low, high)`` inclusive (default 2..20),
-    then draws again. Agents are independent; everything is seeded.
+    then draws again. Agents are independent, each with its own random stream derived from the
+    policy's seed; everything is seeded.
 
-    With ``collision_aware`` (default) the draw uses the same binary collision checker as the
-    planner (``core.free_time``): up to ``attempts`` random (control, hold) pairs are drawn and
-    the first whose arc stays free for the hold and then ``lookahead`` metres more is taken
-    (else the one that drives longest, its hold cut to the free part). A kinematic car cannot
-    reverse or turn on the spot, so without this a held control that meets a wall pins the
-    agent there for the rest of the episode (about 70 % of all agent-steps at the defaults);
-    the look-ahead leaves room to turn away at the next draw.
+    With ``collision_aware`` (default) a decision uses the core's collision checks (the car's
+    exact arcs, stepped as the env steps them, and the planner's edge check) on the agent's
+    observed pose. A pose is *live* when the car can circle there at full lock without
+    touching anything. A decision takes, in order:
+
+    1. the first of up to ``attempts`` random (action, hold) draws whose arc stays free for
+       the hold and then ``lookahead`` metres more, and whose end pose is live;
+    2. else the first of those draws, then of the escapes (full lock left, full lock right,
+       straight ahead, at top speed, held ``low`` steps), that is free for its hold and ends
+       live. From a live pose one always is (its free turning circle keeps it live), so an
+       agent never drives into a pose it cannot leave: a kinematic car cannot reverse, and one
+       facing a wall closer than it can turn away from would stay there for the episode;
+    3. when no free draw exists because the agent is not live itself (a start pose, say): the
+       draw or escape that stays free for the most whole steps, its hold cut to them;
+    4. when not one step of any is free (nose against a wall): the slowest straight control
+       for one step, then a new decision; at ``v_min = 0`` (the default) the car waits
+       instead of pressing into the wall.
 
     Args:
-        env: the environment (``possible_agents`` and ``action_space(agent)``; with
+        env: the environment (``possible_agents`` and ``action_space(agent)``: a Box of shape
+            ``(2,)`` or ``(3,)``, speed, steering and the planner flag, or a Discrete; with
             ``collision_aware`` also ``config`` and ``core``, as the coopsearch ParallelEnv).
         agents: the agents this policy drives (default: all of them).
         hold_steps: inclusive range of the number of steps a control is held.
-        seed: seed of the policy's generator (``None``: OS entropy until :meth:`reset`).
-        collision_aware: check draws with the collision checker (see above).
+        seed: seed of the policy's streams (an int in ``[0, 2**64)``, a numpy
+            ``SeedSequence``, or ``None``: OS entropy until :meth:`reset` gets a seed).
+        collision_aware: check draws with the collision checks (see above).
         attempts: draws tried per decision with ``collision_aware``.
         lookahead: metres an accepted arc must stay free after its hold (default: twice the
             tightest turning radius ``wheelbase / tan(phi_max)``).
@@ -174,18 +189,10 @@ class RandomSearchPolicy:
         ):
             raise ValueError(f"lookahead={lookahead!r} must be None or a finite number >= 0")
         self.hold_steps = (int(low), int(high))
-        self.agents = names = _driven_agents(env, agents)
-        self._spaces = {a: env.action_space(a) for a in names}
-        for agent, space in self._spaces.items():
-            if not isinstance(space, (spaces.Box, spaces.Discrete)):
-                raise ValueError(
-                    f"action space of {agent!r} is {space}; RandomSearchPolicy supports Box "
-                    "and Discrete"
-                )
-        self._rng = np.random.default_rng(seed)
-        self._current: dict[str, Any] = {}
-        self._remaining = dict.fromkeys(names, 0)
-        self._checker: _CollisionChecker | None = None
+        self.agents = _driven_agents(env, agents)
+        space = _common_space(type(self).__name__, env, self.agents)
+        mode = _action_mode(type(self).__name__, space)
+        config_json = None
         if collision_aware:
             unwrapped = getattr(env, "unwrapped", env)
             config, core = getattr(unwrapped, "config", None), getattr(unwrapped, "core", None)
@@ -194,117 +201,129 @@ class RandomSearchPolicy:
                     "collision_aware=True needs the coopsearch ParallelEnv (its config and "
                     "core); pass collision_aware=False for other envs"
                 )
-            if lookahead is None:
-                lookahead = 2.0 * config.wheelbase / max(np.tan(config.phi_max), 1e-6)
-            self._checker = _CollisionChecker(config, core, int(attempts), float(lookahead))
+            config_json = config.to_core_json()
+        # discrete draws: the control primitives only, never the planner action after them
+        choices = len(CONTROL_PRIMITIVES)
+        if isinstance(space, spaces.Discrete):
+            choices = min(int(space.n), choices)
+        controller = _core.ScriptedController.random_search(
+            config_json,
+            mode,
+            len(env.possible_agents),
+            self.hold_steps,
+            bool(collision_aware),
+            int(attempts),
+            None if lookahead is None else float(lookahead),
+            choices,
+            _seed_bits(seed),
+        )
+        self._driver = _ControllerDriver(type(self).__name__, env, self.agents, space, controller)
 
     def reset(self, seed: SeedLike = None) -> None:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        self._current.clear()
-        self._remaining = dict.fromkeys(self.agents, 0)
+        self._driver.controller.reset(None if seed is None else _seed_bits(seed))
 
     def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
-        actions: dict[str, Any] = {}
-        for agent in observations:
-            if agent not in self._remaining:
+        return self._driver(observations)
+
+
+def _seed_bits(seed: SeedLike) -> int:
+    """A policy seed as the 64-bit seed of the core's streams (an int is taken as it is)."""
+    if seed is None:
+        seed = np.random.SeedSequence()
+    if isinstance(seed, np.random.SeedSequence):
+        low, high = seed.generate_state(2, dtype=np.uint32)
+        return int(low) | (int(high) << 32)
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(
+            f"seed={seed!r} must be None, an int in [0, 2**64) or a numpy SeedSequence"
+        )
+    if not 0 <= int(seed) < 2**64:
+        raise ValueError(f"seed={seed!r} is outside [0, 2**64)")
+    return int(seed)
+
+
+def _common_space(owner: str, env: _EnvLike, agents: Sequence[str]) -> spaces.Space[Any]:
+    """The one action space of the driven agents."""
+    first = env.action_space(agents[0] if agents else env.possible_agents[0])
+    if any(env.action_space(a) != first for a in agents):
+        raise ValueError(f"{owner} needs one action space for all its agents")
+    return first
+
+
+def _action_mode(owner: str, space: spaces.Space[Any]) -> str:
+    """The action mode of ``space``: ``"hybrid"``, ``"control"`` or ``"discrete"``."""
+    if isinstance(space, spaces.Discrete):
+        return "discrete"
+    if isinstance(space, spaces.Box) and space.shape in ((2,), (3,)):
+        if not (np.isfinite(space.low).all() and np.isfinite(space.high).all()):
+            raise ValueError(f"action space {space} has infinite bounds; {owner} needs finite ones")
+        return "hybrid" if space.shape == (3,) else "control"
+    raise ValueError(
+        f"action space {space} is not one of the env's: Box(-1, 1, (3,)) (hybrid), "
+        f"Box(-1, 1, (2,)) (control) or Discrete (discrete); {owner} supports those"
+    )
+
+
+class _ControllerDriver:
+    """Drives a core ``ScriptedController`` for some agents of an env: their observations in,
+    actions of their action space out (Box actions mapped from ``[-1, 1]`` onto the space's
+    bounds, discrete ones shifted by the space's ``start``)."""
+
+    def __init__(
+        self,
+        owner: str,
+        env: _EnvLike,
+        agents: Sequence[str],
+        space: spaces.Space[Any],
+        controller: _core.ScriptedController,
+    ) -> None:
+        self.owner = owner
+        self.controller = controller
+        self._agents = list(agents)
+        self._index = {a: env.possible_agents.index(a) for a in agents}
+        self._obs_dim = controller.obs_dim
+        self._start = int(space.start) if isinstance(space, spaces.Discrete) else 0
+        self._dtype = space.dtype
+        self._bounds: tuple[NDArray[Any], NDArray[Any]] | None = None
+        if isinstance(space, spaces.Box):
+            low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+            if not ((low == -1.0).all() and (high == 1.0).all()):
+                self._bounds = (low, high)
+
+    def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
+        names = list(observations)
+        if not names:
+            return {}
+        for agent in names:
+            if agent not in self._index:
                 raise ValueError(
-                    f"RandomSearchPolicy does not drive {agent!r}; it drives "
-                    f"{', '.join(self.agents)}"
+                    f"{self.owner} does not drive {agent!r}; it drives {', '.join(self._agents)}"
                 )
-            if self._remaining[agent] <= 0:
-                self._current[agent], self._remaining[agent] = self._decide(
-                    agent, observations[agent]
-                )
-            self._remaining[agent] -= 1
-            action = self._current[agent]
-            actions[agent] = action.copy() if isinstance(action, np.ndarray) else action
-        return actions
-
-    def _decide(self, agent: str, observation: Any) -> tuple[Any, int]:
-        """A random (action, hold) pair, checked against walls and obstacles if asked."""
-        low, high = self.hold_steps
-        if self._checker is None:
-            return self._draw(agent), int(self._rng.integers(low, high + 1))
-        best: tuple[Any, int] | None = None
-        best_time = -1.0
-        space = self._spaces[agent]
-        draws = [(self._draw(agent), int(self._rng.integers(low, high + 1)))]
-        draws += [
-            (self._draw(agent), int(self._rng.integers(low, high + 1)))
-            for _ in range(self._checker.attempts - 1)
-        ]
-        # when every random draw runs into something: turn away at full lock, if that is free
-        draws += [(self._checker.full_lock(space, side), low) for side in (-1.0, 1.0)]
-        for action, hold in draws:
-            free, wanted = self._checker.free_time(space, action, hold, observation)
-            if free >= wanted:
-                return action, hold
-            if free > best_time:
-                best, best_time = (action, hold), free
-        assert best is not None
-        action, hold = best
-        return action, max(1, min(hold, int(best_time / self._checker.dt)))
-
-    def _draw(self, agent: str) -> Any:
-        space = self._spaces[agent]
-        if isinstance(space, spaces.Discrete):
-            # control primitives only, never the planner action after them
-            k = min(int(space.n), len(CONTROL_PRIMITIVES))
-            return int(space.start) + int(self._rng.integers(0, k))
-        assert isinstance(space, spaces.Box)
-        action = self._rng.uniform(space.low, space.high).astype(space.dtype)
-        if action.shape == (3,):
-            action[2] = -1.0  # "hybrid": a random control, never the planner
-        return action
-
-
-class _CollisionChecker:
-    """How long an action, held from the agent's observed pose, stays clear of walls and
-    obstacles (the core's ``free_time``)."""
-
-    def __init__(self, config: Any, core: Any, attempts: int, lookahead: float) -> None:
-        self._core = core
-        self.attempts = attempts
-        self.dt = float(config.dt)
-        self._lookahead = lookahead
-        # below this speed the look-ahead shrinks with the speed, so that checks stay short
-        self._crawl = max(0.1 * float(config.v_max), 1e-3)
-        self._scale = (float(config.width), float(config.height))
-        self._primitives = primitive_controls(config.v_min, config.v_max, config.phi_max)
-        self._v = ((config.v_max + config.v_min) / 2.0, (config.v_max - config.v_min) / 2.0)
-        self._phi_max = float(config.phi_max)
-
-    def full_lock(self, space: spaces.Space[Any], side: float) -> Any:
-        """The action of full speed at full steering to ``side`` (-1 right, +1 left)."""
-        if isinstance(space, spaces.Discrete):
-            # the fastest primitive steering hardest to that side
-            row = int(np.argmax(self._primitives[:, 0] * 10 + side * self._primitives[:, 1]))
-            return int(space.start) + row
-        action = np.full(space.shape, -1.0, dtype=space.dtype)
-        action[0], action[1] = 1.0, side
-        return action
-
-    def free_time(
-        self, space: spaces.Space[Any], action: Any, hold: int, observation: Any
-    ) -> tuple[float, float]:
-        """``(free seconds, wanted seconds)`` of ``action`` held ``hold`` steps."""
-        if isinstance(space, spaces.Discrete):
-            v, phi = self._primitives[int(action) - int(space.start)]
-        else:
-            v = self._v[0] + float(action[0]) * self._v[1]
-            phi = float(action[1]) * self._phi_max
-        obs = np.asarray(observation, dtype=np.float64)
-        # float32 rounding may put an agent on a wall a hair outside: clamp into the area
-        x = min(max(obs[0], 0.0), 1.0) * self._scale[0]
-        y = min(max(obs[1], 0.0), 1.0) * self._scale[1]
-        theta = float(np.arctan2(obs[3], obs[2]))
-        # the look-ahead distance at this speed, its time capped for crawling speeds (a
-        # standing car needs none)
-        wanted = hold * self.dt
-        if v > 1e-9:
-            wanted += self._lookahead / max(v, self._crawl)
-        return self._core.free_time(x, y, theta, float(v), float(phi), wanted), wanted
+        index = np.array([self._index[a] for a in names], dtype=np.int64)
+        rows = None
+        if self._obs_dim:
+            rows = np.empty((len(names), self._obs_dim), dtype=np.float32)
+            for k, agent in enumerate(names):
+                try:
+                    row = np.asarray(observations[agent], dtype=np.float32)
+                    problem = f"got shape {row.shape}"
+                except (ValueError, TypeError) as exc:
+                    row, problem = rows[:0], str(exc)
+                if row.shape != (self._obs_dim,):
+                    raise ValueError(
+                        f"{self.owner} needs the observation of {agent!r} as an array of "
+                        f"{self._obs_dim} numbers; {problem}"
+                    )
+                rows[k] = row
+        actions = self.controller.actions(index, rows)
+        if actions.ndim == 1:  # discrete indices
+            return {a: self._start + int(k) for a, k in zip(names, actions, strict=True)}
+        if self._bounds is not None:
+            low, high = self._bounds
+            actions = low + (actions + 1.0) * 0.5 * (high - low)
+        if actions.dtype != self._dtype:
+            actions = actions.astype(self._dtype)
+        return dict(zip(names, actions, strict=True))
 
 
 # The classical references live in their own module; they are part of this one's interface.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
 import textwrap
 from pathlib import Path
 from typing import Any
@@ -214,3 +216,44 @@ def test_make_policy_from_a_saved_policy_file(make_env: Any, tmp_path: Path) -> 
     wrong.write_text("def make_policy(env, seed):\n    return 42\n")
     with pytest.raises(ValueError, match="no reset"):
         make_policy(str(wrong), env, seed=5)
+
+
+# ------------------------------------------------------------------ the core's controllers
+@pytest.mark.parametrize("cls", CLASSICAL, ids=lambda c: c.__name__)
+def test_copies_continue_identically(make_env: Any, cls: type) -> None:
+    env = make_env(n_agents=4, max_steps=150, preset="obstacles")
+    obs, _ = env.reset(seed=2)
+    policy = cls(env)
+    for _ in range(25):  # lawnmower legs part-way done
+        obs = env.step(policy(obs))[0]
+    clones = [pickle.loads(pickle.dumps(policy)), copy.deepcopy(policy)]
+    for _ in range(60):
+        actions = policy(obs)
+        for clone in clones:
+            np.testing.assert_equal(clone(obs), actions)
+        obs = env.step(actions)[0]
+
+
+def test_decisions_come_from_the_observations_only(make_env: Any) -> None:
+    env = make_env(n_agents=3)
+    obs, _ = env.reset(seed=4)
+    for cls in CLASSICAL:
+        first = cls(env)(obs)
+        env.reset(seed=9)  # another state: the policy sees only the observations it is given
+        np.testing.assert_equal(cls(env)(obs), first)
+        env.reset(seed=4)
+
+
+def test_bad_parameters_of_the_core_are_value_errors(make_env: Any) -> None:
+    env = make_env(n_agents=2)
+    for kwargs in ({"lane_spacing": 0.0}, {"lane_spacing": 1e-6}, {"end_margin": -1.0}):
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            LawnmowerPolicy(env, **kwargs)
+    with pytest.raises(ValueError, match="lookahead"):
+        LawnmowerPolicy(env, lookahead="far")
+    with pytest.raises(ValueError, match="horizon"):
+        GreedyPolicy(env, horizon=100_000)
+    env.reset(seed=0)
+    policy = GreedyPolicy(env)
+    with pytest.raises(ValueError, match="observation of 'agent_0'"):
+        policy({"agent_0": np.zeros(3)})

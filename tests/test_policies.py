@@ -1,6 +1,8 @@
 from __future__ import annotations
 
+import copy
 import itertools
+import pickle
 from types import SimpleNamespace
 from typing import Any
 
@@ -256,3 +258,94 @@ def test_gym_teammates_follow_the_random_policy() -> None:
     assert np.allclose(end[0], start[0])
     assert np.all(np.hypot(*(end[1:] - start[1:])[:, :2].T) > 0.5)
     env.close()
+
+
+# ------------------------------------------------------------------ the core's random search
+def test_random_search_decides_in_the_core_from_the_observation(make_env: Any) -> None:
+    # the same observation gives the same decision, whatever the env's true state: the policy
+    # reads the agent's own pose from its observation, nothing else
+    env = make_env(n_agents=3)
+    obs, _ = env.reset(seed=0)
+    a = RandomSearchPolicy(env, seed=3)
+    b = RandomSearchPolicy(env, seed=3)
+    first = a(obs)
+    env.step(first)  # the env moves on; b still sees the old observations
+    np.testing.assert_equal(b(obs), first)
+
+
+@pytest.mark.parametrize("copy", [pickle.dumps, copy.deepcopy])
+def test_random_search_copies_continue_identically(make_env: Any, copy: Any) -> None:
+    env = make_env(n_agents=4, max_steps=120)
+    obs, _ = env.reset(seed=5)
+    policy = RandomSearchPolicy(env, seed=5)
+    for _ in range(7):  # part-way through some holds
+        obs = env.step(policy(obs))[0]
+    clone = pickle.loads(copy(policy)) if copy is pickle.dumps else copy(policy)
+    for _ in range(60):
+        actions = policy(obs)
+        np.testing.assert_equal(clone(obs), actions)
+        obs = env.step(actions)[0]
+
+
+def test_random_search_seeds(make_env: Any) -> None:
+    env = make_env(n_agents=2)
+    obs, _ = env.reset(seed=0)
+
+    def draws(seed: Any) -> list[dict[str, Any]]:
+        policy = RandomSearchPolicy(env, seed=seed, collision_aware=False)
+        return [policy(obs) for _ in range(40)]
+
+    np.testing.assert_equal(draws(2**64 - 1), draws(np.uint64(2**64 - 1)))
+    sequence = np.random.SeedSequence([7, 0x7EA3])
+    np.testing.assert_equal(draws(sequence), draws(np.random.SeedSequence([7, 0x7EA3])))
+    for bad in (-1, 2**64, 1.5, True, "3"):
+        with pytest.raises(ValueError, match=r"seed="):
+            RandomSearchPolicy(env, seed=bad)
+
+
+def test_bad_observations_raise_and_change_nothing(make_env: Any) -> None:
+    env = make_env(n_agents=3)
+    obs, _ = env.reset(seed=1)
+    policy = RandomSearchPolicy(env, seed=1)
+    twin = RandomSearchPolicy(env, seed=1)
+    bad = dict(obs) | {"agent_1": obs["agent_1"][:-1]}
+    with pytest.raises(ValueError, match="observation"):
+        policy(bad)
+    with pytest.raises(ValueError, match="observation"):
+        policy({"agent_0": None})
+    for _ in range(30):
+        np.testing.assert_equal(policy(obs), twin(obs))
+
+
+def test_limits_of_the_core_are_value_errors(make_env: Any) -> None:
+    env = make_env(n_agents=2)
+    with pytest.raises(ValueError, match="hold_steps"):
+        RandomSearchPolicy(env, hold_steps=(1, 10**6))
+    with pytest.raises(ValueError, match="attempts"):
+        RandomSearchPolicy(env, attempts=10**6)
+
+
+def test_other_envs_get_actions_inside_their_bounds() -> None:
+    other = SimpleNamespace(
+        possible_agents=["a", "b"],
+        action_space=lambda agent: spaces.Box(
+            np.array([0.0, 10.0, -2.0]), np.array([1.0, 20.0, 2.0]), dtype=np.float64
+        ),
+    )
+    policy = RandomSearchPolicy(other, seed=0, collision_aware=False)
+    seen = np.array([policy({"a": None})["a"] for _ in range(200)])
+    assert seen.dtype == np.float64
+    assert other.action_space("a").contains(seen[0])
+    assert (seen[:, 0] >= 0).all() and (seen[:, 0] <= 1).all() and seen[:, 0].std() > 0.1
+    assert (seen[:, 1] >= 10).all() and (seen[:, 1] <= 20).all()
+    assert (seen[:, 2] == -2.0).all()  # the planner flag's lowest value: never the planner
+    small = SimpleNamespace(
+        possible_agents=["a"], action_space=lambda agent: spaces.Discrete(4, start=1)
+    )
+    policy = RandomSearchPolicy(small, seed=0, collision_aware=False)
+    assert {policy({"a": None})["a"] for _ in range(200)} == {1, 2, 3, 4}
+    wide = SimpleNamespace(
+        possible_agents=["a"], action_space=lambda agent: spaces.Box(-1, 1, shape=(4,))
+    )
+    with pytest.raises(ValueError, match=r"Box\(-1, 1, \(2,\)\)"):
+        RandomSearchPolicy(wide, collision_aware=False)
