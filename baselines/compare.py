@@ -2,7 +2,7 @@
 
 Usage::
 
-    python baselines/compare.py [--policies idc random lawnmower greedy] [--agents 6 8 10]
+    python baselines/compare.py [--policies idc idc-paper random ...] [--agents 6 8 10]
         [--sigma 0 2 4] [--trials 500] [--steps 400] [--seed 0] [--set key=value ...]
         [--sweep field=v1,v2,... ...] [--preset default] [--out results/compare]
         [--workers N] [--backend local|ray] [--ray-address ADDRESS] [--quick] [--record K]
@@ -43,10 +43,13 @@ says otherwise.
 ``<out>/recordings/<policy>_n<n>_s<sigma>_t<trial>.gif`` (``record.py``; the same seeds, so
 each is exactly the episode of its row in ``trials.csv``); recordings already there are kept.
 
-Policies: ``idc``, ``idc-paper``, ``random``, ``lawnmower``, ``greedy``, a ``module:attr``
-callable ``(env, seed=...) -> policy`` or a ``.py`` file defining ``make_policy(env, seed)``
-(see ``coopsearch_env.classical.make_policy``). A policy name's env gets the config fields the
-name needs (``coopsearch_env.classical.policy_config``: ``idc-paper`` runs on
+Policies (default: the first seven): ``idc``, ``idc-paper``, ``random``, ``lawnmower``,
+``greedy``, ``learned``, ``learned-hybrid``, an ``.npz`` actor, a ``module:attr`` callable
+``(env, seed=...) -> policy`` or a ``.py`` file defining ``make_policy(env, seed)`` (see
+``coopsearch_env.classical.make_policy``). The built-in and learned policies play a chunk of
+trials without a Python step loop (``coopsearch_env.rollout``); the others step the
+ParallelEnv. A policy name's env gets the config fields the name needs
+(``coopsearch_env.classical.policy_config``: ``idc-paper`` runs on
 ``planner_variant="paper"``, ``idc`` on ``"tuned"``), so both run side by side on the same
 worlds; ``--set`` or ``--sweep`` giving such a field another value is an error. On a Ray
 cluster every node needs coopsearch_env (and any policy module) installed.
@@ -72,6 +75,7 @@ from typing import Any
 import numpy as np
 
 import coopsearch_env
+from coopsearch_env import rollout
 from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
 
@@ -82,6 +86,17 @@ if str(BASELINES) not in sys.path:  # the sibling modules, also when imported fr
 import study_results as results  # noqa: E402
 from script_options import config_overrides  # noqa: E402
 
+#: The study's policies unless ``--policies`` says otherwise: both IDC variants, the paper's
+#: random search, the classical references and the shipped learned policies.
+DEFAULT_POLICIES = (
+    "idc",
+    "idc-paper",
+    "random",
+    "lawnmower",
+    "greedy",
+    "learned",
+    "learned-hybrid",
+)
 #: What ``--quick`` changes (unless given explicitly).
 QUICK = {"trials": 10, "steps": 300, "out": Path("results/compare-quick")}
 #: Time-series points kept per trial at most (longer episodes are strided).
@@ -188,6 +203,11 @@ def run_chunk(task: Task) -> list[Result]:
     ``task``: ``config`` (env keywords), ``policy`` (label), ``factory`` (what
     ``make_policy`` builds), ``trials`` (``[(trial, seed), ...]``), ``stride``, ``point``
     (the sweep point, ``[[field, CSV text], ...]``; its values are in ``config`` already).
+
+    Built-in and learned policies play the chunk's episodes without a Python step loop
+    (:mod:`coopsearch_env.rollout`: in the Rust core, or side by side in the vector env), with
+    exactly the results of stepping the ParallelEnv; any other policy steps the ParallelEnv.
+    A batched trial's ``seconds`` is the chunk's wall time shared out evenly.
     """
     key = json.dumps(task["config"], sort_keys=True)
     if key not in _ENVS:
@@ -197,16 +217,7 @@ def run_chunk(task: Task) -> list[Result]:
     point = [list(pair) for pair in task.get("point", ())]
     swept = {name: results.sweep_value(text) for name, text in point}
     out = []
-    for trial, seed in task["trials"]:
-        start = time.perf_counter()
-        policy = make_policy(task["factory"], env, seed)
-        observations, _ = env.reset(seed=seed)
-        policy.reset(seed)
-        while env.agents:
-            observations, *_ = env.step(policy(observations))
-        seconds = time.perf_counter() - start
-        metrics = {k: float(v) for k, v in env.core.metrics().items()}
-        raw = env.core.time_series()
+    for trial, seed, metrics, raw, seconds in _episodes(env, task["factory"], task["trials"]):
         series = {name: raw[name][stride - 1 :: stride] for name in results.SERIES_NAMES}
         series.update({name: raw[name] for name in results.CELL_NAMES})
         series.update(time=raw["time"][stride - 1 :: stride], grid=env.config.grid, stride=stride)
@@ -228,6 +239,29 @@ def run_chunk(task: Task) -> list[Result]:
     return out
 
 
+def _episodes(
+    env: Any, factory: str, trials: Sequence[tuple[int, int]]
+) -> Generator[tuple[int, int, dict[str, float], Any, float], None, None]:
+    """``(trial, seed, metrics, time series, seconds)`` of each trial, played by ``factory``."""
+    if rollout.batched(factory):
+        start = time.perf_counter()
+        episodes = rollout.run_episodes(env.config, factory, [seed for _, seed in trials])
+        seconds = (time.perf_counter() - start) / max(1, len(trials))
+        for (trial, seed), episode in zip(trials, episodes, strict=True):
+            yield trial, seed, episode.metrics, episode.series, seconds
+        return
+    for trial, seed in trials:
+        start = time.perf_counter()
+        policy = make_policy(factory, env, seed)
+        observations, _ = env.reset(seed=seed)
+        policy.reset(seed)
+        while env.agents:
+            observations, *_ = env.step(policy(observations))
+        seconds = time.perf_counter() - start
+        metrics = {k: float(v) for k, v in env.core.metrics().items()}
+        yield trial, seed, metrics, env.core.time_series(), seconds
+
+
 # ------------------------------------------------------------------------------- the CLI
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
@@ -244,9 +278,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     add(
         "--policies",
         nargs="+",
-        default=["idc", "random", "lawnmower", "greedy"],
-        help="idc, idc-paper, random, lawnmower, greedy, module:attr or a .py file "
-        "(default: idc random lawnmower greedy)",
+        default=list(DEFAULT_POLICIES),
+        help="idc, idc-paper, random, lawnmower, greedy, learned, learned-hybrid, an .npz "
+        "actor, module:attr or a .py file (default: all seven built-in and shipped ones)",
     )
     add("--agents", nargs="+", type=int, default=[6, 8, 10], help="team sizes n")
     add("--sigma", nargs="+", type=float, default=[0.0, 2.0, 4.0], help="perception noise (m)")

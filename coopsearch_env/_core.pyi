@@ -13,6 +13,7 @@ __all__ = [
     "default_config_json",
     "preset_config_json",
     "preset_names",
+    "rollout",
     "validate_config_json",
 ]
 
@@ -23,6 +24,14 @@ def preset_config_json(name: str) -> str: ...
 def preset_names() -> list[str]: ...
 def validate_config_json(text: str) -> str: ...
 def bench_core(config_json: str, steps: int, seed: int) -> float: ...
+def rollout(
+    config_json: str,
+    policy: str,
+    seeds: list[int],
+    *,
+    action_mode: str = "hybrid",
+    num_threads: int = 1,
+) -> list[Simulator]: ...
 
 @final
 class Simulator:

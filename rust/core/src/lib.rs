@@ -18,6 +18,7 @@ pub mod perception;
 pub mod planner;
 pub mod render;
 pub mod rng;
+pub mod rollout;
 pub mod sim;
 pub mod spawn;
 pub mod uncertainty;

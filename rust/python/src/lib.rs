@@ -4,6 +4,7 @@
 
 mod controllers;
 mod error;
+mod rollout;
 mod simulator;
 mod vector;
 
@@ -45,6 +46,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(preset_names, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
+    m.add_function(wrap_pyfunction!(rollout::rollout, m)?)?;
     m.add_class::<simulator::Simulator>()?;
     m.add_class::<vector::VectorSimulator>()?;
     m.add_class::<controllers::ScriptedController>()?;

@@ -447,7 +447,7 @@ impl Simulator {
 }
 
 impl Simulator {
-    fn wrap(inner: CoreSimulator) -> Self {
+    pub(crate) fn wrap(inner: CoreSimulator) -> Self {
         Simulator {
             inner: Mutex::new(inner),
         }

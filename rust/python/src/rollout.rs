@@ -1,0 +1,45 @@
+//! `rollout`: whole episodes of a built-in policy inside the core, for studies.
+
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use coopsearch_core::action::ActionMode;
+use coopsearch_core::rollout::{run_episodes, Driver};
+use coopsearch_core::Config;
+
+use crate::error::to_py;
+use crate::simulator::Simulator;
+
+/// One finished `Simulator` per seed: each reset with its seed and stepped to
+/// the end by the built-in policy `policy` (`"idc"`, `"random"`, `"lawnmower"`
+/// or `"greedy"`, default settings, its randomness reset with the same seed),
+/// agents acting in `action_mode`. The episodes run on `num_threads` threads
+/// (0: all cores) with the interpreter lock released; results do not depend on it.
+#[pyfunction]
+#[pyo3(signature = (config_json, policy, seeds, *, action_mode="hybrid", num_threads=1))]
+pub fn rollout(
+    py: Python<'_>,
+    config_json: &str,
+    policy: &str,
+    seeds: Vec<u64>,
+    action_mode: &str,
+    num_threads: usize,
+) -> PyResult<Vec<Simulator>> {
+    let mode = ActionMode::parse(action_mode).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "action_mode={action_mode:?} is not supported; allowed values: {}",
+            ActionMode::NAMES.join(", ")
+        ))
+    })?;
+    let config = Config::from_json(config_json).map_err(to_py)?;
+    // Fail on a bad name here, before any thread starts.
+    Driver::named(policy, &config, mode).map_err(to_py)?;
+    let sims = py
+        .detach(|| {
+            run_episodes(&config, &seeds, num_threads, || {
+                Driver::named(policy, &config, mode)
+            })
+        })
+        .map_err(to_py)?;
+    Ok(sims.into_iter().map(Simulator::wrap).collect())
+}
