@@ -36,8 +36,8 @@ policy and setting), prints the summary table and draws the figures into ``<out>
 The files are described in ``study_results.py``; the figures in ``study_figures.py``.
 
 ``--quick`` is a small version of the whole study (every policy and setting, 10 trials of 300
-steps; about 20 s on two cores), written to ``results/compare-quick`` unless ``--out``
-says otherwise.
+steps: 630 episodes with the seven default policies), written to ``results/compare-quick``
+unless ``--out`` says otherwise.
 
 ``--record K`` also records the first K trials of each policy and setting as animated GIFs,
 ``<out>/recordings/<policy>_n<n>_s<sigma>_t<trial>.gif`` (``record.py``; the same seeds, so
