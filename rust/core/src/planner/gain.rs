@@ -3,6 +3,7 @@
 //! of its states, for every root-to-node branch of a tree at once.
 
 use crate::dynamics::Pose;
+use crate::geometry::Vec2;
 use crate::grid::Grid;
 
 use super::rrt::Tree;
@@ -31,20 +32,17 @@ pub fn branch_gains(tree: &Tree, grid: &Grid, eta: &[f64], radius: f64) -> Vec<f
         fill[node.parent] += 1;
     }
 
-    let mut seen = vec![false; grid.len()];
+    let mut seen = SeenCells::new(grid.len());
     // The cells first seen on the current path, in order, and where each
     // node's share of them begins: leaving a node unsees exactly its share.
-    let mut log: Vec<usize> = Vec::new();
+    let mut log: Vec<usize> = Vec::with_capacity(64);
     let mut mark = vec![0usize; n];
     let mut gains = vec![0.0; n];
-    let enter = |states: &[Pose], mut gain: f64, seen: &mut [bool], log: &mut Vec<usize>| {
+    let enter = |states: &[Pose], mut gain: f64, seen: &mut SeenCells, log: &mut Vec<usize>| {
         for s in states {
-            grid.for_cells_within(s.position(), radius, |c| {
-                if !seen[c] {
-                    seen[c] = true;
-                    gain += eta.get(c).copied().unwrap_or(0.0);
-                    log.push(c);
-                }
+            see_new_cells(grid, s.position(), radius, seen, |c| {
+                gain += eta.get(c).copied().unwrap_or(0.0);
+                log.push(c);
             });
         }
         gain
@@ -62,12 +60,114 @@ pub fn branch_gains(tree: &Tree, grid: &Grid, eta: &[f64], radius: f64) -> Vec<f
             stack.push((child, start[child]));
         } else {
             for c in log.drain(mark[node]..) {
-                seen[c] = false;
+                seen.remove(c);
             }
             stack.pop();
         }
     }
     gains
+}
+
+/// A set of cells, as a bitset.
+struct SeenCells {
+    words: Vec<u64>,
+}
+
+impl SeenCells {
+    fn new(cells: usize) -> SeenCells {
+        SeenCells {
+            words: vec![0; cells.div_ceil(64)],
+        }
+    }
+
+    fn remove(&mut self, cell: usize) {
+        self.words[cell / 64] &= !(1u64 << (cell % 64));
+    }
+}
+
+/// Below this magnitude a float converts to `i64` exactly once truncated; at
+/// and above it every float is a whole number.
+const EXACT_TRUNCATION: f64 = 4_503_599_627_370_496.0;
+
+/// `x.ceil().max(0.0) as i64` without a libm call (the baseline x86-64
+/// target has no rounding instruction), by truncation.
+#[inline]
+fn ceil_at_least_zero(x: f64) -> i64 {
+    if x.abs() < EXACT_TRUNCATION {
+        let t = x as i64;
+        (t + i64::from((t as f64) < x)).max(0)
+    } else {
+        x.ceil().max(0.0) as i64
+    }
+}
+
+/// `x.floor().min(top) as i64` the same way.
+#[inline]
+fn floor_at_most(x: f64, top: f64) -> i64 {
+    if x.abs() < EXACT_TRUNCATION && top.abs() < EXACT_TRUNCATION {
+        let t = x as i64;
+        (t - i64::from((t as f64) > x)).min(top as i64)
+    } else {
+        x.floor().min(top) as i64
+    }
+}
+
+/// Adds to `seen` the cells whose centre is within `radius` of `p` and calls
+/// `new` with each one it did not hold: the cells [`Grid::for_cells_within`]
+/// visits (its bounding box and its test `dx * dx + dy * dy <= r * r`), in
+/// its order, less those already seen. A branch's next state sees nearly
+/// the same cells as the one before, so the test is evaluated only on the
+/// unseen cells of the box, found a bitset word at a time.
+#[inline]
+fn see_new_cells(
+    grid: &Grid,
+    p: Vec2,
+    radius: f64,
+    seen: &mut SeenCells,
+    mut new: impl FnMut(usize),
+) {
+    let (px, py, cell_w, cell_h, nx) = (p.x, p.y, grid.cell_w, grid.cell_h, grid.nx);
+    // The box of `Grid::for_cells_within`: centres (i + 0.5) * size within
+    // [centre - r, centre + r], clamped to the grid.
+    let x0 = ceil_at_least_zero((px - radius) / cell_w - 0.5);
+    let x1 = floor_at_most((px + radius) / cell_w - 0.5, nx as f64 - 1.0);
+    let mut iy = ceil_at_least_zero((py - radius) / cell_h - 0.5);
+    let y1 = floor_at_most((py + radius) / cell_h - 0.5, grid.ny as f64 - 1.0);
+    if x0 > x1 {
+        return;
+    }
+    let r2 = radius * radius;
+    while iy <= y1 {
+        let row = iy as usize * nx;
+        let (first, last) = (row + x0 as usize, row + x1 as usize);
+        let mut dy2 = None;
+        let (mut w, high_word) = (first / 64, last / 64);
+        let mut mask = u64::MAX << (first % 64);
+        loop {
+            if w == high_word {
+                mask &= u64::MAX >> (63 - last % 64);
+            }
+            let mut unseen = mask & !seen.words[w];
+            while unseen != 0 {
+                let cell = w * 64 + unseen.trailing_zeros() as usize;
+                unseen &= unseen - 1;
+                let dy2 = *dy2.get_or_insert_with(|| {
+                    let dy = (iy as f64 + 0.5) * cell_h - py;
+                    dy * dy
+                });
+                let dx = ((cell - row) as f64 + 0.5) * cell_w - px;
+                if dx * dx + dy2 <= r2 {
+                    seen.words[w] |= 1u64 << (cell % 64);
+                    new(cell);
+                }
+            }
+            if w == high_word {
+                break;
+            }
+            (w, mask) = (w + 1, u64::MAX);
+        }
+        iy += 1;
+    }
 }
 
 /// The same sum for one explicit list of states (the reference the tree walk
@@ -94,6 +194,7 @@ mod tests {
     use crate::planner::sampling::Sampler;
     use crate::rng::{stream_at, Stream};
     use crate::world::World;
+    use rand::Rng;
 
     #[test]
     fn tree_walk_matches_each_branch_counted_alone() {
@@ -123,15 +224,115 @@ mod tests {
         let gains = branch_gains(&tree, &grid, &eta, 20.0);
         for k in 0..tree.len() {
             let (states, _) = tree.branch(k);
+            // The same cells added in the same order: the same sum, bit for bit.
             let alone = states_gain(&states, &grid, &eta, 20.0);
-            assert!(
-                (gains[k] - alone).abs() < 1e-9,
-                "node {k}: {} vs {alone}",
-                gains[k]
-            );
+            assert_eq!(gains[k].to_bits(), alone.to_bits(), "node {k}");
             // A branch sees at least what its parent's branch sees.
             let parent = tree.nodes()[k].parent;
             assert!(gains[k] >= gains[parent] - 1e-12);
+        }
+    }
+
+    /// The cells `see_new_cells` reports from `p`, given the cells already seen.
+    fn new_cells(grid: &Grid, p: Vec2, radius: f64, seen: &[usize]) -> Vec<usize> {
+        let mut set = SeenCells::new(grid.len());
+        for &c in seen {
+            set.words[c / 64] |= 1 << (c % 64);
+        }
+        let mut cells = Vec::new();
+        see_new_cells(grid, p, radius, &mut set, |c| cells.push(c));
+        cells
+    }
+
+    fn grid_cells(grid: &Grid, p: Vec2, radius: f64) -> Vec<usize> {
+        let mut cells = Vec::new();
+        grid.for_cells_within(p, radius, |c| cells.push(c));
+        cells
+    }
+
+    #[test]
+    fn new_cells_are_the_grids_in_its_order_less_the_seen() {
+        // Rows of 20 cells (runs inside one bitset word or across two) and
+        // of 70 (across words), points inside, on cell edges and centres,
+        // outside the area; radii below a cell, between, and beyond the area.
+        let grids = [
+            Grid::new(150.0, 100.0, 20, 10),
+            Grid::new(70.0, 30.0, 70, 3),
+            Grid::new(10.0, 10.0, 1, 1),
+        ];
+        let mut rng = stream_at(4, Stream::Planner as u64);
+        for grid in grids {
+            for k in 0..3000 {
+                let p = match k % 4 {
+                    0 => Vec2::new(
+                        (rng.random::<f64>() * 1.4 - 0.2) * grid.cell_w * grid.nx as f64,
+                        (rng.random::<f64>() * 1.4 - 0.2) * grid.cell_h * grid.ny as f64,
+                    ),
+                    // Cell corners and centres: ties of the bounding box and the test.
+                    1 => Vec2::new(
+                        (k % 23) as f64 * grid.cell_w * 0.5,
+                        (k % 7) as f64 * grid.cell_h * 0.5,
+                    ),
+                    _ => Vec2::new(
+                        rng.random::<f64>() * grid.cell_w * grid.nx as f64,
+                        rng.random::<f64>() * grid.cell_h * grid.ny as f64,
+                    ),
+                };
+                let radius =
+                    [0.4, 5.0, 6.25, 20.0, 33.3, 500.0][k % 6] * grid.cell_w.min(10.0) / 7.5;
+                let all = grid_cells(&grid, p, radius);
+                assert_eq!(new_cells(&grid, p, radius, &[]), all, "{p:?} r {radius}");
+                // Every other cell of the grid already seen.
+                let seen: Vec<usize> = (0..grid.len()).filter(|c| (c + k) % 2 == 0).collect();
+                let unseen: Vec<usize> = all.iter().copied().filter(|c| (c + k) % 2 == 1).collect();
+                assert_eq!(
+                    new_cells(&grid, p, radius, &seen),
+                    unseen,
+                    "{p:?} r {radius}"
+                );
+            }
+        }
+        let grid = grids[0];
+        for p in [Vec2::new(f64::NAN, 5.0), Vec2::new(f64::INFINITY, 5.0)] {
+            assert_eq!(new_cells(&grid, p, 20.0, &[]), grid_cells(&grid, p, 20.0));
+        }
+        assert_eq!(
+            new_cells(&grid, Vec2::new(75.0, 50.0), f64::NAN, &[]),
+            grid_cells(&grid, Vec2::new(75.0, 50.0), f64::NAN)
+        );
+    }
+
+    #[test]
+    fn rounding_without_libm_matches_ceil_and_floor() {
+        let values = [
+            -3.5,
+            -1.0,
+            -0.5,
+            -0.0,
+            0.0,
+            1e-300,
+            0.5,
+            1.0,
+            2.0 - 1e-16,
+            7.25,
+            1e15 + 0.5,
+            4.6e15,
+            1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for x in values {
+            for v in [x, -x] {
+                assert_eq!(ceil_at_least_zero(v), v.ceil().max(0.0) as i64, "{v}");
+                for top in [-1.0, 0.0, 19.0, 1e18] {
+                    assert_eq!(
+                        floor_at_most(v, top),
+                        v.floor().min(top) as i64,
+                        "{v} {top}"
+                    );
+                }
+            }
         }
     }
 
