@@ -83,20 +83,54 @@ impl Arc {
         }
     }
 
+    /// An arc from its parts: `omega` and the sine and cosine of the start
+    /// heading must be the values `Arc::new` computes (`yaw_rate` and
+    /// `start.theta.sin_cos()`), for callers that already have them.
+    pub(crate) fn with_parts(start: Pose, speed: f64, omega: f64, sin_cos: (f64, f64)) -> Self {
+        Arc {
+            start,
+            speed,
+            omega,
+            start_sin: sin_cos.0,
+            start_cos: sin_cos.1,
+        }
+    }
+
     /// The pose `t` seconds after the start.
     pub fn at(&self, t: f64) -> Pose {
+        self.at_with_sin_cos(t).0
+    }
+
+    /// [`Arc::at`], with the sine and cosine of the end heading when they
+    /// come for free: computed on the way (or the start's, straight ahead)
+    /// and not invalidated by wrapping, which leaves most headings as they are.
+    #[inline]
+    pub(crate) fn at_with_sin_cos(&self, t: f64) -> (Pose, Option<(f64, f64)>) {
         let s = &self.start;
-        if self.omega.abs() < STRAIGHT_YAW_RATE {
+        let (pose, raw, sin_cos) = if self.omega.abs() < STRAIGHT_YAW_RATE {
             let d = self.speed * t;
-            return Pose::new(s.x + d * self.start_cos, s.y + d * self.start_sin, s.theta);
-        }
-        let theta = s.theta + self.omega * t;
-        let (s1, c1) = theta.sin_cos();
-        let radius = self.speed / self.omega;
-        Pose::new(
-            s.x + radius * (s1 - self.start_sin),
-            s.y - radius * (c1 - self.start_cos),
-            theta,
+            (
+                Pose::new(s.x + d * self.start_cos, s.y + d * self.start_sin, s.theta),
+                s.theta,
+                (self.start_sin, self.start_cos),
+            )
+        } else {
+            let theta = s.theta + self.omega * t;
+            let (s1, c1) = theta.sin_cos();
+            let radius = self.speed / self.omega;
+            (
+                Pose::new(
+                    s.x + radius * (s1 - self.start_sin),
+                    s.y - radius * (c1 - self.start_cos),
+                    theta,
+                ),
+                theta,
+                (s1, c1),
+            )
+        };
+        (
+            pose,
+            (pose.theta.to_bits() == raw.to_bits()).then_some(sin_cos),
         )
     }
 
@@ -145,6 +179,32 @@ impl Arc {
         } else {
             TAU / self.omega.abs()
         }
+    }
+}
+
+/// Pushes to `out` the state after each of `steps` steps of `dt` from
+/// `start`: bit for bit `state = Arc::new(state, control, L).at(dt)` step
+/// after step, with the yaw rate `omega` (`yaw_rate(control, L)`) and the
+/// start's `sin_cos` given, and each next step's sine and cosine taken from
+/// the step before whenever that is the same value.
+pub(crate) fn push_steps(
+    start: Pose,
+    sin_cos: (f64, f64),
+    speed: f64,
+    omega: f64,
+    dt: f64,
+    steps: usize,
+    out: &mut Vec<Pose>,
+) {
+    let (mut state, mut sin_cos) = (start, sin_cos);
+    for _ in 0..steps {
+        let (next, end) = Arc::with_parts(state, speed, omega, sin_cos).at_with_sin_cos(dt);
+        sin_cos = match end {
+            Some(sc) => sc,
+            None => next.theta.sin_cos(),
+        };
+        out.push(next);
+        state = next;
     }
 }
 
@@ -237,6 +297,39 @@ mod tests {
             for (k, p) in arc.positions_every(0.125, 8).enumerate() {
                 let exact = arc.at(0.125 * (k + 1) as f64);
                 assert!((p - exact.position()).norm() < 1e-12, "phi {phi} k {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn carried_steps_are_the_stepped_arcs_bit_for_bit() {
+        // Headings that wrap past +-pi on the way, straight and standing cars.
+        let l = 2.5;
+        for (theta, v, phi) in [
+            (3.0, 5.0, 0.6),
+            (-3.0, 5.0, -0.6),
+            (std::f64::consts::PI, 4.0, 0.3),
+            (-2.0, 5.0, 0.0),
+            (0.5, 0.0, 0.6),
+            (1.0, 3.0, 1e-14),
+            (2.9, 1e-9, 0.5),
+        ] {
+            let (start, control) = (Pose::new(10.0, 20.0, theta), Control { v, phi });
+            let mut carried = Vec::new();
+            push_steps(
+                start,
+                start.theta.sin_cos(),
+                v,
+                yaw_rate(control, l),
+                0.5,
+                40,
+                &mut carried,
+            );
+            let mut state = start;
+            for (k, c) in carried.iter().enumerate() {
+                state = Arc::new(state, control, l).at(0.5);
+                let bits = |p: &Pose| [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()];
+                assert_eq!(bits(c), bits(&state), "{theta} {v} {phi} step {k}");
             }
         }
     }

@@ -10,7 +10,7 @@
 use rand::Rng;
 
 use crate::config::Config;
-use crate::dynamics::{wrap_angle, Arc, Control, Pose};
+use crate::dynamics::{push_steps, wrap_angle, yaw_rate, Arc, Control, Pose};
 use crate::geometry::Vec2;
 use crate::world::World;
 
@@ -85,9 +85,16 @@ fn at_least(x: f64, low: f64) -> bool {
 /// The pose after `steps` steps of `control` from `start` in one closed form
 /// (the formula of `Arc::at`, sharing the start's sine and cosine between the
 /// sampled edges of one extension).
-fn arc_end(start: Pose, sin0: f64, cos0: f64, control: Control, car: Car, steps: usize) -> Pose {
+fn arc_end(
+    start: Pose,
+    sin0: f64,
+    cos0: f64,
+    control: Control,
+    omega: f64,
+    car: Car,
+    steps: usize,
+) -> Pose {
     let t = car.dt * steps as f64;
-    let omega = crate::dynamics::yaw_rate(control, car.wheelbase);
     if omega.abs() < 1e-12 {
         let d = control.v * t;
         return Pose::new(start.x + d * cos0, start.y + d * sin0, start.theta);
@@ -255,14 +262,17 @@ pub struct Rrt<'a> {
     world: &'a World,
     car: Car,
     settings: RrtSettings,
-    /// The sampled edges of one extension: `(control, steps)`.
-    edges: Vec<(Control, usize)>,
+    /// The sampled edges of one extension: `(control, steps, yaw rate)`.
+    edges: Vec<(Control, usize, f64)>,
     /// The states of the edge being checked.
     edge_states: Vec<Pose>,
     /// `(distance of the edge's end to the sample, edge)`.
     order: Vec<(f64, usize)>,
     /// Bounding circles of the obstacles, for quick clearance bounds.
     bounds: Vec<(Vec2, f64)>,
+    /// The extreme edges' controls at `v_max` (full left, straight, full
+    /// right) and their yaw rates.
+    extremes: [(Control, f64); 3],
 }
 
 impl<'a> Rrt<'a> {
@@ -271,6 +281,10 @@ impl<'a> Rrt<'a> {
     pub fn new(world: &'a World, car: Car, settings: RrtSettings) -> Rrt<'a> {
         let low = settings.duration_steps[0].max(1);
         let high = settings.duration_steps[1].max(low);
+        let extreme = |phi: f64| {
+            let control = Control { v: car.v_max, phi };
+            (control, yaw_rate(control, car.wheelbase))
+        };
         Rrt {
             world,
             car,
@@ -287,7 +301,31 @@ impl<'a> Rrt<'a> {
                 .iter()
                 .map(|o| o.bounding_circle())
                 .collect(),
+            extremes: [extreme(car.phi_max), extreme(0.0), extreme(-car.phi_max)],
         }
+    }
+
+    /// Fills `edge_states` with the states after each of `steps` steps of
+    /// `control` (yaw rate `omega`) from `start`, whose heading's sine and
+    /// cosine are `sin_cos`: exactly as the environment reaches them.
+    fn drive_edge(
+        &mut self,
+        start: Pose,
+        sin_cos: (f64, f64),
+        control: Control,
+        omega: f64,
+        steps: usize,
+    ) {
+        self.edge_states.clear();
+        push_steps(
+            start,
+            sin_cos,
+            control.v,
+            omega,
+            self.car.dt,
+            steps,
+            &mut self.edge_states,
+        );
     }
 
     /// The metric of nearest-node search: `dx^2 + dy^2 + (w * wrap(dtheta))^2` (squared).
@@ -357,20 +395,14 @@ impl<'a> Rrt<'a> {
     /// near an obstacle it is often the only way out; with these edges in the
     /// tree an escape the car can make is never missed by chance.
     pub fn add_extremes(&mut self, tree: &mut Tree) -> usize {
-        let car = self.car;
         let (root, steps) = (tree.root(), self.settings.duration_steps[1]);
         if !self.world.is_free(root.position()) {
             return 0;
         }
+        let sin_cos = root.theta.sin_cos();
         let mut added = 0;
-        for phi in [car.phi_max, 0.0, -car.phi_max] {
-            let control = Control { v: car.v_max, phi };
-            self.edge_states.clear();
-            let mut state = root;
-            for _ in 0..steps {
-                state = Arc::new(state, control, car.wheelbase).at(car.dt);
-                self.edge_states.push(state);
-            }
+        for (control, omega) in self.extremes {
+            self.drive_edge(root, sin_cos, control, omega, steps);
             if self.edge_is_free(root, control, &self.edge_states) {
                 tree.push(0, control, &self.edge_states);
                 added += 1;
@@ -395,31 +427,33 @@ impl<'a> Rrt<'a> {
         let [low, high] = self.settings.duration_steps;
         let start = tree.nodes[from].pose;
         let (start_sin, start_cos) = start.theta.sin_cos();
+        let samples = self.settings.control_samples;
         self.edges.clear();
         self.order.clear();
-        for k in 0..self.settings.control_samples {
+        for k in 0..samples {
             let control = Control {
                 v: uniform_in(rng, car.v_min, car.v_max),
                 phi: uniform_in(rng, -car.phi_max, car.phi_max),
             };
             let steps = low + rng.random_range(0..=high - low);
-            // Ranked by the closed-form end of the whole edge (within ~1e-12 m
-            // of the step-by-step states, which only the checked edges need).
-            let end = arc_end(start, start_sin, start_cos, control, car, steps);
-            self.edges.push((control, steps));
-            self.order.push((self.distance_sq(end, target), k));
+            let omega = yaw_rate(control, car.wheelbase);
+            self.edges.push((control, steps, omega));
+            if samples > 1 {
+                // Ranked by the closed-form end of the whole edge (within ~1e-12 m
+                // of the step-by-step states, which only the checked edges need).
+                let end = arc_end(start, start_sin, start_cos, control, omega, car, steps);
+                self.order.push((self.distance_sq(end, target), k));
+            } else {
+                // A single sample needs no ranking.
+                self.order.push((0.0, k));
+            }
         }
         self.order
             .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         for rank in 0..self.order.len() {
-            let (control, steps) = self.edges[self.order[rank].1];
+            let (control, steps, omega) = self.edges[self.order[rank].1];
             // The states exactly as the environment reaches them, step by step.
-            self.edge_states.clear();
-            let mut state = start;
-            for _ in 0..steps {
-                state = Arc::new(state, control, car.wheelbase).at(car.dt);
-                self.edge_states.push(state);
-            }
+            self.drive_edge(start, (start_sin, start_cos), control, omega, steps);
             if self.edge_is_free(start, control, &self.edge_states) {
                 return Some(tree.push(from, control, &self.edge_states));
             }
@@ -432,16 +466,12 @@ impl<'a> Rrt<'a> {
     /// A car facing a wall closer than it can turn away from is not live:
     /// without reverse it could only stop there for good.
     pub fn is_live(&mut self, pose: Pose) -> bool {
-        let car = self.car;
         let steps = self.settings.duration_steps[1];
-        [0.0, car.phi_max, -car.phi_max].into_iter().any(|phi| {
-            let control = Control { v: car.v_max, phi };
-            self.edge_states.clear();
-            let mut state = pose;
-            for _ in 0..steps {
-                state = Arc::new(state, control, car.wheelbase).at(car.dt);
-                self.edge_states.push(state);
-            }
+        let sin_cos = pose.theta.sin_cos();
+        // Straight first, then full left and full right.
+        [1, 0, 2].into_iter().any(|k| {
+            let (control, omega) = self.extremes[k];
+            self.drive_edge(pose, sin_cos, control, omega, steps);
             self.edge_is_free(pose, control, &self.edge_states)
         })
     }
@@ -551,7 +581,8 @@ mod tests {
             let control = Control { v, phi };
             let start = Pose::new(20.0, 30.0, 2.8);
             let (s0, c0) = start.theta.sin_cos();
-            let end = arc_end(start, s0, c0, control, car, 5);
+            let omega = yaw_rate(control, car.wheelbase);
+            let end = arc_end(start, s0, c0, control, omega, car, 5);
             let mut state = start;
             for _ in 0..5 {
                 state = Arc::new(state, control, car.wheelbase).at(car.dt);
@@ -624,6 +655,30 @@ mod tests {
         assert_eq!(states.len(), controls.len() + 1);
         assert_eq!(controls.len(), tree.nodes()[leaf].depth);
         assert_eq!(*states.last().unwrap(), tree.nodes()[leaf].pose);
+    }
+
+    #[test]
+    fn edges_hold_the_environments_states() {
+        // Every edge, sampled or extreme, is the stepped arc of its control.
+        for samples in [1, 4] {
+            let (world, car, settings, sampler) = setup(vec![Obstacle::circle([70.0, 45.0], 6.0)]);
+            let settings = RrtSettings {
+                control_samples: samples,
+                ..settings
+            };
+            let mut rrt = Rrt::new(&world, car, settings);
+            let mut rng = stream_at(10, Stream::Planner as u64);
+            let mut tree = Tree::new(Pose::new(60.0, 40.0, 3.1));
+            rrt.add_extremes(&mut tree);
+            rrt.grow(&mut tree, &sampler, 60, Growth::Tree, &mut rng);
+            for (k, n) in tree.nodes().iter().enumerate().skip(1) {
+                let mut state = tree.nodes()[n.parent].pose;
+                for s in tree.edge_states(k) {
+                    state = Arc::new(state, n.control, car.wheelbase).at(car.dt);
+                    assert_eq!(*s, state, "node {k}");
+                }
+            }
+        }
     }
 
     #[test]
