@@ -154,19 +154,26 @@ pub struct Tree {
     states: Vec<Pose>,
 }
 
+/// Room reserved in a new tree, so that a planner's tree (the defaults grow
+/// 20 nodes of 2-4 steps) rarely reallocates while it grows.
+const RESERVED_NODES: usize = 32;
+const RESERVED_STATES: usize = 128;
+
 impl Tree {
     /// A tree of the root alone.
     pub fn new(root: Pose) -> Tree {
+        let mut nodes = Vec::with_capacity(RESERVED_NODES);
+        nodes.push(Node {
+            pose: root,
+            parent: 0,
+            control: Control::default(),
+            steps: 0,
+            depth: 0,
+            first_state: 0,
+        });
         Tree {
-            nodes: vec![Node {
-                pose: root,
-                parent: 0,
-                control: Control::default(),
-                steps: 0,
-                depth: 0,
-                first_state: 0,
-            }],
-            states: Vec::new(),
+            nodes,
+            states: Vec::with_capacity(RESERVED_STATES),
         }
     }
 
@@ -199,7 +206,8 @@ impl Tree {
 
     /// Node indices from the root to `node`, both included.
     pub fn path_to(&self, node: usize) -> Vec<usize> {
-        let mut path = vec![node];
+        let mut path = Vec::with_capacity(16);
+        path.push(node);
         let mut k = node;
         while k != 0 {
             k = self.nodes[k].parent;
@@ -212,16 +220,17 @@ impl Tree {
     /// The root-to-`node` branch: the state at every step (root first) and the
     /// control of every step (one fewer).
     pub fn branch(&self, node: usize) -> (Vec<Pose>, Vec<Control>) {
+        // Filled from the leaf back: every edge's steps end at its node's depth.
         let depth = self.nodes[node].depth;
-        let mut states = Vec::with_capacity(depth + 1);
-        let mut controls = Vec::with_capacity(depth);
-        states.push(self.root());
-        for k in self.path_to(node).into_iter().skip(1) {
-            states.extend_from_slice(self.edge_states(k));
-            controls.extend(std::iter::repeat_n(
-                self.nodes[k].control,
-                self.nodes[k].steps,
-            ));
+        let mut states = vec![self.root(); depth + 1];
+        let mut controls = vec![Control::default(); depth];
+        let mut k = node;
+        while k != 0 {
+            let n = &self.nodes[k];
+            let first = n.depth - n.steps;
+            states[first + 1..=n.depth].copy_from_slice(self.edge_states(k));
+            controls[first..n.depth].fill(n.control);
+            k = n.parent;
         }
         (states, controls)
     }
@@ -655,6 +664,24 @@ mod tests {
         assert_eq!(states.len(), controls.len() + 1);
         assert_eq!(controls.len(), tree.nodes()[leaf].depth);
         assert_eq!(*states.last().unwrap(), tree.nodes()[leaf].pose);
+    }
+
+    #[test]
+    fn branches_are_their_edges_root_to_node() {
+        let (world, car, settings, sampler) = setup(vec![]);
+        let mut rrt = Rrt::new(&world, car, settings);
+        let mut rng = stream_at(8, Stream::Planner as u64);
+        let mut tree = Tree::new(Pose::new(60.0, 40.0, -2.0));
+        rrt.add_extremes(&mut tree);
+        rrt.grow(&mut tree, &sampler, 40, Growth::Tree, &mut rng);
+        for k in 0..tree.len() {
+            let (mut states, mut controls) = (vec![tree.root()], Vec::new());
+            for n in tree.path_to(k).into_iter().skip(1) {
+                states.extend_from_slice(tree.edge_states(n));
+                controls.extend(vec![tree.nodes()[n].control; tree.nodes()[n].steps]);
+            }
+            assert_eq!(tree.branch(k), (states, controls), "node {k}");
+        }
     }
 
     #[test]
