@@ -50,6 +50,22 @@ pub fn discrete_frechet_below(p: &[Vec2], q: &[Vec2], bound: f64, buffer: &mut V
     }
     let m = q.len();
     let bound_sq = if bound > 0.0 { bound * bound } else { 0.0 };
+    // Every coupling ends with the last two vertices: their squared distance
+    // (as the programme computes it) bounds the cost below, and once it
+    // reaches `bound_sq` the programme is not needed. With `bound_sq` normal
+    // its square root is `bound` again, so the value returned is `>= bound`.
+    if bound_sq.is_normal() {
+        let end = if p.len() == 1 {
+            (p[0] - q[m - 1]).norm_squared()
+        } else {
+            let (a, b) = (p[p.len() - 1], q[m - 1]);
+            let (dx, dy) = (a.x - b.x, a.y - b.y);
+            dx * dx + dy * dy
+        };
+        if end >= bound_sq {
+            return end.sqrt();
+        }
+    }
     // buffer = [row | dist]: row[j] is the coupling cost c(i, j) of the
     // current row i, dist[j] the squared distance from p[i] to q[j] (computed
     // first, off the recurrence's dependency chain). Squared distances keep
@@ -146,6 +162,19 @@ mod tests {
     }
 
     #[test]
+    fn far_ends_are_answered_without_the_programme() {
+        // The last vertices are 10 apart: any bound up to 10 is answered with
+        // their distance, a lower bound of the distance (here exact).
+        let a = pts(&[(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)]);
+        let b = pts(&[(0.0, 1.0), (1.0, 1.0), (2.0, 10.0)]);
+        assert_eq!(discrete_frechet(&a, &b), 10.0);
+        for bound in [0.5, 3.0, 10.0] {
+            assert_eq!(discrete_frechet_below(&a, &b, bound, &mut Vec::new()), 10.0);
+        }
+        assert_eq!(discrete_frechet_below(&a, &b, 10.5, &mut Vec::new()), 10.0);
+    }
+
+    #[test]
     fn empty_curves_have_no_coupling() {
         let a = pts(&[(0.0, 0.0)]);
         assert_eq!(discrete_frechet(&a, &[]), f64::INFINITY);
@@ -155,6 +184,15 @@ mod tests {
     fn curve() -> impl Strategy<Value = Vec<Vec2>> {
         prop::collection::vec((-10.0..10.0f64, -10.0..10.0f64), 1..7)
             .prop_map(|v| v.into_iter().map(|(x, y)| Vec2::new(x, y)).collect())
+    }
+
+    /// Small whole coordinates: many equal distances, ties for every bound.
+    fn grid_curve() -> impl Strategy<Value = Vec<Vec2>> {
+        prop::collection::vec((-3i32..3, -3i32..3), 1..9).prop_map(|v| {
+            v.into_iter()
+                .map(|(x, y)| Vec2::new(x as f64, y as f64))
+                .collect()
+        })
     }
 
     proptest! {
@@ -169,6 +207,23 @@ mod tests {
             } else {
                 prop_assert!(bounded >= bound && bounded <= exact + 1e-12, "{bounded} {exact} {bound}");
             }
+        }
+
+        #[test]
+        fn the_min_over_guesses_is_the_exact_min_bit_for_bit(
+            (p, guesses) in prop_oneof![
+                (curve(), prop::collection::vec(curve(), 1..5)),
+                (grid_curve(), prop::collection::vec(grid_curve(), 1..5)),
+            ]
+        ) {
+            // How the planner uses it: each distance bounded by the nearest so far.
+            let mut buffer = Vec::new();
+            let mut nearest = f64::INFINITY;
+            for g in &guesses {
+                nearest = nearest.min(discrete_frechet_below(&p, g, nearest, &mut buffer));
+            }
+            let exact = guesses.iter().map(|g| discrete_frechet(&p, g)).fold(f64::INFINITY, f64::min);
+            prop_assert_eq!(nearest.to_bits(), exact.to_bits());
         }
 
         #[test]
