@@ -16,9 +16,28 @@ use super::{
 };
 use crate::action::ActionMode;
 use crate::config::Config;
-use crate::dynamics::Arc;
+use crate::dynamics::{yaw_rate, Control, Pose};
 use crate::error::{CoreError, Result};
+use crate::geometry::Vec2;
 use crate::grid::Grid;
+
+/// `x.floor()` without the library call (no SSE4.1 on the baseline target).
+fn floor(x: f64) -> f64 {
+    if x.abs() >= 4.5e15 || x.is_nan() {
+        return x.floor();
+    }
+    let t = x as i64 as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// `x.ceil()`, as [`floor`].
+fn ceil(x: f64) -> f64 {
+    -floor(-x)
+}
 
 /// Largest `horizon * samples_per_step`: arc points scored per primitive.
 pub const MAX_SAMPLES: usize = 10_000;
@@ -46,17 +65,44 @@ pub struct Greedy {
     checker: Checker,
     grid: Grid,
     sensor_radius: f64,
-    wheelbase: f64,
-    dt: f64,
     settings: GreedySettings,
     n_agents: usize,
     /// Every primitive as the action mode drives it.
     options: Vec<Command>,
+    /// How each option's rollout is swept.
+    sweeps: Vec<Sweep>,
     /// Tie-breaks, far below one cell's `eta`.
     tie_break: Vec<f64>,
-    /// `marks[cell] == generation`: the cell already counts for this rollout.
-    marks: Vec<u32>,
-    generation: u32,
+    /// Reused buffers of one decision.
+    scratch: Scratch,
+}
+
+/// One option's rollout from any pose: its arc sampled `samples_per_step`
+/// times a step by turning the heading a fixed angle at a time (one `sin_cos`
+/// per decision, as [`crate::dynamics::Arc::positions_every`] does).
+#[derive(Debug, Clone, Copy)]
+struct Sweep {
+    /// The turn of the heading per sample, and its sine and cosine.
+    turn: f64,
+    turn_sin: f64,
+    turn_cos: f64,
+    /// `v / omega` (m), or `None` for a straight line.
+    radius: Option<f64>,
+    /// Metres per sample along a straight line.
+    advance: f64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// The sample points of the rollout being scored.
+    points: Vec<Vec2>,
+    /// Its states after each step, and the sine and cosine of their headings.
+    states: Vec<Pose>,
+    headings: Vec<(f64, f64)>,
+    /// Per row of cells, the prefix sums of the map's weights (`nx + 1` each).
+    prefix: Vec<f64>,
+    /// The x-intervals one row's cell centres must fall in to be swept.
+    intervals: Vec<(f64, f64)>,
 }
 
 impl Greedy {
@@ -83,19 +129,35 @@ impl Greedy {
             .iter()
             .map(|o| 1e-6 * o.control.v / config.v_max.max(1e-9) - 1e-7 * o.control.phi.abs())
             .collect();
+        let spacing = config.dt / settings.samples_per_step as f64;
+        let sweeps = options
+            .iter()
+            .map(|o| {
+                let omega = yaw_rate(o.control, config.wheelbase);
+                // as Arc treats it: below this yaw rate, a straight line
+                let straight = omega.abs() < 1e-12;
+                let turn = if straight { 0.0 } else { omega * spacing };
+                let (turn_sin, turn_cos) = turn.sin_cos();
+                Sweep {
+                    turn,
+                    turn_sin,
+                    turn_cos,
+                    radius: (!straight).then(|| o.control.v / omega),
+                    advance: o.control.v * spacing,
+                }
+            })
+            .collect();
         let grid = Grid::new(config.width, config.height, config.grid[0], config.grid[1]);
         Ok(Greedy {
             checker: Checker::new(config),
             grid,
             sensor_radius: config.sensor_radius,
-            wheelbase: config.wheelbase,
-            dt: config.dt,
             settings,
             n_agents: config.n_agents,
             options,
+            sweeps,
             tie_break,
-            marks: vec![0; grid.len()],
-            generation: 0,
+            scratch: Scratch::default(),
         })
     }
 
@@ -103,30 +165,170 @@ impl Greedy {
         self.settings
     }
 
-    /// The `eta` of the distinct cells the sensor sweeps along option `k`'s rollout.
-    fn gain(&mut self, pose: crate::dynamics::Pose, k: usize, eta: &[f32]) -> f64 {
-        self.generation = self.generation.wrapping_add(1);
-        if self.generation == 0 {
-            self.marks.fill(0);
-            self.generation = 1;
-        }
-        let (generation, marks) = (self.generation, &mut self.marks);
+    /// Option `k`'s rollout from `pose` (whose heading has sine `sin0` and
+    /// cosine `cos0`) into the scratch buffers: its sample points, and its
+    /// state and heading after each step.
+    fn sweep(&mut self, pose: Pose, sin0: f64, cos0: f64, k: usize) {
+        let sweep = self.sweeps[k];
         let GreedySettings {
             horizon,
             samples_per_step,
         } = self.settings;
-        let arc = Arc::new(pose, self.options[k].control, self.wheelbase);
-        let spacing = self.dt / samples_per_step as f64;
-        let mut gain = 0.0;
-        for p in arc.positions_every(spacing, horizon * samples_per_step) {
-            self.grid.for_cells_within(p, self.sensor_radius, |cell| {
-                if marks[cell] != generation {
-                    marks[cell] = generation;
-                    gain += eta_weight(eta[cell]);
+        let Scratch {
+            points,
+            states,
+            headings,
+            ..
+        } = &mut self.scratch;
+        points.clear();
+        states.clear();
+        headings.clear();
+        let (mut sin, mut cos) = (sin0, cos0);
+        let mut in_step = 0;
+        for j in 1..=horizon * samples_per_step {
+            let p = match sweep.radius {
+                None => {
+                    let d = sweep.advance * j as f64;
+                    Vec2::new(pose.x + d * cos0, pose.y + d * sin0)
                 }
+                Some(radius) => {
+                    (sin, cos) = (
+                        sin * sweep.turn_cos + cos * sweep.turn_sin,
+                        cos * sweep.turn_cos - sin * sweep.turn_sin,
+                    );
+                    Vec2::new(
+                        pose.x + radius * (sin - sin0),
+                        pose.y - radius * (cos - cos0),
+                    )
+                }
+            };
+            points.push(p);
+            in_step += 1;
+            if in_step == samples_per_step {
+                in_step = 0;
+                states.push(Pose::new(p.x, p.y, pose.theta + sweep.turn * j as f64));
+                headings.push((sin, cos));
+            }
+        }
+    }
+
+    /// The `eta` of the distinct cells the sensor sweeps along the rollout in
+    /// the scratch buffers: the cells whose centre comes within
+    /// `sensor_radius` of a sample point. Row by row, a point sweeps the
+    /// centres in one x-interval; the union of the intervals is summed from
+    /// the row's prefix sums (see [`Greedy::weigh`]).
+    fn gain(&mut self) -> f64 {
+        let Scratch {
+            points,
+            prefix,
+            intervals,
+            ..
+        } = &mut self.scratch;
+        let grid = self.grid;
+        let (r, nx) = (self.sensor_radius, grid.nx);
+        let r2 = r * r;
+        let (low, high) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+                (l.min(p.y), h.max(p.y))
             });
+        // rows whose centre is within r of some point's y
+        let first = ceil((low - r) / grid.cell_h - 0.5).max(0.0);
+        let last = floor((high + r) / grid.cell_h - 0.5).min(grid.ny as f64 - 1.0);
+        if first > last {
+            return 0.0;
+        }
+        let sum = |row: &[f64], (a, b): (f64, f64)| {
+            let lo = ceil(a / grid.cell_w - 0.5).max(0.0);
+            let hi = floor(b / grid.cell_w - 0.5).min(nx as f64 - 1.0);
+            if lo <= hi {
+                row[hi as usize + 1] - row[lo as usize]
+            } else {
+                0.0
+            }
+        };
+        let mut gain = 0.0;
+        for j in first as usize..=last as usize {
+            let y = (j as f64 + 0.5) * grid.cell_h;
+            intervals.clear();
+            // Consecutive points are close: their intervals usually overlap
+            // in a chain, and then the union is one interval.
+            let mut chained = true;
+            let mut hull = (f64::INFINITY, f64::NEG_INFINITY);
+            for p in points.iter() {
+                let w2 = r2 - (y - p.y) * (y - p.y);
+                if w2 >= 0.0 {
+                    let w = w2.sqrt();
+                    let interval = (p.x - w, p.x + w);
+                    if let Some(&(a, b)) = intervals.last() {
+                        chained &= interval.0 <= b && a <= interval.1;
+                    }
+                    hull = (hull.0.min(interval.0), hull.1.max(interval.1));
+                    intervals.push(interval);
+                } else {
+                    chained &= intervals.is_empty();
+                }
+            }
+            if intervals.is_empty() {
+                continue;
+            }
+            let row = &prefix[j * (nx + 1)..(j + 1) * (nx + 1)];
+            if chained {
+                gain += sum(row, hull);
+                continue;
+            }
+            intervals.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            let mut union = intervals[0];
+            for &(a, b) in &intervals[1..] {
+                if a <= union.1 {
+                    union.1 = union.1.max(b);
+                } else {
+                    gain += sum(row, union);
+                    union = (a, b);
+                }
+            }
+            gain += sum(row, union);
         }
         gain
+    }
+
+    /// The prefix sums, row by row, of the map's weights in `[0, 1]`.
+    fn weigh(&mut self, eta: &[f32]) {
+        let nx = self.grid.nx;
+        let prefix = &mut self.scratch.prefix;
+        prefix.clear();
+        for row in eta.chunks(nx) {
+            let mut total = 0.0;
+            prefix.push(0.0);
+            for &e in row {
+                total += eta_weight(e);
+                prefix.push(total);
+            }
+        }
+    }
+
+    /// The gain of option `k`'s rollout from `pose` (a fresh sweep).
+    #[cfg(test)]
+    fn gain_of(&mut self, pose: Pose, k: usize, eta: &[f32]) -> f64 {
+        let (sin, cos) = pose.theta.sin_cos();
+        self.weigh(eta);
+        self.sweep(pose, sin, cos, k);
+        self.gain()
+    }
+
+    /// True when the rollout in the scratch buffers is free and every step
+    /// of it ends live.
+    fn rollout_is_safe(&mut self, pose: Pose, control: Control) -> bool {
+        let Scratch {
+            states, headings, ..
+        } = &self.scratch;
+        if !self.checker.edge_is_free(pose, control, states) {
+            return false;
+        }
+        states
+            .iter()
+            .zip(headings)
+            .all(|(&s, &(sin, cos))| self.checker.is_live_heading(s, sin, cos))
     }
 }
 
@@ -153,16 +355,15 @@ impl Controller for Greedy {
             )));
         }
         let pose = view.pose;
-        let horizon = self.settings.horizon;
+        let (sin0, cos0) = pose.theta.sin_cos();
+        self.weigh(view.eta);
         let mut best: Option<(f64, usize)> = None;
         for k in 0..self.options.len() {
-            if !self
-                .checker
-                .is_safe_every_step(pose, self.options[k].control, horizon)
-            {
+            self.sweep(pose, sin0, cos0, k);
+            if !self.rollout_is_safe(pose, self.options[k].control) {
                 continue;
             }
-            let score = self.gain(pose, k, view.eta) + self.tie_break[k];
+            let score = self.gain() + self.tie_break[k];
             if best.is_none_or(|(b, _)| score > b) {
                 best = Some((score, k));
             }
@@ -188,7 +389,6 @@ impl Controller for Greedy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::Pose;
     use crate::sim::Simulator;
 
     fn greedy(mode: ActionMode) -> Greedy {
@@ -222,10 +422,10 @@ mod tests {
                 assert_eq!(c.control.phi.signum(), want, "{mode:?} side {side}");
                 // and it is the rollout with the highest gain
                 let best = (0..g.options.len())
-                    .map(|k| g.gain(pose, k, &eta))
+                    .map(|k| g.gain_of(pose, k, &eta))
                     .fold(0.0, f64::max);
                 let k = g.options.iter().position(|o| *o == c).unwrap();
-                assert_eq!(g.gain(pose, k, &eta), best);
+                assert_eq!(g.gain_of(pose, k, &eta), best);
             }
         }
         // A flat map: straight on at full speed.
@@ -234,6 +434,59 @@ mod tests {
             .command(0, &OwnView { pose, eta: &flat })
             .unwrap();
         assert_eq!((c.control.v, c.control.phi), (config.v_max, 0.0));
+    }
+
+    #[test]
+    fn the_gain_is_the_eta_of_the_cells_within_the_sensor_radius_of_the_rollout() {
+        use rand::Rng;
+        let mut rng = crate::rng::stream(1, crate::rng::Stream::Controls);
+        for samples_per_step in [1, 3] {
+            let settings = GreedySettings {
+                horizon: 5,
+                samples_per_step,
+            };
+            let config = Config {
+                sensor_radius: 12.0,
+                grid: [17, 9],
+                ..Config::default()
+            };
+            let mut g = Greedy::new(&config, ActionMode::Control, settings).unwrap();
+            let eta: Vec<f32> = (0..g.grid.len()).map(|_| rng.random::<f32>()).collect();
+            for _ in 0..200 {
+                let pose = Pose::new(
+                    rng.random_range(0.0..150.0),
+                    rng.random_range(0.0..100.0),
+                    rng.random_range(-3.2..3.2),
+                );
+                let k = rng.random_range(0..g.options.len());
+                let gain = g.gain_of(pose, k, &eta);
+                let arc = crate::dynamics::Arc::new(pose, g.options[k].control, config.wheelbase);
+                let mut swept = vec![false; g.grid.len()];
+                let spacing = config.dt / samples_per_step as f64;
+                for p in arc.positions_every(spacing, 5 * samples_per_step) {
+                    g.grid.for_cells_within(p, 12.0, |c| swept[c] = true);
+                }
+                let expected: f64 = (0..swept.len())
+                    .filter(|&c| swept[c])
+                    .map(|c| eta[c] as f64)
+                    .sum();
+                assert!(
+                    (gain - expected).abs() < 1e-9,
+                    "{pose:?} option {k}: {gain} {expected}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn floor_and_ceil_are_the_library_ones() {
+        for x in [
+            0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999, -2.999, 1e15, -7e15, 1e300, -1e-300,
+        ] {
+            assert_eq!(floor(x), x.floor(), "{x}");
+            assert_eq!(ceil(x), x.ceil(), "{x}");
+        }
+        assert!(floor(f64::NAN).is_nan() && ceil(f64::INFINITY) == f64::INFINITY);
     }
 
     #[test]

@@ -397,6 +397,10 @@ impl Checker {
     /// The centre of the full-lock turning circle to `side` (+1 left, -1 right).
     pub fn turn_centre(&self, pose: Pose, side: f64) -> Vec2 {
         let (sin, cos) = pose.theta.sin_cos();
+        self.centre_of(pose, sin, cos, side)
+    }
+
+    fn centre_of(&self, pose: Pose, sin: f64, cos: f64, side: f64) -> Vec2 {
         pose.position() + side * self.radius * Vec2::new(-sin, cos)
     }
 
@@ -404,15 +408,22 @@ impl Checker {
     /// to the right) without ever touching a wall or an obstacle: from a live
     /// pose the car can always go on, and driving that circle keeps it live.
     pub fn is_live(&mut self, pose: Pose) -> bool {
-        self.circle_is_free(pose, 1.0) || self.circle_is_free(pose, -1.0)
+        let (sin, cos) = pose.theta.sin_cos();
+        self.is_live_heading(pose, sin, cos)
     }
 
-    fn circle_is_free(&mut self, pose: Pose, side: f64) -> bool {
+    /// [`Checker::is_live`] given the sine and cosine of the pose's heading.
+    pub fn is_live_heading(&mut self, pose: Pose, sin: f64, cos: f64) -> bool {
+        self.circle_is_free(pose, sin, cos, 1.0) || self.circle_is_free(pose, sin, cos, -1.0)
+    }
+
+    fn circle_is_free(&mut self, pose: Pose, sin: f64, cos: f64, side: f64) -> bool {
         if !self.radius.is_finite() {
             return false;
         }
         // Quick proof: nothing within radius + margin of the centre.
-        if self.world.clearance(self.turn_centre(pose, side)) >= self.radius + LIVE_MARGIN {
+        let centre = self.centre_of(pose, sin, cos, side);
+        if self.world.clearance(centre) >= self.radius + LIVE_MARGIN {
             return true;
         }
         let Some(steps) = self.circle_steps else {
@@ -424,6 +435,12 @@ impl Checker {
         };
         self.fill_states(pose, control, steps);
         self.rrt().edge_is_free(pose, control, &self.states)
+    }
+
+    /// The planner's edge check of `states`, the poses after each step of
+    /// `control` from `start` (see [`Rrt::edge_is_free`]).
+    pub fn edge_is_free(&self, start: Pose, control: Control, states: &[Pose]) -> bool {
+        self.rrt().edge_is_free(start, control, states)
     }
 
     /// True when holding `control` from `start` stays free for `steps` steps
@@ -448,20 +465,6 @@ impl Checker {
             k => self.states[k - 1],
         };
         self.is_live(end)
-    }
-
-    /// True when `steps` steps of `control` from `start` are free and the pose
-    /// after each of them is live (a controller that decides again after the
-    /// first step must be able to go on from there).
-    pub fn is_safe_every_step(&mut self, start: Pose, control: Control, steps: usize) -> bool {
-        self.fill_states(start, control, steps);
-        if !self.rrt().edge_is_free(start, control, &self.states) {
-            return false;
-        }
-        let ends = std::mem::take(&mut self.states);
-        let live = ends.iter().all(|&end| self.is_live(end));
-        self.states = ends;
-        live
     }
 
     /// How much room (m) the freer full-lock circle of `pose` keeps from walls
@@ -786,8 +789,12 @@ mod tests {
             };
             let mut checker = Checker::new(&config);
             assert!(checker.world().clearance(checker.turn_centre(pose, 1.0)) < checker.radius());
-            assert_eq!(checker.circle_is_free(pose, 1.0), left_free, "{centre:?}");
-            assert!(checker.circle_is_free(pose, -1.0));
+            assert_eq!(
+                checker.circle_is_free(pose, 0.0, 1.0, 1.0),
+                left_free,
+                "{centre:?}"
+            );
+            assert!(checker.circle_is_free(pose, 0.0, 1.0, -1.0));
             assert!(checker.is_live(pose));
         }
     }
@@ -798,7 +805,7 @@ mod tests {
         let mut checker = Checker::new(&config);
         let mut pose = Pose::new(6.0, 50.0, std::f64::consts::FRAC_PI_2);
         let control = Control { v: 5.0, phi: -0.6 };
-        assert!(checker.circle_is_free(pose, -1.0));
+        assert!(checker.circle_is_free(pose, 1.0, 0.0, -1.0));
         for _ in 0..40 {
             pose = checker.end(pose, control, 1);
             assert!(checker.is_live(pose) && checker.is_free(pose, control, 1));
