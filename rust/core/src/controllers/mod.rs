@@ -47,6 +47,10 @@ pub use random_search::{RandomSearch, RandomSearchSettings};
 /// exact check agree on what "free" means.
 const LIVE_MARGIN: f64 = 0.15;
 
+/// The planner's edge margin (`NEAR` in `planner/rrt.rs`): a turning circle
+/// that comes closer to a wall never passes its edge check.
+const EDGE_MARGIN: f64 = 0.1;
+
 /// Longest exact check of a turning circle, in steps (one turn of a very slow
 /// car): past it a circle that the quick proof did not clear counts as blocked.
 const MAX_CIRCLE_STEPS: usize = 4096;
@@ -281,6 +285,8 @@ pub struct Checker {
     /// Steps of one full-lock turn at top speed, plus one (the exact check of a
     /// circle); `None` when no circle fits the area or the turn is too slow.
     circle_steps: Option<usize>,
+    /// The settings of the planner's edge check (only the car's matter).
+    rrt_settings: RrtSettings,
     /// The states of the arc being checked.
     states: Vec<Pose>,
 }
@@ -297,6 +303,11 @@ impl Checker {
             car,
             radius,
             circle_steps,
+            rrt_settings: RrtSettings {
+                control_samples: 1,
+                duration_steps: [1, 1],
+                heading_weight: car.heading_weight(),
+            },
             states: Vec::new(),
         }
     }
@@ -341,12 +352,7 @@ impl Checker {
     }
 
     fn rrt(&self) -> Rrt<'_> {
-        let settings = RrtSettings {
-            control_samples: 1,
-            duration_steps: [1, 1],
-            heading_weight: self.car.heading_weight(),
-        };
-        Rrt::new(&self.world, self.car, settings)
+        Rrt::new(&self.world, self.car, self.rrt_settings)
     }
 
     /// True when holding `control` for `steps` steps from `start` is free:
@@ -425,6 +431,18 @@ impl Checker {
         let centre = self.centre_of(pose, sin, cos, side);
         if self.world.clearance(centre) >= self.radius + LIVE_MARGIN {
             return true;
+        }
+        // Quick refusal: the circle passes within the edge check's margin of
+        // a wall (a full turn comes back to where it started, so even a start
+        // against the wall is refused by the exact check).
+        let world = &self.world;
+        let walls = centre
+            .x
+            .min(world.width - centre.x)
+            .min(centre.y)
+            .min(world.height - centre.y);
+        if walls < self.radius + EDGE_MARGIN {
+            return false;
         }
         let Some(steps) = self.circle_steps else {
             return false;
