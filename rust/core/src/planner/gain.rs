@@ -17,50 +17,55 @@ use super::rrt::Tree;
 pub fn branch_gains(tree: &Tree, grid: &Grid, eta: &[f64], radius: f64) -> Vec<f64> {
     let n = tree.len();
     let nodes = tree.nodes();
-    // Children in compressed rows: children[start[k]..start[k + 1]].
-    let mut start = vec![0usize; n + 1];
+    // One allocation for [end | children | mark]: the children of k are
+    // children[end[k - 1]..end[k]] (from 0 for the root), in index order.
+    let mut scratch = vec![0usize; 3 * n - 1];
+    let (end, rest) = scratch.split_at_mut(n);
+    let (children, mark) = rest.split_at_mut(n - 1);
     for node in &nodes[1..] {
-        start[node.parent + 1] += 1;
+        end[node.parent] += 1;
     }
-    for k in 0..n {
-        start[k + 1] += start[k];
+    // Block starts, then each block filled from its start up to its end.
+    let mut total = 0;
+    for e in end.iter_mut() {
+        (*e, total) = (total, total + *e);
     }
-    let mut fill = start.clone();
-    let mut children = vec![0usize; n.saturating_sub(1)];
     for (k, node) in nodes.iter().enumerate().skip(1) {
-        children[fill[node.parent]] = k;
-        fill[node.parent] += 1;
+        children[end[node.parent]] = k;
+        end[node.parent] += 1;
     }
+    let first_child = |k: usize, end: &[usize]| if k == 0 { 0 } else { end[k - 1] };
 
-    let mut seen = SeenCells::new(grid.len());
-    // The cells first seen on the current path, in order, and where each
-    // node's share of them begins: leaving a node unsees exactly its share.
+    let mut seen = SeenCells::new(grid);
+    // The bits of the cells first seen on the current path, in order, and
+    // where each node's share of them begins: leaving a node unsees exactly
+    // its share.
     let mut log: Vec<usize> = Vec::with_capacity(64);
-    let mut mark = vec![0usize; n];
     let mut gains = vec![0.0; n];
     let enter = |states: &[Pose], mut gain: f64, seen: &mut SeenCells, log: &mut Vec<usize>| {
         for s in states {
-            see_new_cells(grid, s.position(), radius, seen, |c| {
-                gain += eta.get(c).copied().unwrap_or(0.0);
-                log.push(c);
+            see_new_cells(grid, s.position(), radius, seen, |cell, bit| {
+                gain += eta.get(cell).copied().unwrap_or(0.0);
+                log.push(bit);
             });
         }
         gain
     };
     gains[0] = enter(&[tree.root()], 0.0, &mut seen, &mut log);
     // (node, next child cursor)
-    let mut stack = vec![(0usize, start[0])];
+    let mut stack = Vec::with_capacity(16);
+    stack.push((0usize, first_child(0, end)));
     while let Some(top) = stack.last_mut() {
         let (node, cursor) = *top;
-        if cursor < start[node + 1] {
+        if cursor < end[node] {
             top.1 += 1;
             let child = children[cursor];
             mark[child] = log.len();
             gains[child] = enter(tree.edge_states(child), gains[node], &mut seen, &mut log);
-            stack.push((child, start[child]));
+            stack.push((child, first_child(child, end)));
         } else {
-            for c in log.drain(mark[node]..) {
-                seen.remove(c);
+            for bit in log.drain(mark[node]..) {
+                seen.remove(bit);
             }
             stack.pop();
         }
@@ -68,20 +73,26 @@ pub fn branch_gains(tree: &Tree, grid: &Grid, eta: &[f64], radius: f64) -> Vec<f
     gains
 }
 
-/// A set of cells, as a bitset.
+/// A set of cells of a grid, as a bitset of whole words per row: bit `ix %
+/// 64` of word `iy * row_words + ix / 64` is cell `(ix, iy)`, so that a
+/// state's box, the same columns in every row, is one mask per word of a row.
 struct SeenCells {
     words: Vec<u64>,
+    row_words: usize,
 }
 
 impl SeenCells {
-    fn new(cells: usize) -> SeenCells {
+    fn new(grid: &Grid) -> SeenCells {
+        let row_words = grid.nx.div_ceil(64);
         SeenCells {
-            words: vec![0; cells.div_ceil(64)],
+            words: vec![0; row_words * grid.ny],
+            row_words,
         }
     }
 
-    fn remove(&mut self, cell: usize) {
-        self.words[cell / 64] &= !(1u64 << (cell % 64));
+    /// Removes the cell at bit `bit` of the set (`64 * word + bit in word`).
+    fn remove(&mut self, bit: usize) {
+        self.words[bit / 64] &= !(1u64 << (bit % 64));
     }
 }
 
@@ -113,7 +124,7 @@ fn floor_at_most(x: f64, top: f64) -> i64 {
 }
 
 /// Adds to `seen` the cells whose centre is within `radius` of `p` and calls
-/// `new` with each one it did not hold: the cells [`Grid::for_cells_within`]
+/// `new` with each one it did not hold (its index and its bit in `seen`): the cells [`Grid::for_cells_within`]
 /// visits (its bounding box and its test `dx * dx + dy * dy <= r * r`), in
 /// its order, less those already seen. A branch's next state sees nearly
 /// the same cells as the one before, so the test is evaluated only on the
@@ -124,7 +135,7 @@ fn see_new_cells(
     p: Vec2,
     radius: f64,
     seen: &mut SeenCells,
-    mut new: impl FnMut(usize),
+    mut new: impl FnMut(usize, usize),
 ) {
     let (px, py, cell_w, cell_h, nx) = (p.x, p.y, grid.cell_w, grid.cell_h, grid.nx);
     // The box of `Grid::for_cells_within`: centres (i + 0.5) * size within
@@ -136,37 +147,45 @@ fn see_new_cells(
     if x0 > x1 {
         return;
     }
+    let (x0, x1) = (x0 as usize, x1 as usize);
+    let (low_word, high_word) = (x0 / 64, x1 / 64);
+    let (low_mask, high_mask) = (u64::MAX << (x0 % 64), u64::MAX >> (63 - x1 % 64));
     let r2 = radius * radius;
-    while iy <= y1 {
-        let row = iy as usize * nx;
-        let (first, last) = (row + x0 as usize, row + x1 as usize);
-        let mut dy2 = None;
-        let (mut w, high_word) = (first / 64, last / 64);
-        let mut mask = u64::MAX << (first % 64);
-        loop {
-            if w == high_word {
-                mask &= u64::MAX >> (63 - last % 64);
-            }
-            let mut unseen = mask & !seen.words[w];
-            while unseen != 0 {
-                let cell = w * 64 + unseen.trailing_zeros() as usize;
-                unseen &= unseen - 1;
-                let dy2 = *dy2.get_or_insert_with(|| {
-                    let dy = (iy as f64 + 0.5) * cell_h - py;
-                    dy * dy
-                });
-                let dx = ((cell - row) as f64 + 0.5) * cell_w - px;
-                if dx * dx + dy2 <= r2 {
-                    seen.words[w] |= 1u64 << (cell % 64);
-                    new(cell);
-                }
-            }
-            if w == high_word {
-                break;
-            }
-            (w, mask) = (w + 1, u64::MAX);
+    // The unseen cells of the box in one word of row `iy`, tested in order.
+    let mut test = |iy: i64, w: usize, mask: u64, seen: &mut SeenCells| {
+        let at = iy as usize * seen.row_words + w;
+        let mut unseen = mask & !seen.words[at];
+        if unseen == 0 {
+            return;
         }
-        iy += 1;
+        let dy = (iy as f64 + 0.5) * cell_h - py;
+        let dy2 = dy * dy;
+        while unseen != 0 {
+            let bit = unseen.trailing_zeros() as usize;
+            unseen &= unseen - 1;
+            let ix = w * 64 + bit;
+            let dx = (ix as f64 + 0.5) * cell_w - px;
+            if dx * dx + dy2 <= r2 {
+                seen.words[at] |= 1u64 << bit;
+                new(iy as usize * nx + ix, at * 64 + bit);
+            }
+        }
+    };
+    if low_word == high_word {
+        let mask = low_mask & high_mask;
+        while iy <= y1 {
+            test(iy, low_word, mask, seen);
+            iy += 1;
+        }
+    } else {
+        while iy <= y1 {
+            test(iy, low_word, low_mask, seen);
+            for w in low_word + 1..high_word {
+                test(iy, w, u64::MAX, seen);
+            }
+            test(iy, high_word, high_mask, seen);
+            iy += 1;
+        }
     }
 }
 
@@ -235,12 +254,13 @@ mod tests {
 
     /// The cells `see_new_cells` reports from `p`, given the cells already seen.
     fn new_cells(grid: &Grid, p: Vec2, radius: f64, seen: &[usize]) -> Vec<usize> {
-        let mut set = SeenCells::new(grid.len());
+        let mut set = SeenCells::new(grid);
         for &c in seen {
-            set.words[c / 64] |= 1 << (c % 64);
+            let (iy, ix) = (c / grid.nx, c % grid.nx);
+            set.words[iy * set.row_words + ix / 64] |= 1 << (ix % 64);
         }
         let mut cells = Vec::new();
-        see_new_cells(grid, p, radius, &mut set, |c| cells.push(c));
+        see_new_cells(grid, p, radius, &mut set, |c, _| cells.push(c));
         cells
     }
 
