@@ -186,7 +186,8 @@ impl Arc {
 /// `start`: bit for bit `state = Arc::new(state, control, L).at(dt)` step
 /// after step, with the yaw rate `omega` (`yaw_rate(control, L)`) and the
 /// start's `sin_cos` given, and each next step's sine and cosine taken from
-/// the step before whenever that is the same value.
+/// the step before whenever that is the same value. Returns the sine and
+/// cosine of the last state's heading.
 pub(crate) fn push_steps(
     start: Pose,
     sin_cos: (f64, f64),
@@ -195,7 +196,7 @@ pub(crate) fn push_steps(
     dt: f64,
     steps: usize,
     out: &mut Vec<Pose>,
-) {
+) -> (f64, f64) {
     let (mut state, mut sin_cos) = (start, sin_cos);
     for _ in 0..steps {
         let (next, end) = Arc::with_parts(state, speed, omega, sin_cos).at_with_sin_cos(dt);
@@ -206,6 +207,7 @@ pub(crate) fn push_steps(
         out.push(next);
         state = next;
     }
+    sin_cos
 }
 
 /// The pose after driving `duration` seconds from `start` with constant `control`.
@@ -316,7 +318,7 @@ mod tests {
         ] {
             let (start, control) = (Pose::new(10.0, 20.0, theta), Control { v, phi });
             let mut carried = Vec::new();
-            push_steps(
+            let end = push_steps(
                 start,
                 start.theta.sin_cos(),
                 v,
@@ -331,6 +333,11 @@ mod tests {
                 let bits = |p: &Pose| [p.x.to_bits(), p.y.to_bits(), p.theta.to_bits()];
                 assert_eq!(bits(c), bits(&state), "{theta} {v} {phi} step {k}");
             }
+            let (s, c) = state.theta.sin_cos();
+            assert_eq!(
+                (end.0.to_bits(), end.1.to_bits()),
+                (s.to_bits(), c.to_bits())
+            );
         }
     }
 

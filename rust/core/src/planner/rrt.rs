@@ -152,6 +152,8 @@ pub struct Tree {
     nodes: Vec<Node>,
     /// Every edge's states after each of its steps, edge after edge.
     states: Vec<Pose>,
+    /// The sine and cosine of every node's heading, for the edges from it.
+    sin_cos: Vec<(f64, f64)>,
 }
 
 /// Room reserved in a new tree, so that a planner's tree (the defaults grow
@@ -171,9 +173,12 @@ impl Tree {
             depth: 0,
             first_state: 0,
         });
+        let mut sin_cos = Vec::with_capacity(RESERVED_NODES);
+        sin_cos.push(root.theta.sin_cos());
         Tree {
             nodes,
             states: Vec::with_capacity(RESERVED_STATES),
+            sin_cos,
         }
     }
 
@@ -250,7 +255,16 @@ impl Tree {
         (1..self.nodes.len()).filter(|&k| counts[k] == 0).collect()
     }
 
-    fn push(&mut self, parent: usize, control: Control, states: &[Pose]) -> usize {
+    /// Adds the edge of `states` from `parent`; `sin_cos` is that of the
+    /// last state's heading.
+    fn push(
+        &mut self,
+        parent: usize,
+        control: Control,
+        states: &[Pose],
+        sin_cos: (f64, f64),
+    ) -> usize {
+        self.sin_cos.push(sin_cos);
         let first_state = self.states.len();
         self.states.extend_from_slice(states);
         self.nodes.push(Node {
@@ -273,8 +287,10 @@ pub struct Rrt<'a> {
     settings: RrtSettings,
     /// The sampled edges of one extension: `(control, steps, yaw rate)`.
     edges: Vec<(Control, usize, f64)>,
-    /// The states of the edge being checked.
+    /// The states of the edge being checked, and the sine and cosine of
+    /// the last one's heading.
     edge_states: Vec<Pose>,
+    edge_end_sin_cos: (f64, f64),
     /// `(distance of the edge's end to the sample, edge)`.
     order: Vec<(f64, usize)>,
     /// Bounding circles of the obstacles, for quick clearance bounds.
@@ -304,6 +320,7 @@ impl<'a> Rrt<'a> {
             },
             edges: Vec::new(),
             edge_states: Vec::new(),
+            edge_end_sin_cos: (0.0, 1.0),
             order: Vec::new(),
             bounds: world
                 .obstacles
@@ -326,7 +343,7 @@ impl<'a> Rrt<'a> {
         steps: usize,
     ) {
         self.edge_states.clear();
-        push_steps(
+        self.edge_end_sin_cos = push_steps(
             start,
             sin_cos,
             control.v,
@@ -408,12 +425,12 @@ impl<'a> Rrt<'a> {
         if !self.world.is_free(root.position()) {
             return 0;
         }
-        let sin_cos = root.theta.sin_cos();
+        let sin_cos = tree.sin_cos[0];
         let mut added = 0;
         for (control, omega) in self.extremes {
             self.drive_edge(root, sin_cos, control, omega, steps);
             if self.edge_is_free(root, control, &self.edge_states) {
-                tree.push(0, control, &self.edge_states);
+                tree.push(0, control, &self.edge_states, self.edge_end_sin_cos);
                 added += 1;
             }
         }
@@ -435,7 +452,7 @@ impl<'a> Rrt<'a> {
         let car = self.car;
         let [low, high] = self.settings.duration_steps;
         let start = tree.nodes[from].pose;
-        let (start_sin, start_cos) = start.theta.sin_cos();
+        let (start_sin, start_cos) = tree.sin_cos[from];
         let samples = self.settings.control_samples;
         self.edges.clear();
         self.order.clear();
@@ -464,7 +481,7 @@ impl<'a> Rrt<'a> {
             // The states exactly as the environment reaches them, step by step.
             self.drive_edge(start, (start_sin, start_cos), control, omega, steps);
             if self.edge_is_free(start, control, &self.edge_states) {
-                return Some(tree.push(from, control, &self.edge_states));
+                return Some(tree.push(from, control, &self.edge_states, self.edge_end_sin_cos));
             }
         }
         None
@@ -534,8 +551,10 @@ impl<'a> Rrt<'a> {
         while done < states.len() {
             let need = step_length * (states.len() - done) as f64;
             let room = self.room(from.position(), need + NEAR) - NEAR;
-            // Saturating casts: NaN gives 0 steps, a standing car all of them.
-            let free_steps = ((room / step_length).floor() as usize).min(states.len() - done);
+            // A saturating cast, which truncates: the floor of every
+            // non-negative ratio, 0 for negative ones and NaN, all the steps
+            // for a standing car.
+            let free_steps = ((room / step_length) as usize).min(states.len() - done);
             if free_steps == 0 {
                 // Less than one step of room: march along this step's arc.
                 let arc = Arc::new(from, control, self.car.wheelbase);
