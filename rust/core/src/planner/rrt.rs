@@ -505,19 +505,32 @@ impl<'a> Rrt<'a> {
     /// Clearance at `p` less the margin; from the obstacles' bounding circles
     /// (a cheap lower bound) when that already covers `need` metres, exact otherwise.
     fn room(&self, p: Vec2, need: f64) -> f64 {
-        let world = self.world;
-        let walls = p.x.min(world.width - p.x).min(p.y).min(world.height - p.y);
-        let quick = self
-            .bounds
-            .iter()
-            .map(|(c, r)| (p - c).norm() - r)
-            .fold(walls, f64::min)
-            - CLEARANCE_MARGIN;
+        let quick = self.quick_clearance(p) - CLEARANCE_MARGIN;
         if quick >= need {
             quick
         } else {
-            world.clearance(p) - CLEARANCE_MARGIN
+            self.world.clearance(p) - CLEARANCE_MARGIN
         }
+    }
+
+    /// A lower bound of the clearance at `p` (to within rounding, far below
+    /// `CLEARANCE_MARGIN`): the walls and the obstacles' bounding circles.
+    fn quick_clearance(&self, p: Vec2) -> f64 {
+        let world = self.world;
+        let walls = p.x.min(world.width - p.x).min(p.y).min(world.height - p.y);
+        self.bounds
+            .iter()
+            .map(|(c, r)| (p - c).norm() - r)
+            .fold(walls, f64::min)
+    }
+
+    /// `world.clearance(p) >= NEAR + CLEARANCE_MARGIN`, taken from the
+    /// bounding circles when they prove it with a margin to spare (the exact
+    /// distances to polygons are the costly part of a check).
+    #[inline]
+    fn keeps_near(&self, p: Vec2) -> bool {
+        self.quick_clearance(p) >= NEAR + 2.0 * CLEARANCE_MARGIN
+            || at_least(self.world.clearance(p), NEAR + CLEARANCE_MARGIN)
     }
 
     /// True when every step of the edge is free, so that the environment,
@@ -538,9 +551,7 @@ impl<'a> Rrt<'a> {
         let (dt, speed) = (self.car.dt, control.v.abs());
         let step_length = speed * dt;
         let (mut done, mut from) = (0, start);
-        while done < states.len()
-            && !at_least(world.clearance(from.position()), NEAR + CLEARANCE_MARGIN)
-        {
+        while done < states.len() && !self.keeps_near(from.position()) {
             let arc = Arc::new(from, control, self.car.wheelbase);
             if world.drive_arc(&arc, dt).blocked {
                 return false;
