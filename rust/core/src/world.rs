@@ -12,6 +12,11 @@ const MIN_ADVANCE: f64 = 0.01;
 /// Bisection rounds that locate the last free point within one advance
 /// (to `MIN_ADVANCE / 2^16`, about 0.15 micrometre).
 const BISECTION_ROUNDS: usize = 16;
+/// How far, m, an obstacle may lie inside its computed bounding circle
+/// through rounding (far more than the ~1e-9 m of coordinates up to the
+/// config's 1e6 m): beyond that an obstacle cannot matter to a point, and its
+/// exact test is skipped without changing any answer.
+const BOUND_SLACK: f64 = 1e-6;
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct World {
@@ -50,7 +55,11 @@ impl World {
             && p.x <= self.width
             && p.y >= 0.0
             && p.y <= self.height
-            && !self.obstacles.iter().any(|o| o.contains(p))
+            && !self
+                .obstacles
+                .iter()
+                .zip(&self.bounds)
+                .any(|(o, (c, r))| (p - c).norm() <= r + BOUND_SLACK && o.contains(p))
     }
 
     /// True when nothing lies within `reach` of `p`: any motion shorter than
@@ -70,10 +79,16 @@ impl World {
                 .min(p.y)
                 .min(self.height - p.y)
                 .max(0.0);
-        self.obstacles
-            .iter()
-            .map(|o| o.distance(p))
-            .fold(walls, f64::min)
+        // The minimum of the distances, less those that the bounding circles
+        // prove larger than the nearest so far (the costly polygon distances).
+        let mut nearest = walls;
+        for (o, (c, r)) in self.obstacles.iter().zip(&self.bounds) {
+            if (p - c).norm() - r - BOUND_SLACK > nearest {
+                continue;
+            }
+            nearest = nearest.min(o.distance(p));
+        }
+        nearest
     }
 
     /// Drives from `start` for `duration` seconds, stopping at the last free
@@ -170,6 +185,49 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bounding_circles_skip_only_obstacles_that_cannot_matter() {
+        // The skipped exact tests change no answer: the clearance and the free
+        // test are those of every obstacle checked, bit for bit, near and far
+        // from circles, a rectangle and polygons, on their boundaries and inside.
+        let obstacles = vec![
+            Obstacle::circle([40.0, 65.0], 8.0),
+            Obstacle::circle([110.0, 30.0], 10.0),
+            Obstacle::rect([70.0, 45.0], [85.0, 80.0]),
+            Obstacle::polygon(vec![[20.0, 15.0], [45.0, 20.0], [30.0, 35.0]]),
+            Obstacle::polygon(vec![
+                [115.0, 70.0],
+                [130.0, 65.0],
+                [138.0, 80.0],
+                [122.0, 88.0],
+            ]),
+        ];
+        let w = World::new(150.0, 100.0, obstacles.clone());
+        let mut points = vec![
+            Vec2::new(48.0, 65.0),
+            Vec2::new(70.0, 60.0),
+            Vec2::new(85.0, 80.0),
+            Vec2::new(45.0, 20.0),
+            Vec2::new(f64::NAN, 3.0),
+        ];
+        for i in 0..=300 {
+            for j in 0..=200 {
+                points.push(Vec2::new(i as f64 * 0.5, j as f64 * 0.5));
+            }
+        }
+        for p in points {
+            let walls = p.x.min(150.0 - p.x).min(p.y).min(100.0 - p.y).max(0.0);
+            let all = obstacles
+                .iter()
+                .map(|o| o.distance(p))
+                .fold(walls, f64::min);
+            assert_eq!(w.clearance(p).to_bits(), all.to_bits(), "{p:?}");
+            let inside = obstacles.iter().any(|o| o.contains(p));
+            let in_area = p.x >= 0.0 && p.x <= 150.0 && p.y >= 0.0 && p.y <= 100.0;
+            assert_eq!(w.is_free(p), in_area && !inside, "{p:?}");
+        }
+    }
 
     #[test]
     fn open_drive_reaches_the_end() {
