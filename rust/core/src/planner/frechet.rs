@@ -19,6 +19,51 @@ pub fn discrete_frechet_with(p: &[Vec2], q: &[Vec2], buffer: &mut Vec<f64>) -> f
     discrete_frechet_below(p, q, f64::INFINITY, buffer)
 }
 
+/// The cost of one monotone coupling of `p` and `q`, the greedy one (from
+/// the first pair, always to the nearest of the next pairs): an upper bound
+/// of [`discrete_frechet`] from the programme's own squared distances, so
+/// that `nearest = bound; nearest = nearest.min(discrete_frechet_below(p,
+/// q_j, nearest))` over the guesses is their least distance bit for bit,
+/// with every programme bounded from the start. `+inf` when either is empty
+/// (or a coordinate is NaN: no bound).
+pub fn discrete_frechet_upper_bound(p: &[Vec2], q: &[Vec2]) -> f64 {
+    let finite = |v: &Vec2| v.x.is_finite() && v.y.is_finite();
+    if p.is_empty() || q.is_empty() || !p.iter().chain(q).all(finite) {
+        return f64::INFINITY;
+    }
+    // The programme's own squared distances (row 0 through `norm_squared`).
+    let dist = |i: usize, j: usize| {
+        if i == 0 {
+            (p[0] - q[j]).norm_squared()
+        } else {
+            let (dx, dy) = (p[i].x - q[j].x, p[i].y - q[j].y);
+            dx * dx + dy * dy
+        }
+    };
+    let (n, m) = (p.len(), q.len());
+    let (mut i, mut j) = (0, 0);
+    let mut worst = dist(0, 0);
+    while i + 1 < n || j + 1 < m {
+        let (ni, nj, d) = if i + 1 == n {
+            (i, j + 1, dist(i, j + 1))
+        } else if j + 1 == m {
+            (i + 1, j, dist(i + 1, j))
+        } else {
+            let (diag, down, right) = (dist(i + 1, j + 1), dist(i + 1, j), dist(i, j + 1));
+            if diag <= down && diag <= right {
+                (i + 1, j + 1, diag)
+            } else if down <= right {
+                (i + 1, j, down)
+            } else {
+                (i, j + 1, right)
+            }
+        };
+        worst = greater(worst, d);
+        (i, j) = (ni, nj);
+    }
+    worst.sqrt()
+}
+
 /// `min(a, b)` and `max(a, b)` as single compare-selects (`f64::min` also
 /// orders NaN, which costs a few instructions on the DP's critical path).
 #[inline(always)]
@@ -175,6 +220,22 @@ mod tests {
     }
 
     #[test]
+    fn the_greedy_coupling_of_hand_worked_curves() {
+        // Lockstep is greedy here: the worst pair is the last, 2 apart.
+        let a = pts(&[(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)]);
+        let b = pts(&[(0.0, 1.0), (1.0, 1.0), (2.0, 2.0)]);
+        assert_eq!(discrete_frechet_upper_bound(&a, &b), 2.0);
+        assert_eq!(discrete_frechet(&a, &b), 2.0);
+        // p waits while q detours: greedy takes the detour's far vertex, 3.
+        let h = pts(&[(0.0, 0.0), (4.0, 0.0)]);
+        let k = pts(&[(0.0, 0.0), (0.0, 3.0), (4.0, 0.0)]);
+        assert_eq!(discrete_frechet_upper_bound(&h, &k), 3.0);
+        assert_eq!(discrete_frechet_upper_bound(&[], &h), f64::INFINITY);
+        let nan = pts(&[(f64::NAN, 0.0), (1.0, 0.0)]);
+        assert_eq!(discrete_frechet_upper_bound(&nan, &h), f64::INFINITY);
+    }
+
+    #[test]
     fn empty_curves_have_no_coupling() {
         let a = pts(&[(0.0, 0.0)]);
         assert_eq!(discrete_frechet(&a, &[]), f64::INFINITY);
@@ -224,6 +285,29 @@ mod tests {
             }
             let exact = guesses.iter().map(|g| discrete_frechet(&p, g)).fold(f64::INFINITY, f64::min);
             prop_assert_eq!(nearest.to_bits(), exact.to_bits());
+        }
+
+        #[test]
+        fn a_coupling_bounds_above_and_starts_the_min_bit_for_bit(
+            (p, guesses) in prop_oneof![
+                (curve(), prop::collection::vec(curve(), 1..5)),
+                (grid_curve(), prop::collection::vec(grid_curve(), 1..5)),
+            ]
+        ) {
+            let exact: Vec<f64> = guesses.iter().map(|g| discrete_frechet(&p, g)).collect();
+            for (g, &e) in guesses.iter().zip(&exact) {
+                prop_assert!(discrete_frechet_upper_bound(&p, g) >= e);
+            }
+            // Started from any guess's bound, the min is the exact one.
+            let least = exact.iter().copied().fold(f64::INFINITY, f64::min);
+            for start in &guesses {
+                let mut buffer = Vec::new();
+                let mut nearest = discrete_frechet_upper_bound(&p, start);
+                for g in &guesses {
+                    nearest = nearest.min(discrete_frechet_below(&p, g, nearest, &mut buffer));
+                }
+                prop_assert_eq!(nearest.to_bits(), least.to_bits());
+            }
         }
 
         #[test]
