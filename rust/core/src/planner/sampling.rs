@@ -53,15 +53,18 @@ impl Sampler {
             return sampler;
         }
         let (mut total, mut last_positive) = (0.0, 0);
-        let mut cumulative = Vec::with_capacity(weights.len());
-        for (c, &w) in weights.iter().enumerate() {
-            // Adding 0.0 leaves the (never negative zero) total as it is, so
-            // skipped weights need no branch.
-            let counted = w > 0.0 && w < f64::INFINITY;
-            total += if counted { w } else { 0.0 };
-            last_positive = if counted { c } else { last_positive };
-            cumulative.push(total);
-        }
+        let cumulative: Vec<f64> = weights
+            .iter()
+            .enumerate()
+            .map(|(c, &w)| {
+                // Adding 0.0 leaves the (never negative zero) total as it
+                // is, so skipped weights need no branch.
+                let counted = w > 0.0 && w < f64::INFINITY;
+                total += if counted { w } else { 0.0 };
+                last_positive = if counted { c } else { last_positive };
+                total
+            })
+            .collect();
         sampler.last_positive = last_positive;
         if total.is_finite() && total > 0.0 {
             sampler.cumulative = cumulative;
