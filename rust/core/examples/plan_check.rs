@@ -3,13 +3,16 @@
 //! `Simulator::step_actions`, the environment's own path), over several
 //! configs. Prints every new plan (its controls, chosen states and scores
 //! exactly, and a hash of everything else in it), every step's rewards and
-//! every episode's metrics. Run it before and after a change and compare the
-//! outputs byte for byte:
+//! every episode's metrics; then episodes of the scripted controllers, which
+//! share the core's arcs and edge checks (their metrics and final poses).
+//! Run it before and after a change and compare the outputs byte for byte:
 //!
 //! `cargo run --release -p coopsearch-core --example plan_check -- [seeds] [steps] > before.txt`
 
+use coopsearch_core::action::ActionMode;
 use coopsearch_core::config::{NeighborGuess, PlannerCost, PlannerSampling, PlannerVariant};
 use coopsearch_core::planner::Plan;
+use coopsearch_core::rollout::{run_episode, Driver};
 use coopsearch_core::sim::AgentAction;
 use coopsearch_core::{Config, Simulator};
 use std::fmt::Write as _;
@@ -173,6 +176,36 @@ fn main() {
             writeln!(out, "\nmetrics {:016x}", digest(sim.metrics())).unwrap();
             print!("{out}");
             out.clear();
+        }
+    }
+    for name in ["random", "lawnmower", "greedy"] {
+        for (preset, base) in [
+            ("default", Config::default()),
+            ("obstacles", Config::preset("obstacles").expect("a preset")),
+        ] {
+            let config = Config {
+                max_steps: steps.unwrap_or(base.max_steps),
+                ..base
+            };
+            for seed in 0..seeds {
+                let mut driver =
+                    Driver::named(name, &config, ActionMode::Hybrid).expect("a built-in policy");
+                let mut sim = Simulator::new(config.clone()).expect("a valid config");
+                run_episode(&mut sim, &mut driver, seed).expect("an episode");
+                write!(out, "scripted {name} {preset} {seed} poses ").unwrap();
+                for p in sim.poses() {
+                    bits(&mut out, p.x);
+                    bits(&mut out, p.y);
+                    bits(&mut out, p.theta);
+                }
+                for (key, value) in sim.metrics().summary() {
+                    write!(out, "{key} ").unwrap();
+                    bits(&mut out, value);
+                }
+                writeln!(out, "\nmetrics {:016x}", digest(sim.metrics())).unwrap();
+                print!("{out}");
+                out.clear();
+            }
         }
     }
 }
