@@ -19,7 +19,7 @@ from coopsearch_env import _core
 from coopsearch_env.actions import ActionCodec, make_codec
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.observation import ObservationLayout
-from coopsearch_env.rendering import HumanRenderer, check_display
+from coopsearch_env.rendering import HumanRenderer
 
 __all__ = ["BUSY_MESSAGE", "CoopSearchParallelEnv", "FlatInfos"]
 
@@ -222,8 +222,6 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
             config = config.replace(**kwargs)
         self.config = config
         self.render_mode = config.render_mode
-        if self.render_mode == "human":
-            check_display()  # fail here, not silently on an invisible offscreen window
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / config.dt}
         self._sim = _core.Simulator(config.to_core_json())
         self._build()
@@ -232,6 +230,12 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         self._seed_rng: np.random.Generator | None = None
         self._last_seed: int | None = None
         self._renderer: HumanRenderer | None = None
+        if self.render_mode == "human":
+            # where no window can open (a headless machine, no pygame) the env still works,
+            # as the checkers that make it in every listed mode need: it warns once, here,
+            # and shows nothing
+            self._renderer = self._human_renderer()
+            self._renderer.check()
         self._exclusive = _Exclusive()
 
     def _build(self) -> None:
@@ -437,10 +441,13 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         frame = self._sim.render_rgb()
         if self.render_mode == "rgb_array":
             return frame
-        if self._renderer is None:
-            self._renderer = HumanRenderer(self.metadata["render_fps"], caption="coopsearch")
+        if self._renderer is None:  # after close() or unpickling
+            self._renderer = self._human_renderer()
         self._renderer.show(frame)
         return None
+
+    def _human_renderer(self) -> HumanRenderer:
+        return HumanRenderer(self.metadata["render_fps"], caption="coopsearch")
 
     def close(self) -> None:
         with self._exclusive:

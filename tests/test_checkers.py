@@ -8,6 +8,8 @@ planner in the modes that have it (and never in ``"control"`` mode).
 
 from __future__ import annotations
 
+import re
+import sys
 from collections.abc import Callable
 from types import SimpleNamespace
 from typing import Any
@@ -252,3 +254,40 @@ def test_supersuit_vector_env(action_mode: str) -> None:
         planned += int(wanted.sum())
     assert (planned > 0) == (action_mode != "control")
     vec.close()
+
+
+#: The one warning a "human" env gives where no window can open (coopsearch_env.rendering).
+NO_WINDOW_WARNING = r'^render_mode="human" shows nothing here: .*render_mode="rgb_array"'
+
+
+def without_a_display(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A headless Linux CI machine: no X11, no Wayland, no SDL driver chosen."""
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+
+
+def our_warnings(record: pytest.WarningsRecorder) -> list[str]:
+    return [str(w.message) for w in record if re.match(NO_WINDOW_WARNING, str(w.message))]
+
+
+def test_gymnasium_check_env_on_a_headless_machine(monkeypatch: pytest.MonkeyPatch) -> None:
+    """check_env with its default arguments makes one env per listed render mode, "human"
+    included: that env warns once, shows nothing, and every check passes."""
+    without_a_display(monkeypatch)
+    env = gymnasium.make("coopsearch_env:coopsearch_env/CoopSearch-v0")
+    # pytest.warns re-raises any other warning when it exits (and warnings are errors)
+    with pytest.warns(UserWarning, match=NO_WINDOW_WARNING) as record:
+        check_env(env.unwrapped)
+    assert len(our_warnings(record)) == 1, our_warnings(record)
+    env.close()
+
+
+def test_pettingzoo_render_test_on_a_headless_machine(monkeypatch: pytest.MonkeyPatch) -> None:
+    """render_test makes the env in "human" mode twice (once for its metadata) and steps it."""
+    without_a_display(monkeypatch)
+    use = PlannerUse()
+    with pytest.warns(UserWarning, match=NO_WINDOW_WARNING) as record:
+        render_test(use.factory(coopsearch_v0.env, max_steps=CHECKER_MAX_STEPS))
+    assert len(our_warnings(record)) == 2, our_warnings(record)  # one per "human" env
+    use.check({})

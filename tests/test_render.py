@@ -103,28 +103,42 @@ def test_human_mode_on_a_dummy_display(make_env: Any, monkeypatch: pytest.Monkey
     assert env._renderer is None
 
 
-def test_human_mode_without_pygame_says_how_to_install(
+def test_human_mode_without_pygame_warns_how_to_install(
     make_env: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setitem(sys.modules, "pygame", None)  # makes `import pygame` fail
-    env = make_env(n_agents=2, render_mode="human")
-    with pytest.raises(ImportError, match=r"pip install coopsearch-env\[human\]"):
-        env.reset(seed=0)
+    with pytest.warns(
+        rendering.NoWindowWarning,
+        match=r"pygame is not installed \(pip install coopsearch-env\[human\]\)\. Use "
+        r'render_mode="rgb_array"',
+    ):
+        env = make_env(n_agents=2, render_mode="human")
+    env.reset(seed=0)  # renders, shows nothing, warns no more
+    assert env.render() is None
     with pytest.raises(ImportError, match=r"pip install coopsearch-env\[human\]"):
         rendering.import_pygame()
 
 
 @pytest.mark.skipif(importlib.util.find_spec("pygame") is None, reason="pygame not installed")
-def test_human_mode_without_a_display_fails_clearly(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_window_that_cannot_open_warns_once(monkeypatch: pytest.MonkeyPatch) -> None:
     import pygame
 
-    def no_display(*args: Any, **kwargs: Any) -> None:
+    tries: list[tuple[int, int]] = []
+
+    def no_display(size: tuple[int, int]) -> None:
+        tries.append(size)
         raise pygame.error("No available video device")
 
     monkeypatch.setattr(pygame.display, "set_mode", no_display)
     renderer = rendering.HumanRenderer(fps=2)
-    with pytest.raises(RuntimeError, match=r"could not open a window.*rgb_array"):
+    with pytest.warns(
+        rendering.NoWindowWarning,
+        match=r"pygame could not open a window \(No available video device\)\. Use "
+        r'render_mode="rgb_array"',
+    ):
         renderer.show(np.zeros((10, 20, 3), np.uint8))
+    renderer.show(np.zeros((10, 20, 3), np.uint8))  # dropped, without a warning or a retry
+    assert tries == [(20, 10)] and renderer.unavailable and not renderer.is_open
     renderer.close()
 
 
@@ -144,23 +158,54 @@ def no_display(monkeypatch: pytest.MonkeyPatch, platform: str = "linux") -> None
 
 
 HEADLESS_MESSAGE = (
-    r'render_mode="human" needs a window, but there is no display: neither DISPLAY nor '
-    r'WAYLAND_DISPLAY is set; use render_mode="rgb_array"'
+    r'^render_mode="human" shows nothing here: no display \(neither DISPLAY nor '
+    r'WAYLAND_DISPLAY is set\)\. Use render_mode="rgb_array"'
 )
 
 
-def test_human_mode_without_a_display_is_refused_at_construction(
+def test_human_mode_without_a_display_warns_at_construction(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     no_display(monkeypatch)
-    with pytest.raises(RuntimeError, match=HEADLESS_MESSAGE):
-        coopsearch_env.parallel_env(n_agents=2, render_mode="human")
-    with pytest.raises(RuntimeError, match=HEADLESS_MESSAGE):
-        coopsearch_env.CoopSearchEnv(n_agents=2, render_mode="human")
+    with pytest.warns(rendering.NoWindowWarning, match=HEADLESS_MESSAGE) as record:
+        par = coopsearch_env.parallel_env(n_agents=2, render_mode="human")
+    # the warning names the caller's line, not the package's internals
+    assert [w.filename for w in record] == [__file__]
+    with pytest.warns(UserWarning, match=HEADLESS_MESSAGE):
+        gym = coopsearch_env.CoopSearchEnv(n_agents=2, render_mode="human")
+    # both run (warnings are errors here: a second warning would fail the test)
+    par.reset(seed=0)
+    par.step({a: [0.5, 0.0, -1.0] for a in par.agents})
+    assert par.render() is None
+    gym.reset(seed=0)
+    gym.step(np.zeros(3, np.float32))
+    assert gym.render() is None
+    par.close()
+    gym.close()
     # the alternative it names works
     env = coopsearch_env.parallel_env(n_agents=2, render_mode="rgb_array")
     env.reset(seed=0)
     assert env.render() is not None
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pygame") is None, reason="pygame not installed")
+def test_human_mode_without_a_display_neither_opens_a_window_nor_pauses(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import pygame
+
+    no_display(monkeypatch)
+    opened: list[Any] = []
+    monkeypatch.setattr(pygame.display, "set_mode", lambda size: opened.append(size))
+    clock = FakeClock()
+    monkeypatch.setattr(pygame.time, "Clock", lambda: clock)
+    with pytest.warns(rendering.NoWindowWarning, match=HEADLESS_MESSAGE):
+        env = coopsearch_env.parallel_env(n_agents=2, render_mode="human", max_steps=30)
+    env.reset(seed=0)
+    while env.agents:
+        env.step({a: [0.5, 0.0, -1.0] for a in env.agents})
+    assert opened == [] and clock.ticks == 0
+    env.close()
 
 
 @pytest.mark.parametrize(
@@ -196,8 +241,9 @@ def test_an_unpickled_env_checks_the_display_at_its_first_frame(
     env = coopsearch_env.parallel_env(n_agents=2, render_mode="human")
     clone = pickle.loads(pickle.dumps(env))  # e.g. sent to a headless worker
     no_display(monkeypatch)
-    with pytest.raises(RuntimeError, match=HEADLESS_MESSAGE):
+    with pytest.warns(rendering.NoWindowWarning, match=HEADLESS_MESSAGE):
         clone.reset(seed=0)  # human mode renders on reset
+    clone.step({a: [0.5, 0.0, -1.0] for a in clone.agents})  # no second warning
     clone.close()
 
 
@@ -210,11 +256,11 @@ class FakeClock:
 
 
 @pytest.mark.skipif(importlib.util.find_spec("pygame") is None, reason="pygame not installed")
-def test_an_sdl_fallback_to_a_headless_driver_is_refused(
+def test_an_sdl_fallback_to_a_headless_driver_warns_and_shows_nothing(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """SDL that found no usable display falls back to "offscreen" on its own: an error, not an
-    invisible window that sleeps between frames."""
+    """SDL that found no usable display falls back to "offscreen" on its own: a warning and
+    no window, not an invisible window that sleeps between frames."""
     import pygame
 
     no_display(monkeypatch)
@@ -225,9 +271,12 @@ def test_an_sdl_fallback_to_a_headless_driver_is_refused(
     quits: list[bool] = []
     monkeypatch.setattr(pygame.display, "quit", lambda: quits.append(True))
     renderer = rendering.HumanRenderer(fps=2)
-    with pytest.raises(RuntimeError, match=r"fell back to its 'offscreen' driver.*rgb_array"):
+    with pytest.warns(
+        rendering.NoWindowWarning, match=r"fell back to its 'offscreen' driver.*rgb_array"
+    ):
         renderer.show(np.zeros((10, 20, 3), np.uint8))
     assert not renderer.is_open and quits
+    renderer.show(np.zeros((10, 20, 3), np.uint8))  # dropped, without a second warning
 
 
 @pytest.mark.skipif(importlib.util.find_spec("pygame") is None, reason="pygame not installed")
