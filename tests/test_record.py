@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -327,3 +329,46 @@ def test_record_rejects_bad_arguments_before_running(tmp_path: Path) -> None:
     with pytest.raises(record.RecordError, match="at least one policy"):
         record.record([], SHORT, 0, tmp_path / "x.gif")
     assert not list(tmp_path.iterdir())
+
+
+# ------------------------------------------------------------------------------ the README's GIF
+REPO_ROOT = Path(__file__).resolve().parents[1]
+README_GIF = REPO_ROOT / "docs" / "animations" / "idc_vs_random.gif"
+
+
+def readme_animation() -> tuple[list[str], str]:
+    """The README's record.py command (as arguments) and the caption above it."""
+    text = (REPO_ROOT / "README.md").read_text(encoding="utf-8")
+    match = re.search(
+        r"!\[[^\]]*\]\(docs/animations/idc_vs_random\.gif\)\n(.*?)```bash\n(.*?)```", text, re.S
+    )
+    assert match, "the README has no idc_vs_random.gif with its record.py command"
+    caption, command = match.group(1), match.group(2)
+    words = shlex.split(command.replace("\\\n", " "))
+    assert words[:2] == ["python", "baselines/record.py"], words
+    return words[2:], caption
+
+
+def test_the_readme_animation_is_what_its_command_makes(tmp_path: Path) -> None:
+    """The documented command, run again, writes the committed GIF's frames, and prints the
+    M'[eta] and contact counts that the caption states (IDC first, then random search)."""
+    args, caption = readme_animation()
+    out = args.index("--out")
+    assert Path(args[out + 1]) == README_GIF.relative_to(REPO_ROOT)
+    made = tmp_path / "made.gif"
+    args[out + 1] = str(made)
+    done = run_script(*args)
+    assert done.returncode == 0, done.stderr
+    printed = re.findall(r"M'\[eta\] (\d\.\d{3}), (\d+) contacts", done.stdout)
+    assert len(printed) == 2, done.stdout
+    stated = re.search(
+        r"M'\[eta\] (\d\.\d{3}) against (\d\.\d{3}), (\d+) contacts? against (\d+)", caption
+    )
+    assert stated, f"the caption states no final M'[eta] and contacts: {caption}"
+    assert stated.groups() == (printed[0][0], printed[1][0], printed[0][1], printed[1][1]), (
+        f"the caption says {stated.group(0)!r}; the command printed {done.stdout.strip()!r}"
+    )
+    committed, remade = gif_frames(README_GIF), gif_frames(made)
+    assert len(committed) == len(remade), "the committed GIF is not what the command makes"
+    for k, (a, b) in enumerate(zip(committed, remade)):
+        assert np.array_equal(a, b), f"frame {k} of the committed GIF differs; rerun the command"
