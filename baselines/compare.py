@@ -33,7 +33,9 @@ cluster at ``--ray-address`` or on a local Ray) and are appended to ``trials.csv
 finish, so an interrupted study resumes where it stopped when the same command is run again.
 At the end it writes ``summary.json`` and ``summary.md`` (mean and 95% CI of every metric per
 policy and setting), prints the summary table and draws the figures into ``<out>/figures``.
-The files are described in ``study_results.py``; the figures in ``study_figures.py``.
+The files are described in ``study_results.py``; the figures in ``study_figures.py``. An
+interruption (Ctrl-C in any stage, ``kill`` during the trials) prints one line and exits with
+status 130.
 
 ``--quick`` is a small version of the whole study (every policy and setting, 10 trials of 300
 steps: 630 episodes with the seven default policies), written to ``results/compare-quick``
@@ -53,6 +55,11 @@ ParallelEnv. A policy name's env gets the config fields the name needs
 ``planner_variant="paper"``, ``idc`` on ``"tuned"``), so both run side by side on the same
 worlds; ``--set`` or ``--sweep`` giving such a field another value is an error. On a Ray
 cluster every node needs coopsearch_env (and any policy module) installed.
+
+Needs the ``[experiments]`` extra (``pip install "coopsearch-env[experiments]"``: matplotlib
+for the figures, Pillow for ``--record``, tqdm for the progress bar, which is left out
+without it) and ``[ray]`` for ``--backend ray``; a missing one is one ``error:`` line before
+any trial runs.
 """
 
 from __future__ import annotations
@@ -84,7 +91,7 @@ if str(BASELINES) not in sys.path:  # the sibling modules, also when imported fr
     sys.path.insert(0, str(BASELINES))
 
 import study_results as results  # noqa: E402
-from script_options import config_overrides  # noqa: E402
+from script_options import config_overrides, require  # noqa: E402
 
 #: The study's policies unless ``--policies`` says otherwise: both IDC variants, the paper's
 #: random search, the classical references and the shipped learned policies.
@@ -103,6 +110,8 @@ QUICK = {"trials": 10, "steps": 300, "out": Path("results/compare-quick")}
 SERIES_POINTS = 200
 #: How ``--record`` draws its GIFs (``record.py`` options): small, a frame every 4 steps.
 RECORD_OPTIONS: dict[str, Any] = {"stride": 4, "size": 360, "fps": 10.0}
+#: What an interruption (Ctrl-C or ``kill``) prints, with exit status 130, in every stage.
+INTERRUPTED = "interrupted: finished trials are saved; run the same command to resume"
 #: Config fields the runner sets itself, from its own options.
 RESERVED = {
     "n_agents": "--agents",
@@ -595,10 +604,9 @@ def run_ray(
     run from the repository root would then import the source tree of coopsearch_env, which
     has no compiled core, instead of the installed package.
     """
-    try:
-        import ray
-    except ImportError:
-        raise StudyError("--backend ray needs the ray package: pip install 'ray>=2.9'") from None
+    require([("ray", "--backend ray", "[ray]")], StudyError)
+    import ray
+
     started = not ray.is_initialized()
     code = tempfile.TemporaryDirectory(prefix="coopsearch-ray-")
     try:
@@ -627,9 +635,20 @@ def run_ray(
 
 
 # ------------------------------------------------------------------------------- the study
+def check_dependencies(backend: str | None = None) -> None:
+    """Import what the study will need before any trial runs: matplotlib for the figures,
+    and ray for ``--backend ray`` (``backend=None``: the figures alone, ``--plot-only``).
+    tqdm is a nicety: without it the study runs without a progress bar."""
+    needs = [("matplotlib", "the figures", "[experiments]")]
+    if backend == "ray":
+        needs.append(("ray", "--backend ray", "[ray]"))
+    require(needs, StudyError)
+
+
 def run_study(
     study: Study, workers: int, backend: str, address: str | None, record: int = 0
 ) -> int:
+    check_dependencies(backend)
     metrics = validate(study)
     recorder = _recorder() if record else None
     prepare_out(study)
@@ -674,10 +693,7 @@ def run_study(
                     table.append(item["row"])
                 bar.update(len(chunk))
     except KeyboardInterrupt:
-        print(
-            "interrupted: finished trials are saved; run the same command to resume",
-            file=sys.stderr,
-        )
+        print(INTERRUPTED, file=sys.stderr)
         return 130
     except StudyError:
         raise
@@ -830,7 +846,9 @@ def report(out: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status (2 for bad input, with one ``error:`` line)."""
+    """Entry point; returns the exit status (2 for bad input, with one ``error:`` line; 130
+    when interrupted, with one line, in any stage: the trials, the recordings, the summary
+    and figures)."""
     try:
         args = parse_args(argv)
         if args.plot_only:
@@ -838,6 +856,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise StudyError("--record runs episodes; it does not go with --plot-only")
             if not (args.out / "trials.csv").exists():
                 raise StudyError(f"--plot-only: {args.out / 'trials.csv'} does not exist")
+            check_dependencies()
             report(args.out)
             return 0
         study = study_from_args(args)
@@ -845,6 +864,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except StudyError as exc:
         print("error: " + " ".join(str(exc).split()), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # the summary and figures, or a second Ctrl-C while saving
+        print(INTERRUPTED, file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -602,3 +602,93 @@ def test_a_field_the_policy_name_fixes_cannot_be_set_otherwise(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------------------ interruptions
+def run_patched(setup: str, *args: str | Path) -> subprocess.CompletedProcess[str]:
+    """The runner in a fresh interpreter, after ``setup`` (Python) has run there."""
+    code = "\n".join(
+        [
+            "import sys",
+            f"sys.path.insert(0, {str(BASELINES)!r})",
+            setup,
+            "import compare",
+            f"sys.exit(compare.main({[str(a) for a in args]!r}))",
+        ]
+    )
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False
+    )
+
+
+def test_ctrl_c_during_the_figures_exits_as_during_the_trials(tmp_path: Path) -> None:
+    """A real SIGINT while the figures are drawn: the trials' one line and status 130, no
+    traceback (it was a KeyboardInterrupt traceback and status -2); the trials are kept."""
+    setup = (
+        "import os, signal, study_figures\n"
+        "study_figures.make_figures = lambda *a, **k: os.kill(os.getpid(), signal.SIGINT)"
+    )
+    done = run_patched(setup, *TINY, "--workers", "1", "--out", tmp_path)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip().splitlines() == [compare.INTERRUPTED], done.stderr
+    assert len(csv_rows(tmp_path)) == 4
+    again = run_script(*TINY, "--workers", "1", "--out", tmp_path)  # resumes: nothing to run
+    assert again.returncode == 0, again.stderr
+    assert "0 to run" in again.stdout and (tmp_path / "figures" / "collisions.md").exists()
+
+
+def test_ctrl_c_during_plot_only_is_one_line(
+    tiny: Path, tmp_path: Path, capsys: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    study_figures = importlib.import_module("study_figures")
+
+    def interrupted(*_: Any, **__: Any) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(study_figures, "make_figures", interrupted)
+    shutil.copytree(tiny, tmp_path / "out")
+    assert compare.main(["--plot-only", "--out", str(tmp_path / "out")]) == 130
+    assert capsys.readouterr().err == compare.INTERRUPTED + "\n"
+
+
+# ------------------------------------------------------------------------------ dependencies
+@pytest.mark.parametrize(
+    ("missing", "extra", "message"),
+    [
+        (["matplotlib"], [],
+         'matplotlib (the figures) is not installed: pip install "coopsearch-env[experiments]"'),
+        (["ray"], ["--backend", "ray"],
+         'ray (--backend ray) is not installed: pip install "coopsearch-env[ray]"'),
+        (["matplotlib", "ray"], ["--backend", "ray"],
+         "matplotlib (the figures) is not installed; ray (--backend ray) is not installed: "
+         'pip install "coopsearch-env[experiments,ray]"'),
+        (["PIL"], ["--record", "1"],
+         "--record: recording needs Pillow: pip install 'coopsearch-env[experiments]'"),
+    ],
+)  # fmt: skip
+def test_a_missing_extra_is_one_error_line_before_any_trial(
+    tmp_path: Path,
+    capsys: Any,
+    monkeypatch: pytest.MonkeyPatch,
+    missing: list[str],
+    extra: list[str],
+    message: str,
+) -> None:
+    for name in missing:
+        monkeypatch.setitem(sys.modules, name, None)  # `import name` fails
+    out = tmp_path / "out"
+    assert compare.main([*TINY, "--workers", "1", "--out", str(out), *extra]) == 2
+    assert capsys.readouterr().err == f"error: {message}\n"
+    assert not out.exists()  # no trial ran, nothing was written
+
+
+def test_plot_only_without_matplotlib_is_one_error_line(
+    tiny: Path, tmp_path: Path, capsys: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shutil.copytree(tiny, tmp_path / "out")
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    assert compare.main(["--plot-only", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert (
+        err.startswith("error: matplotlib (the figures) is not installed") and err.count("\n") == 1
+    )
