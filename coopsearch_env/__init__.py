@@ -23,12 +23,40 @@ except ImportError as _error:
             f"coopsearch_env's compiled core {_built[0]} failed to load ({_error}); rebuild "
             "it: `pip install -e .` in the checkout, or reinstall coopsearch-env"
         ) from _error
+    # the installed package that the source folder shadows: a built coopsearch_env found on
+    # sys.path without the folder that holds the source folder
+    import sys
+    from importlib.machinery import PathFinder
+
+    _others = []
+    for _entry in sys.path:
+        try:
+            if isinstance(_entry, str) and Path(_entry or ".").resolve() != _folder.parent:
+                _others.append(_entry)
+        except (OSError, RuntimeError):  # an unreadable entry cannot hold the package
+            pass
+    _spec = PathFinder.find_spec("coopsearch_env", _others)
+    _installed = Path(_spec.origin).resolve().parent if _spec and _spec.origin else None
+    if _installed and not any((_installed / f"_core{s}").exists() for s in EXTENSION_SUFFIXES):
+        _installed = None  # another source folder
+    _editable = (
+        f"`pip install -e .` in {_folder.parent} (an editable install: it builds the core and "
+        "puts it beside the sources, so that the checkout imports too)"
+    )
+    if _installed is not None:
+        raise ImportError(
+            f"coopsearch_env was imported from {_folder}, a source folder without the "
+            f"compiled core (coopsearch_env._core), instead of the installed package in "
+            f"{_installed}: {_folder.parent} comes first on sys.path (Python puts the current "
+            "folder, or a script's folder, there), so the checkout's source folder shadows the "
+            "installed package, and a plain `pip install .` puts the core only in the "
+            f"installed copy. Run Python from another folder (`cd` out of {_folder.parent}), "
+            f"or install the checkout with {_editable}."
+        ) from _error
     raise ImportError(
         f"coopsearch_env was imported from {_folder}, a source folder without the compiled "
-        "core (coopsearch_env._core). This happens when Python runs in the repository "
-        "checkout, whose source folder shadows the installed package. Run Python from "
-        "another folder, or install the checkout in editable mode (`pip install -e .`, "
-        "which builds the core and puts it beside the sources)."
+        "core (coopsearch_env._core), and no installed coopsearch-env was found. Install the "
+        f"checkout with {_editable}."
     ) from _error
 
 import gymnasium

@@ -3,6 +3,7 @@ shadowing the installed package) fails with a message that says what to do."""
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -47,9 +48,62 @@ def test_a_source_folder_without_the_core_says_what_to_do(tmp_path: Path) -> Non
     assert last.startswith("ImportError: coopsearch_env was imported from")
     assert str(tmp_path / "coopsearch_env") in last
     assert "without the compiled core" in last
-    assert "Run Python from another folder" in last
-    assert "`pip install -e .`" in last
+    # it names the installed package that the folder shadows, and both ways out
+    assert f"instead of the installed package in {PACKAGE}:" in last
+    assert f"Run Python from another folder (`cd` out of {tmp_path})" in last
+    assert f"`pip install -e .` in {tmp_path}" in last
     assert "circular import" not in last
+
+
+def test_a_source_folder_without_an_installed_package_says_how_to_install(
+    tmp_path: Path,
+) -> None:
+    source_copy(tmp_path)
+    # -S: without site-packages (and the .pth of an editable install) nothing is installed
+    result = subprocess.run(
+        [sys.executable, "-S", "-c", "import coopsearch_env"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode != 0
+    last = result.stderr.strip().splitlines()[-1]
+    assert "without the compiled core" in last
+    assert "no installed coopsearch-env was found" in last
+    assert f"Install the checkout with `pip install -e .` in {tmp_path}" in last
+
+
+def readme_usage() -> tuple[str, str]:
+    """The README's Usage section: its text before the example, and the example."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    match = re.search(r"^## Usage\n(.*?)^```python\n(.*?)^```", text, re.M | re.S)
+    assert match, "the README has no Usage example"
+    return match.group(1), match.group(2)
+
+
+def test_the_readme_usage_example_in_a_checkout_says_what_to_do(tmp_path: Path) -> None:
+    """Pasted into Python in a checkout installed without -e (where the README's two commands
+    leave a user), the example stops at its import with the message above; the README says so
+    beside it, with the same two ways out."""
+    before, example = readme_usage()
+    source_copy(tmp_path)
+    result = subprocess.run(
+        [sys.executable, "-c", example],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode != 0
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("ImportError: coopsearch_env was imported from"), last
+    assert "`cd` out of" in last and "`pip install -e .`" in last
+    said = " ".join(before.split())
+    assert "ImportError" in said and "`cd` elsewhere" in said, said
+    assert "`pip install -e .`" in said, said
 
 
 def test_a_core_that_fails_to_load_is_named(tmp_path: Path) -> None:
