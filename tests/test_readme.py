@@ -5,7 +5,9 @@ defaults (and its integer ranges and choices) against ``CoopSearchConfig()``, th
 spaces, the usage example (it runs, prints the figure the README states, and prints it again in
 a second run), the Gymnasium id it documents (in a fresh interpreter that never imported the
 package), that ``.ci/run`` runs the README's test command, and that every dependency in
-``pyproject.toml`` has a bounded range and pygame comes from one distribution only.
+``pyproject.toml`` has a bounded range and pygame comes from one distribution only; and that
+the README and docs/ stand on their own (no ``../shared`` path, every relative link a file of
+the repository).
 """
 
 from __future__ import annotations
@@ -280,3 +282,66 @@ def test_pygame_comes_from_one_distribution() -> None:
     for group, requirements in pyproject_requirements().items():
         names = {req.name.lower() for req in requirements}
         assert "pygame" not in names, f"{group} asks for pygame; use pygame-ce"
+
+
+# --- the documents stand on their own ------------------------------------------------------
+
+#: The README and the pages under docs/: what a clone or a source distribution carries.
+DOCUMENTS = [REPO_ROOT / "README.md", *sorted((REPO_ROOT / "docs").glob("*.md"))]
+
+
+def without_code(text: str) -> str:
+    """``text`` less its fenced code blocks and inline code spans (no links live there)."""
+    text = re.sub(r"^```.*?^```", "", text, flags=re.M | re.S)
+    return re.sub(r"`[^`\n]*`", "", text)
+
+
+def links(text: str) -> list[str]:
+    """The targets of the markdown links and images in ``text`` (inline and reference-style)."""
+    prose = without_code(text)
+    text_part = r"\[(?:[^\[\]]|\[[^\[\]]*\])*\]"  # link text, brackets inside: M'[eta]
+    inline = re.findall(text_part + r"\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)", prose)
+    return inline + re.findall(r"^\s*\[[^\]]+\]:\s*<?(\S+?)>?(?:\s|$)", prose, re.M)
+
+
+def anchors(text: str) -> set[str]:
+    """The anchors GitHub gives the headings of a markdown page."""
+    seen: dict[str, int] = {}
+    out = set()
+    for heading in re.findall(
+        r"^#{1,6}\s+(.*?)\s*#*\s*$", re.sub(r"^```.*?^```", "", text, flags=re.M | re.S), re.M
+    ):
+        shown = re.sub(r"!?\[([^\]]*)\]\([^)]*\)", r"\1", heading)  # a link shows its text
+        slug = re.sub(r"[^\w\- ]", "", shown.lower()).replace(" ", "-")
+        count = seen.get(slug, 0)
+        seen[slug] = count + 1
+        out.add(slug if count == 0 else f"{slug}-{count}")
+    return out
+
+
+def test_no_document_points_outside_the_repository() -> None:
+    """The paper's source and the design notes (../shared) are not in a clone or a wheel."""
+    for document in DOCUMENTS:
+        text = document.read_text(encoding="utf-8")
+        name = document.relative_to(REPO_ROOT)
+        assert "../shared" not in text, f"{name} refers to ../shared"
+        assert not re.search(r"\bSPEC\b", text), f"{name} cites SPEC; cite docs/model.md"
+
+
+def test_every_relative_link_resolves_in_the_repository() -> None:
+    checked = 0
+    for document in DOCUMENTS:
+        name = document.relative_to(REPO_ROOT)
+        for target in links(document.read_text(encoding="utf-8")):
+            if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.I):  # https:, mailto:
+                continue
+            path, _, anchor = target.partition("#")
+            resolved = (document.parent / path).resolve() if path else document
+            assert resolved.is_relative_to(REPO_ROOT), f"{name}: {target} leaves the repository"
+            assert resolved.is_file(), f"{name}: {target} is not a file of the repository"
+            if anchor and resolved.suffix == ".md":
+                assert anchor in anchors(resolved.read_text(encoding="utf-8")), (
+                    f"{name}: {target}: {resolved.name} has no heading with that anchor"
+                )
+            checked += 1
+    assert checked >= 10, f"only {checked} relative links found: is the link pattern right?"
