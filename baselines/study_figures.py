@@ -9,7 +9,9 @@ Into ``<out>/figures``:
     (the paper: n = 6 and 10).
 ``idc_vs_random.png``
     Mean uncertainty over time, IDC against random (and the other policies run), one panel
-    per team size.
+    per team size. A policy whose curve is exactly an earlier one's (``learned-hybrid``,
+    which always plans, draws IDC's) is drawn dashed over it and says so in the legend; the
+    sensitivity figures below do the same.
 ``cell_mean_uncertainty_sigma.png`` / ``cell_variance_sigma.png``
     IDC: the distribution over cells of each cell's time mean ``M[eta]`` (and time variance)
     of uncertainty, averaged over trials, one box per sigma, one panel per team size.
@@ -147,15 +149,39 @@ def _series_figures(
 Groups = Sequence[tuple[str, int, float]]
 
 
-def _band(ax: Any, time: np.ndarray, values: np.ndarray, label: str, **style: Any) -> None:
-    """Mean line and 95% CI band of ``values`` (trials, steps)."""
+#: How a line that coincides with one drawn before it is drawn over it: dashed, so that both
+#: show (learned-hybrid, which always plans, draws exactly IDC's line).
+SAME_STYLE: dict[str, Any] = {"linestyle": (0, (4, 3)), "linewidth": 1.6}
+
+
+def _band(
+    ax: Any,
+    time: np.ndarray,
+    values: np.ndarray,
+    label: str,
+    note: str = "",
+    band: bool = True,
+    **style: Any,
+) -> None:
+    """Mean line and 95% CI band (``band=False``: the line alone) of ``values`` (trials,
+    steps); ``note`` ends the label."""
     mean = values.mean(axis=0)
     n = len(values)
     half = np.zeros_like(mean)
     if n > 1:
         half = results.t975(n - 1) * values.std(axis=0, ddof=1) / math.sqrt(n)
-    (line,) = ax.plot(time, mean, label=f"{label} ({n} trials)", **style)
-    ax.fill_between(time, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+    (line,) = ax.plot(time, mean, label=f"{label} ({n} trials{note})", **style)
+    if band:
+        ax.fill_between(time, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+
+
+def _same_as(drawn: Sequence[tuple[str, Any]], values: Any) -> str | None:
+    """The first label in ``drawn`` (``(label, values)`` pairs) whose values equal
+    ``values`` exactly, if any."""
+    for label, other in drawn:
+        if np.shape(other) == np.shape(values) and np.array_equal(other, values):
+            return label
+    return None
 
 
 def _curve(
@@ -226,9 +252,20 @@ def _idc_against_random(groups: Groups, store: _PointView) -> Any:
     figure, axes = plt.subplots(1, len(teams), figsize=(5.2 * len(teams), 4.2), squeeze=False)
     for ax, n in zip(axes[0], teams, strict=True):
         sigma = _sigmas(groups, FOCUS, n)[0]
+        drawn: list[tuple[str, np.ndarray]] = []
         for policy in policies:
-            width = 2.0 if policy in (FOCUS, "random") else 1.0
-            _curve(ax, store, (policy, n, sigma), "mean_uncertainty", policy, linewidth=width)
+            values = store.stacked(policy, n, sigma, "mean_uncertainty")
+            time = store.time(policy, n, sigma)
+            if values is None or time is None:
+                continue
+            style: dict[str, Any] = {"linewidth": 2.0 if policy in (FOCUS, "random") else 1.0}
+            twin = _same_as(drawn, values.mean(axis=0))
+            note = ""
+            if twin is not None:  # dashed over the line it coincides with (and its band)
+                style.update(SAME_STYLE)
+                note = f"; the same curve as {twin}"
+            _band(ax, time, values, policy, note, band=twin is None, **style)
+            drawn.append((policy, values.mean(axis=0)))
         ax.set(xlabel="time (s)", ylabel="mean cell uncertainty")
         ax.set_title(f"n = {n}, sigma = {sigma:g}")
         ax.grid(alpha=0.3)
@@ -371,6 +408,7 @@ def sensitivity_figure(
     for i, (sigma, point) in enumerate(lines):
         for j, n in enumerate(teams):
             ax = axes[i][j]
+            drawn: list[tuple[str, list[float]]] = []
             for k, policy in enumerate(policies):
                 by_value = cells.get((policy, n, sigma, point), {})
                 xs, means, halves = [], [], []
@@ -382,7 +420,14 @@ def sensitivity_figure(
                         means.append(stat["mean"])
                         halves.append(stat["ci95"])
                 if xs:
-                    ax.errorbar(xs, means, yerr=halves, marker="o", capsize=3, label=policy)
+                    style: dict[str, Any] = {}
+                    twin = _same_as(drawn, means)
+                    if twin is not None:  # dashed over the line it coincides with
+                        style = {**SAME_STYLE, "marker": "s", "markersize": 4}
+                    label = policy if twin is None else f"{policy} (the same as {twin})"
+                    style = {"marker": "o", **style}
+                    ax.errorbar(xs, means, yerr=halves, capsize=3, label=label, **style)
+                    drawn.append((policy, means))
             title = ", ".join(
                 filter(None, [f"n = {n}", f"sigma = {sigma:g}", results.point_label(point)])
             )

@@ -692,3 +692,64 @@ def test_plot_only_without_matplotlib_is_one_error_line(
     assert (
         err.startswith("error: matplotlib (the figures) is not installed") and err.count("\n") == 1
     )
+
+
+# ------------------------------------------------------------------------------ figures
+class _Series:
+    """Stands in for a series store: mean uncertainty curves per policy (3 trials each)."""
+
+    def __init__(self, curves: dict[str, np.ndarray]) -> None:
+        self.curves = curves
+
+    def stacked(self, policy: str, n: int, sigma: float, name: str) -> np.ndarray | None:
+        curve = self.curves.get(policy)
+        return None if curve is None else np.stack([curve, curve + 0.01, curve - 0.01])
+
+    def time(self, policy: str, n: int, sigma: float) -> np.ndarray | None:
+        return np.arange(5.0) if policy in self.curves else None
+
+
+def test_a_curve_that_coincides_with_an_earlier_one_is_drawn_dashed_over_it() -> None:
+    """learned-hybrid, which always plans, has exactly IDC's curve: drawn solid after it, it
+    hid IDC's line."""
+    import matplotlib.pyplot as plt
+
+    figures = importlib.import_module("study_figures")
+    falling = np.linspace(0.6, 0.3, 5)
+    store = _Series({"idc": falling, "random": falling + 0.2, "learned-hybrid": falling.copy()})
+    groups = [(p, 6, 0.0) for p in ("idc", "random", "learned-hybrid")]
+    figure = figures._idc_against_random(groups, store)
+    lines = {line.get_label(): line for line in figure.axes[0].get_lines()}
+    assert set(lines) == {
+        "idc (3 trials)",
+        "random (3 trials)",
+        "learned-hybrid (3 trials; the same curve as idc)",
+    }
+    assert lines["idc (3 trials)"].get_linestyle() == "-"
+    assert lines["random (3 trials)"].get_linestyle() == "-"
+    assert lines["learned-hybrid (3 trials; the same curve as idc)"].get_linestyle() == "--"
+    plt.close(figure)
+
+
+def test_coinciding_sensitivity_lines_are_told_apart(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    figures = importlib.import_module("study_figures")
+    rows = [
+        {"policy": p, "n_agents": 6, "sigma": 0.0, "tau": tau, "trial": t,
+         "mean_uncertainty": 0.5 - 0.01 * tau + (0.1 if p == "random" else 0.0) + 0.001 * t}
+        for p in ("idc", "random", "learned-hybrid") for tau in (1.0, 5.0) for t in range(3)
+    ]  # fmt: skip
+    import matplotlib.pyplot as plt
+
+    shown: list[Any] = []
+    close = plt.close
+    monkeypatch.setattr(plt, "close", shown.append)  # keep the figure open to look at it
+    path = figures.sensitivity_figure(
+        tmp_path / "s.png", rows, "tau", ["idc", "random", "learned-hybrid"], {"tau": [1.0, 5.0]}
+    )
+    assert path == tmp_path / "s.png" and path.stat().st_size > 1000
+    (figure,) = shown
+    labels = [text.get_text() for text in figure.axes[0].get_legend().get_texts()]
+    assert labels == ["idc", "random", "learned-hybrid (the same as idc)"]
+    close(figure)
