@@ -340,7 +340,7 @@ def _file_factory(path: Path) -> Any:
 def _unknown(name: object) -> str:
     return (
         f"unknown policy {name!r}; allowed: {', '.join(BUILTIN_POLICIES + LEARNED_POLICIES)}, "
-        "a 'module:attr' "
+        "the path of an .npz actor exported by baselines/train.py, a 'module:attr' "
         "path of a callable (env, seed=...) -> policy, or a .py file defining "
         "make_policy(env, seed)"
     )
