@@ -60,6 +60,9 @@ import numpy as np
 import coopsearch_env
 from coopsearch_env import _core
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling script_options
+from script_options import require
+
 #: Episode length used for every environment, so resets cost the same share of the time.
 EPISODE_STEPS = 400
 #: mpe2's simple_spread under its names, newest first: mpe2 1.2 renamed simple_spread_v3 to
@@ -80,6 +83,11 @@ WARMUP_STEPS = 3
 ACTION_POOL = 8
 #: Thread counts of the vector env.
 VECTOR_THREADS = (1, 2)
+
+
+#: What the comparison with mpe2 is for, and what installs it (``[bench]``, or ``[test]``).
+MPE_PURPOSE = "the simple_spread comparison"
+BENCH_INSTALL = 'pip install "coopsearch-env[bench]"'
 
 
 class BenchmarkError(RuntimeError):
@@ -241,10 +249,7 @@ def mpe_spread(names: tuple[str, ...] = MPE_SPREAD_MODULES) -> ModuleType:
     try:
         version = importlib.metadata.version("mpe2")
     except importlib.metadata.PackageNotFoundError:
-        raise BenchmarkError(
-            'the comparison needs mpe2, which is not installed: pip install "mpe2>=1.1,<2" '
-            '(or pip install -e ".[test]")'
-        ) from None
+        raise BenchmarkError(f"mpe2 ({MPE_PURPOSE}) is not installed: {BENCH_INSTALL}") from None
     for name in names:
         try:
             return importlib.import_module(f"mpe2.{name}")
@@ -300,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     if min(args.steps, args.vector_steps, args.num_envs, *args.agents) < 1:
         parser.error("--steps, --vector-steps, --num-envs and --agents must be positive")
     try:
+        # before the first case: mpe2 is needed by every team size's comparison (VMAS and
+        # stable-baselines3 are measured where installed, skipped with a note otherwise)
+        require([("mpe2", MPE_PURPOSE, "[bench]")], BenchmarkError)
         rows = measure(
             args.agents, args.steps, args.seed, args.quick, args.num_envs, args.vector_steps
         )

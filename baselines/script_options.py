@@ -39,7 +39,7 @@ DISTRIBUTIONS = {
     "PIL": "Pillow",
     "imageio_ffmpeg": "imageio-ffmpeg",
     "stable_baselines3": "stable-baselines3",
-    "ray.rllib": "ray[rllib]",
+    "ray.rllib.algorithms.ppo": "ray[rllib]",
 }
 
 

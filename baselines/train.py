@@ -15,9 +15,10 @@ Observations and rewards are the environment's own; ``--config reward_mode=team`
 team reward, ``--normalize-reward`` (default) scales rewards by a running estimate of the
 return's spread (SB3's ``VecNormalize``; the environment is unchanged), ``--normalize-obs``
 standardises observations (the statistics are exported with the actor), ``--features
-egocentric`` appends features of the observation in each agent's own frame (the own map by
-direction and distance, wall distances, neighbours and targets rotated into the heading;
-``coopsearch_env.learned.egocentric_features``, which the exported actor computes as well).
+egocentric`` (the default; ``none``: the raw observation alone) appends features of the
+observation in each agent's own frame (the own map by direction and distance, wall distances,
+neighbours and targets rotated into the heading; ``coopsearch_env.learned.egocentric_features``,
+which the exported actor computes as well).
 
 Every ``--eval-every`` agent-steps (at the first rollout boundary after it that is also an
 episode boundary, so no training episode is cut) the actor is exported to numpy and evaluated
@@ -48,10 +49,13 @@ file. To train them with the egocentric features (recommended)::
         --export coopsearch_env/weights/learned-hybrid.npz
 
 (on the raw observation, ``--features none``, PPO learns far slower here: held-out M'[eta]
-0.50 against 0.38 after 1.5 M agent-steps).
+0.50 against 0.38 after 1.5 M agent-steps). The files shipped now were trained with
+``--features none``, the default then, so the command each records (and the README's) reads
+as ``--features none`` today.
 
-Needs the ``[train]`` extra (torch, stable-baselines3; matplotlib and tqdm for the figure and
-the progress bar). Bad options exit with status 2 and a one-line error.
+Needs the ``[train]`` extra (``pip install "coopsearch-env[train]"``: torch,
+stable-baselines3 and matplotlib for the figure, imported before anything runs; tqdm for the
+progress bar, left out without it). Bad options exit with status 2 and a one-line error.
 """
 
 from __future__ import annotations
@@ -68,6 +72,7 @@ import random
 import shlex
 import shutil
 import sys
+import textwrap
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -79,7 +84,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
-from script_options import config_overrides  # a sibling: this folder is on sys.path
+from script_options import config_overrides, require  # a sibling: this folder is on sys.path
 
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.learned import (
@@ -106,6 +111,9 @@ RUN_ONLY = (
     "progress",
     "num_threads",  # results never depend on the Rust pool's size
 )
+#: The figures of ``summary.json`` that describe the session that trained the last steps.
+SESSION_FIGURES = ("session_steps", "session_s", "agent_steps_per_s", "rollout_s", "update_s",
+                   "eval_s")  # fmt: skip
 #: Config fields with their own option.
 RESERVED = {
     "n_agents": "--agents",
@@ -248,10 +256,11 @@ def build_parser() -> argparse.ArgumentParser:
     ppo.add_argument(
         "--features",
         choices=FEATURES,
-        default="none",
-        help="egocentric: append the own map by direction and distance, wall distances and "
-        "neighbours and targets in the agent's frame (coopsearch_env.learned."
-        "egocentric_features; the exported actor computes them too)",
+        default="egocentric",
+        help="egocentric (recommended): append the own map by direction and distance, wall "
+        "distances and neighbours and targets in the agent's frame (coopsearch_env.learned."
+        "egocentric_features; the exported actor computes them too); none: the raw "
+        "observation alone",
     )
     del add
     return parser
@@ -288,15 +297,22 @@ def run_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------- the model
-def _import_training() -> Any:
-    try:
-        import stable_baselines3
-        import torch
-    except ImportError as exc:
-        raise TrainError(
-            f"training needs torch and stable-baselines3 ({exc}); pip install "
-            "'coopsearch-env[train]'"
-        ) from None
+#: What training imports (module, what for, the extra that installs it); tqdm (the progress
+#: bar) and tensorboard are used where installed.
+NEEDS = (
+    ("torch", "training", "[train]"),
+    ("stable_baselines3", "training", "[train]"),
+    ("matplotlib", "learning_curves.png", "[train]"),
+)
+
+
+def _import_training(needs: Sequence[tuple[str, str, str]] = NEEDS) -> Any:
+    """torch and stable_baselines3, after every module of ``needs`` imported (else a
+    :class:`TrainError` naming the missing ones and the extra to install)."""
+    require(needs, TrainError)
+    import stable_baselines3
+    import torch
+
     return torch, stable_baselines3
 
 
@@ -864,25 +880,43 @@ class Trainer:
         shutil.copyfile(final / "policy.npz", self.out / "policy.npz")
         elapsed = time.perf_counter() - self.session_start
         speed = self._speed()
-        summary = {
-            "steps": int(self.model.num_timesteps),
-            "wall_time_s": round(self.state.wall_s, 1),
-            "session_steps": self.session_steps,
-            "session_s": round(elapsed, 1),
-            "agent_steps_per_s": round(speed, 1),
-            **{k: round(v, 1) for k, v in self.timings.items()},
-            "best_step": self.state.best_step,
-            "best_mean_uncertainty": self.state.best_value,
-            "final_evaluation": self.state.evaluations[-1] if self.state.evaluations else None,
-            "command": self.command,
-        }
-        (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        plot_curves(self.out / "progress.csv", self.out / "learning_curves.png", self.command)
+        summary_path = self.out / "summary.json"
+        trained = self.session_steps > 0
+        kept = not trained and summary_path.is_file()  # a finished run, resumed: as it was
+        if not kept:
+            summary: dict[str, Any] = {
+                "steps": int(self.model.num_timesteps),
+                "wall_time_s": round(self.state.wall_s, 1),
+                "session_steps": self.session_steps,
+                "session_s": round(elapsed, 1),
+                "agent_steps_per_s": round(speed, 1),
+                **{k: round(v, 1) for k, v in self.timings.items()},
+                "best_step": self.state.best_step,
+                "best_mean_uncertainty": self.state.best_value,
+                "final_evaluation": self.state.evaluations[-1] if self.state.evaluations else None,
+                "command": self.command,
+            }
+            if not trained:  # a finished run whose summary was never written: from its log
+                summary.update(self._logged_session())
+            summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+            plot_curves(self.out / "progress.csv", self.out / "learning_curves.png", self.command)
         if self.args.export is not None:
             source = self.out / ("best.npz" if self.args.export_which == "best" else "policy.npz")
             self.args.export.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(source, self.args.export)
             print(f"exported {source} to {self.args.export}", flush=True)
+        if not trained:
+            what = (
+                f"{summary_path.name} and learning_curves.png are as the run left them"
+                if kept
+                else f"wrote {summary_path.name} from its log, which its last session did not"
+            )
+            print(
+                f"{self.out} is finished ({self.model.num_timesteps:,} agent-steps); nothing to "
+                f"train, {what}",
+                flush=True,
+            )
+            return
         print(
             f"trained {self.model.num_timesteps:,} agent-steps ({self.session_steps:,} in this "
             f"session, {elapsed:.1f} s): {speed:,.0f} agent-steps/s end to end (rollouts "
@@ -891,6 +925,18 @@ class Trainer:
             f"best held-out M'[eta] {self.state.best_value:.4f} at step {self.state.best_step:,}",
             flush=True,
         )
+
+    def _logged_session(self) -> dict[str, Any]:
+        """The speed and timings of the session that trained a run's last steps, from the
+        last ``train`` row of its log (that session ended before writing its summary, so how
+        many steps it trained, and for how long, is not known)."""
+        with open(self.out / "progress.csv", newline="") as handle:
+            last = [r for r in csv.DictReader(handle) if r["kind"] == "train"][-1:]
+        figures: dict[str, Any] = {}
+        for name in SESSION_FIGURES:
+            logged = last[0].get(name) if last else None
+            figures[name] = round(float(logged), 1) if logged else None
+        return figures
 
 
 def _progress(total: int, initial: int, enabled: bool) -> Any:
@@ -924,6 +970,15 @@ def plot_curves(csv_path: Path, png_path: Path, title: str = "") -> None:
         return
     with open(csv_path, newline="") as handle:
         rows = list(csv.DictReader(handle))
+    fig = curve_figure(rows, title)
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+def curve_figure(rows: Sequence[dict[str, str]], title: str = "") -> Any:
+    """The learning curves of ``progress.csv`` rows as a matplotlib figure, one panel per
+    metric."""
+    import matplotlib.pyplot as plt
 
     def series(kind: str, name: str) -> tuple[np.ndarray, np.ndarray]:
         pairs = [(int(r["step"]), float(r[name])) for r in rows if r["kind"] == kind and r[name]]
@@ -932,43 +987,41 @@ def plot_curves(csv_path: Path, png_path: Path, title: str = "") -> None:
         x, y = zip(*pairs, strict=True)
         return np.asarray(x, dtype=float), np.asarray(y)
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    # one panel per metric: agent-agent collisions (a few per episode) and wall and obstacle
+    # hits (thousands for an untrained actor) each on their own axis
+    fig, axes = plt.subplots(2, 3, figsize=(15, 7), sharex=True)
     panels = [
         (axes[0, 0], "return_mean", "episode return per agent"),
         (axes[0, 1], "mean_uncertainty", "M'[eta] (lower is better)"),
-        (axes[1, 0], "agent_collisions", "collisions per episode"),
-        (axes[1, 1], "coverage", "coverage"),
+        (axes[0, 2], "coverage", "coverage"),
+        (axes[1, 0], "agent_collisions", "agent-agent collisions per episode"),
+        (axes[1, 1], "obstacle_collisions", "wall and obstacle collisions per episode"),
+        (axes[1, 2], "planner_share", "share of actions that planned"),
     ]
     for ax, name, label in panels:
-        prefix = "agent, " if name == "agent_collisions" else ""
         x, y = series("train", name)
         if len(x):
-            ax.plot(x, y, color="0.6", lw=0.8, label=f"{prefix}training episodes")
+            ax.plot(x, y, color="0.6", lw=0.8, label="training episodes")
         x, y = series("eval", name)
         if len(x):
-            ax.plot(x, y, "o-", color="C0", ms=3, label=f"{prefix}held-out, deterministic")
+            ax.plot(x, y, "o-", color="C0", ms=3, label="held-out, deterministic")
             if name == "mean_uncertainty":
                 _, ci = series("eval", "mean_uncertainty_ci95")
-                ax.fill_between(x, y - ci, y + ci, color="C0", alpha=0.2, lw=0)
-        if name == "agent_collisions":
-            x, y = series("eval", "obstacle_collisions")
-            if len(x):
-                ax.plot(x, y, "s-", color="C3", ms=3, label="obstacle, held-out, deterministic")
-            x, y = series("train", "obstacle_collisions")
-            if len(x):
-                ax.plot(x, y, color="C3", alpha=0.4, lw=0.8, label="obstacle, training episodes")
+                if len(ci) == len(y):
+                    ax.fill_between(x, y - ci, y + ci, color="C0", alpha=0.2, lw=0)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if ax.get_lines():
+            ax.legend(fontsize=7)
     for ax in axes[1]:
         ax.set_xlabel("agent-steps")
     x, speed = series("train", "agent_steps_per_s")
     if len(speed):
         title = f"{title}\n{speed[-1]:,.0f} agent-steps/s end to end"
-    fig.suptitle(title, fontsize=8)
+    lines = [w for part in title.split("\n") for w in textwrap.wrap(part, 190) or [""]]
+    fig.suptitle("\n".join(lines), fontsize=8)
     fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 # ------------------------------------------------------------------------------- main
@@ -977,6 +1030,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parse_args(argv)
         trainer = Trainer(args, argv)
+        _import_training()  # after bad options, before the output folder is made
         resume = trainer.prepare()
         trainer.setup(resume)
     except TrainError as exc:

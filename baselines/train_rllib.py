@@ -21,7 +21,8 @@ restores it). ``baselines/train.py`` is the single-machine trainer (faster, with
 evaluation and the numpy export); this script shows the cluster route.
 
 Needs ``ray[rllib]`` (which pins its own gymnasium and brings pandas, pyarrow, dm_tree, lz4,
-ormsgpack, tensorboardX) and torch.
+ormsgpack, tensorboardX) and torch: ``pip install "ray[rllib]" torch``, imported before Ray
+starts (a missing one is one error line, exit status 2).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from coopsearch_env.config import CoopSearchConfig
 
 # the option types of the trainer beside this script (the same rules for the same options)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from script_options import config_overrides
+from script_options import config_overrides, require
 from train import _fraction as _number
 from train import _positive_int as _positive
 
@@ -50,6 +51,11 @@ METRICS = (
     "coverage",
     "targets_detected",
     "planner_share",
+)
+#: What the script imports (module, what for, what installs it).
+NEEDS = (
+    ("ray.rllib.algorithms.ppo", "RLlib's PPO", "ray[rllib]"),
+    ("torch", "the model", "torch"),
 )
 ENV_NAME = "coopsearch_parallel"
 POLICY = "shared"
@@ -199,19 +205,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parse_args(argv)
         config = config_from_args(args)
+        require(NEEDS, RLlibTrainError)  # after bad options, before Ray starts
     except RLlibTrainError as exc:
         print(f"train_rllib.py: error: {exc}", file=sys.stderr)
         return 2
-    try:
-        import ray
-        from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME
-    except ImportError as exc:
-        print(
-            f"train_rllib.py: error: needs ray[rllib] and torch ({exc}); pip install "
-            "'ray[rllib]' torch",
-            file=sys.stderr,
-        )
-        return 2
+    import ray
+    from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME
+
     if args.address:
         ray.init(address=args.address)
     else:

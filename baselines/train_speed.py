@@ -19,6 +19,10 @@ and prints agent-steps per second over whole PPO iterations (rollout and update;
 building and the first reset are not counted), the same for the rollouts alone (stepping
 and the policy's forward passes, without the updates, which cost the same for both), and
 the vector env's ratio to each.
+
+Needs the ``[train]`` extra (``pip install "coopsearch-env[train]"``: torch,
+stable-baselines3, supersuit), imported before anything runs (supersuit only with
+``--supersuit-cpus``; ``--supersuit-cpus`` with no value measures the vector env alone).
 """
 
 from __future__ import annotations
@@ -110,14 +114,24 @@ def main(argv: list[str] | None = None) -> int:
     parser = train.build_parser()
     parser.prog = "train_speed.py"
     parser.add_argument("--seconds", type=float, default=60.0, help="per variant")
-    parser.add_argument("--supersuit-cpus", type=int, nargs="+", default=[0, 2])
+    parser.add_argument(
+        "--supersuit-cpus",
+        type=int,
+        nargs="*",
+        default=[0, 2],
+        help="SuperSuit variants (num_cpus of each; none: the vector env alone)",
+    )
     try:
         args = parser.parse_args(argv)
         config = train.config_from_args(args)
+        # before the first measurement: SuperSuit is needed only after a minute of it
+        needs = [m for m in train.NEEDS if m[0] != "matplotlib"]  # no figure here
+        if args.supersuit_cpus:
+            needs.append(("supersuit", "the SuperSuit variants", "[train]"))
+        torch, _ = train._import_training(needs)
     except train.TrainError as exc:
         print(f"train_speed.py: error: {exc}", file=sys.stderr)
         return 2
-    torch, _ = train._import_training()
     torch.set_num_threads(args.torch_threads)
     slots = args.num_envs * config.n_agents
     print(

@@ -4,8 +4,10 @@ that no form accepts."""
 
 from __future__ import annotations
 
+import importlib
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -28,3 +30,134 @@ def test_the_unknown_policy_error_lists_every_accepted_form() -> None:
     for form in (".npz actor exported by baselines/train.py", "'module:attr'", ".py file"):
         assert form in message, form
     env.close()
+
+
+# ------------------------------------------------------------------------------ dependencies
+def script(name: str) -> Any:
+    """A script of ``baselines/`` as a module (imported once)."""
+    return importlib.import_module(name)
+
+
+def hide(monkeypatch: pytest.MonkeyPatch, *modules: str) -> None:
+    """Make ``import module`` fail, as where the module is not installed."""
+    for module in modules:
+        monkeypatch.setitem(sys.modules, module, None)
+
+
+def one_error_line(capsys: pytest.CaptureFixture[str], prefix: str) -> str:
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(prefix), captured.err
+    assert "Traceback" not in captured.err
+    return lines[0]
+
+
+def test_record_without_pillow_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    hide(monkeypatch, "PIL")
+    out = tmp_path / "out" / "episode.gif"
+    assert script("record").main(["--policy", "idc", "--steps", "5", "--out", str(out)]) == 2
+    line = one_error_line(capsys, "error: ")
+    assert line == "error: recording needs Pillow: pip install 'coopsearch-env[experiments]'"
+    assert not (tmp_path / "out").exists()
+
+
+def test_record_an_mp4_without_imageio_ffmpeg_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    hide(monkeypatch, "imageio_ffmpeg")
+    out = tmp_path / "out" / "episode"  # no suffix: a GIF and an MP4
+    assert script("record").main(["--policy", "idc", "--steps", "5", "--out", str(out)]) == 2
+    assert "needs imageio-ffmpeg: pip install 'coopsearch-env[experiments]'" in one_error_line(
+        capsys, "error: "
+    )
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("missing", "message"),
+    [
+        (["torch", "stable_baselines3"],
+         "torch (training) is not installed; stable-baselines3 (training) is not installed"),
+        (["matplotlib"], "matplotlib (learning_curves.png) is not installed"),
+    ],
+)  # fmt: skip
+def test_train_without_its_extra_makes_no_run_folder(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    missing: list[str],
+    message: str,
+) -> None:
+    """It made the run folder (and run.json) first, so that the rerun after the install was
+    refused as "already holds a run"."""
+    hide(monkeypatch, *missing)
+    out = tmp_path / "run"
+    assert script("train").main(["--total-steps", "100", "--out", str(out)]) == 2
+    line = one_error_line(capsys, "train.py: error: ")
+    assert message in line and line.endswith(': pip install "coopsearch-env[train]"'), line
+    assert not out.exists()
+
+
+def test_train_speed_without_supersuit_measures_nothing(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """It measured the vector env for a minute, then failed at ``import supersuit``."""
+    hide(monkeypatch, "supersuit")
+    assert script("train_speed").main(["--seconds", "600"]) == 2
+    line = one_error_line(capsys, "train_speed.py: error: ")
+    assert "supersuit (the SuperSuit variants) is not installed" in line, line
+    assert line.endswith(': pip install "coopsearch-env[train]"'), line
+    assert "agent-steps/s" not in capsys.readouterr().out
+
+
+def test_train_rllib_without_rllib_starts_no_ray(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    hide(monkeypatch, "ray", "torch")
+    out = tmp_path / "rllib"
+    assert script("train_rllib").main(["--out", str(out)]) == 2
+    line = one_error_line(capsys, "train_rllib.py: error: ")
+    assert line.endswith(
+        "ray[rllib] (RLlib's PPO) is not installed; torch (the model) is not installed: "
+        'pip install "ray[rllib]" "torch"'
+    ), line
+    assert not out.exists()
+
+
+def test_benchmark_without_mpe2_measures_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    hide(monkeypatch, "mpe2")
+    assert script("benchmark").main(["--quick", "--agents", "2", "--out", str(tmp_path)]) == 1
+    line = one_error_line(capsys, "benchmark.py: ")
+    assert line.endswith(
+        'mpe2 (the simple_spread comparison) is not installed: pip install "coopsearch-env[bench]"'
+    ), line
+    assert not (tmp_path / "benchmark.json").exists()
+
+
+def test_each_extra_a_script_names_installs_what_it_checks() -> None:
+    """The modules each script checks are in the extra its error names (supersuit was not
+    in [train], which train_speed.py needs)."""
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+    from packaging.requirements import Requirement
+
+    project = tomllib.loads((BASELINES.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    extras = {
+        name: {Requirement(r).name.lower() for r in requirements}
+        for name, requirements in project["project"]["optional-dependencies"].items()
+    }
+    distribution = {"stable_baselines3": "stable-baselines3"}
+    checked = [
+        ("matplotlib", "experiments"),  # compare.py
+        ("ray", "ray"),  # compare.py --backend ray
+        ("pillow", "experiments"),  # record.py, compare.py --record
+        ("imageio-ffmpeg", "experiments"),  # record.py, an MP4
+        *[(module, extra.strip("[]")) for module, _, extra in script("train").NEEDS],
+        ("supersuit", "train"),  # train_speed.py
+        ("mpe2", "bench"),  # benchmark.py
+    ]
+    for module, extra in checked:
+        assert distribution.get(module, module) in extras[extra], (module, extra)

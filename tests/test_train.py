@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -86,6 +87,7 @@ def test_a_tiny_run_writes_its_log_checkpoints_actor_and_figure(trained: Path) -
     assert meta["total_steps"] == 6000 and meta["wall_time_s"] > 0
     assert {"torch", "stable_baselines3", "numpy"} <= set(meta["versions"])
     assert meta["evaluation"]["step"] == 6000
+    assert load_weights(out / "policy.npz").features == "egocentric"  # the default
     with np.load(out / "policy.npz", allow_pickle=False) as data:  # plain entries too
         assert str(data["command"]) == meta["command"] and int(data["total_steps"]) == 6000
         assert json.loads(str(data["config"]))["grid"] == [6, 4]
@@ -97,7 +99,8 @@ def test_a_tiny_run_writes_its_log_checkpoints_actor_and_figure(trained: Path) -
 
 def test_the_tiny_task_is_learned(trained: Path) -> None:
     """Held-out (deterministic, seeds 10,000,000 + k) return and M'[eta] improve clearly:
-    untrained about 0.67 and 0.37, after 6000 agent-steps about 0.99 and 0.23."""
+    untrained about 0.67 and 0.37, after 6000 agent-steps about 1.12 and 0.15 (with the
+    default egocentric features; 0.99 and 0.23 with --features none)."""
     evals = rows(trained, "eval")
     first, last = evals[0], evals[-1]
     assert float(last["return_mean"]) > float(first["return_mean"]) + 0.15
@@ -135,6 +138,35 @@ def test_an_interrupted_run_resumes_bit_for_bit(trained: Path, tmp_path: Path) -
     assert len(rows(out, "eval")) == 4
 
 
+def test_resuming_a_finished_run_keeps_its_summary(
+    trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """It wrote ``agent_steps_per_s: 0.0`` (no steps in the resumed session) over the run's
+    summary; now the summary and the figure stay as they were, and a finished run whose
+    summary is missing gets one from its log."""
+    out = tmp_path / "run"
+    shutil.copytree(trained, out)
+    kept = ("summary.json", "learning_curves.png", "progress.csv", "policy.npz")
+    before = {name: (out / name).read_bytes() for name in kept}
+    train = _train_module()
+    assert train.main([*TINY, "--out", str(out), "--resume"]) == 0
+    assert "is finished (6,000 agent-steps); nothing to train" in capsys.readouterr().out
+    assert {name: (out / name).read_bytes() for name in kept} == before
+    assert json.loads(before["summary.json"])["agent_steps_per_s"] > 0
+
+    (out / "summary.json").unlink()  # its last session stopped before writing it
+    assert train.main([*TINY, "--out", str(out), "--resume"]) == 0
+    assert "wrote summary.json from its log" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    last = rows(out, "train")[-1]
+    assert summary["agent_steps_per_s"] == round(float(last["agent_steps_per_s"]), 1) > 0
+    assert summary["session_steps"] is None and summary["steps"] == 6000
+    assert {k: v for k, v in summary.items() if k not in train.SESSION_FIGURES} == {
+        k: v for k, v in json.loads(before["summary.json"]).items()
+        if k not in train.SESSION_FIGURES
+    }  # fmt: skip
+
+
 def test_resume_refuses_other_options(trained: Path) -> None:
     done = run_train(
         *TINY[:-3], "--eval-episodes", "9", "--no-progress", "--out", trained, "--resume"
@@ -163,7 +195,7 @@ def test_a_trained_control_actor_never_plans(trained: Path) -> None:
 @pytest.mark.parametrize(
     ("mode", "extra"),
     [
-        ("control", []),
+        ("control", ["--features", "none"]),
         ("hybrid", ["--activation", "relu", "--normalize-obs"]),
         ("control", ["--features", "egocentric", "--normalize-obs"]),
     ],
@@ -201,6 +233,36 @@ def test_the_exported_actor_is_sb3s_deterministic_policy(
     expected, _ = model.predict(seen, deterministic=True)
     np.testing.assert_allclose(weights.forward(obs), expected, atol=1e-5, rtol=0)
     venv.close()
+
+
+def test_agent_and_wall_collisions_have_their_own_axes() -> None:
+    """An untrained actor hits the walls about 2,000 times an episode and the agents meet
+    about 0.3 times: on one axis the agents' line lay flat at zero."""
+    train = _train_module()
+    progress = []
+    for step, (agent, walls) in enumerate([(0.3, 2000.0), (0.5, 40.0), (0.2, 3.0)]):
+        for kind in ("train", "eval"):
+            row = dict.fromkeys(train.CSV_FIELDS, "")
+            row.update(kind=kind, step=str(1000 * step), agent_collisions=str(agent))
+            row.update(obstacle_collisions=str(walls), mean_uncertainty="0.5")
+            progress.append(row)
+    figure = train.curve_figure(progress, "test")
+    axes = {ax.get_ylabel(): ax for ax in figure.axes}
+    agents = axes["agent-agent collisions per episode"]
+    walls = axes["wall and obstacle collisions per episode"]
+    assert agents.get_ylim()[1] < 1 and walls.get_ylim()[1] > 2000
+    assert all(max(line.get_ydata()) <= 0.5 for line in agents.get_lines())
+    import matplotlib.pyplot as plt
+
+    plt.close(figure)
+
+
+def test_the_default_features_are_the_recommended_egocentric_ones() -> None:
+    train = _train_module()
+    assert train.parse_args([]).features == "egocentric"
+    (action,) = [a for a in train.build_parser()._actions if a.dest == "features"]
+    assert action.help.startswith("egocentric (recommended)")
+    assert train.parse_args(["--features", "none"]).features == "none"
 
 
 # ------------------------------------------------------------------------------ the CLI
