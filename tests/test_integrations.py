@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -114,6 +118,87 @@ def test_torchrl_first_episode_is_the_parallel_env_with_seed_plus_index():
 
 
 # ---------------------------------------------------------------------------------- BenchMARL
+@pytest.fixture(scope="module")
+def benchmarl_integration() -> Any:
+    pytest.importorskip("benchmarl")
+    with warnings.catch_warnings():
+        # torchrl 0.11 deprecates its own weight updaters, which BenchMARL 1.5 subclasses
+        warnings.filterwarnings(
+            "ignore", r"Creating .*WeightUpdater which inherits from", DeprecationWarning
+        )
+        from coopsearch_env.integrations import benchmarl as integration
+    return integration
+
+
+def test_benchmarl_get_from_yaml_loads_the_task_config_shipped_in_the_package(
+    benchmarl_integration: Any,
+) -> None:
+    """BenchMARL's own route (``Task.get_from_yaml()``, as its examples and benchmarks use):
+    the yaml ships inside this package, not in BenchMARL's install."""
+    import yaml
+
+    task_enum = benchmarl_integration.CoopSearchTask.COOPSEARCH
+    path = benchmarl_integration.task_yaml(task_enum)
+    package = Path(coopsearch_env.__file__).resolve().parent
+    assert path.is_file() and path.resolve().is_relative_to(package)
+    assert path.relative_to(benchmarl_integration.CONF_DIR).as_posix() == (
+        "task/coopsearch/coopsearch.yaml"
+    )
+    shipped = yaml.safe_load(path.read_text(encoding="utf-8"))
+    task = task_enum.get_from_yaml()
+    assert isinstance(task, benchmarl_integration.CoopSearchTaskClass)
+    assert task.name == "COOPSEARCH" and task.config == shipped
+    assert task_enum.get_task() == task  # get_task() without a config reads the yaml too
+    # the shipped values are the environment's defaults (the paper's setting)
+    defaults = coopsearch_env.CoopSearchConfig()
+    for key, value in shipped.items():
+        if key != "num_threads":
+            assert getattr(defaults, key) == value, key
+    # and an env builds from it
+    env = task.get_env_fun(2, True, 0, "cpu")()
+    assert env.venv.config.n_agents == shipped["n_agents"] and env.venv.num_envs == 2
+    env.close()
+
+
+def test_benchmarl_get_from_yaml_with_a_path_and_bad_configs(
+    benchmarl_integration: Any, tmp_path: Path
+) -> None:
+    task_enum = benchmarl_integration.CoopSearchTask.COOPSEARCH
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("n_agents: 3\nmax_steps: 20\nsigma: 2.0\n", encoding="utf-8")
+    task = task_enum.get_from_yaml(str(mine))
+    assert task.config == {"n_agents": 3, "max_steps": 20, "sigma": 2.0}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("n_agents: 3\nn_agent: 4\n", encoding="utf-8")
+    with pytest.raises(ValueError, match=r"bad\.yaml.*n_agent"):
+        task_enum.get_from_yaml(str(bad))
+    with pytest.raises(ValueError, match=r"sigma"):
+        task_enum.get_task(config={"sigma": -1.0})
+    with pytest.raises(ValueError, match=r"num_threads"):
+        task_enum.get_task(config={"num_threads": 0})
+
+
+def test_benchmarl_hydra_route_finds_the_task(benchmarl_integration: Any) -> None:
+    """BenchMARL's command line (``benchmarl/run.py task=coopsearch/coopsearch``) composes the
+    task from hydra's search path and looks the task up in its registry: both reach it."""
+    from benchmarl.environments import task_config_registry
+    from benchmarl.hydra_config import load_task_config_from_hydra
+    from hydra import compose, initialize_config_module
+
+    task_enum = benchmarl_integration.CoopSearchTask.COOPSEARCH
+    assert task_config_registry["coopsearch/coopsearch"] is task_enum
+    overrides = [
+        "task=coopsearch/coopsearch",
+        "algorithm=mappo",
+        f"hydra.searchpath=[{benchmarl_integration.HYDRA_SEARCHPATH}]",
+    ]
+    with initialize_config_module("benchmarl.conf", version_base=None):
+        cfg = compose("config", overrides=overrides)
+    with pytest.warns(UserWarning, match="TaskConfig python dataclass not found"):
+        task = load_task_config_from_hydra(cfg.task, "coopsearch/coopsearch")  # BenchMARL's
+    assert task == task_enum.get_from_yaml()
+
+
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")
 @pytest.mark.filterwarnings("ignore::UserWarning")
 @pytest.mark.filterwarnings("ignore::FutureWarning")
