@@ -224,7 +224,7 @@ def time_vmas_discovery(n: int, num_envs: int, steps: int, seed: int) -> float |
         import torch
         import vmas
     except ImportError as exc:
-        return f"skipped: {exc.name or exc} is not installed (pip install vmas)"
+        return f"skipped: {exc.name or exc} is not installed ({BENCH_INSTALL})"
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
