@@ -231,6 +231,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--num-threads", type=_positive_int, default=None, help="Rust threads")
     run.add_argument("--torch-threads", type=_positive_int, default=1)
     run.add_argument(
+        "--learner",
+        choices=["sb3", "lean"],
+        default="sb3",
+        help="sb3: Stable-Baselines3's PPO (the reference); lean: the same PPO in plain "
+        "PyTorch over the vector env's arrays (baselines/ppo.py), several times faster; on "
+        "the GPU where torch sees one",
+    )
+    run.add_argument(
         "--progress", action=argparse.BooleanOptionalAction, default=True, help="tqdm bar"
     )
     ppo = parser.add_argument_group("PPO")
@@ -668,20 +676,6 @@ class Trainer:
 
     # -------------------------------------------------------------------- training
     def run(self) -> None:
-        from stable_baselines3.common.callbacks import BaseCallback
-
-        trainer = self
-
-        class Hooks(BaseCallback):  # type: ignore[misc]
-            def _on_rollout_start(self) -> None:
-                trainer.on_rollout_start()
-
-            def _on_step(self) -> bool:
-                return trainer.on_step(self.locals)
-
-            def _on_rollout_end(self) -> None:
-                trainer.on_rollout_end()
-
         total = self.args.total_steps
         self.episodes: list[tuple[float, dict[str, float]]] = []
         self.returns: list[float] = []
@@ -693,12 +687,7 @@ class Trainer:
         self.bar = _progress(total, self.state.step, self.args.progress)
         try:
             if self.model.num_timesteps < total:
-                self.model.learn(
-                    total - self.model.num_timesteps,
-                    callback=Hooks(),
-                    reset_num_timesteps=False,
-                    tb_log_name="ppo",
-                )
+                self._learn(total)
         finally:
             if self.bar is not None:
                 self.bar.close()
@@ -714,6 +703,29 @@ class Trainer:
         if self.state.step != self.model.num_timesteps or self.state.checkpoint == 0:
             self.checkpoint()
         self.finish()
+
+    def _learn(self, total: int) -> None:
+        """Train up to ``total`` agent-steps (SB3's ``learn`` with the hooks below)."""
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        trainer = self
+
+        class Hooks(BaseCallback):  # type: ignore[misc]
+            def _on_rollout_start(self) -> None:
+                trainer.on_rollout_start()
+
+            def _on_step(self) -> bool:
+                return trainer.on_step(self.locals)
+
+            def _on_rollout_end(self) -> None:
+                trainer.on_rollout_end()
+
+        self.model.learn(
+            total - self.model.num_timesteps,
+            callback=Hooks(),
+            reset_num_timesteps=False,
+            tb_log_name="ppo",
+        )
 
     def on_rollout_start(self) -> None:
         now = time.perf_counter()
@@ -811,20 +823,33 @@ class Trainer:
             "eval_seeds": [EVAL_SEED, EVAL_SEED + self.args.eval_episodes - 1],
         }
 
-    def checkpoint(self) -> None:
-        """Evaluate the exported actor, restart the environments, write a checkpoint."""
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        start = time.perf_counter()
-        step = int(self.model.num_timesteps)
-        vecnorm = self.venv if isinstance(self.venv, VecNormalize) else None
-        weights = export_actor(
+    def export_weights(self) -> LearnedWeights:
+        """The actor as numpy layers, with its observation normalisation and features."""
+        return export_actor(
             self.model,
-            vecnorm,
+            self._vecnorm(),
             self.metadata(),
             self.args.features,
             ObsLayout.from_config(self.config),
         )
+
+    def save_model(self, folder: Path) -> None:
+        """What a resumed run loads besides ``state.pkl``: SB3's model and VecNormalize."""
+        self.model.save(folder / "model.zip")
+        vecnorm = self._vecnorm()
+        if vecnorm is not None:
+            vecnorm.save(str(folder / "vecnormalize.pkl"))
+
+    def _vecnorm(self) -> Any:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        return self.venv if isinstance(self.venv, VecNormalize) else None
+
+    def checkpoint(self) -> None:
+        """Evaluate the exported actor, restart the environments, write a checkpoint."""
+        start = time.perf_counter()
+        step = int(self.model.num_timesteps)
+        weights = self.export_weights()
         result = evaluate(weights, self.config, self.args.eval_episodes, self.args.num_threads)
         result["step"] = step
         weights = replace(weights, metadata={**weights.metadata, "evaluation": result})
@@ -855,9 +880,7 @@ class Trainer:
         self._restart_envs(reset_stats=True)
         folder = self.out / "checkpoints" / f"step_{step:012d}"
         folder.mkdir(parents=True, exist_ok=True)
-        self.model.save(folder / "model.zip")
-        if vecnorm is not None:
-            vecnorm.save(str(folder / "vecnormalize.pkl"))
+        self.save_model(folder)
         save_weights(folder / "policy.npz", weights)
         self.state.wall_s = self._wall()
         with open(folder / "state.pkl.partial", "wb") as handle:
@@ -937,6 +960,99 @@ class Trainer:
             logged = last[0].get(name) if last else None
             figures[name] = round(float(logged), 1) if logged else None
         return figures
+
+
+def lean_settings(args: argparse.Namespace) -> Any:
+    """The PPO options of ``args`` as :class:`ppo.PPOSettings`."""
+    from ppo import PPOSettings
+
+    names = [name for name in PPOSettings.__dataclass_fields__ if name != "net"]
+    return PPOSettings(**{name: getattr(args, name) for name in names}, net=tuple(args.net))
+
+
+class LeanTrainer(Trainer):
+    """The run with ``--learner lean``: :class:`ppo.LeanPPO` instead of SB3's PPO, with the
+    same options, log, evaluations, checkpoints (``learner.pt`` instead of ``model.zip``)
+    and exports."""
+
+    def setup(self, resume: bool) -> None:
+        torch, _ = _import_training()
+        from ppo import LeanPPO
+
+        torch.set_num_threads(self.args.torch_threads)
+        args = self.args
+        settings = lean_settings(args)
+        env = CoopSearchVectorEnv(
+            args.num_envs,
+            num_threads=args.num_threads,
+            autoreset_mode="same_step",
+            copy=False,
+            config=self.config,
+        )
+        try:
+            self.model = LeanPPO(env, settings, args.seed)
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
+        if resume:
+            folder = self._latest()
+            assert folder is not None
+            with open(folder / "state.pkl", "rb") as handle:
+                saved = pickle.load(handle)
+            self.state = RunState(**saved["run"])
+            self.wall_base = self.state.wall_s
+            state = torch.load(
+                folder / "learner.pt", map_location=self.model.device, weights_only=False
+            )
+            self.model.load_state_dict(state)
+            self._truncate_log(self.state.step)
+            self._restart_envs(reset_stats=False)
+            _set_rng_state(saved["rng"])
+            print(f"resuming {self.out} from step {self.state.step:,}", flush=True)
+        else:
+            self._restart_envs(reset_stats=True)
+            with open(self.out / "progress.csv", "w", newline="") as handle:
+                csv.DictWriter(handle, CSV_FIELDS).writeheader()
+
+    def _restart_envs(self, reset_stats: bool) -> None:
+        self.model.reset(train_seed(self.args.seed, self.state.checkpoint), reset_stats)
+
+    def _learn(self, total: int) -> None:
+        """Rollouts and updates up to ``total``, calling the hooks the SB3 run calls."""
+        rollout = self.model.slots * self.args.n_steps
+        while self.model.num_timesteps < total:
+            self.on_rollout_start()
+            if self.stopped:
+                return
+            returns, episodes = self.model.collect()
+            self.returns += returns
+            self.episodes += episodes
+            self.session_steps += rollout
+            if self.bar is not None:
+                self.bar.update(rollout)
+            self.on_rollout_end()
+            rate = self.args.learning_rate
+            if self.args.anneal_lr:  # SB3's linear schedule: the fraction of steps left
+                rate *= 1.0 - self.model.num_timesteps / total
+            self.model.update(rate)
+
+    def export_weights(self) -> LearnedWeights:
+        return self.model.export(self.metadata())
+
+    def save_model(self, folder: Path) -> None:
+        import torch
+
+        torch.save(self.model.state_dict(), folder / "learner.pt")
+
+    def finish(self) -> None:
+        super().finish()
+        parts = self.model.timings
+        if self.session_steps:
+            print(
+                "lean PPO, this session: env (stepping, features, normalisation) "
+                f"{parts['env_s']:.1f} s, inference {parts['inference_s']:.1f} s, update "
+                f"{parts['update_s']:.1f} s, on {self.model.device}",
+                flush=True,
+            )
 
 
 def _progress(total: int, initial: int, enabled: bool) -> Any:
@@ -1029,7 +1145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = parse_args(argv)
-        trainer = Trainer(args, argv)
+        trainer = (LeanTrainer if args.learner == "lean" else Trainer)(args, argv)
         _import_training()  # after bad options, before the output folder is made
         resume = trainer.prepare()
         trainer.setup(resume)

@@ -81,14 +81,35 @@ def supersuit_venv(args: argparse.Namespace, config: Any, cpus: int) -> Any:
 def measure(args: argparse.Namespace, venv: Any, seconds: float) -> dict[str, float]:
     """Agent-steps per second of PPO on ``venv`` over whole iterations after ``seconds``."""
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecEnvWrapper
 
+    class Timed(VecEnvWrapper):  # type: ignore[misc]
+        """The seconds spent in the env stack's steps (wrappers and normalisation included)."""
+
+        seconds = 0.0
+
+        def reset(self) -> Any:
+            return self.venv.reset()
+
+        def step_async(self, actions: Any) -> None:
+            self.started = time.perf_counter()
+            self.venv.step_async(actions)
+
+        def step_wait(self) -> Any:
+            out = self.venv.step_wait()
+            Timed.seconds += time.perf_counter() - self.started
+            return out
+
+    venv = Timed(venv)
     model = train.make_model(args, venv, None)
     marks: list[tuple[float, int]] = []
     phases = {"rollout": 0.0}
+    env_at: list[float] = []  # the env's seconds at each rollout start
 
     class Clock(BaseCallback):  # type: ignore[misc]
         def _on_rollout_start(self) -> None:
             marks.append((time.perf_counter(), self.model.num_timesteps))
+            env_at.append(Timed.seconds)
             self.started = marks[-1][0]
 
         def _on_step(self) -> bool:
@@ -101,12 +122,52 @@ def measure(args: argparse.Namespace, venv: Any, seconds: float) -> dict[str, fl
     model.learn(10**12, callback=Clock())
     venv.close()
     (t0, s0), (t1, s1) = marks[0], marks[-1]
+    env_s = env_at[-1] - env_at[0]
     return {
         "agent_steps_per_s": (s1 - s0) / (t1 - t0),
         "collection_steps_per_s": (s1 - s0) / max(phases["rollout"], 1e-9),
         "iterations": len(marks) - 1,
         "seconds": t1 - t0,
         "rollout_share": phases["rollout"] / max(t1 - t0, 1e-9),
+        "env_s": env_s,
+        "inference_s": phases["rollout"] - env_s,
+        "update_s": t1 - t0 - phases["rollout"],
+    }
+
+
+def measure_lean(args: argparse.Namespace, config: Any, seconds: float) -> dict[str, float]:
+    """The same for ``train.py --learner lean`` (:class:`ppo.LeanPPO` over the vector env's
+    arrays), whole iterations (rollout and update) until ``seconds`` have passed."""
+    from ppo import LeanPPO
+
+    from coopsearch_env.vector import CoopSearchVectorEnv
+
+    env = CoopSearchVectorEnv(
+        args.num_envs,
+        num_threads=args.num_threads,
+        autoreset_mode="same_step",
+        copy=False,
+        config=config,
+    )
+    learner = LeanPPO(env, train.lean_settings(args), args.seed)
+    learner.reset(train.train_seed(args.seed, 0))
+    start, iterations = time.perf_counter(), 0
+    while iterations == 0 or time.perf_counter() - start < seconds:
+        learner.collect()
+        learner.update()
+        iterations += 1
+    elapsed = time.perf_counter() - start
+    env.close()
+    parts = learner.timings
+    rollout = parts["env_s"] + parts["inference_s"]
+    return {
+        "agent_steps_per_s": learner.num_timesteps / elapsed,
+        "collection_steps_per_s": learner.num_timesteps / max(rollout, 1e-9),
+        "iterations": iterations,
+        "seconds": elapsed,
+        "rollout_share": rollout / elapsed,
+        **parts,
+        "device": str(learner.device),
     }
 
 
@@ -114,6 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = train.build_parser()
     parser.prog = "train_speed.py"
     parser.add_argument("--seconds", type=float, default=60.0, help="per variant")
+    parser.add_argument(
+        "--lean",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="measure train.py --learner lean (baselines/ppo.py) first",
+    )
     parser.add_argument(
         "--supersuit-cpus",
         type=int,
@@ -140,7 +207,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{slots} slots, action_mode {config.action_mode}, ~{args.seconds:g} s each",
         flush=True,
     )
-    results: list[tuple[str, dict[str, float]]] = []
+    results: list[tuple[str, dict[str, Any]]] = []
+    if args.lean:
+        results.append(("lean PPO, vector env", measure_lean(args, config, args.seconds)))
+        print(f"  lean PPO: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
     results.append(
         ("vector (SB3 adapter)", measure(args, train.make_venv(args, config), args.seconds))
     )
@@ -149,20 +219,41 @@ def main(argv: list[str] | None = None) -> int:
         label = f"SuperSuit, num_cpus={cpus}"
         results.append((label, measure(args, supersuit_venv(args, config, cpus), args.seconds)))
         print(f"  {label}: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
-    base, collect = (results[0][1][k] for k in ("agent_steps_per_s", "collection_steps_per_s"))
+    sb3 = [(label, r) for label, r in results if not label.startswith("lean")]
+    base, collect = (sb3[0][1][k] for k in ("agent_steps_per_s", "collection_steps_per_s"))
     print()
     print(
         "| env | end to end, agent-steps/s | vector env is | rollouts only, agent-steps/s | "
         "vector env is | share of time in rollouts | PPO iterations |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for label, r in results:
+    for label, r in sb3:
         speed, rollout = r["agent_steps_per_s"], r["collection_steps_per_s"]
         print(
             f"| {label} | {speed:,.0f} | {base / speed:.1f}x | {rollout:,.0f} | "
             f"{collect / rollout:.1f}x | {r['rollout_share']:.0%} | {r['iterations']:.0f} |"
         )
+    print_breakdown(results)
     return 0
+
+
+def print_breakdown(results: list[tuple[str, dict[str, Any]]]) -> None:
+    """Each trainer's speed, the lean PPO's ratio to it, and where its time went: the env
+    (stepping, features, normalisation; for SB3 its whole VecEnv stack), the networks'
+    rollout passes (for SB3 the rest of its rollout loop) and the update."""
+    lean = next((r["agent_steps_per_s"] for label, r in results if label.startswith("lean")), None)
+    print()
+    print(
+        "| trainer | end to end, agent-steps/s | lean PPO is | env | inference | update | "
+        "PPO iterations |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for label, r in results:
+        name = label if label.startswith("lean") else f"SB3 PPO, {label}"
+        speed = r["agent_steps_per_s"]
+        ratio = "" if lean is None else f"{lean / speed:.1f}x"
+        shares = [f"{r[k] / r['seconds']:.0%}" for k in ("env_s", "inference_s", "update_s")]
+        print(f"| {name} | {speed:,.0f} | {ratio} | {' | '.join(shares)} | {r['iterations']:.0f} |")
 
 
 if __name__ == "__main__":

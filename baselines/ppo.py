@@ -1,0 +1,493 @@
+"""A lean parameter-sharing PPO in plain PyTorch over the vector env's own arrays.
+
+The same algorithm as Stable-Baselines3's ``PPO`` with ``MlpPolicy`` (the reference trainer of
+``baselines/train.py``), written as one loop over preallocated tensors instead of SB3's
+per-slot Python objects:
+
+1. **Rollout.** Every agent of every sub-environment is one slot; one actor and one critic
+   (separate MLPs, orthogonally initialised as SB3 does) act for all of them. Each step runs
+   both networks once on the ``(slots, input_dim)`` batch, samples a diagonal Gaussian with a
+   state-independent log standard deviation, steps the vector env (same-step autoreset, no
+   copies) with the actions clipped to ``[-1, 1]``, appends
+   :func:`coopsearch_env.learned.egocentric_features` if asked, and normalises observations
+   and rewards exactly as SB3's ``VecNormalize`` does (running mean and variance in float64,
+   clipped to +-10; rewards over the spread of a discounted running return). A slot whose
+   episode was cut by the time limit gets ``gamma * V(last observation)`` added to its reward,
+   as SB3 does for ``TimeLimit.truncated``.
+2. **Advantages.** GAE(gamma, lambda) backwards over the rollout (:func:`gae`).
+3. **Update.** ``n_epochs`` passes over the rollout in shuffled minibatches: the clipped
+   surrogate (:func:`ppo_loss`) with per-minibatch advantage normalisation, the value MSE and
+   the entropy bonus, one Adam (eps 1e-5) over all parameters, gradients clipped to
+   ``max_grad_norm``, early stop at ``1.5 * target_kl`` as SB3 does.
+
+The trained actor exports to the numpy format of :mod:`coopsearch_env.learned`
+(:meth:`LeanPPO.export`). The learner runs on the GPU when torch sees one (rollout buffers
+and networks move there; the env stays on the CPU), else on the CPU with
+``torch.set_num_threads`` left to the caller.
+
+Everything random (initial weights, action noise, minibatch order) comes from ``seed``, so
+on the CPU two runs with the same seed, the same thread count and the same environment seeds
+give the same weights bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode
+from torch import nn
+
+from coopsearch_env.learned import LearnedWeights, ObsLayout, egocentric_features
+from coopsearch_env.vector import CoopSearchVectorEnv
+
+__all__ = ["LeanPPO", "PPOSettings", "RunningMeanStd", "gae", "ppo_loss"]
+
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """PPO's hyperparameters (``baselines/train.py``'s options of the same names)."""
+
+    n_steps: int = 200
+    batch_size: int = 6400
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.001
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = None
+    log_std_init: float = -0.5
+    net: tuple[int, ...] = (128, 128)
+    activation: str = "tanh"
+    normalize_obs: bool = False
+    normalize_reward: bool = True
+    features: str = "none"
+
+
+# ------------------------------------------------------------------------------ statistics
+class RunningMeanStd:
+    """Running mean and variance over batches (Chan et al.'s parallel update), as SB3's."""
+
+    def __init__(self, shape: tuple[int, ...] = ()) -> None:
+        self.mean = np.zeros(shape, dtype=np.float64)
+        self.var = np.ones(shape, dtype=np.float64)
+        self.count = 1e-4
+
+    def update(self, batch: np.ndarray) -> None:
+        batch_mean = np.mean(batch, axis=0, dtype=np.float64)
+        batch_var = np.var(batch, axis=0, dtype=np.float64)
+        n = batch.shape[0]
+        delta = batch_mean - self.mean
+        total = self.count + n
+        self.mean = self.mean + delta * n / total
+        m2 = self.var * self.count + batch_var * n + np.square(delta) * self.count * n / total
+        self.var = m2 / total
+        self.count = total
+
+    def state(self) -> dict[str, Any]:
+        return {"mean": self.mean.copy(), "var": self.var.copy(), "count": self.count}
+
+    def load(self, state: dict[str, Any]) -> None:
+        self.mean, self.var = state["mean"].copy(), state["var"].copy()
+        self.count = float(state["count"])
+
+
+# ------------------------------------------------------------------------------ the maths
+def gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    episode_starts: torch.Tensor,
+    last_values: torch.Tensor,
+    last_dones: torch.Tensor,
+    gamma: float,
+    lam: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimates and returns over a rollout of ``T`` steps.
+
+    ``rewards``, ``values``, ``episode_starts`` are ``(T, slots)``: ``episode_starts[t]`` is
+    1 where the observation of step ``t`` begins an episode; ``last_values`` and
+    ``last_dones`` are the value of the observation after the last step and whether that
+    observation begins an episode. Returns ``(advantages, returns = advantages + values)``.
+    """
+    steps = rewards.shape[0]
+    advantages = torch.zeros_like(rewards)
+    running = torch.zeros_like(last_values)
+    for t in reversed(range(steps)):
+        if t == steps - 1:
+            live, next_values = 1.0 - last_dones, last_values
+        else:
+            live, next_values = 1.0 - episode_starts[t + 1], values[t + 1]
+        delta = rewards[t] + gamma * next_values * live - values[t]
+        running = delta + gamma * lam * live * running
+        advantages[t] = running
+    return advantages, advantages + values
+
+
+def ppo_loss(
+    log_prob: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    values: torch.Tensor,
+    returns: torch.Tensor,
+    entropy: torch.Tensor,
+    clip_range: float,
+    ent_coef: float,
+    vf_coef: float,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """PPO's loss on one minibatch: the clipped surrogate on the minibatch-normalised
+    advantages, ``vf_coef`` times the value MSE, minus ``ent_coef`` times the mean entropy.
+    Returns the loss and its parts (``policy``, ``value``, ``entropy``: minus the mean
+    entropy, as SB3 logs it; ``approx_kl``; ``clip_fraction``)."""
+    if advantages.numel() > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    log_ratio = log_prob - old_log_prob
+    ratio = torch.exp(log_ratio)
+    surrogate = torch.min(
+        advantages * ratio, advantages * torch.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range)
+    )
+    policy = -surrogate.mean()
+    value = torch.mean(torch.square(returns - values))
+    entropy_loss = -entropy.mean()
+    loss = policy + ent_coef * entropy_loss + vf_coef * value
+    with torch.no_grad():
+        parts = {
+            "policy": policy.detach(),
+            "value": value.detach(),
+            "entropy": entropy_loss.detach(),
+            "approx_kl": torch.mean((ratio - 1.0) - log_ratio),
+            "clip_fraction": torch.mean((torch.abs(ratio - 1.0) > clip_range).float()),
+        }
+    return loss, parts
+
+
+def _mlp(sizes: list[int], activation: type[nn.Module], gain: float) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for k in range(len(sizes) - 1):
+        linear = nn.Linear(sizes[k], sizes[k + 1])
+        nn.init.orthogonal_(linear.weight, gain=gain)
+        nn.init.zeros_(linear.bias)
+        layers += [linear, activation()]
+    return nn.Sequential(*layers)
+
+
+class ActorCritic(nn.Module):
+    """SB3's ``MlpPolicy`` with separate actor and critic: hidden layers with gain sqrt(2),
+    the action head with gain 0.01, the value head with gain 1, zero biases."""
+
+    def __init__(
+        self, input_dim: int, action_dim: int, net: tuple[int, ...], activation: str, log_std: float
+    ) -> None:
+        super().__init__()
+        act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
+        sizes = [input_dim, *net]
+        self.actor = _mlp(sizes, act, math.sqrt(2.0))
+        self.action_head = nn.Linear(sizes[-1], action_dim)
+        self.critic = _mlp(sizes, act, math.sqrt(2.0))
+        self.value_head = nn.Linear(sizes[-1], 1)
+        for head, gain in ((self.action_head, 0.01), (self.value_head, 1.0)):
+            nn.init.orthogonal_(head.weight, gain=gain)
+            nn.init.zeros_(head.bias)
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(log_std)))
+
+    def mean(self, x: torch.Tensor) -> torch.Tensor:
+        return self.action_head(self.actor(x))
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.value_head(self.critic(x)).squeeze(-1)
+
+    def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        z = (actions - mean) * torch.exp(-self.log_std)
+        return (-0.5 * z * z - self.log_std - _LOG_SQRT_2PI).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        return (0.5 + _LOG_SQRT_2PI + self.log_std).sum()
+
+
+# ------------------------------------------------------------------------------ the learner
+class _Log:
+    """The last update's figures under SB3's logger keys (``train/...``)."""
+
+    def __init__(self) -> None:
+        self.name_to_value: dict[str, float] = {}
+
+    def record(self, key: str, value: float) -> None:
+        self.name_to_value[key] = float(value)
+
+
+class LeanPPO:
+    """PPO over one :class:`CoopSearchVectorEnv` (``autoreset_mode="same_step"``).
+
+    Call :meth:`reset` with the sub-environments' first seed, then alternate :meth:`collect`
+    (one rollout of ``n_steps`` per slot) and :meth:`update`. ``num_timesteps`` counts
+    agent-steps; ``timings`` the seconds spent stepping the env (``env_s``, the features and
+    the normalisation included), in the networks' rollout passes (``inference_s``) and in the
+    updates (``update_s``).
+    """
+
+    def __init__(
+        self, env: CoopSearchVectorEnv, settings: PPOSettings, seed: int, device: str | None = None
+    ) -> None:
+        if env.autoreset_mode != AutoresetMode.SAME_STEP or env.copy:
+            raise ValueError(
+                "LeanPPO needs a vector env with autoreset_mode='same_step', copy=False"
+            )
+        if env.config.action_mode not in ("control", "hybrid"):
+            raise ValueError(
+                f"LeanPPO trains continuous actions; action_mode {env.config.action_mode!r} "
+                "is not one of 'control', 'hybrid'"
+            )
+        self.env, self.s = env, settings
+        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        self.layout = ObsLayout.from_config(env.config)
+        self.slots = env.num_envs * env.n_agents
+        self.obs_dim = env.obs_dim
+        extra = self.layout.extra_dim if settings.features == "egocentric" else 0
+        self.input_dim = self.obs_dim + extra
+        self.action_dim = int(env.single_action_space.shape[0])
+        rollout = self.slots * settings.n_steps
+        if rollout % settings.batch_size:
+            raise ValueError(
+                f"batch_size {settings.batch_size} must divide the rollout of {rollout} "
+                "agent-steps (slots x n_steps)"
+            )
+        torch.manual_seed(seed)  # the initial weights
+        self.net = ActorCritic(
+            self.input_dim,
+            self.action_dim,
+            settings.net,
+            settings.activation,
+            settings.log_std_init,
+        ).to(self.device)
+        self.optimizer = torch.optim.Adam(
+            self.net.parameters(), lr=settings.learning_rate, eps=1e-5
+        )
+        self.noise = torch.Generator(device=self.device)
+        self.noise.manual_seed(seed + 1)
+        self.rng = np.random.default_rng(seed)  # minibatch order
+        self.obs_rms = RunningMeanStd((self.input_dim,))
+        self.ret_rms = RunningMeanStd(())
+        self.discounted = np.zeros(self.slots, dtype=np.float64)
+        self.num_timesteps = 0
+        self.logger = _Log()
+        self.timings = {"env_s": 0.0, "inference_s": 0.0, "update_s": 0.0}
+        t, n, d, a = settings.n_steps, self.slots, self.input_dim, self.action_dim
+        zeros = lambda *shape: torch.zeros(shape, device=self.device)  # noqa: E731
+        self.buf_obs, self.buf_actions = zeros(t, n, d), zeros(t, n, a)
+        self.buf_log_prob, self.buf_values = zeros(t, n), zeros(t, n)
+        self.buf_rewards, self.buf_starts = zeros(t, n), zeros(t, n)
+        self._obs = zeros(n, d)
+        self._starts = torch.ones(n, device=self.device)
+        self._returns = np.zeros(self.slots, dtype=np.float64)  # raw, for the logs
+        self._act = np.empty((env.num_envs, env.n_agents, a), dtype=np.float32)
+
+    # -------------------------------------------------------------------- observations
+    def _inputs(self, obs: np.ndarray, update: bool) -> torch.Tensor:
+        """The network's input for raw observations ``(..., obs_dim)``: features appended,
+        then (with ``normalize_obs``) the running statistics updated if ``update`` and
+        applied, in float64 as SB3's ``VecNormalize``."""
+        x = obs.reshape(-1, self.obs_dim)
+        if self.s.features == "egocentric":
+            x = np.concatenate([x, egocentric_features(x, self.layout)], axis=1)
+        if self.s.normalize_obs:
+            if update:
+                self.obs_rms.update(x)
+            x = np.clip(
+                (x - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + 1e-8), -10.0, 10.0
+            ).astype(np.float32)
+        return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)).to(self.device)
+
+    def reset(self, seed: int, update_stats: bool = True) -> None:
+        """Every sub-environment at a fresh episode (sub-environment ``i`` seeded ``seed + i``);
+        the discounted return of the reward normalisation restarts as ``VecNormalize.reset``
+        does (``update_stats=False``: the observation statistics are left as they are, for a
+        resumed run whose statistics were saved after this very reset)."""
+        obs, _ = self.env.reset(seed=seed)
+        self._obs = self._inputs(obs, update=update_stats)
+        self._starts = torch.ones(self.slots, device=self.device)
+        self.discounted[:] = 0.0
+        self._returns[:] = 0.0
+
+    # -------------------------------------------------------------------- rollout
+    def collect(self) -> tuple[list[float], list[dict[str, float]]]:
+        """One rollout of ``n_steps`` steps of every slot into the buffers; returns the
+        finished episodes: each agent's return, and each sub-environment's metrics."""
+        env, s, net = self.env, self.s, self.net
+        e, n = env.num_envs, env.n_agents
+        returns: list[float] = []
+        metrics: list[dict[str, float]] = []
+        clock = time.perf_counter
+        for t in range(s.n_steps):
+            start = clock()
+            with torch.no_grad():
+                x = self._obs
+                mean = net.mean(x)
+                value = net.value(x)
+                noise = torch.randn(mean.shape, generator=self.noise, device=self.device)
+                actions = mean + torch.exp(net.log_std) * noise
+                log_prob = net.log_prob(actions, mean)
+            self.buf_obs[t] = x
+            self.buf_actions[t] = actions
+            self.buf_values[t] = value
+            self.buf_log_prob[t] = log_prob
+            self.buf_starts[t] = self._starts
+            self._act[...] = actions.clamp(-1.0, 1.0).reshape(e, n, -1).cpu().numpy()
+            middle = clock()
+            obs, rewards, terminated, truncated, info = env.step(self._act)
+            raw = rewards.reshape(-1).astype(np.float64)
+            done = (terminated | truncated).reshape(-1)
+            self._obs = self._inputs(obs, update=True)
+            if s.normalize_reward:
+                self.discounted = self.discounted * s.gamma + raw
+                self.ret_rms.update(self.discounted)
+                scaled = np.clip(raw / np.sqrt(self.ret_rms.var + 1e-8), -10.0, 10.0)
+                self.discounted[done] = 0.0
+            else:
+                scaled = raw
+            reward = torch.from_numpy(scaled.astype(np.float32)).to(self.device)
+            self._returns += raw
+            finished = np.flatnonzero(info["_episode"])
+            if len(finished):
+                cut = np.flatnonzero((truncated & ~terminated).reshape(-1))
+                if len(cut):  # bootstrap from the last observation, as SB3 does
+                    final = info["final_obs"].reshape(self.slots, -1)[cut]
+                    end = clock()
+                    with torch.no_grad():
+                        tail = net.value(self._inputs(final, update=False))
+                    reward[torch.from_numpy(cut).to(self.device)] += s.gamma * tail
+                    self.timings["inference_s"] += clock() - end
+                for k in finished:
+                    metrics.append({m: float(v[k]) for m, v in info["episode"].items()})
+                slots = (finished[:, None] * n + np.arange(n)).reshape(-1)
+                returns.extend(self._returns[slots].tolist())
+                self._returns[slots] = 0.0
+            self.buf_rewards[t] = reward
+            self._starts = torch.from_numpy(done.astype(np.float32)).to(self.device)
+            self.timings["inference_s"] += middle - start
+            self.timings["env_s"] += clock() - middle
+            self.num_timesteps += self.slots
+        return returns, metrics
+
+    # -------------------------------------------------------------------- update
+    def update(self, learning_rate: float | None = None) -> dict[str, float]:
+        """``n_epochs`` of minibatch updates on the last rollout; returns the losses (the
+        means over the minibatches, as SB3 logs them) and records them in ``logger``."""
+        start = time.perf_counter()
+        s, net = self.s, self.net
+        for group in self.optimizer.param_groups:
+            group["lr"] = s.learning_rate if learning_rate is None else learning_rate
+        with torch.no_grad():
+            last_values = net.value(self._obs)
+        advantages, returns = gae(
+            self.buf_rewards,
+            self.buf_values,
+            self.buf_starts,
+            last_values,
+            self._starts,
+            s.gamma,
+            s.gae_lambda,
+        )
+        size = self.buf_rewards.numel()
+        obs = self.buf_obs.reshape(size, -1)
+        actions = self.buf_actions.reshape(size, -1)
+        old_log_prob = self.buf_log_prob.reshape(size)
+        advantages, returns = advantages.reshape(size), returns.reshape(size)
+        x_buffer = torch.empty((s.batch_size, obs.shape[1]), device=self.device)
+        sums: dict[str, list[torch.Tensor]] = {}
+        stop = False
+        for _ in range(s.n_epochs):
+            order = torch.from_numpy(self.rng.permutation(size)).to(self.device)
+            for first in range(0, size, s.batch_size):
+                idx = order[first : first + s.batch_size]
+                x = torch.index_select(obs, 0, idx, out=x_buffer[: len(idx)])  # no allocation
+                mean = net.mean(x)
+                loss, parts = ppo_loss(
+                    net.log_prob(actions[idx], mean),
+                    old_log_prob[idx],
+                    advantages[idx],
+                    net.value(x),
+                    returns[idx],
+                    net.entropy(),
+                    s.clip_range,
+                    s.ent_coef,
+                    s.vf_coef,
+                )
+                if s.target_kl is not None and float(parts["approx_kl"]) > 1.5 * s.target_kl:
+                    sums.setdefault("approx_kl", []).append(parts["approx_kl"])
+                    stop = True
+                    break
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm)
+                self.optimizer.step()
+                for key, value in parts.items():
+                    sums.setdefault(key, []).append(value)
+            if stop:
+                break
+        flat_values = self.buf_values.reshape(size)
+        spread = torch.var(returns)
+        explained = (
+            float("nan") if spread == 0 else float(1 - torch.var(returns - flat_values) / spread)
+        )
+        out = {key: float(torch.stack(v).mean()) for key, v in sums.items()}
+        out["explained_variance"] = explained
+        out["std"] = float(torch.exp(net.log_std.detach()).mean())
+        keys = {"policy": "policy_gradient_loss", "value": "value_loss", "entropy": "entropy_loss"}
+        for key, value in out.items():
+            self.logger.record(f"train/{keys.get(key, key)}", value)
+        self.timings["update_s"] += time.perf_counter() - start
+        return out
+
+    # -------------------------------------------------------------------- export, state
+    def export(self, metadata: dict[str, Any]) -> LearnedWeights:
+        """The actor (hidden layers and action head) as numpy layers, with the observation
+        normalisation and features it was trained on, for :mod:`coopsearch_env.learned`."""
+        linears = [m for m in self.net.actor if isinstance(m, nn.Linear)] + [self.net.action_head]
+        act = self.s.activation
+        extra: dict[str, Any] = {}
+        if self.s.normalize_obs:
+            extra = {
+                "obs_mean": self.obs_rms.mean.astype(np.float32),
+                "obs_var": self.obs_rms.var.astype(np.float32),
+                "obs_clip": 10.0,
+                "obs_epsilon": 1e-8,
+            }
+        return LearnedWeights(
+            weights=tuple(m.weight.detach().cpu().numpy().astype(np.float32) for m in linears),
+            biases=tuple(m.bias.detach().cpu().numpy().astype(np.float32) for m in linears),
+            activations=(act,) * (len(linears) - 1) + ("identity",),
+            action_mode="control" if self.action_dim == 2 else "hybrid",
+            metadata=metadata,
+            features=self.s.features,
+            layout=self.layout if self.s.features != "none" else None,
+            **extra,
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs (not the env, which restarts at a checkpoint)."""
+        return {
+            "net": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "noise": self.noise.get_state(),
+            "rng": self.rng.bit_generator.state,
+            "obs_rms": self.obs_rms.state(),
+            "ret_rms": self.ret_rms.state(),
+            "num_timesteps": self.num_timesteps,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.net.load_state_dict(state["net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.noise.set_state(state["noise"])
+        self.rng.bit_generator.state = state["rng"]
+        self.obs_rms.load(state["obs_rms"])
+        self.ret_rms.load(state["ret_rms"])
+        self.num_timesteps = int(state["num_timesteps"])

@@ -1,0 +1,223 @@
+"""baselines/ppo.py, the lean PPO: GAE and the clipped loss against hand-computed values, the
+running statistics against SB3's, determinism, and ``train.py --learner lean`` end to end (a
+tiny task it learns, an exported actor equal to the trained network, a bit-for-bit resume)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+BASELINES = Path(__file__).resolve().parents[1] / "baselines"
+if str(BASELINES) not in sys.path:
+    sys.path.insert(0, str(BASELINES))
+
+import ppo  # noqa: E402
+
+from coopsearch_env.learned import LearnedWeights, load_weights  # noqa: E402
+from coopsearch_env.vector import CoopSearchVectorEnv  # noqa: E402
+
+SCRIPT = BASELINES / "train.py"
+
+#: The tiny task of tests/test_train.py (two agents sweeping a small box, no targets).
+TINY_CONFIG = {
+    "n_agents": 2,
+    "max_steps": 50,
+    "width": 60,
+    "height": 40,
+    "grid": [6, 4],
+    "n_targets": 0,
+    "penalty_obstacle_collision": 0,
+}
+TINY = [
+    "--learner", "lean", "--agents", "2", "--num-envs", "4", "--n-steps", "25",
+    "--batch-size", "100", "--learning-rate", "1e-3", "--net", "32", "32",
+    "--no-normalize-reward", "--config", "max_steps=50", "--config", "width=60",
+    "--config", "height=40", "--config", "grid=[6,4]", "--config", "n_targets=0",
+    "--config", "penalty_obstacle_collision=0", "--total-steps", "6000",
+    "--eval-every", "2000", "--eval-episodes", "8", "--no-progress",
+]  # fmt: skip
+
+
+def run_train(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=Path(__file__).resolve().parent,
+    )
+
+
+# ------------------------------------------------------------------------------ the maths
+def test_gae_equals_a_hand_computed_rollout() -> None:
+    # one slot, three steps; the observation of step 2 begins a new episode
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [1.0], [1.5]])
+    starts = torch.tensor([[1.0], [0.0], [1.0]])
+    advantages, returns = ppo.gae(
+        rewards, values, starts, torch.tensor([2.0]), torch.tensor([0.0]), 0.9, 0.8
+    )
+    # t=2: 3 + 0.9 * 2.0 - 1.5 = 3.3 (bootstrapped from the value after the rollout)
+    # t=1: the episode ends here: 2 - 1.0 = 1.0
+    # t=0: 1 + 0.9 * 1.0 - 0.5 = 1.4, plus 0.9 * 0.8 * 1.0 = 2.12
+    assert advantages[:, 0].tolist() == pytest.approx([2.12, 1.0, 3.3], abs=1e-6)
+    assert returns[:, 0].tolist() == pytest.approx([2.62, 2.0, 4.8], abs=1e-6)
+    # a done after the last step cuts the bootstrap
+    cut, _ = ppo.gae(rewards, values, starts, torch.tensor([2.0]), torch.tensor([1.0]), 0.9, 0.8)
+    assert float(cut[2, 0]) == pytest.approx(1.5)
+
+
+def test_the_clipped_loss_equals_a_hand_computed_value() -> None:
+    loss, parts = ppo.ppo_loss(
+        log_prob=torch.tensor([0.5, -0.5]),
+        old_log_prob=torch.tensor([0.0, 0.0]),
+        advantages=torch.tensor([1.0, -1.0]),  # normalised: +-1 / sqrt(2)
+        values=torch.tensor([0.0, 1.0]),
+        returns=torch.tensor([1.0, 1.0]),
+        entropy=torch.tensor(1.5),
+        clip_range=0.2,
+        ent_coef=0.01,
+        vf_coef=0.5,
+    )
+    a = 1.0 / (math.sqrt(2.0) + 1e-8)
+    # ratio e^0.5 = 1.65 with A > 0: clipped to 1.2; ratio e^-0.5 = 0.61 with A < 0: clipped
+    # to 0.8 (the clipped term is the smaller one in both)
+    surrogate = (a * 1.2 + -a * 0.8) / 2
+    policy = -surrogate
+    expected = policy + 0.01 * -1.5 + 0.5 * 0.5
+    assert float(parts["policy"]) == pytest.approx(policy, abs=1e-6)
+    assert float(parts["value"]) == pytest.approx(0.5)
+    assert float(parts["entropy"]) == pytest.approx(-1.5)
+    assert float(parts["clip_fraction"]) == 1.0
+    kl = ((math.exp(0.5) - 1) - 0.5 + (math.exp(-0.5) - 1) + 0.5) / 2
+    assert float(parts["approx_kl"]) == pytest.approx(kl, abs=1e-6)
+    assert float(loss) == pytest.approx(expected, abs=1e-6)
+
+
+def test_log_prob_and_entropy_are_the_diagonal_gaussians() -> None:
+    net = ppo.ActorCritic(5, 3, (8,), "tanh", -0.3)
+    x = torch.randn(7, 5, generator=torch.Generator().manual_seed(0))
+    actions = torch.randn(7, 3, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        mean = net.mean(x)
+        normal = torch.distributions.Normal(mean, torch.exp(net.log_std))
+        assert torch.allclose(net.log_prob(actions, mean), normal.log_prob(actions).sum(-1))
+        assert torch.allclose(net.entropy(), normal.entropy().sum(-1)[0])
+
+
+def test_running_statistics_equal_sb3s() -> None:
+    common = pytest.importorskip("stable_baselines3.common.running_mean_std")
+    ours, theirs = ppo.RunningMeanStd((3,)), common.RunningMeanStd(shape=(3,))
+    rng = np.random.default_rng(0)
+    for size in (1, 5, 64):
+        batch = rng.normal(2.0, 3.0, (size, 3))
+        ours.update(batch)
+        theirs.update(batch)
+    np.testing.assert_allclose(ours.mean, theirs.mean, rtol=1e-12)
+    np.testing.assert_allclose(ours.var, theirs.var, rtol=1e-12)
+    assert ours.count == pytest.approx(theirs.count)
+
+
+# ------------------------------------------------------------------------------ the learner
+def _learner(seed: int, **settings: object) -> ppo.LeanPPO:
+    env = CoopSearchVectorEnv(
+        3, num_threads=1, autoreset_mode="same_step", copy=False, **TINY_CONFIG
+    )
+    defaults = {"n_steps": 30, "batch_size": 60, "n_epochs": 2, "net": (16, 16)}
+    learner = ppo.LeanPPO(env, ppo.PPOSettings(**{**defaults, **settings}), seed, device="cpu")
+    learner.reset(seed=100)
+    return learner
+
+
+@pytest.mark.parametrize(
+    "settings", [{}, {"normalize_obs": True, "features": "egocentric", "target_kl": 0.01}]
+)
+def test_the_same_seed_gives_the_same_weights_bit_for_bit(settings: dict[str, object]) -> None:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        states = []
+        for seed in (7, 7, 8):
+            learner = _learner(seed, **settings)
+            for _ in range(3):  # 45 episodes end within these rollouts
+                learner.collect()
+                learner.update()
+            states.append(learner.state_dict()["net"])
+    finally:
+        torch.set_num_threads(threads)
+    assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
+    assert not torch.equal(states[0]["actor.0.weight"], states[2]["actor.0.weight"])
+
+
+def test_the_exported_actor_is_the_networks_mean_action() -> None:
+    learner = _learner(3, normalize_obs=True, features="egocentric")
+    learner.collect()
+    learner.update()
+    weights = learner.export({"note": "test"})
+    assert isinstance(weights, LearnedWeights)
+    raw = np.random.default_rng(0).uniform(0, 1, (50, learner.obs_dim)).astype(np.float32)
+    raw[:, 2], raw[:, 3] = np.cos(raw[:, 4] * 6), np.sin(raw[:, 4] * 6)  # a valid heading
+    with torch.no_grad():
+        expected = learner.net.mean(learner._inputs(raw, update=False)).clamp(-1, 1).numpy()
+    np.testing.assert_allclose(weights.forward(raw), expected, atol=1e-5)
+
+
+def test_bad_envs_are_refused_by_name() -> None:
+    env = CoopSearchVectorEnv(2, autoreset_mode="next_step", copy=False, **TINY_CONFIG)
+    with pytest.raises(ValueError, match="same_step"):
+        ppo.LeanPPO(env, ppo.PPOSettings(n_steps=10, batch_size=40), 0)
+    env = CoopSearchVectorEnv(2, autoreset_mode="same_step", copy=False, **TINY_CONFIG)
+    with pytest.raises(ValueError, match="must divide the rollout of 40"):
+        ppo.LeanPPO(env, ppo.PPOSettings(n_steps=10, batch_size=30), 0)
+
+
+# ------------------------------------------------------------------------------ train.py
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("lean") / "run"
+    done = run_train(*TINY, "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert "lean PPO, this session: env" in done.stdout
+    return out
+
+
+def _evals(out: Path) -> list[dict[str, str]]:
+    with open(out / "progress.csv", newline="") as handle:
+        return [r for r in csv.DictReader(handle) if r["kind"] == "eval"]
+
+
+def test_train_py_lean_learns_the_tiny_task_and_exports_a_loadable_actor(trained: Path) -> None:
+    # held-out return and M'[eta]: untrained 0.67 and 0.37, after 6000 agent-steps 1.15 and
+    # 0.15 (SB3 on the same task, tests/test_train.py: 1.12 and 0.15)
+    evals = _evals(trained)
+    assert [int(r["step"]) for r in evals] == [0, 2000, 4000, 6000]
+    first, last = evals[0], evals[-1]
+    assert float(last["return_mean"]) > float(first["return_mean"]) + 0.3
+    assert float(last["mean_uncertainty"]) < float(first["mean_uncertainty"]) - 0.1
+    weights = load_weights(trained / "policy.npz")
+    assert weights.metadata["options"]["learner"] == "lean"
+    assert weights.metadata["total_steps"] == 6000
+    latest = (trained / "checkpoints" / "latest").read_text().strip()
+    assert (trained / "checkpoints" / latest / "learner.pt").is_file()
+
+
+def test_train_py_lean_resumes_bit_for_bit(trained: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    stopped = run_train(*TINY, "--out", out, "--stop-after", "2000")
+    assert stopped.returncode == 0, stopped.stderr
+    resumed = run_train(*TINY, "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    a, b = load_weights(trained / "policy.npz"), load_weights(out / "policy.npz")
+    for wa, wb in zip(a.weights + a.biases, b.weights + b.biases):
+        np.testing.assert_array_equal(wa, wb)
+    assert [r["mean_uncertainty"] for r in _evals(trained)] == [
+        r["mean_uncertainty"] for r in _evals(out)
+    ]
