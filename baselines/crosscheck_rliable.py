@@ -3,7 +3,7 @@
 Usage (rliable pins old dependencies: give it an environment of its own)::
 
     python -m venv /tmp/rliable-venv
-    /tmp/rliable-venv/bin/pip install rliable numpy scipy
+    /tmp/rliable-venv/bin/pip install rliable numpy scipy "pandas<3"  # arch 7.2 fails on pandas 3
     /tmp/rliable-venv/bin/python baselines/crosscheck_rliable.py [--reps 2000]
 
 Not run in CI (it needs rliable). It loads ``coopsearch_env/stats.py`` from this checkout by
@@ -178,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "\n| X against Y | direction | P(X > Y) ours | rliable | CI, same draws: ours | "
         "rliable | CI, own draws: ours | rliable | check |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, (x, y) in pairs().items():
         for lower in (False, True):
             rx, ry = (-x, -y) if lower else (x, y)  # rliable's "better" is higher
@@ -218,7 +218,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"| {name} | {'lower' if lower else 'higher'} is better | {ours.value:.6f} | "
                 f"{theirs[0]:.6f} | [{ours.low:.6f}, {ours.high:.6f}] | "
                 f"[{theirs[1]:.6f}, {theirs[2]:.6f}] | [{own.low:.4f}, {own.high:.4f}] | "
-                f"[{lo:.4f}, {hi:.4f}] | {'/'.join(sorted(set(marks)))} |"
+                f"[{lo:.4f}, {hi:.4f}] | {spread[0]:.4f}, {spread[1]:.4f} | "
+                f"{'/'.join(sorted(set(marks)))} |"
             )
 
     print(f"\n{checks.count - len(checks.failed)} of {checks.count} checks agree")

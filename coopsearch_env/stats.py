@@ -184,11 +184,14 @@ def performance_profile(
     return better.mean(axis=1)  # type: ignore[no-any-return]
 
 
-def _pair_scores(x: NDArray[np.float64], y: NDArray[np.float64], lower: bool) -> NDArray[Any]:
+def _pair_scores(
+    x: NDArray[np.float64], y: NDArray[np.float64], lower: bool
+) -> NDArray[np.float64]:
     """``(tasks, runs_x, runs_y)``: 1 where X's run beats Y's on the task, 1/2 for a tie."""
     xs, ys = x.T[:, :, None], y.T[:, None, :]
     wins = xs < ys if lower else xs > ys
-    return wins + 0.5 * (xs == ys)
+    scores: NDArray[np.float64] = wins + 0.5 * (xs == ys)
+    return scores
 
 
 def _two_matrices(x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], ...]:
