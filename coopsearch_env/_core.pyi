@@ -188,3 +188,44 @@ class ScriptedController:
     def __setstate__(self, state: bytes) -> None: ...
 
 __all__ += ["ScriptedController"]
+
+def learned_constants() -> dict[str, Any]: ...
+
+@final
+class FeatureLayout:
+    """The geometry the egocentric features of a learned policy decode observations with."""
+
+    def __new__(
+        cls, width: float, height: float, nx: int, ny: int, k: int, m: int
+    ) -> FeatureLayout: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def extra_dim(self) -> int: ...
+    def features(self, obs: NDArray[np.float32]) -> NDArray[np.float32]: ...
+
+@final
+class LearnedActor:
+    """Checked weights of an exported actor, and its forward pass (fixed summation order)."""
+
+    def __new__(
+        cls,
+        weights: list[NDArray[np.float32]],
+        biases: list[NDArray[np.float32]],
+        activations: list[str],
+        *,
+        obs_mean: NDArray[np.float32] | None = None,
+        obs_var: NDArray[np.float32] | None = None,
+        obs_epsilon: float = 1e-08,
+        obs_clip: float = 10.0,
+        layout: FeatureLayout | None = None,
+    ) -> LearnedActor: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def input_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    def forward(self, obs: NDArray[np.float32]) -> NDArray[np.float32]: ...
+
+__all__ += ["FeatureLayout", "LearnedActor", "learned_constants"]

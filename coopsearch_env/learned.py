@@ -1,11 +1,18 @@
-"""Trained policies, evaluated with numpy alone.
+"""Trained policies, evaluated by the Rust core (torch is never imported).
 
 ``baselines/train.py`` trains a parameter-sharing PPO actor and exports it to an ``.npz``
 file: the layers of the actor's MLP, their activations, the observation normalisation (if
 the trainer used one) and a JSON record of how it was made (config, action mode, training
 command, steps, wall time, library versions). :class:`LearnedPolicy` runs that actor
-deterministically (the Gaussian's mean, clipped to ``[-1, 1]``) in numpy; torch is never
-imported.
+deterministically (the Gaussian's mean, clipped to ``[-1, 1]``) in the core
+(``_core.LearnedActor``): float32 arithmetic in one fixed order, so an agent's action
+depends on its own observation and the weights alone, bit for bit, in any batch, with any
+number of threads and on any machine.
+
+A policy file is untrusted input: :func:`load_weights` checks every member's declared
+shape and dtype from its header before reading it (so a small file cannot inflate into
+gigabytes), then every value (finite weights, at most ``1e6`` in magnitude, variances
+``>= 0``, ...); any bad file is a ``ValueError`` that names the file and the problem.
 
 Two trained policies ship with the package (``coopsearch_env/weights/``):
 
@@ -27,6 +34,8 @@ drives any ``n``; it needs the observation size it was trained on (``grid``,
 from __future__ import annotations
 
 import json
+import struct
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
@@ -37,6 +46,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from coopsearch_env import _core
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
 
 __all__ = [
@@ -71,13 +81,10 @@ TRAIN_COMMANDS: dict[str, str] = {
     "--export coopsearch_env/weights/learned-hybrid.npz",
 }
 
-_ACTIVATION_FUNCTIONS = {
-    "identity": lambda x: x,
-    "tanh": np.tanh,
-    "relu": lambda x: np.maximum(x, 0.0, dtype=x.dtype),
-}
+# the core's constants (their one source): feature bins and scales, activations, limits
+_CONSTANTS: dict[str, Any] = _core.learned_constants()
 #: Activations an exported layer may use.
-ACTIVATIONS: tuple[str, ...] = tuple(_ACTIVATION_FUNCTIONS)
+ACTIVATIONS: tuple[str, ...] = tuple(_CONSTANTS["activations"])
 _TRAINED_MODES = ("control", "hybrid")
 
 
@@ -85,13 +92,19 @@ _TRAINED_MODES = ("control", "hybrid")
 #: with :func:`egocentric_features` appended.
 FEATURES: tuple[str, ...] = ("none", "egocentric")
 #: Egocentric map bins: angular sectors around the heading, and ring edges in metres.
-SECTORS = 8
-RINGS_M: tuple[float, ...] = (15.0, 40.0)
+SECTORS: int = int(_CONSTANTS["sectors"])
+RINGS_M: tuple[float, ...] = tuple(_CONSTANTS["rings_m"])
 #: Directions (relative to the heading) of the wall distances, and their scale in metres.
-RAY_ANGLES: tuple[float, ...] = (0.0, 0.5236, -0.5236, 1.0472, -1.0472, 1.5708, -1.5708, 3.1416)
-RAY_SCALE_M = 50.0
+RAY_ANGLES: tuple[float, ...] = tuple(_CONSTANTS["ray_angles"])
+RAY_SCALE_M: float = float(_CONSTANTS["ray_scale_m"])
 #: Scale (m) of the egocentric target offsets.
-TARGET_SCALE_M = 50.0
+TARGET_SCALE_M: float = float(_CONSTANTS["target_scale_m"])
+#: Most layers, inputs or outputs of a layer, and weights and biases of an exported actor;
+#: the largest magnitude of a weight, bias or observation mean.
+MAX_LAYERS: int = int(_CONSTANTS["max_layers"])
+MAX_WIDTH: int = int(_CONSTANTS["max_width"])
+MAX_PARAMETERS: int = int(_CONSTANTS["max_parameters"])
+MAX_ABS_PARAMETER: float = float(_CONSTANTS["max_abs_parameter"])
 
 
 @dataclass(frozen=True)
@@ -122,26 +135,30 @@ class ObsLayout:
             radius=float(get("sensor_radius") if radius is None else radius),
         )
 
+    def __post_init__(self) -> None:
+        _ = self._native  # checks the geometry (finite positive sides, cells, slots)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return _fields_only(self)
+
+    @cached_property
+    def _native(self) -> _core.FeatureLayout:
+        return _core.FeatureLayout(self.width, self.height, self.nx, self.ny, self.k, self.m)
+
     @property
     def obs_dim(self) -> int:
-        return 6 + self.nx * self.ny + 6 * self.k + 4 * self.m + 1
+        return int(self._native.obs_dim)
 
     @property
     def extra_dim(self) -> int:
         """Entries :func:`egocentric_features` appends."""
-        return 2 * SECTORS * (len(RINGS_M) + 1) + len(RAY_ANGLES) + 4 * self.k + 2 * self.m
+        return int(self._native.extra_dim)
 
-    @cached_property
-    def _cells(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        # cell centres in the map's order: row-major from the bottom-left cell
-        cx = (np.arange(self.nx) + 0.5) * (self.width / self.nx)
-        cy = (np.arange(self.ny) + 0.5) * (self.height / self.ny)
-        return np.tile(cx, self.ny).astype(np.float32), np.repeat(cy, self.nx).astype(np.float32)
 
-    @cached_property
-    def _rays(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        angles = np.asarray(RAY_ANGLES)
-        return np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
+def _fields_only(instance: Any) -> dict[str, Any]:
+    """The pickled state of a frozen dataclass: its fields, not the core objects cached
+    beside them (rebuilt on first use)."""
+    return {k: v for k, v in vars(instance).items() if not k.startswith("_")}
 
 
 def egocentric_features(obs: NDArray[Any], layout: ObsLayout) -> NDArray[np.float32]:
@@ -157,59 +174,39 @@ def egocentric_features(obs: NDArray[Any], layout: ObsLayout) -> NDArray[np.floa
       perception radius, as given) and the cosine and sine of its heading relative to the
       agent's (zero for empty slots);
     - each known target's forward and left offset over :data:`TARGET_SCALE_M`, in [-3, 3].
+
+    Computed by the core (the same code for the trainer and the exported actor), in float32
+    (the mean and mass sums in float64, cell by cell in the map's order) with a pure-Rust
+    ``atan2``, so each row's features are the same bits in any batch and on any machine.
+    Observations must be finite.
     """
-    # float32 throughout: this runs on every training step (192 agents x 200 cells)
     x = np.asarray(obs, dtype=np.float32)
     if x.ndim != 2 or x.shape[1] != layout.obs_dim:
         raise ValueError(f"observations must have shape (B, {layout.obs_dim}), got {x.shape}")
-    b = x.shape[0]
-    px, py = x[:, 0:1] * np.float32(layout.width), x[:, 1:2] * np.float32(layout.height)
-    c, s = x[:, 2:3], x[:, 3:4]
-    cells = layout.nx * layout.ny
-    eta = x[:, 6 : 6 + cells]
-    cx, cy = layout._cells
-    dx, dy = cx - px, cy - py
-    # the sector of each cell around the heading, from -pi (straight behind) anticlockwise
-    sector = np.arctan2(dy * c - dx * s, dx * c + dy * s)
-    sector += np.float32(np.pi)
-    sector *= np.float32(SECTORS / (2 * np.pi))
-    index = np.minimum(sector.astype(np.int32), SECTORS - 1)
-    distance2 = dx * dx + dy * dy
-    for edge in RINGS_M:
-        np.add(index, SECTORS, out=index, where=distance2 > np.float32(edge * edge))
-    bins = SECTORS * (len(RINGS_M) + 1)
-    index += (np.arange(b, dtype=np.int32) * bins)[:, None]
-    flat = index.ravel()
-    sums = np.bincount(flat, weights=eta.ravel(), minlength=b * bins).reshape(b, bins)
-    counts = np.bincount(flat, minlength=b * bins).reshape(b, bins)
-    mean = sums / np.maximum(counts, 1)
-    mass = sums * (bins / cells)
-    # wall distances along rays from the agent (the area is [0, W] x [0, H])
-    ca, sa = layout._rays
-    rx, ry = c * ca - s * sa, s * ca + c * sa  # (B, rays)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(rx > 1e-6, (layout.width - px) / rx, np.where(rx < -1e-6, -px / rx, np.inf))
-        ty = np.where(ry > 1e-6, (layout.height - py) / ry, np.where(ry < -1e-6, -py / ry, np.inf))
-    walls = np.clip(np.minimum(tx, ty) / RAY_SCALE_M, 0.0, 1.0)
-    start = 6 + cells
-    nb = x[:, start : start + 6 * layout.k].reshape(b, layout.k, 6)
-    present, ndx, ndy, hc, hs = nb[..., 0], nb[..., 1], nb[..., 2], nb[..., 3], nb[..., 4]
-    neighbours = (
-        np.stack([ndx * c + ndy * s, ndy * c - ndx * s, hc * c + hs * s, hs * c - hc * s], axis=-1)
-        * present[..., None]
-    )
-    start += 6 * layout.k
-    tg = x[:, start : start + 4 * layout.m].reshape(b, layout.m, 4)
-    tdx, tdy = tg[..., 1] * layout.width, tg[..., 2] * layout.height
-    targets = (
-        np.clip(
-            np.stack([tdx * c + tdy * s, tdy * c - tdx * s], axis=-1) / TARGET_SCALE_M, -3.0, 3.0
+    return layout._native.features(np.ascontiguousarray(x))
+
+
+def _as_float32(name: str, value: Any) -> NDArray[np.float32]:
+    """``value`` as a C-contiguous float32 array, from a real floating-point array only: a
+    complex, integer or boolean one is refused, not cast."""
+    array = np.asarray(value)
+    if array.dtype.kind != "f":
+        raise ValueError(
+            f"{name} has dtype {array.dtype}; allowed: float16, float32 or float64 (complex, "
+            "integer and other arrays are not cast)"
         )
-        * tg[..., 0:1]
-    )
-    return np.concatenate(
-        [mean, mass, walls, neighbours.reshape(b, -1), targets.reshape(b, -1)], axis=1
-    ).astype(np.float32)
+    if array.dtype != np.float32:
+        with np.errstate(over="ignore", invalid="ignore"):
+            cast = array.astype(np.float32)
+        beyond = np.isfinite(array) & ~np.isfinite(cast)
+        if beyond.any():
+            at = tuple(int(i) for i in np.argwhere(beyond)[0])
+            raise ValueError(
+                f"{name} entry {at} is {float(array[at]):g}, beyond float32; weights, biases "
+                f"and means must be finite and at most {MAX_ABS_PARAMETER:g} in magnitude"
+            )
+        array = cast
+    return np.ascontiguousarray(array)
 
 
 class MissingWeightsError(FileNotFoundError, ValueError):
@@ -244,80 +241,64 @@ class LearnedWeights:
             raise ValueError(f"features {self.features!r}; allowed: {', '.join(FEATURES)}")
         if self.features != "none" and self.layout is None:
             raise ValueError(f"features {self.features!r} need the observation layout")
-        if not self.weights or len(self.weights) != len(self.biases):
-            raise ValueError("an exported actor needs at least one layer and one bias per layer")
-        if len(self.activations) != len(self.weights):
-            raise ValueError(f"{len(self.weights)} layers but {len(self.activations)} activations")
-        for k, (w, b, act) in enumerate(
-            zip(self.weights, self.biases, self.activations, strict=True)
-        ):
-            if w.ndim != 2 or b.shape != (w.shape[0],):
-                raise ValueError(f"layer {k}: weight {w.shape} and bias {b.shape} do not fit")
-            if k and w.shape[1] != self.weights[k - 1].shape[0]:
-                raise ValueError(
-                    f"layer {k} takes {w.shape[1]} inputs, layer {k - 1} gives "
-                    f"{self.weights[k - 1].shape[0]}"
-                )
-            if act not in _ACTIVATION_FUNCTIONS:
-                raise ValueError(
-                    f"layer {k}: activation {act!r}; allowed: {', '.join(ACTIVATIONS)}"
-                )
         if self.action_mode not in _TRAINED_MODES:
             raise ValueError(
                 f"action_mode {self.action_mode!r}; allowed: {', '.join(_TRAINED_MODES)}"
             )
+        # the layers, their shapes, activations and values, and the normalisation: the core
+        # checks them all as it takes them
+        _ = self._actor
         if self.action_dim != (2 if self.action_mode == "control" else 3):
             raise ValueError(
                 f"an actor trained in {self.action_mode!r} mode gives {self.action_dim} "
                 "outputs; expected 2 (control) or 3 (hybrid)"
             )
-        if (self.obs_mean is None) != (self.obs_var is None):
-            raise ValueError("obs_mean and obs_var come together")
-        width = self.input_dim
-        if self.obs_mean is not None and (
-            self.obs_mean.shape != (width,) or self.obs_var.shape != (width,)
-        ):
-            raise ValueError(f"obs_mean and obs_var must have shape ({width},)")
-        if (
-            self.layout is not None
-            and self.features != "none"
-            and self.obs_dim != self.layout.obs_dim
-        ):
-            raise ValueError(
-                f"the network takes {width} inputs: {self.obs_dim} observation entries, "
-                f"but the layout's observation has {self.layout.obs_dim}"
-            )
+
+    def __getstate__(self) -> dict[str, Any]:
+        return _fields_only(self)
 
     @cached_property
-    def _transposed(self) -> tuple[NDArray[np.float32], ...]:
-        # contiguous ``W.T`` for ``x @ W.T`` on row batches
-        return tuple(np.ascontiguousarray(w.T) for w in self.weights)
-
-    @cached_property
-    def _obs_scale(self) -> NDArray[np.float32]:
-        assert self.obs_var is not None
-        return (1.0 / np.sqrt(self.obs_var.astype(np.float64) + self.obs_epsilon)).astype(
-            np.float32
+    def _actor(self) -> _core.LearnedActor:
+        normalisation: dict[str, Any] = {}
+        if self.obs_mean is not None or self.obs_var is not None:
+            if self.obs_mean is None or self.obs_var is None:
+                raise ValueError("obs_mean and obs_var come together")
+            normalisation = {
+                "obs_mean": _as_float32("obs_mean", self.obs_mean),
+                "obs_var": _as_float32("obs_var", self.obs_var),
+                "obs_epsilon": float(self.obs_epsilon),
+                "obs_clip": float(self.obs_clip),
+            }
+        layout = None
+        if self.features == "egocentric" and self.layout is not None:
+            layout = self.layout._native
+        return _core.LearnedActor(
+            [_as_float32(f"weights[{k}]", w) for k, w in enumerate(self.weights)],
+            [_as_float32(f"biases[{k}]", b) for k, b in enumerate(self.biases)],
+            [str(a) for a in self.activations],
+            layout=layout,
+            **normalisation,
         )
 
     @property
     def input_dim(self) -> int:
         """Entries the network takes (the observation and its features)."""
-        return int(self.weights[0].shape[1])
+        return int(self._actor.input_dim)
 
     @property
     def obs_dim(self) -> int:
         """Entries of the env's observation."""
-        extra = 0 if self.features == "none" or self.layout is None else self.layout.extra_dim
-        return self.input_dim - extra
+        return int(self._actor.obs_dim)
 
     @property
     def action_dim(self) -> int:
-        return int(self.weights[-1].shape[0])
+        return int(self._actor.action_dim)
 
     def forward(self, obs: NDArray[Any]) -> NDArray[np.float32]:
-        """Deterministic actions ``(..., action_dim)`` in ``[-1, 1]`` for observations
-        ``(..., obs_dim)`` (float32 arithmetic, as the trainer's network)."""
+        """Deterministic actions ``(..., action_dim)`` in ``[-1, 1]`` for finite observations
+        ``(..., obs_dim)``, computed by the core: float32 arithmetic in a fixed order (see
+        ``rust/core/src/learned/mlp.rs``), so each row's actions are the same bits whatever
+        the batch, the threads and the machine."""
         x = np.asarray(obs, dtype=np.float32)
         if x.shape[-1:] != (self.obs_dim,):
             raise ValueError(
@@ -325,15 +306,8 @@ class LearnedWeights:
                 f"trained on, got shape {x.shape}"
             )
         lead = x.shape[:-1]
-        x = x.reshape(-1, self.obs_dim)
-        if self.features == "egocentric":
-            assert self.layout is not None
-            x = np.concatenate([x, egocentric_features(x, self.layout)], axis=1)
-        if self.obs_mean is not None:
-            x = np.clip((x - self.obs_mean) * self._obs_scale, -self.obs_clip, self.obs_clip)
-        for w_t, b, act in zip(self._transposed, self.biases, self.activations, strict=True):
-            x = _ACTIVATION_FUNCTIONS[act](x @ w_t + b)
-        return np.clip(x, -1.0, 1.0).reshape(*lead, self.action_dim).astype(np.float32)
+        out = self._actor.forward(np.ascontiguousarray(x.reshape(-1, self.obs_dim)))
+        return out.reshape(*lead, self.action_dim)
 
 
 def save_weights(path: str | Path, weights: LearnedWeights) -> None:
@@ -388,38 +362,192 @@ def load_weights(path: str | Path) -> LearnedWeights:
 _LOADED: dict[tuple[str, int, int, int], LearnedWeights] = {}
 
 
+#: Members a policy file may have (two per layer and a few more), and the largest text member
+#: (JSON of the metadata, the config, the command), in bytes as stored.
+MAX_MEMBERS = 2 * MAX_LAYERS + 32
+MAX_TEXT_BYTES = 4 * 2**20
+_ARRAY_DTYPES = ("float16", "float32", "float64")
+
+
+class _BadFile(ValueError):
+    """What is wrong with a policy file (:func:`_read` adds the file's name)."""
+
+
 def _read(source: Path) -> LearnedWeights:
     try:
-        with np.load(source, allow_pickle=False) as data:
-            if "format" not in data or str(data["format"]) != FORMAT:
-                raise ValueError(
-                    f"{str(source)!r} is not an exported coopsearch policy (format {FORMAT!r})"
+        return _parse(source)
+    except _BadFile as exc:
+        raise ValueError(f"policy file {str(source)!r}: {exc}") from None
+    except Exception as exc:  # untrusted input: any failure to read it names the file
+        raise ValueError(
+            f"policy file {str(source)!r} is not a usable exported policy: "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+
+
+def _parse(source: Path) -> LearnedWeights:
+    with open(source, "rb") as handle:
+        _check_member_count(handle)
+        with zipfile.ZipFile(handle) as archive:
+            reader = _Members(archive)
+            if reader.text("format", required=False) != FORMAT:
+                raise _BadFile(f"not an exported coopsearch policy (format {FORMAT!r})")
+            n_layers = reader.integer("n_layers")
+            if not 1 <= n_layers <= MAX_LAYERS:
+                raise _BadFile(f"n_layers {n_layers}; allowed: 1 to {MAX_LAYERS}")
+            layers = [(f"weight_{k}", 2) for k in range(n_layers)]
+            layers += [(f"bias_{k}", 1) for k in range(n_layers)]
+            normalised = reader.has("obs_mean") or reader.has("obs_var")
+            stats = [("obs_mean", 1), ("obs_var", 1)] if normalised else []
+            # every array's declared shape and dtype before any is read
+            declared = {name: reader.array_header(name, ndim) for name, ndim in layers + stats}
+            total = sum(int(np.prod(shape)) for name, shape in declared.items() if name[0] != "o")
+            if total > MAX_PARAMETERS:
+                raise _BadFile(
+                    f"its layers declare {total} weights and biases; an exported actor has at "
+                    f"most {MAX_PARAMETERS}"
                 )
-            n_layers = int(data["n_layers"])
-            weights = tuple(data[f"weight_{k}"].astype(np.float32) for k in range(n_layers))
-            biases = tuple(data[f"bias_{k}"].astype(np.float32) for k in range(n_layers))
+            arrays = {name: _as_float32(name, reader.array(name)) for name in declared}
             extra: dict[str, Any] = {}
-            if "features" in data:
-                extra["features"] = str(data["features"])
-            if "feature_layout" in data:
-                extra["layout"] = ObsLayout(**json.loads(str(data["feature_layout"])))
-            if "obs_mean" in data:
+            if reader.has("features"):
+                extra["features"] = reader.text("features")
+            if reader.has("feature_layout"):
+                fields = reader.json("feature_layout")
+                if not isinstance(fields, dict):
+                    raise _BadFile("feature_layout must be a JSON object")
+                try:
+                    extra["layout"] = ObsLayout(**fields)
+                except (TypeError, ValueError) as exc:
+                    raise _BadFile(f"feature_layout {fields}: {exc}") from None
+            if normalised:
                 extra |= {
-                    "obs_mean": data["obs_mean"].astype(np.float32),
-                    "obs_var": data["obs_var"].astype(np.float32),
-                    "obs_clip": float(data["obs_clip"]),
-                    "obs_epsilon": float(data["obs_epsilon"]),
+                    "obs_mean": arrays["obs_mean"],
+                    "obs_var": arrays["obs_var"],
+                    "obs_clip": reader.real("obs_clip"),
+                    "obs_epsilon": reader.real("obs_epsilon"),
                 }
-            return LearnedWeights(
-                weights=weights,
-                biases=biases,
-                activations=tuple(json.loads(str(data["activations"]))),
-                action_mode=str(data["action_mode"]),
-                metadata=json.loads(str(data["metadata"])),
-                **extra,
+            activations = reader.json("activations")
+            if not isinstance(activations, list) or not all(
+                isinstance(a, str) for a in activations
+            ):
+                raise _BadFile("activations must be a JSON list of names")
+            metadata = reader.json("metadata")
+            if not isinstance(metadata, dict):
+                raise _BadFile("metadata must be a JSON object")
+            try:
+                return LearnedWeights(
+                    weights=tuple(arrays[f"weight_{k}"] for k in range(n_layers)),
+                    biases=tuple(arrays[f"bias_{k}"] for k in range(n_layers)),
+                    activations=tuple(activations),
+                    action_mode=reader.text("action_mode"),
+                    metadata=metadata,
+                    **extra,
+                )
+            except ValueError as exc:
+                raise _BadFile(str(exc)) from None
+
+
+def _check_member_count(handle: Any) -> None:
+    """Refuse a file whose zip directory lists more members than a policy has, before
+    ``zipfile`` builds a record for each (a small file can list millions)."""
+    size = handle.seek(0, 2)
+    if size == 0:
+        raise _BadFile("the file is empty (0 bytes)")
+    tail = min(size, 22 + 0xFFFF)  # the end record and its longest comment
+    handle.seek(size - tail)
+    data = handle.read(tail)
+    at = data.rfind(b"PK\x05\x06")
+    if at >= 0 and at + 22 <= len(data):
+        (members,) = struct.unpack_from("<H", data, at + 10)
+        if members > MAX_MEMBERS:
+            raise _BadFile(f"it lists {members} members; a policy file has at most {MAX_MEMBERS}")
+    handle.seek(0)
+
+
+class _Members:
+    """The ``.npy`` members of a policy's zip, read only after their headers pass."""
+
+    def __init__(self, archive: zipfile.ZipFile) -> None:
+        self._archive = archive
+        self._names = {info.filename for info in archive.infolist()}
+
+    def has(self, key: str) -> bool:
+        return f"{key}.npy" in self._names
+
+    def _open(self, key: str) -> tuple[Any, tuple[int, ...], bool, np.dtype[Any]]:
+        if not self.has(key):
+            raise _BadFile(f"it has no {key!r} entry")
+        stream = self._archive.open(f"{key}.npy")
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+        else:
+            raise _BadFile(f"{key}: .npy format version {version}; allowed: (1, 0), (2, 0)")
+        return stream, tuple(int(d) for d in shape), bool(fortran), dtype
+
+    def array_header(self, key: str, ndim: int) -> tuple[int, ...]:
+        """The declared shape of array ``key`` (``ndim`` dimensions, each 1 to
+        :data:`MAX_WIDTH`, a real floating dtype), checked without reading its data."""
+        stream, shape, _, dtype = self._open(key)
+        stream.close()
+        if dtype.name not in _ARRAY_DTYPES:
+            raise _BadFile(
+                f"{key} has dtype {dtype}; allowed: {', '.join(_ARRAY_DTYPES)} (complex, "
+                "integer and other arrays are not cast)"
             )
-    except (KeyError, OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{str(source)!r} is not a readable exported policy: {exc}") from exc
+        if len(shape) != ndim or not all(1 <= d <= MAX_WIDTH for d in shape):
+            raise _BadFile(
+                f"{key} has shape {shape}; allowed: {ndim} dimension{'s' * (ndim > 1)} of 1 to "
+                f"{MAX_WIDTH} entries"
+            )
+        return shape
+
+    def _read(self, key: str, check: Any) -> NDArray[Any]:
+        stream, shape, fortran, dtype = self._open(key)
+        with stream:
+            check(shape, dtype)
+            count = int(np.prod(shape))
+            data = stream.read(count * dtype.itemsize)
+            if len(data) != count * dtype.itemsize:
+                raise _BadFile(
+                    f"{key} is truncated ({len(data)} of {count * dtype.itemsize} bytes)"
+                )
+            if stream.read(1):  # (also makes zipfile check the member's CRC)
+                raise _BadFile(f"{key} holds more data than its header declares")
+        order = "F" if fortran else "C"
+        return np.frombuffer(data, dtype=dtype).reshape(shape, order=order).copy()
+
+    def array(self, key: str) -> NDArray[Any]:
+        return self._read(key, lambda shape, dtype: None)  # header checked by array_header
+
+    def _scalar(self, key: str, kinds: str, what: str) -> Any:
+        def check(shape: tuple[int, ...], dtype: np.dtype[Any]) -> None:
+            if shape != () or dtype.kind not in kinds or dtype.hasobject:
+                raise _BadFile(f"{key} must be {what}, not a {dtype} array of shape {shape}")
+            if dtype.itemsize > MAX_TEXT_BYTES:
+                raise _BadFile(f"{key} takes {dtype.itemsize} bytes; at most {MAX_TEXT_BYTES}")
+
+        return self._read(key, check)[()]
+
+    def text(self, key: str, required: bool = True) -> str | None:
+        if not required and not self.has(key):
+            return None
+        return str(self._scalar(key, "U", "a text (0-d unicode array)"))
+
+    def json(self, key: str) -> Any:
+        text = self.text(key)
+        try:
+            return json.loads(text)  # type: ignore[arg-type]
+        except (ValueError, RecursionError) as exc:
+            raise _BadFile(f"{key} is not valid JSON: {exc}") from None
+
+    def integer(self, key: str) -> int:
+        return int(self._scalar(key, "iu", "an integer (0-d array)"))
+
+    def real(self, key: str) -> float:
+        return float(self._scalar(key, "fiu", "a real number (0-d array)"))
 
 
 def shipped_path(name: str) -> Path:

@@ -25,6 +25,10 @@ pub enum CoreError {
     /// Serialised state that cannot be read back.
     #[error("corrupt serialised state: {0}")]
     Serialization(String),
+    /// A learned policy's weights, or the observations given to it, that the
+    /// core cannot use (the message names the layer or entry and the rule).
+    #[error("{0}")]
+    Policy(String),
 }
 
 impl CoreError {

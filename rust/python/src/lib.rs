@@ -4,6 +4,7 @@
 
 mod controllers;
 mod error;
+mod learned;
 mod rollout;
 mod simulator;
 mod vector;
@@ -47,8 +48,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(validate_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(learned::learned_constants, m)?)?;
     m.add_class::<simulator::Simulator>()?;
     m.add_class::<vector::VectorSimulator>()?;
     m.add_class::<controllers::ScriptedController>()?;
+    m.add_class::<learned::LearnedActor>()?;
+    m.add_class::<learned::FeatureLayout>()?;
     Ok(())
 }

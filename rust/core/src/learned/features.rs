@@ -1,0 +1,431 @@
+//! Egocentric features of an observation: what an agent's own observation says
+//! in its own frame (`coopsearch_env.learned.egocentric_features` documents
+//! them for users). Float32 arithmetic in a fixed order, with the pure-Rust
+//! `libm` for the transcendental functions, so a row's features depend on that
+//! row alone, bit for bit, on any machine.
+//!
+//! | part | length | content |
+//! |---|---|---|
+//! | `map_mean` | `BINS` | mean `eta` of the own map's cells in each bin |
+//! | `map_mass` | `BINS` | sum of `eta` in each bin over the mean number of cells per bin |
+//! | `walls` | `RAY_ANGLES.len()` | distance to the area's walls along each ray over `RAY_SCALE_M`, in `[0, 1]` |
+//! | `neighbors` | `4 K` | per slot: forward and left offset (units of `R`, as observed), cosine and sine of the heading relative to the agent's; 0 for empty slots |
+//! | `targets` | `2 m` | per known target: forward and left offset over `TARGET_SCALE_M`, in `[-3, 3]`; 0 for unknown ones |
+//!
+//! A bin is a sector of `2 pi / SECTORS` around the heading, counted
+//! anticlockwise from straight behind, times a ring: nearer than
+//! `RINGS_M[0]`, then each next ring edge, then beyond the last; bin index
+//! `ring * SECTORS + sector`.
+
+use rayon::prelude::*;
+
+use crate::error::{CoreError, Result};
+use crate::observation::{NEIGHBOR_LEN, POSE_LEN, TARGET_LEN};
+
+/// Angular sectors around the heading.
+pub const SECTORS: usize = 8;
+/// Ring edges, metres from the agent.
+pub const RINGS_M: [f64; 2] = [15.0, 40.0];
+/// Map bins: the sectors times the rings and the space beyond the last.
+pub const BINS: usize = SECTORS * (RINGS_M.len() + 1);
+/// Directions of the wall distances, radians from the heading (anticlockwise):
+/// 0, +-30, +-60, +-90 and 180 degrees, rounded to 4 decimals as the actors
+/// were trained with (not `FRAC_PI_6` and its kin: that would move the rays).
+#[allow(clippy::approx_constant)]
+pub const RAY_ANGLES: [f64; 8] = [
+    0.0, 0.5236, -0.5236, 1.0472, -1.0472, 1.5708, -1.5708, 3.1416,
+];
+/// Scale of the wall distances, metres (a distance beyond it gives 1).
+pub const RAY_SCALE_M: f64 = 50.0;
+/// Scale of the target offsets, metres.
+pub const TARGET_SCALE_M: f64 = 50.0;
+/// Bound of the scaled target offsets.
+const TARGET_CLIP: f32 = 3.0;
+/// A ray component smaller than this in magnitude never meets that axis' walls.
+const RAY_EPS: f32 = 1e-6;
+/// Features per neighbour slot and per target.
+const NEIGHBOR_FEATURES: usize = 4;
+const TARGET_FEATURES: usize = 2;
+
+/// Largest area side, metres, and largest grid, slot and target counts a layout may have.
+const MAX_SIDE_M: f64 = 1e6;
+const MAX_CELLS: usize = 1 << 16;
+const MAX_SLOTS: usize = 256;
+/// Rows a thread takes at a time; smaller batches run on the calling thread.
+const BLOCK_ROWS: usize = 64;
+
+/// What decoding an observation needs: the area `width x height` (metres), the
+/// grid `nx x ny`, the neighbour slots `k` and the targets `m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeatureLayout {
+    width: f64,
+    height: f64,
+    nx: usize,
+    ny: usize,
+    k: usize,
+    m: usize,
+}
+
+impl FeatureLayout {
+    /// A checked layout: sides finite in `(0, 1e6]` m, `nx, ny >= 1` with at
+    /// most 65,536 cells, `k` and `m` at most 256.
+    pub fn new(width: f64, height: f64, nx: usize, ny: usize, k: usize, m: usize) -> Result<Self> {
+        for (name, side) in [("width", width), ("height", height)] {
+            if !(side.is_finite() && side > 0.0 && side <= MAX_SIDE_M) {
+                return Err(CoreError::Policy(format!(
+                    "feature layout {name} {side}; allowed: finite, in (0, {MAX_SIDE_M}] m"
+                )));
+            }
+        }
+        if nx == 0 || ny == 0 || nx.checked_mul(ny).is_none_or(|c| c > MAX_CELLS) {
+            return Err(CoreError::Policy(format!(
+                "feature layout grid ({nx}, {ny}); allowed: nx, ny >= 1, at most {MAX_CELLS} cells"
+            )));
+        }
+        for (name, count) in [("k (neighbour slots)", k), ("m (targets)", m)] {
+            if count > MAX_SLOTS {
+                return Err(CoreError::Policy(format!(
+                    "feature layout {name} {count}; allowed: 0 to {MAX_SLOTS}"
+                )));
+            }
+        }
+        Ok(FeatureLayout {
+            width,
+            height,
+            nx,
+            ny,
+            k,
+            m,
+        })
+    }
+
+    pub fn cells(&self) -> usize {
+        self.nx * self.ny
+    }
+
+    /// Entries of the observation this layout decodes (SPEC section 7).
+    pub fn obs_dim(&self) -> usize {
+        POSE_LEN + self.cells() + NEIGHBOR_LEN * self.k + TARGET_LEN * self.m + 1
+    }
+
+    /// Entries of the features of one observation.
+    pub fn extra_dim(&self) -> usize {
+        2 * BINS + RAY_ANGLES.len() + NEIGHBOR_FEATURES * self.k + TARGET_FEATURES * self.m
+    }
+}
+
+/// The features of one layout, with its cell centres and ray directions made once.
+#[derive(Debug, Clone)]
+pub struct Egocentric {
+    layout: FeatureLayout,
+    width: f32,
+    height: f32,
+    /// Cell centres (m), row-major from the bottom-left cell, as the map.
+    cell_x: Vec<f32>,
+    cell_y: Vec<f32>,
+    ray_cos: [f32; RAY_ANGLES.len()],
+    ray_sin: [f32; RAY_ANGLES.len()],
+    /// Squared ring edges, m^2.
+    ring2: [f32; RINGS_M.len()],
+}
+
+impl Egocentric {
+    pub fn new(layout: FeatureLayout) -> Self {
+        let FeatureLayout {
+            width,
+            height,
+            nx,
+            ny,
+            ..
+        } = layout;
+        // centres in float64, then rounded once (as the documented formula)
+        let (dx, dy) = (width / nx as f64, height / ny as f64);
+        let cell_x = (0..ny)
+            .flat_map(|_| (0..nx).map(move |i| ((i as f64 + 0.5) * dx) as f32))
+            .collect();
+        let cell_y = (0..ny)
+            .flat_map(|j| std::iter::repeat_n(((j as f64 + 0.5) * dy) as f32, nx))
+            .collect();
+        Egocentric {
+            layout,
+            width: width as f32,
+            height: height as f32,
+            cell_x,
+            cell_y,
+            ray_cos: RAY_ANGLES.map(|a| libm::cos(a) as f32),
+            ray_sin: RAY_ANGLES.map(|a| libm::sin(a) as f32),
+            ring2: RINGS_M.map(|r| (r * r) as f32),
+        }
+    }
+
+    pub fn layout(&self) -> &FeatureLayout {
+        &self.layout
+    }
+
+    /// The features (`extra_dim` entries) of one observation (`obs_dim` entries).
+    ///
+    /// # Panics
+    /// If the slices have other lengths (callers check them: [`Egocentric::rows`]).
+    pub fn row(&self, obs: &[f32], out: &mut [f32]) {
+        let cells = self.layout.cells();
+        assert_eq!(obs.len(), self.layout.obs_dim());
+        assert_eq!(out.len(), self.layout.extra_dim());
+        let (px, py) = (obs[0] * self.width, obs[1] * self.height);
+        let (c, s) = (obs[2], obs[3]);
+        let eta = &obs[POSE_LEN..POSE_LEN + cells];
+        let (map, rest) = out.split_at_mut(2 * BINS);
+        self.map_bins(px, py, c, s, eta, map);
+        let (walls, rest) = rest.split_at_mut(RAY_ANGLES.len());
+        self.walls(px, py, c, s, walls);
+        let (neighbors, targets) = rest.split_at_mut(NEIGHBOR_FEATURES * self.layout.k);
+        let slots = &obs[POSE_LEN + cells..POSE_LEN + cells + NEIGHBOR_LEN * self.layout.k];
+        for (slot, f) in slots
+            .chunks_exact(NEIGHBOR_LEN)
+            .zip(neighbors.chunks_exact_mut(NEIGHBOR_FEATURES))
+        {
+            let (present, dx, dy, hc, hs) = (slot[0], slot[1], slot[2], slot[3], slot[4]);
+            f[0] = (dx * c + dy * s) * present;
+            f[1] = (dy * c - dx * s) * present;
+            f[2] = (hc * c + hs * s) * present;
+            f[3] = (hs * c - hc * s) * present;
+        }
+        let start = POSE_LEN + cells + NEIGHBOR_LEN * self.layout.k;
+        let known = &obs[start..start + TARGET_LEN * self.layout.m];
+        let scale = TARGET_SCALE_M as f32;
+        for (target, f) in known
+            .chunks_exact(TARGET_LEN)
+            .zip(targets.chunks_exact_mut(TARGET_FEATURES))
+        {
+            let (dx, dy) = (target[1] * self.width, target[2] * self.height);
+            f[0] = ((dx * c + dy * s) / scale).clamp(-TARGET_CLIP, TARGET_CLIP) * target[0];
+            f[1] = ((dy * c - dx * s) / scale).clamp(-TARGET_CLIP, TARGET_CLIP) * target[0];
+        }
+    }
+
+    /// Mean and mass of `eta` per bin; sums in float64, cell by cell in the map's order.
+    fn map_bins(&self, px: f32, py: f32, c: f32, s: f32, eta: &[f32], out: &mut [f32]) {
+        let to_sector = (SECTORS as f64 / (2.0 * std::f64::consts::PI)) as f32;
+        let mut sums = [0.0f64; BINS];
+        let mut counts = [0u32; BINS];
+        for ((&x, &y), &e) in self.cell_x.iter().zip(&self.cell_y).zip(eta) {
+            let (dx, dy) = (x - px, y - py);
+            // the angle from straight behind (-pi), anticlockwise, in sectors
+            let angle = libm::atan2f(dy * c - dx * s, dx * c + dy * s);
+            let position = (angle + std::f32::consts::PI) * to_sector;
+            let mut bin = (position as usize).min(SECTORS - 1);
+            let distance2 = dx * dx + dy * dy;
+            for &edge2 in &self.ring2 {
+                if distance2 > edge2 {
+                    bin += SECTORS;
+                }
+            }
+            sums[bin] += f64::from(e);
+            counts[bin] += 1;
+        }
+        let per_bin = BINS as f64 / self.layout.cells() as f64;
+        let (mean, mass) = out.split_at_mut(BINS);
+        for b in 0..BINS {
+            mean[b] = (sums[b] / f64::from(counts[b].max(1))) as f32;
+            mass[b] = (sums[b] * per_bin) as f32;
+        }
+    }
+
+    /// Distance to the walls of `[0, W] x [0, H]` along each ray, over the scale, in `[0, 1]`.
+    fn walls(&self, px: f32, py: f32, c: f32, s: f32, out: &mut [f32]) {
+        let scale = RAY_SCALE_M as f32;
+        for ((f, &ca), &sa) in out.iter_mut().zip(&self.ray_cos).zip(&self.ray_sin) {
+            let (rx, ry) = (c * ca - s * sa, s * ca + c * sa);
+            let along = |r: f32, p: f32, side: f32| {
+                if r > RAY_EPS {
+                    (side - p) / r
+                } else if r < -RAY_EPS {
+                    -p / r
+                } else {
+                    f32::INFINITY
+                }
+            };
+            let t = along(rx, px, self.width).min(along(ry, py, self.height));
+            *f = (t / scale).clamp(0.0, 1.0);
+        }
+    }
+
+    /// The features of `rows = obs.len() / obs_dim` observations, row after
+    /// row, into `out` (`rows * extra_dim`); large batches are shared among
+    /// rayon's threads (the result does not depend on it).
+    pub fn rows(&self, obs: &[f32], out: &mut [f32]) -> Result<()> {
+        let (width, extra) = (self.layout.obs_dim(), self.layout.extra_dim());
+        let rows = check_rows(obs, width)?;
+        if out.len() != rows * extra {
+            return Err(CoreError::Policy(format!(
+                "the features of {rows} observations take {} entries, the output has {}",
+                rows * extra,
+                out.len()
+            )));
+        }
+        let block = |(obs, out): (&[f32], &mut [f32])| {
+            for (o, f) in obs.chunks_exact(width).zip(out.chunks_exact_mut(extra)) {
+                self.row(o, f);
+            }
+        };
+        if rows <= BLOCK_ROWS {
+            block((obs, out));
+        } else {
+            obs.par_chunks(BLOCK_ROWS * width)
+                .zip(out.par_chunks_mut(BLOCK_ROWS * extra))
+                .for_each(block);
+        }
+        Ok(())
+    }
+}
+
+/// The rows of a flat batch of observations of `width` entries, all finite.
+pub(crate) fn check_rows(obs: &[f32], width: usize) -> Result<usize> {
+    if width == 0 || !obs.len().is_multiple_of(width) {
+        return Err(CoreError::Policy(format!(
+            "observations must have shape (B, {width}); got {} entries",
+            obs.len()
+        )));
+    }
+    if let Some(at) = obs.iter().position(|v| !v.is_finite()) {
+        return Err(CoreError::Policy(format!(
+            "observation {} entry {} is {}; observations must be finite",
+            at / width,
+            at % width,
+            obs[at]
+        )));
+    }
+    Ok(obs.len() / width)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout() -> FeatureLayout {
+        FeatureLayout::new(100.0, 50.0, 20, 10, 5, 8).unwrap()
+    }
+
+    /// An observation of the agent at `(x, y)` (m) heading `theta`, map all `eta`.
+    fn observation(l: &FeatureLayout, x: f32, y: f32, theta: f32, eta: f32) -> Vec<f32> {
+        let mut obs = vec![0.0; l.obs_dim()];
+        obs[..4].copy_from_slice(&[x / 100.0, y / 50.0, theta.cos(), theta.sin()]);
+        obs[POSE_LEN..POSE_LEN + l.cells()].fill(eta);
+        obs
+    }
+
+    #[test]
+    fn the_default_layout_has_the_documented_sizes() {
+        let l = layout();
+        assert_eq!((l.obs_dim(), l.extra_dim()), (269, 48 + 8 + 20 + 16));
+    }
+
+    #[test]
+    fn bad_layouts_are_refused_with_the_field() {
+        let bad = [
+            FeatureLayout::new(f64::NAN, 50.0, 20, 10, 5, 8),
+            FeatureLayout::new(100.0, -1.0, 20, 10, 5, 8),
+            FeatureLayout::new(100.0, 50.0, 0, 10, 5, 8),
+            FeatureLayout::new(100.0, 50.0, 1 << 20, 1 << 20, 5, 8),
+            FeatureLayout::new(100.0, 50.0, 20, 10, 1000, 8),
+        ];
+        let words = [
+            "width NaN",
+            "height -1",
+            "grid (0, 10)",
+            "cells",
+            "k (neighbour",
+        ];
+        for (result, word) in bad.into_iter().zip(words) {
+            let message = result.unwrap_err().to_string();
+            assert!(message.contains(word), "{message}");
+        }
+    }
+
+    #[test]
+    fn a_uniform_map_gives_its_eta_in_every_bin_with_cells() {
+        let l = layout();
+        let features = Egocentric::new(l);
+        let mut out = vec![0.0; l.extra_dim()];
+        features.row(&observation(&l, 50.0, 25.0, 0.3, 0.5), &mut out);
+        let (mean, mass) = (&out[..BINS], &out[BINS..2 * BINS]);
+        // every cell lies in one bin: the masses add up to BINS times the mean eta
+        let total: f32 = mass.iter().sum();
+        assert!((total - 0.5 * BINS as f32).abs() < 1e-4, "{total}");
+        for &m in mean {
+            assert!(m == 0.0 || m == 0.5, "{m}");
+        }
+        // the inner ring (15 m) holds cells in every sector around a central agent
+        assert!(mean[..SECTORS].iter().all(|&m| m == 0.5));
+    }
+
+    #[test]
+    fn walls_are_measured_along_the_rays_in_the_agents_frame() {
+        let l = layout();
+        let features = Egocentric::new(l);
+        let mut out = vec![0.0; l.extra_dim()];
+        // at (20, 25) facing +x: 80 m ahead (beyond the scale), 20 m behind,
+        // 25 m to the left and right, 25 / cos 30 degrees at +-60 degrees
+        features.row(&observation(&l, 20.0, 25.0, 0.0, 0.0), &mut out);
+        let walls = &out[2 * BINS..2 * BINS + RAY_ANGLES.len()];
+        let metres: Vec<f32> = walls.iter().map(|w| w * 50.0).collect();
+        for (got, want) in metres
+            .iter()
+            .zip([50.0, 50.0, 50.0, 28.87, 28.87, 25.0, 25.0, 20.0])
+        {
+            assert!((got - want).abs() < 0.01, "{metres:?}");
+        }
+    }
+
+    #[test]
+    fn non_finite_or_misshapen_observations_are_refused() {
+        let l = layout();
+        let features = Egocentric::new(l);
+        let mut obs = observation(&l, 20.0, 25.0, 0.0, 0.0);
+        let mut out = vec![0.0; l.extra_dim()];
+        assert!(features.rows(&obs[1..], &mut out).is_err());
+        obs[7] = f32::NAN;
+        let message = features.rows(&obs, &mut out).unwrap_err().to_string();
+        assert!(
+            message.contains("observation 0 entry 7 is NaN"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn a_batch_gives_each_row_its_own_features_in_any_order_and_size() {
+        let l = layout();
+        let features = Egocentric::new(l);
+        let rows: Vec<Vec<f32>> = (0..150)
+            .map(|r| {
+                let mut o = observation(&l, r as f32 * 0.6, 40.0 - r as f32 * 0.2, r as f32, 0.0);
+                for (j, v) in o[POSE_LEN..].iter_mut().enumerate() {
+                    *v = ((r * 31 + j * 7) % 17) as f32 / 17.0;
+                }
+                o[2] = (r as f32).cos();
+                o[3] = (r as f32).sin();
+                o
+            })
+            .collect();
+        let single: Vec<Vec<f32>> = rows
+            .iter()
+            .map(|o| {
+                let mut f = vec![0.0; l.extra_dim()];
+                features.row(o, &mut f);
+                f
+            })
+            .collect();
+        for size in [1, 5, 37, 64, 65, 150] {
+            let order: Vec<usize> = (0..size).rev().collect();
+            let flat: Vec<f32> = order.iter().flat_map(|&r| rows[r].clone()).collect();
+            let mut out = vec![0.0; size * l.extra_dim()];
+            features.rows(&flat, &mut out).unwrap();
+            for (f, &r) in out.chunks_exact(l.extra_dim()).zip(&order) {
+                let same = f
+                    .iter()
+                    .zip(&single[r])
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "row {r} in a batch of {size}");
+            }
+        }
+    }
+}

@@ -1,0 +1,685 @@
+//! A multilayer perceptron's forward pass in float32 whose result for a row
+//! depends on that row and the weights alone, bit for bit, whatever the batch
+//! and the machine.
+//!
+//! Each output `o` of a layer is `act(s + b[o])` with `s` summed in one fixed
+//! order: lane `l` (of [`LANES`]) adds `w[o, i] * x[i]` for `i = l, l + 8,
+//! l + 16, ...` in increasing `i`, starting from `+0.0`; the lanes are then
+//! combined as `((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))`. Every
+//! product and sum is a separately rounded IEEE float32 operation (Rust never
+//! fuses them into an FMA) and `tanh` is the pure-Rust `libm::tanhf`. Rows are
+//! computed one at a time, so neither the batch size, the row's place in it,
+//! the threads nor the CPU's vector width changes a bit.
+//!
+//! The kernel keeps the weights of [`BLOCK`] outputs together, input by input,
+//! and each input repeated [`BLOCK`] times, so that the eight lane sums of the
+//! block's outputs are eight vector registers and every step is one vector
+//! multiply and add; this is only a layout: each output's operations are the
+//! ones above, in that order.
+
+use rayon::prelude::*;
+
+use crate::error::{CoreError, Result};
+
+/// Independent accumulators of a dot product (and the zero padding of a row).
+pub const LANES: usize = 8;
+/// Most layers an actor may have.
+pub const MAX_LAYERS: usize = 64;
+/// Most inputs or outputs of one layer.
+pub const MAX_WIDTH: usize = 4096;
+/// Most weights and biases of an actor, all layers together (32 MiB of float32).
+pub const MAX_PARAMETERS: usize = 1 << 23;
+/// Largest magnitude of a weight, bias or observation mean.
+pub const MAX_ABS_PARAMETER: f32 = 1e6;
+/// Largest observation clip.
+pub const MAX_OBS_CLIP: f64 = 1e6;
+/// Outputs computed together by the kernel (a 128-bit vector of float32).
+pub const BLOCK: usize = 4;
+/// Rows a thread takes at a time; smaller batches run on the calling thread.
+const BLOCK_ROWS: usize = 64;
+
+/// A layer's activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Identity,
+    Tanh,
+    Relu,
+}
+
+impl Activation {
+    /// The names an exported actor may use, in this order.
+    pub const NAMES: [&'static str; 3] = ["identity", "tanh", "relu"];
+
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "identity" => Some(Activation::Identity),
+            "tanh" => Some(Activation::Tanh),
+            "relu" => Some(Activation::Relu),
+            _ => None,
+        }
+    }
+
+    #[inline]
+    fn apply(self, v: f32) -> f32 {
+        match self {
+            Activation::Identity => v,
+            Activation::Tanh => libm::tanhf(v),
+            Activation::Relu => {
+                if v < 0.0 {
+                    0.0
+                } else {
+                    v
+                }
+            }
+        }
+    }
+}
+
+/// `n` rounded up to whole lanes: the length of a padded row.
+fn padded(n: usize) -> usize {
+    n.div_ceil(LANES) * LANES
+}
+
+/// A shape as Python writes it: `(7,)`, `(128, 269)`.
+pub(crate) fn shape_text(shape: &[usize]) -> String {
+    match shape {
+        [one] => format!("({one},)"),
+        _ => {
+            let parts: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+            format!("({})", parts.join(", "))
+        }
+    }
+}
+
+/// The first entry of `values` that is not finite or exceeds `bound` in magnitude.
+fn first_out_of_bound(values: &[f32], bound: f32) -> Option<(usize, f32)> {
+    values
+        .iter()
+        .position(|v| !v.is_finite() || v.abs() > bound)
+        .map(|at| (at, values[at]))
+}
+
+/// One layer, `x -> act(W x + b)`. `W` is stored in blocks of [`BLOCK`]
+/// outputs: block `k` holds, for each input `i` (padded with zeros to whole
+/// lanes), the weights of outputs `k * BLOCK ..` from `i` (outputs past the
+/// last padded with zeros).
+#[derive(Debug, Clone)]
+pub struct Dense {
+    inputs: usize,
+    outputs: usize,
+    blocks: Vec<f32>,
+    bias: Vec<f32>,
+    activation: Activation,
+}
+
+impl Dense {
+    /// Layer `index` of an actor from its weight (shape `(outputs, inputs)`,
+    /// torch's layout, row-major data), its bias (shape `(outputs,)`) and its
+    /// activation (one of [`Activation::NAMES`]); every entry finite and at
+    /// most [`MAX_ABS_PARAMETER`] in magnitude.
+    pub fn new(
+        index: usize,
+        weight: &[f32],
+        weight_shape: &[usize],
+        bias: &[f32],
+        bias_shape: &[usize],
+        activation: &str,
+    ) -> Result<Self> {
+        let fail = |what: String| Err(CoreError::Policy(format!("layer {index}: {what}")));
+        let (outputs, inputs) = match (weight_shape, bias_shape) {
+            (&[o, i], &[b]) if b == o => (o, i),
+            _ => {
+                return fail(format!(
+                    "weight {} and bias {} do not fit (weight (outputs, inputs), bias (outputs,))",
+                    shape_text(weight_shape),
+                    shape_text(bias_shape)
+                ))
+            }
+        };
+        if outputs == 0 || inputs == 0 || outputs > MAX_WIDTH || inputs > MAX_WIDTH {
+            return fail(format!(
+                "weight {}; each side must be 1 to {MAX_WIDTH}",
+                shape_text(weight_shape)
+            ));
+        }
+        if weight.len() != outputs * inputs || bias.len() != outputs {
+            return fail(format!(
+                "{} weights and {} biases given for shapes {} and {}",
+                weight.len(),
+                bias.len(),
+                shape_text(weight_shape),
+                shape_text(bias_shape)
+            ));
+        }
+        let Some(activation) = Activation::parse(activation) else {
+            return fail(format!(
+                "activation '{activation}'; allowed: {}",
+                Activation::NAMES.join(", ")
+            ));
+        };
+        let rule = format!(
+            "weights and biases must be finite and at most {MAX_ABS_PARAMETER:e} in magnitude"
+        );
+        if let Some((at, v)) = first_out_of_bound(weight, MAX_ABS_PARAMETER) {
+            return fail(format!(
+                "weight entry ({}, {}) is {v}; {rule}",
+                at / inputs,
+                at % inputs
+            ));
+        }
+        if let Some((at, v)) = first_out_of_bound(bias, MAX_ABS_PARAMETER) {
+            return fail(format!("bias entry {at} is {v}; {rule}"));
+        }
+        let stride = padded(inputs);
+        let mut blocks = vec![0.0; outputs.div_ceil(BLOCK) * stride * BLOCK];
+        for (o, w) in weight.chunks_exact(inputs).enumerate() {
+            let block = &mut blocks[(o / BLOCK) * stride * BLOCK..];
+            for (i, &v) in w.iter().enumerate() {
+                block[i * BLOCK + o % BLOCK] = v;
+            }
+        }
+        Ok(Dense {
+            inputs,
+            outputs,
+            blocks,
+            bias: bias.to_vec(),
+            activation,
+        })
+    }
+
+    pub fn inputs(&self) -> usize {
+        self.inputs
+    }
+
+    pub fn outputs(&self) -> usize {
+        self.outputs
+    }
+
+    pub fn activation(&self) -> Activation {
+        self.activation
+    }
+
+    /// `rows` padded rows of `x` into rows of `y` (`padded(outputs)` entries
+    /// each, whose padding is left as it is); `spread` is scratch.
+    fn apply(&self, x: &[f32], rows: usize, y: &mut [f32], spread: &mut Vec<f32>) {
+        let (xs, ys) = (padded(self.inputs), padded(self.outputs));
+        spread.resize(xs * BLOCK, 0.0);
+        for (xr, yr) in x.chunks_exact(xs).zip(y.chunks_exact_mut(ys)).take(rows) {
+            // each input repeated for the block's outputs
+            for (s, &v) in spread.chunks_exact_mut(BLOCK).zip(xr) {
+                s.fill(v);
+            }
+            let block_len = xs * BLOCK;
+            for (k, weights) in self.blocks.chunks_exact(block_len).enumerate() {
+                // acc[l][q]: lane l of output k * BLOCK + q
+                let mut acc = [[0.0f32; BLOCK]; LANES];
+                let step = LANES * BLOCK;
+                for (w8, x8) in weights.chunks_exact(step).zip(spread.chunks_exact(step)) {
+                    for (l, a) in acc.iter_mut().enumerate() {
+                        let w: &[f32; BLOCK] = w8[l * BLOCK..][..BLOCK].try_into().expect("block");
+                        let x: &[f32; BLOCK] = x8[l * BLOCK..][..BLOCK].try_into().expect("block");
+                        for q in 0..BLOCK {
+                            a[q] += w[q] * x[q];
+                        }
+                    }
+                }
+                let first = k * BLOCK;
+                let last = (first + BLOCK).min(self.outputs);
+                let outputs = yr[first..last].iter_mut().zip(&self.bias[first..last]);
+                for (q, (y, &b)) in outputs.enumerate() {
+                    let a = |l: usize| acc[l][q];
+                    let sum = ((a(0) + a(1)) + (a(2) + a(3))) + ((a(4) + a(5)) + (a(6) + a(7)));
+                    *y = self.activation.apply(sum + b);
+                }
+            }
+        }
+    }
+}
+
+/// The observation normalisation of Stable-Baselines3's `VecNormalize`:
+/// `clip((x - mean) * scale, -clip, clip)` with `scale = 1 / sqrt(var + eps)`
+/// computed in float64 and rounded once to float32.
+#[derive(Debug, Clone)]
+pub struct Normalisation {
+    mean: Vec<f32>,
+    scale: Vec<f32>,
+    clip: f32,
+}
+
+impl Normalisation {
+    /// From the running mean and variance of the observations, `epsilon` and
+    /// the clip: means finite and at most [`MAX_ABS_PARAMETER`] in magnitude,
+    /// variances finite and `>= 0`, `epsilon` finite and `>= 0` with every
+    /// scale finite in float32, the clip finite in `(0, 1e6]`.
+    pub fn new(mean: &[f32], var: &[f32], epsilon: f64, clip: f64) -> Result<Self> {
+        let fail = |what: String| Err(CoreError::Policy(what));
+        if mean.len() != var.len() {
+            return fail(format!(
+                "obs_mean has {} entries, obs_var {}; they must have the same shape",
+                mean.len(),
+                var.len()
+            ));
+        }
+        if let Some((at, v)) = first_out_of_bound(mean, MAX_ABS_PARAMETER) {
+            return fail(format!(
+                "obs_mean entry {at} is {v}; the means must be finite and at most \
+                 {MAX_ABS_PARAMETER:e} in magnitude"
+            ));
+        }
+        if let Some(at) = var.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            return fail(format!(
+                "obs_var entry {at} is {}; the variances must be finite and >= 0",
+                var[at]
+            ));
+        }
+        if !(epsilon.is_finite() && epsilon >= 0.0) {
+            return fail(format!("obs_epsilon {epsilon}; allowed: finite, >= 0"));
+        }
+        if !(clip.is_finite() && clip > 0.0 && clip <= MAX_OBS_CLIP) {
+            return fail(format!(
+                "obs_clip {clip}; allowed: finite, in (0, {MAX_OBS_CLIP:e}]"
+            ));
+        }
+        let scale: Vec<f32> = var
+            .iter()
+            .map(|&v| (1.0 / (f64::from(v) + epsilon).sqrt()) as f32)
+            .collect();
+        if let Some(at) = scale.iter().position(|s| !s.is_finite()) {
+            return fail(format!(
+                "obs_var entry {at} is {} and obs_epsilon {epsilon}: the scale \
+                 1 / sqrt(var + eps) is not finite in float32",
+                var[at]
+            ));
+        }
+        Ok(Normalisation {
+            mean: mean.to_vec(),
+            scale,
+            clip: clip as f32,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.mean.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.mean.is_empty()
+    }
+
+    fn apply(&self, x: &mut [f32]) {
+        for ((v, &m), &s) in x.iter_mut().zip(&self.mean).zip(&self.scale) {
+            *v = ((*v - m) * s).clamp(-self.clip, self.clip);
+        }
+    }
+}
+
+/// An actor's network: optional normalisation, the layers, then a clip of
+/// every output to `[-1, 1]`.
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    layers: Vec<Dense>,
+    normalisation: Option<Normalisation>,
+}
+
+impl Mlp {
+    /// Checks that the layers chain (each takes what the one before gives), that
+    /// there are 1 to [`MAX_LAYERS`] of them with at most [`MAX_PARAMETERS`]
+    /// weights and biases, and that the normalisation has one entry per input.
+    pub fn new(layers: Vec<Dense>, normalisation: Option<Normalisation>) -> Result<Self> {
+        let fail = |what: String| Err(CoreError::Policy(what));
+        if layers.is_empty() || layers.len() > MAX_LAYERS {
+            return fail(format!(
+                "an exported actor has 1 to {MAX_LAYERS} layers, this one {}",
+                layers.len()
+            ));
+        }
+        for (k, pair) in layers.windows(2).enumerate() {
+            if pair[1].inputs != pair[0].outputs {
+                return fail(format!(
+                    "layer {} takes {} inputs, layer {k} gives {}",
+                    k + 1,
+                    pair[1].inputs,
+                    pair[0].outputs
+                ));
+            }
+        }
+        let parameters: usize = layers.iter().map(|l| l.outputs * (l.inputs + 1)).sum();
+        if parameters > MAX_PARAMETERS {
+            return fail(format!(
+                "{parameters} weights and biases; an exported actor has at most {MAX_PARAMETERS}"
+            ));
+        }
+        if let Some(n) = &normalisation {
+            if n.len() != layers[0].inputs {
+                return fail(format!(
+                    "obs_mean and obs_var must have shape ({},), the network's inputs; got ({},)",
+                    layers[0].inputs,
+                    n.len()
+                ));
+            }
+        }
+        Ok(Mlp {
+            layers,
+            normalisation,
+        })
+    }
+
+    pub fn layers(&self) -> &[Dense] {
+        &self.layers
+    }
+
+    pub fn input_dim(&self) -> usize {
+        self.layers[0].inputs
+    }
+
+    pub fn output_dim(&self) -> usize {
+        self.layers[self.layers.len() - 1].outputs
+    }
+
+    /// Outputs (`rows * output_dim`) of the rows of `inputs` (`rows * input_dim`,
+    /// all finite).
+    pub fn forward(&self, inputs: &[f32], out: &mut [f32]) -> Result<()> {
+        let width = self.input_dim();
+        let rows = super::features::check_rows(inputs, width)?;
+        self.run(rows, out, |row, dest| {
+            dest.copy_from_slice(&inputs[row * width..(row + 1) * width])
+        })
+    }
+
+    /// Outputs of `rows` rows into `out`, each input row written by
+    /// `fill(row, dest)` (`input_dim` entries); large batches are shared among
+    /// rayon's threads in blocks (the result does not depend on it).
+    pub(crate) fn run<F>(&self, rows: usize, out: &mut [f32], fill: F) -> Result<()>
+    where
+        F: Fn(usize, &mut [f32]) + Sync,
+    {
+        let width = self.output_dim();
+        if out.len() != rows * width {
+            return Err(CoreError::Policy(format!(
+                "{rows} rows give {} outputs, the output has room for {}",
+                rows * width,
+                out.len()
+            )));
+        }
+        if rows <= BLOCK_ROWS {
+            self.block(0, out, &fill);
+        } else {
+            out.par_chunks_mut(BLOCK_ROWS * width)
+                .enumerate()
+                .for_each(|(b, chunk)| self.block(b * BLOCK_ROWS, chunk, &fill));
+        }
+        Ok(())
+    }
+
+    /// Rows `first..` of the batch, as many as `out` holds.
+    fn block<F>(&self, first: usize, out: &mut [f32], fill: &F)
+    where
+        F: Fn(usize, &mut [f32]),
+    {
+        let width = self.output_dim();
+        let rows = out.len() / width;
+        let (inputs, stride) = (self.input_dim(), padded(self.input_dim()));
+        let mut x = vec![0.0f32; rows * stride];
+        for (r, row) in x.chunks_exact_mut(stride).enumerate() {
+            let row = &mut row[..inputs];
+            fill(first + r, row);
+            if let Some(n) = &self.normalisation {
+                n.apply(row);
+            }
+        }
+        let (mut y, mut spread) = (Vec::new(), Vec::new());
+        for layer in &self.layers {
+            y.clear();
+            y.resize(rows * padded(layer.outputs), 0.0);
+            layer.apply(&x, rows, &mut y, &mut spread);
+            std::mem::swap(&mut x, &mut y);
+        }
+        let stride = padded(width);
+        for (o, row) in out.chunks_exact_mut(width).zip(x.chunks_exact(stride)) {
+            for (v, &a) in o.iter_mut().zip(row) {
+                *v = a.clamp(-1.0, 1.0);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator for test weights (no rand needed).
+    fn values(n: usize, seed: u64, scale: f32) -> Vec<f32> {
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                ((state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale
+            })
+            .collect()
+    }
+
+    fn network(sizes: &[usize], activations: &[&str], normalise: bool) -> Mlp {
+        let layers = sizes
+            .windows(2)
+            .zip(activations)
+            .enumerate()
+            .map(|(k, (pair, act))| {
+                let (i, o) = (pair[0], pair[1]);
+                let w = values(o * i, 10 + k as u64, 1.5 / (i as f32).sqrt());
+                let b = values(o, 20 + k as u64, 0.3);
+                Dense::new(k, &w, &[o, i], &b, &[o], act).unwrap()
+            })
+            .collect();
+        let norm = normalise.then(|| {
+            let mean = values(sizes[0], 1, 0.5);
+            let var: Vec<f32> = values(sizes[0], 2, 1.0).iter().map(|v| v.abs()).collect();
+            Normalisation::new(&mean, &var, 1e-8, 5.0).unwrap()
+        });
+        Mlp::new(layers, norm).unwrap()
+    }
+
+    /// The network in float64, written out plainly.
+    fn reference(sizes: &[usize], activations: &[&str], normalise: bool, x: &[f32]) -> Vec<f64> {
+        let mut v: Vec<f64> = x.iter().map(|&a| f64::from(a)).collect();
+        if normalise {
+            let mean = values(sizes[0], 1, 0.5);
+            let var = values(sizes[0], 2, 1.0);
+            for (i, a) in v.iter_mut().enumerate() {
+                let s = 1.0 / (f64::from(var[i].abs()) + 1e-8).sqrt();
+                *a = ((*a - f64::from(mean[i])) * s).clamp(-5.0, 5.0);
+            }
+        }
+        for (k, (pair, act)) in sizes.windows(2).zip(activations).enumerate() {
+            let (i, o) = (pair[0], pair[1]);
+            let w = values(o * i, 10 + k as u64, 1.5 / (i as f32).sqrt());
+            let b = values(o, 20 + k as u64, 0.3);
+            v = (0..o)
+                .map(|r| {
+                    let s: f64 = (0..i).map(|c| f64::from(w[r * i + c]) * v[c]).sum();
+                    let z = s + f64::from(b[r]);
+                    match *act {
+                        "tanh" => z.tanh(),
+                        "relu" => z.max(0.0),
+                        _ => z,
+                    }
+                })
+                .collect();
+        }
+        v.iter().map(|a| a.clamp(-1.0, 1.0)).collect()
+    }
+
+    const SIZES: [usize; 4] = [37, 19, 12, 3];
+    const ACTS: [&str; 3] = ["tanh", "relu", "identity"];
+
+    fn batch(rows: usize) -> Vec<f32> {
+        values(rows * SIZES[0], 99, 2.0)
+    }
+
+    #[test]
+    fn the_forward_pass_matches_a_float64_reference() {
+        for normalise in [false, true] {
+            let net = network(&SIZES, &ACTS, normalise);
+            let x = batch(20);
+            let mut out = vec![0.0; 20 * 3];
+            net.forward(&x, &mut out).unwrap();
+            for (r, row) in out.chunks_exact(3).enumerate() {
+                let want = reference(&SIZES, &ACTS, normalise, &x[r * 37..(r + 1) * 37]);
+                for (a, b) in row.iter().zip(&want) {
+                    assert!(
+                        (f64::from(*a) - b).abs() < 2e-6,
+                        "row {r}: {row:?} vs {want:?}"
+                    );
+                }
+            }
+            assert!(out.iter().any(|v| v.abs() < 1.0), "not all saturated");
+        }
+    }
+
+    #[test]
+    fn a_row_gives_the_same_bits_in_any_batch_size_and_order() {
+        let net = network(&SIZES, &ACTS, true);
+        let rows = 200;
+        let x = batch(rows);
+        let alone: Vec<Vec<f32>> = (0..rows)
+            .map(|r| {
+                let mut o = vec![0.0; 3];
+                net.forward(&x[r * 37..(r + 1) * 37], &mut o).unwrap();
+                o
+            })
+            .collect();
+        // sizes across the threads' blocks of 64 rows, the rows reversed and
+        // shifted so that each lands at another place in its block
+        for size in [1, 2, 3, 5, 37, 63, 64, 65, 130, 200] {
+            let order: Vec<usize> = (0..size).map(|k| (size - 1 - k + 17) % rows).collect();
+            let flat: Vec<f32> = order
+                .iter()
+                .flat_map(|&r| x[r * 37..(r + 1) * 37].iter().copied())
+                .collect();
+            let mut out = vec![0.0; size * 3];
+            net.forward(&flat, &mut out).unwrap();
+            for (row, &r) in out.chunks_exact(3).zip(&order) {
+                let bits: Vec<u32> = row.iter().map(|v| v.to_bits()).collect();
+                let want: Vec<u32> = alone[r].iter().map(|v| v.to_bits()).collect();
+                assert_eq!(bits, want, "row {r} in a batch of {size}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_sum_order_is_the_documented_one() {
+        // one output over 11 inputs: lanes 0..8, then 8..11 added to lanes 0..3
+        let w: Vec<f32> = (0..11).map(|i| 1.0 + i as f32 * 1e-3).collect();
+        let x: Vec<f32> = (0..11)
+            .map(|i| if i % 3 == 0 { 1e7 } else { 0.1 + i as f32 })
+            .collect();
+        let layer = Dense::new(0, &w, &[1, 11], &[0.25], &[1], "identity").unwrap();
+        let mut lanes = [0.0f32; 8];
+        for i in 0..11 {
+            lanes[i % 8] += w[i] * x[i];
+        }
+        let l = lanes;
+        let want = (((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))) + 0.25;
+        let mut padded_x = x.clone();
+        padded_x.resize(16, 0.0);
+        let mut y = vec![0.0; 8];
+        layer.apply(&padded_x, 1, &mut y, &mut Vec::new());
+        assert_eq!(y[0].to_bits(), want.to_bits());
+        assert!(y[1..].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn bad_layers_are_refused_naming_the_layer_and_the_rule() {
+        let w = vec![0.5; 6];
+        let cases: Vec<(Result<Dense>, &str)> = vec![
+            (
+                Dense::new(0, &w, &[2, 3], &[0.0; 7], &[7], "tanh"),
+                "layer 0: weight (2, 3) and bias (7,) do not fit",
+            ),
+            (
+                Dense::new(1, &w, &[6], &[0.0; 6], &[6], "tanh"),
+                "layer 1: weight (6,) and bias (6,)",
+            ),
+            (
+                Dense::new(2, &w, &[2, 3], &[0.0; 2], &[2], "sigmoid"),
+                "layer 2: activation 'sigmoid'; allowed: identity, tanh, relu",
+            ),
+            (
+                Dense::new(
+                    0,
+                    &[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0],
+                    &[2, 3],
+                    &[0.0; 2],
+                    &[2],
+                    "tanh",
+                ),
+                "layer 0: weight entry (0, 1) is NaN",
+            ),
+            (
+                Dense::new(0, &w, &[2, 3], &[0.0, 2e6], &[2], "tanh"),
+                "layer 0: bias entry 1 is 2000000",
+            ),
+            (
+                Dense::new(0, &[], &[0, 3], &[], &[0], "tanh"),
+                "weight (0, 3); each side must be 1 to 4096",
+            ),
+        ];
+        for (result, words) in cases {
+            let message = result.unwrap_err().to_string();
+            assert!(message.contains(words), "{message}");
+        }
+        let a = Dense::new(0, &w, &[2, 3], &[0.0; 2], &[2], "tanh").unwrap();
+        let b = Dense::new(1, &w, &[3, 2], &[0.0; 3], &[3], "tanh").unwrap();
+        let message = Mlp::new(vec![a.clone(), a.clone()], None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.contains("layer 1 takes 3 inputs, layer 0 gives 2"),
+            "{message}"
+        );
+        let message = Mlp::new(vec![], None).unwrap_err().to_string();
+        assert!(message.contains("1 to 64 layers"), "{message}");
+        let norm = Normalisation::new(&[0.0; 2], &[1.0; 2], 1e-8, 10.0).unwrap();
+        let message = Mlp::new(vec![a.clone(), b], Some(norm))
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("must have shape (3,)"), "{message}");
+    }
+
+    #[test]
+    fn bad_normalisations_are_refused() {
+        let cases = [
+            (
+                Normalisation::new(&[f32::NAN], &[1.0], 1e-8, 10.0),
+                "obs_mean entry 0 is NaN",
+            ),
+            (
+                Normalisation::new(&[0.0], &[-1.0], 1e-8, 10.0),
+                "obs_var entry 0 is -1",
+            ),
+            (
+                Normalisation::new(&[0.0], &[f32::INFINITY], 1e-8, 10.0),
+                "obs_var entry 0 is inf",
+            ),
+            (
+                Normalisation::new(&[0.0], &[1.0], 1e-8, f64::NAN),
+                "obs_clip NaN",
+            ),
+            (Normalisation::new(&[0.0], &[1.0], 1e-8, 0.0), "obs_clip 0"),
+            (Normalisation::new(&[0.0], &[0.0], 0.0, 10.0), "scale"),
+            (
+                Normalisation::new(&[0.0], &[1.0], -1.0, 10.0),
+                "obs_epsilon -1",
+            ),
+            (
+                Normalisation::new(&[0.0, 1.0], &[1.0], 1e-8, 10.0),
+                "same shape",
+            ),
+        ];
+        for (result, words) in cases {
+            let message = result.unwrap_err().to_string();
+            assert!(message.contains(words), "{message}");
+        }
+    }
+}
