@@ -91,6 +91,12 @@ class CoopSearchConfig:
     penalty_agent_collision: float = 0.1
     penalty_obstacle_collision: float = 0.1
     obstacles: tuple[dict[str, Any], ...] = ()
+    # `cluttered`: obstacles generated per episode besides `obstacles` (README "Scenario suite")
+    clutter_count: tuple[int, int] = (0, 0)  # [min, max] generated per episode; (0, 0): none
+    clutter_size: tuple[float, float] = (4.0, 14.0)  # [min, max] m: diameter or longer side
+    clutter_gap: float = 8.0  # m kept from each other, the walls and edge/explicit starts
+    clutter_shapes: tuple[float, float, float] = (1.0, 1.0, 1.0)  # circle, rect, polygon weights
+    clutter_version: int = 1  # the generator's version: a version's layouts never change
     spawn: Spawn = "random"
     spawn_spacing: float = 5.0
     start_poses: tuple[tuple[float, float, float], ...] = ()
@@ -217,7 +223,8 @@ PYTHON_ONLY_FIELDS: tuple[str, ...] = ("action_mode", "render_mode", "preset", "
 RUST_FIELDS: tuple[str, ...] = tuple(n for n in _ALL_FIELDS if n not in PYTHON_ONLY_FIELDS)
 
 _RUST_DEFAULTS: dict[str, Any] = json.loads(_core.default_config_json())
-_TUPLE_FIELDS = {"grid", "planner_duration_steps"}
+_TUPLE_FIELDS = {"grid", "planner_duration_steps", "clutter_count"}
+_FLOAT_TUPLE_KINDS = {"tuple[float, float]": 2, "tuple[float, float, float]": 3}
 _FLOAT_FIELDS = {
     f.name
     for f in dataclasses.fields(CoopSearchConfig)
@@ -334,6 +341,8 @@ def _from_json(name: str, value: Any) -> Any:
     """A normalised JSON value to the dataclass field's Python type."""
     if name in _TUPLE_FIELDS:
         return tuple(int(v) for v in value)
+    if _KINDS.get(name) in _FLOAT_TUPLE_KINDS:
+        return tuple(float(v) for v in value)
     if name == "obstacles":
         return tuple(dict(o) for o in value)
     if name == "start_poses":
@@ -361,7 +370,11 @@ _LITERALS: dict[str, tuple[str, ...]] = {
 _KINDS: dict[str, str] = {
     f.name: str(f.type) for f in dataclasses.fields(CoopSearchConfig) if f.name in RUST_FIELDS
 }
-_PAIR_NAMES = {"grid": "[nx, ny]", "planner_duration_steps": "[min, max]"}
+_PAIR_NAMES = {
+    "grid": "[nx, ny]",
+    "planner_duration_steps": "[min, max]",
+    "clutter_count": "[min, max]",
+}
 _OBSTACLE_FORMS = (
     '{"type": "circle", "center": [x, y], "radius": r}, '
     '{"type": "rect", "min": [x, y], "max": [x, y]} or '
@@ -417,6 +430,8 @@ def _convert(kind: str, value: Any) -> Any:
     if kind == "tuple[int, int]":
         items = _sequence(value, 2)
         return [_integer(v) for v in items]
+    if kind in _FLOAT_TUPLE_KINDS:
+        return [_real(v) for v in _sequence(value, _FLOAT_TUPLE_KINDS[kind])]
     if kind.startswith("tuple[tuple[float, float, float]"):  # start_poses
         poses = _sequence(value)
         return [[_real(c) for c in _sequence(p, 3)] for p in poses]
@@ -514,6 +529,10 @@ def _allowed(name: str, kind: str) -> str:
     if kind == "tuple[int, int]":
         base = f"a pair of integers {_PAIR_NAMES.get(name, '')}".rstrip()
         return _with_range(base, _core_allowed(name, ([_U64_MAX, _U64_MAX],)))
+    if kind in _FLOAT_TUPLE_KINDS:
+        count = _FLOAT_TUPLE_KINDS[kind]
+        base = f"a list of {count} finite real numbers"
+        return _with_range(base, _core_allowed(name, ([-1e300] * count,)))
     text = _with_range("a finite real number", _core_allowed(name, (-1e300, 1e300)))
     return f"{text}, or None" if kind == "float | None" else text
 

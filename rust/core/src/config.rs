@@ -141,6 +141,21 @@ pub struct Config {
     /// Penalty per step that ran into a wall or obstacle (subtracted).
     pub penalty_obstacle_collision: f64,
     pub obstacles: Vec<Obstacle>,
+    // --- scenario suite: `cluttered` (obstacles generated per episode, crate::layout) ---
+    /// `[min, max]` obstacles generated for each episode besides `obstacles`,
+    /// the count drawn uniformly (`[0, 0]`: none, the paper's world).
+    pub clutter_count: [usize; 2],
+    /// `[min, max]` size of a generated obstacle, m: a circle's diameter, a
+    /// rectangle's longer side, the diameter of a polygon's circle.
+    pub clutter_size: [f64; 2],
+    /// Free gap, m, that generated obstacles keep from each other, from the
+    /// config's obstacles, from the walls and from edge or explicit start
+    /// positions; at least the car's turning diameter (see crate::layout).
+    pub clutter_gap: f64,
+    /// Weights of circles, rectangles and convex polygons among the generated obstacles.
+    pub clutter_shapes: [f64; 3],
+    /// Version of the generator: a version's layouts never change.
+    pub clutter_version: usize,
     pub spawn: SpawnMode,
     /// Minimum distance between random start positions, m.
     pub spawn_spacing: f64,
@@ -246,6 +261,11 @@ impl Default for Config {
             penalty_agent_collision: 0.1,
             penalty_obstacle_collision: 0.1,
             obstacles: Vec::new(),
+            clutter_count: [0, 0],
+            clutter_size: [4.0, 14.0],
+            clutter_gap: 8.0,
+            clutter_shapes: [1.0, 1.0, 1.0],
+            clutter_version: 1,
             spawn: SpawnMode::Random,
             spawn_spacing: 5.0,
             start_poses: Vec::new(),
@@ -272,7 +292,7 @@ impl Default for Config {
 }
 
 /// Names accepted by [`Config::preset`].
-pub const PRESET_NAMES: [&str; 2] = ["default", "obstacles"];
+pub const PRESET_NAMES: [&str; 3] = ["default", "obstacles", "cluttered"];
 
 const MAX_AGENTS: usize = 256;
 const MAX_TARGETS: usize = 256;
@@ -324,8 +344,9 @@ const MAX_GUESS_NODES: usize = 1_000;
 const MAX_REPLAN_EVERY: usize = MAX_STEPS;
 
 impl Config {
-    /// A named scenario: `"default"` (the paper's open field) or `"obstacles"`
-    /// (the same field with a few circles and convex polygons).
+    /// A named scenario: `"default"` (the paper's open field), `"obstacles"`
+    /// (the same field with a few circles and convex polygons) or
+    /// `"cluttered"` (obstacles generated per episode, crate::layout).
     pub fn preset(name: &str) -> Result<Config> {
         match name {
             "default" => Ok(Config::default()),
@@ -342,6 +363,17 @@ impl Config {
                         [122.0, 88.0],
                     ]),
                 ],
+                ..Config::default()
+            }),
+            // 12 to 20 circles, rectangles and polygons of 4-14 m per
+            // episode, 8 m apart and from the walls (the default car turns
+            // round in 7.3 m); the open field otherwise.
+            "cluttered" => Ok(Config {
+                clutter_count: [12, 20],
+                clutter_size: [4.0, 14.0],
+                clutter_gap: 8.0,
+                clutter_shapes: [1.0, 1.0, 1.0],
+                clutter_version: 1,
                 ..Config::default()
             }),
             other => Err(CoreError::config(
@@ -516,7 +548,83 @@ impl Config {
                 ),
             ));
         }
+        self.validate_clutter()?;
         self.validate_planner()
+    }
+
+    /// The fields of the `cluttered` scenario (crate::layout). The gap and
+    /// the sizes are checked against the car and the area only when
+    /// obstacles are generated, so that the defaults never stand in the way.
+    fn validate_clutter(&self) -> Result<()> {
+        let [low, high] = self.clutter_count;
+        let room = MAX_OBSTACLES - self.obstacles.len().min(MAX_OBSTACLES);
+        if low > high || high > room {
+            return Err(CoreError::config(
+                "clutter_count",
+                format!("{:?}", self.clutter_count),
+                format!("[min, max] with min <= max <= {room} ({MAX_OBSTACLES} obstacles in all, {} in obstacles)", self.obstacles.len()),
+            ));
+        }
+        let [s_low, s_high] = self.clutter_size;
+        if !(s_low.is_finite()
+            && s_high.is_finite()
+            && s_low > 0.0
+            && s_low <= s_high
+            && s_high <= MAX_DISTANCE)
+        {
+            return Err(CoreError::config(
+                "clutter_size",
+                format!("[{}, {}]", Num(s_low), Num(s_high)),
+                format!("[min, max] m with 0 < min <= max <= {MAX_DISTANCE}"),
+            ));
+        }
+        float_in("clutter_gap", self.clutter_gap, 0.0, MAX_DISTANCE)?;
+        let shapes = self.clutter_shapes;
+        if !(shapes
+            .iter()
+            .all(|w| w.is_finite() && (0.0..=MAX_WEIGHT).contains(w))
+            && shapes.iter().sum::<f64>() > 0.0)
+        {
+            return Err(CoreError::config(
+                "clutter_shapes",
+                format!(
+                    "[{}, {}, {}]",
+                    Num(shapes[0]),
+                    Num(shapes[1]),
+                    Num(shapes[2])
+                ),
+                format!(
+                    "[circles, rectangles, polygons] weights in [0, {MAX_WEIGHT:e}], not all 0"
+                ),
+            ));
+        }
+        if !crate::layout::VERSIONS.contains(&self.clutter_version) {
+            return Err(CoreError::config(
+                "clutter_version",
+                self.clutter_version,
+                format!("one of {:?}", crate::layout::VERSIONS),
+            ));
+        }
+        if !crate::layout::is_generated(self) {
+            return Ok(());
+        }
+        let need = crate::layout::min_gap(self);
+        if self.clutter_gap < need {
+            return Err(CoreError::config(
+                "clutter_gap",
+                Num(self.clutter_gap),
+                format!("at least {need} m with clutter_count above 0: the turning diameter 2 wheelbase / tan(phi_max) (at most a quarter of the smaller side), so that a car can turn round in every gap"),
+            ));
+        }
+        let side = self.width.min(self.height);
+        if s_high + 2.0 * self.clutter_gap > side {
+            return Err(CoreError::config(
+                "clutter_size",
+                format!("[{}, {}]", Num(s_low), Num(s_high)),
+                format!("a largest size of at most {} m with clutter_gap = {} m: the smaller side {side} m less the gap to both walls", side - 2.0 * self.clutter_gap, self.clutter_gap),
+            ));
+        }
+        Ok(())
     }
 
     fn validate_obstacles(&self) -> Result<()> {

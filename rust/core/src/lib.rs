@@ -12,6 +12,7 @@ pub mod dynamics;
 pub mod error;
 pub mod geometry;
 pub mod grid;
+pub mod layout;
 pub mod learned;
 pub mod metrics;
 pub mod observation;

@@ -14,6 +14,8 @@ pub enum Stream {
     Detection = 4,
     /// Used by benchmarks and tests to draw controls.
     Controls = 5,
+    /// The obstacles generated for the `cluttered` scenario (crate::layout).
+    Layout = 6,
     /// Agent `i` plans from stream `Planner + i`.
     Planner = 1000,
 }

@@ -105,11 +105,9 @@ struct Scratch {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Simulator {
     /// Stored as JSON: the compact binary format cannot read the tagged
-    /// obstacle enum back, and the world is rebuilt from the config.
+    /// obstacle enum back (the world's obstacles are stored likewise).
     #[serde(with = "config_as_json")]
     config: Config,
-    #[serde(skip)]
-    world: World,
     grid: Grid,
     started: bool,
     seed: u64,
@@ -137,6 +135,11 @@ pub struct Simulator {
     active_plans: Vec<Option<ActivePlan>>,
     /// The latest decision of each agent, for inspection and drawing.
     last_plans: Vec<Option<Plan>>,
+    /// The episode's obstacles (generated per episode with `clutter_count`),
+    /// stored as JSON like the config (after the fields whose byte layout
+    /// the untrusted-state tests read); the area comes from the config.
+    #[serde(with = "obstacles_as_json")]
+    world: World,
     #[serde(skip)]
     scratch: Scratch,
     /// Cell `eta` by whole instants (derived from the config, not stored).
@@ -192,6 +195,23 @@ impl Simulator {
 
     /// Starts a new episode; `seed` alone determines everything random in it.
     pub fn reset(&mut self, seed: u64) -> Result<()> {
+        if !crate::layout::is_generated(&self.config) {
+            return self.reset_in_world(seed);
+        }
+        // The episode's own obstacles first: starts and targets are placed among them.
+        let obstacles = crate::layout::episode_obstacles(&self.config, seed)?;
+        let world = World::new(self.config.width, self.config.height, obstacles);
+        let previous = std::mem::replace(&mut self.world, world);
+        let result = self.reset_in_world(seed);
+        if result.is_err() {
+            // A rejected reset changes nothing (the rest fails before any change).
+            self.world = previous;
+        }
+        result
+    }
+
+    /// [`Simulator::reset`] in the current world.
+    fn reset_in_world(&mut self, seed: u64) -> Result<()> {
         let poses = start_poses(&self.config, &self.world, &mut stream(seed, Stream::Spawn))?;
         let targets = target_positions(
             &self.config,
@@ -773,7 +793,8 @@ impl Simulator {
         let mut sim: Simulator =
             postcard::from_bytes(bytes).map_err(|e| CoreError::Serialization(e.to_string()))?;
         let c = &sim.config;
-        sim.world = World::new(c.width, c.height, c.obstacles.clone());
+        let obstacles = std::mem::take(&mut sim.world.obstacles);
+        sim.world = World::new(c.width, c.height, obstacles);
         sim.eta_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau);
         sim.target_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau_target);
         sim.check_state().map_err(CoreError::Serialization)?;
@@ -785,6 +806,19 @@ impl Simulator {
     fn check_state(&self) -> std::result::Result<(), String> {
         let c = &self.config;
         let (n, m, cells, k) = (c.n_agents, c.n_targets, c.n_cells(), c.scan_substeps);
+        // The obstacles are those of the episode of the stored seed (generated
+        // again to compare; the config's own without `clutter_count`).
+        match crate::layout::episode_obstacles(c, self.seed) {
+            Ok(obstacles) if obstacles == self.world.obstacles => {}
+            Ok(_) => {
+                return Err(format!(
+                    "the {} obstacles are not the layout of seed {} under this config",
+                    self.world.obstacles.len(),
+                    self.seed
+                ))
+            }
+            Err(e) => return Err(format!("the layout of seed {}: {e}", self.seed)),
+        }
         if self.grid != Grid::new(c.width, c.height, c.grid[0], c.grid[1]) {
             return Err(format!(
                 "the grid {:?} does not match the config's grid {:?} over {} x {} m",
@@ -1029,6 +1063,26 @@ impl Simulator {
                 phi: rng.random_range(-cfg.phi_max..=cfg.phi_max),
             })
             .collect()
+    }
+}
+
+/// Serialises the world's obstacles as a JSON string inside the binary state
+/// (the area is the config's: `from_bytes` rebuilds the world).
+mod obstacles_as_json {
+    use crate::geometry::Obstacle;
+    use crate::world::World;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(world: &World, s: S) -> Result<S::Ok, S::Error> {
+        let text = serde_json::to_string(&world.obstacles).map_err(serde::ser::Error::custom)?;
+        s.serialize_str(&text)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<World, D::Error> {
+        let text = String::deserialize(d)?;
+        let obstacles: Vec<Obstacle> =
+            serde_json::from_str(&text).map_err(serde::de::Error::custom)?;
+        Ok(World::new(0.0, 0.0, obstacles))
     }
 }
 

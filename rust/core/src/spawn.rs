@@ -10,7 +10,7 @@ use crate::geometry::Vec2;
 use crate::world::World;
 
 /// Random placements keep this far from the walls, m.
-const WALL_MARGIN: f64 = 1.0;
+pub(crate) const WALL_MARGIN: f64 = 1.0;
 /// Random placement tries per agent or target before giving up.
 const ATTEMPTS: usize = 10_000;
 

@@ -341,6 +341,10 @@ impl Controller for Greedy {
         true
     }
 
+    fn checker_mut(&mut self) -> Option<&mut Checker> {
+        Some(&mut self.checker)
+    }
+
     fn reset(&mut self, _seed: u64) {}
 
     fn restart(&mut self) {}

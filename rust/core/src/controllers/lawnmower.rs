@@ -430,6 +430,10 @@ impl Controller for Lawnmower {
         self.legs.len()
     }
 
+    fn checker_mut(&mut self) -> Option<&mut Checker> {
+        Some(&mut self.checker)
+    }
+
     fn reset(&mut self, _seed: u64) {
         self.restart();
     }

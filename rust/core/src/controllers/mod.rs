@@ -316,6 +316,14 @@ impl Checker {
         &self.world
     }
 
+    /// Checks against `obstacles` from now on (an episode's own layout, see
+    /// `Simulator::world`); the same obstacles change nothing.
+    pub fn set_obstacles(&mut self, obstacles: &[crate::geometry::Obstacle]) {
+        if self.world.obstacles != obstacles {
+            self.world = World::new(self.world.width, self.world.height, obstacles.to_vec());
+        }
+    }
+
     pub fn car(&self) -> Car {
         self.car
     }
@@ -537,6 +545,21 @@ pub trait Controller {
     /// Starts a new episode with the random streams of `seed`.
     fn reset(&mut self, seed: u64);
 
+    /// The collision checker, when the controller has one.
+    fn checker_mut(&mut self) -> Option<&mut Checker> {
+        None
+    }
+
+    /// Makes the collision checks use `obstacles`, the episode's own (they
+    /// differ from the config's with `clutter_count`). [`Controller::commands`]
+    /// does it from the simulator; drivers that see only observations call it
+    /// after each reset.
+    fn set_obstacles(&mut self, obstacles: &[crate::geometry::Obstacle]) {
+        if let Some(checker) = self.checker_mut() {
+            checker.set_obstacles(obstacles);
+        }
+    }
+
     /// Starts a new episode, the random streams going on where they are.
     fn restart(&mut self);
 
@@ -552,6 +575,7 @@ pub trait Controller {
                 self.n_agents()
             )));
         }
+        self.set_obstacles(&sim.world().obstacles);
         let mut eta = Vec::new();
         (0..n)
             .map(|agent| {
@@ -638,6 +662,10 @@ impl Controller for Scripted {
 
     fn reset(&mut self, seed: u64) {
         self.inner_mut().reset(seed)
+    }
+
+    fn checker_mut(&mut self) -> Option<&mut Checker> {
+        self.inner_mut().checker_mut()
     }
 
     fn restart(&mut self) {

@@ -297,6 +297,10 @@ impl Controller for RandomSearch {
         self.agents.len()
     }
 
+    fn checker_mut(&mut self) -> Option<&mut Checker> {
+        self.checker.as_mut()
+    }
+
     fn reset(&mut self, seed: u64) {
         for (i, a) in self.agents.iter_mut().enumerate() {
             a.rng = stream_at(seed, STREAM + i as u64);
