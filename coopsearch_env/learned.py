@@ -123,7 +123,10 @@ class ObsLayout:
     @classmethod
     def from_config(cls, config: Any) -> ObsLayout:
         """From a ``CoopSearchConfig`` (or its ``to_dict()``)."""
-        get = config.get if isinstance(config, Mapping) else lambda key: getattr(config, key)
+
+        def get(key: str) -> Any:
+            return config.get(key) if isinstance(config, Mapping) else getattr(config, key)
+
         radius = get("neighbor_radius")
         return cls(
             width=float(get("width")),
@@ -390,7 +393,7 @@ def _parse(source: Path) -> LearnedWeights:
         _check_member_count(handle)
         with zipfile.ZipFile(handle) as archive:
             reader = _Members(archive)
-            if reader.text("format", required=False) != FORMAT:
+            if not reader.has("format") or reader.text("format") != FORMAT:
                 raise _BadFile(f"not an exported coopsearch policy (format {FORMAT!r})")
             n_layers = reader.integer("n_layers")
             if not 1 <= n_layers <= MAX_LAYERS:
@@ -516,8 +519,9 @@ class _Members:
                 )
             if stream.read(1):  # (also makes zipfile check the member's CRC)
                 raise _BadFile(f"{key} holds more data than its header declares")
-        order = "F" if fortran else "C"
-        return np.frombuffer(data, dtype=dtype).reshape(shape, order=order).copy()
+        flat: NDArray[Any] = np.frombuffer(data, dtype=dtype)
+        array: NDArray[Any] = flat.reshape(shape, order="F" if fortran else "C").copy()
+        return array
 
     def array(self, key: str) -> NDArray[Any]:
         return self._read(key, lambda shape, dtype: None)  # header checked by array_header
@@ -531,15 +535,13 @@ class _Members:
 
         return self._read(key, check)[()]
 
-    def text(self, key: str, required: bool = True) -> str | None:
-        if not required and not self.has(key):
-            return None
+    def text(self, key: str) -> str:
         return str(self._scalar(key, "U", "a text (0-d unicode array)"))
 
     def json(self, key: str) -> Any:
         text = self.text(key)
         try:
-            return json.loads(text)  # type: ignore[arg-type]
+            return json.loads(text)
         except (ValueError, RecursionError) as exc:
             raise _BadFile(f"{key} is not valid JSON: {exc}") from None
 
@@ -682,7 +684,8 @@ class LearnedPolicy:
         nearest = np.argmin(np.einsum("...kc,...kc->...k", delta, delta), axis=-1)
         if self.calls_planner:
             nearest = np.where(raw[..., 2] > 0.0, PLANNER_ACTION, nearest)
-        return nearest.astype(np.int64)
+        chosen: NDArray[np.int64] = nearest.astype(np.int64)
+        return chosen
 
     def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
         names = list(observations)

@@ -7,12 +7,14 @@ function (float64 references of the network and of the egocentric features, writ
 from __future__ import annotations
 
 import csv
+import hashlib
 import importlib
 import itertools
 import os
 import subprocess
 import sys
 import textwrap
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -164,13 +166,12 @@ def test_the_result_does_not_depend_on_the_number_of_threads(tmp_path: Path) -> 
         assert done.returncode == 0, done.stderr
         digests.add(done.stdout.strip())
     weights = load_weights(path)
+    assert weights.layout is not None
     obs = np.load(obs_path)
     alone = np.concatenate([weights.forward(obs[k : k + 1]) for k in range(len(obs))])
     features = np.concatenate(
         [learned.egocentric_features(obs[k : k + 1], weights.layout) for k in range(len(obs))]
     )
-    import hashlib
-
     assert digests == {hashlib.sha256(alone.tobytes() + features.tobytes()).hexdigest()}
 
 
@@ -268,14 +269,17 @@ def test_features_match_a_float64_reference(layout: ObsLayout) -> None:
 def reference_forward(weights: LearnedWeights, obs: np.ndarray) -> np.ndarray:
     """The actor in float64 from its definition (features from the float64 reference)."""
     x = obs.astype(np.float64)
-    if weights.features == "egocentric":
+    if weights.layout is not None and weights.features == "egocentric":
         x = np.concatenate([x, reference_features(obs, weights.layout)[0]], axis=1)
-    if weights.obs_mean is not None:
+    if weights.obs_mean is not None and weights.obs_var is not None:
         scale = 1.0 / np.sqrt(weights.obs_var.astype(np.float64) + weights.obs_epsilon)
         x = np.clip((x - weights.obs_mean) * scale, -weights.obs_clip, weights.obs_clip)
     for w, b, act in zip(weights.weights, weights.biases, weights.activations, strict=True):
         x = x @ w.astype(np.float64).T + b
-        x = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0)}.get(act, lambda v: v)(x)
+        if act == "tanh":
+            x = np.tanh(x)
+        elif act == "relu":
+            x = np.maximum(x, 0.0)
     return np.clip(x, -1.0, 1.0)
 
 
@@ -283,7 +287,7 @@ def reference_forward(weights: LearnedWeights, obs: np.ndarray) -> np.ndarray:
 def test_the_forward_pass_matches_a_float64_reference(name: str) -> None:
     weights = ACTORS[name]
     obs = np.concatenate([env_observations(), sampled_observations(100, seed=7)])
-    if weights.features == "egocentric":
+    if weights.layout is not None and weights.features == "egocentric":
         obs = unambiguous(obs, weights.layout)
     got = weights.forward(obs)
     want = reference_forward(weights, obs)
@@ -293,15 +297,14 @@ def test_the_forward_pass_matches_a_float64_reference(name: str) -> None:
 
 
 def test_a_wrong_formula_would_be_seen() -> None:
-    """The references' tolerance is far below what a mistake in the formula changes: e.g. the
-    normalisation's epsilon outside the square root, or a bias left out."""
+    """The references' tolerance is far below what a mistake in the formula changes: a bias
+    left out, variances off by 1 %, another activation."""
     weights = network(seed=8)
     obs = sampled_observations(100, seed=9)
     want = reference_forward(weights, obs)
     wrong_bias = list(weights.biases)
     wrong_bias[1] = np.zeros_like(wrong_bias[1])
-    from dataclasses import replace
-
+    assert weights.obs_var is not None
     for other in (
         replace(weights, biases=tuple(wrong_bias)),
         replace(weights, obs_var=weights.obs_var * 1.01),
