@@ -415,6 +415,16 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         """Named parts of an observation (views), see :mod:`coopsearch_env.observation`."""
         return self.obs_layout.split(obs)
 
+    def obstacles(self) -> list[dict[str, Any]]:
+        """The episode's obstacles, in the format of ``config.obstacles`` (``{"type":
+        "circle", "center": [x, y], "radius": r}``, ``{"type": "rect", "min": [x0, y0], "max":
+        [x1, y1]}``, ``{"type": "polygon", "vertices": [[x, y], ...]}``): the config's own,
+        followed by those generated for this episode with ``clutter_count`` (the ``cluttered``
+        preset), which ``reset(seed=...)`` alone determines."""
+        with self._exclusive:
+            self._require_reset("obstacles()")
+            return list(self._sim.obstacles())
+
     @property
     def core(self) -> _core.Simulator:
         """The native simulator (metrics, time series, poses, maps). Do not step it directly;

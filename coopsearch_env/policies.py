@@ -279,6 +279,9 @@ class _ControllerDriver:
     ) -> None:
         self.owner = owner
         self.controller = controller
+        # The collision checks follow the episode's obstacles (generated per episode in the
+        # cluttered scenario), read from the env's core at every call.
+        self._obstacles_env = getattr(env, "unwrapped", env)
         self._agents = list(agents)
         self._index = {a: env.possible_agents.index(a) for a in agents}
         self._obs_dim = controller.obs_dim
@@ -300,6 +303,9 @@ class _ControllerDriver:
                     f"{self.owner} does not drive {agent!r}; it drives {', '.join(self._agents)}"
                 )
         index = np.array([self._index[a] for a in names], dtype=np.int64)
+        core = getattr(self._obstacles_env, "core", None)
+        if core is not None and hasattr(core, "obstacles_json"):
+            self.controller.set_obstacles(core.obstacles_json())
         rows = None
         if self._obs_dim:
             rows = np.empty((len(names), self._obs_dim), dtype=np.float32)

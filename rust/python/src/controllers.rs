@@ -451,6 +451,17 @@ impl ScriptedController {
         Ok(())
     }
 
+    /// Makes the collision checks use the episode's obstacles, as JSON in the
+    /// config's format (`Simulator.obstacles_json()`): they differ from the
+    /// config's with `clutter_count`. The same obstacles change nothing; bad
+    /// JSON raises and changes nothing.
+    fn set_obstacles(&self, obstacles_json: &str) -> PyResult<()> {
+        let obstacles =
+            coopsearch_core::layout::obstacles_from_json(obstacles_json).map_err(to_py)?;
+        self.lock()?.set_obstacles(&obstacles);
+        Ok(())
+    }
+
     /// The actions of agents `agents` (int64 indices) this step, each from its
     /// row of `observations` (float32 `(len(agents), obs_dim)`; `None` when
     /// the controller reads none): float32 `(k, 3)` in hybrid mode (the third

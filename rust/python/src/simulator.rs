@@ -103,6 +103,24 @@ impl Simulator {
         Ok(self.lock()?.config().to_json())
     }
 
+    /// The episode's obstacles as JSON, in the format of the config's
+    /// `obstacles` (the config's own followed by those generated for this
+    /// episode with `clutter_count`).
+    fn obstacles_json(&self) -> PyResult<String> {
+        let sim = self.lock()?;
+        Ok(coopsearch_core::layout::obstacles_to_json(
+            &sim.world().obstacles,
+        ))
+    }
+
+    /// The episode's obstacles as a list of dicts in the config's format:
+    /// `{"type": "circle", "center": [x, y], "radius": r}`, `{"type": "rect",
+    /// "min": [x0, y0], "max": [x1, y1]}`, `{"type": "polygon", "vertices": [[x, y], ...]}`.
+    fn obstacles<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text = self.obstacles_json()?;
+        py.import("json")?.call_method1("loads", (text,))
+    }
+
     #[getter]
     fn n_agents(&self) -> PyResult<usize> {
         Ok(self.lock()?.config().n_agents)

@@ -1,0 +1,213 @@
+"""The scenario suite (README "Scenario suite"): the official checkers, the vector env and every
+policy on each preset, and what each preset adds.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test
+from pettingzoo.utils.conversions import parallel_to_aec
+
+import coopsearch_env
+from coopsearch_env import coopsearch_v0
+from coopsearch_env.classical import make_policy, policy_config
+from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.rollout import run_episodes
+from coopsearch_env.vector import vector_env
+
+CHECKER_MAX_STEPS = 12
+POLICIES = ["idc", "idc-paper", "random", "lawnmower", "greedy", "learned"]
+
+
+# ---------------------------------------------------------------------------------- cluttered
+# Obstacles generated per episode (rust/core/src/layout.rs): the checkers, the vector env and
+# every policy on the preset, the layout by seed alone, and the policies and the picture
+# following the episode's obstacles.
+
+CLUTTERED: list[dict[str, Any]] = [{}, {"n_agents": 10, "spawn": "edge", "clutter_count": [4, 8]}]
+CLUTTERED_IDS = ["cluttered", "cluttered-edge-n10"]
+
+
+@pytest.mark.parametrize("fields", CLUTTERED, ids=CLUTTERED_IDS)
+def test_cluttered_passes_the_pettingzoo_checkers(fields: dict[str, Any]) -> None:
+    kwargs = {"preset": "cluttered", **fields, "max_steps": CHECKER_MAX_STEPS}
+    env = coopsearch_env.parallel_env(**kwargs)
+    parallel_api_test(env, num_cycles=3 * CHECKER_MAX_STEPS)
+    env.close()
+    aec = parallel_to_aec(coopsearch_env.parallel_env(**kwargs))
+    api_test(aec, num_cycles=3 * CHECKER_MAX_STEPS)
+    aec.close()
+    parallel_seed_test(lambda **extra: coopsearch_env.parallel_env(**kwargs, **extra))
+
+
+def test_cluttered_passes_the_render_and_gymnasium_checkers() -> None:
+    pytest.importorskip("pygame")
+    kwargs = {"preset": "cluttered", "max_steps": CHECKER_MAX_STEPS}
+    render_test(lambda **extra: coopsearch_v0.env(**kwargs, **extra))
+    env = gymnasium.make(coopsearch_env.gym_env.GYM_ENV_ID, **kwargs)
+    check_env(env.unwrapped)
+    env.close()
+
+
+def test_the_cluttered_vector_env_is_the_parallel_env_with_seed_plus_index() -> None:
+    kwargs = {"preset": "cluttered", "n_agents": 3, "max_steps": 8}
+    venv = vector_env(3, **kwargs)
+    envs = [coopsearch_env.parallel_env(**kwargs) for _ in range(3)]
+    rng = np.random.default_rng(6)
+    for seed in (40, 90):  # two layouts per env, drawn by the seeds alone
+        obs, _ = venv.reset(seed=seed)
+        firsts = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
+        layouts = [env.obstacles() for env in envs]
+        assert layouts[0] != layouts[1] != layouts[2]
+        for i, env in enumerate(envs):
+            assert np.array_equal(obs[i], np.stack([firsts[i][a] for a in env.possible_agents]))
+            assert venv.core.env_bytes(i) == env.core.to_bytes()
+        for _ in range(7):
+            actions = rng.uniform(-1, 1, size=(3, 3, 3)).astype(np.float32)
+            actions[..., 2] = np.where(rng.random((3, 3)) < 0.3, 0.5, -0.5)
+            obs, *_ = venv.step(actions)
+            for i, env in enumerate(envs):
+                step = env.step({a: actions[i, j] for j, a in enumerate(env.possible_agents)})
+                assert np.array_equal(obs[i], np.stack([step[0][a] for a in env.possible_agents]))
+                assert venv.core.env_bytes(i) == env.core.to_bytes()
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_every_policy_runs_a_cluttered_episode(policy: str) -> None:
+    mode = "control" if policy == "learned" else "hybrid"
+    env = coopsearch_env.parallel_env(
+        preset="cluttered", max_steps=40, action_mode=mode, **policy_config(policy)
+    )
+    agent = make_policy(policy, env, 3)
+    observations, _ = env.reset(seed=3)
+    agent.reset(3)
+    steps = 0
+    while env.agents:
+        actions = agent(observations)
+        assert all(env.action_space(a).contains(actions[a]) for a in env.agents)
+        observations, *_ = env.step(actions)
+        steps += 1
+    assert steps == 40
+    metrics = env.core.metrics()
+    assert 0.0 < metrics["mean_uncertainty"] <= 1.0
+    if policy != "learned":
+        # the planner and the scripted checks know the episode's obstacles
+        assert metrics["obstacle_collisions"] <= 1, metrics
+
+
+def test_the_seed_alone_gives_the_cluttered_layout() -> None:
+    env = coopsearch_env.parallel_env(preset="cluttered")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.obstacles()
+    env.reset(seed=11)
+    layout = env.obstacles()
+    assert 12 <= len(layout) <= 20
+    assert {o["type"] for o in layout} <= {"circle", "rect", "polygon"}
+    again = coopsearch_env.parallel_env(preset="cluttered")
+    again.reset(seed=12)
+    assert again.obstacles() != layout
+    again.reset(seed=11)
+    assert again.obstacles() == layout
+    # the config's format: fed back as a fixed layout, the same world
+    fixed = coopsearch_env.parallel_env(obstacles=layout)
+    fixed.reset(seed=0)
+    assert fixed.obstacles() == layout
+    assert fixed.core.obstacles_json() == env.core.obstacles_json()
+    # no clutter: the config's own obstacles
+    plain = coopsearch_env.parallel_env(preset="obstacles")
+    plain.reset(seed=11)
+    assert plain.obstacles() == [dict(o) for o in plain.config.obstacles]
+
+
+@pytest.mark.parametrize("policy", ["random", "lawnmower", "greedy"])
+def test_cluttered_scripted_episodes_in_the_core_are_the_stepped_ones(policy: str) -> None:
+    # the core's rollout gives the controllers the obstacles from the simulator, the Python
+    # policy from the env at every call: the same episodes bit for bit
+    config = CoopSearchConfig.from_kwargs(preset="cluttered", n_agents=4, max_steps=50)
+    (episode,) = run_episodes(config, policy, [9])
+    env = coopsearch_env.parallel_env(config=config)
+    agent = make_policy(policy, env, 9)
+    observations, _ = env.reset(seed=9)
+    agent.reset(9)
+    while env.agents:
+        observations, *_ = env.step(agent(observations))
+    np.testing.assert_equal(episode.metrics, dict(env.core.metrics()))
+
+
+def test_a_pickled_cluttered_env_keeps_its_layout() -> None:
+    import pickle
+
+    env = coopsearch_env.parallel_env(preset="cluttered", max_steps=40)
+    env.reset(seed=5)
+    actions = {a: np.array([0.5, 0.1, -1.0], dtype=np.float32) for a in env.agents}
+    for _ in range(5):
+        env.step(actions)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.obstacles() == env.obstacles()
+    for _ in range(10):
+        a, b = env.step(actions)[0], copy.step(actions)[0]
+        for agent in a:
+            np.testing.assert_array_equal(a[agent], b[agent])
+
+
+def test_the_picture_shows_the_episodes_obstacles() -> None:
+    env = coopsearch_env.parallel_env(preset="cluttered", render_mode="rgb_array")
+    obstacle = np.array([70, 70, 74], dtype=np.uint8)
+    ppm = env.config.pixels_per_meter
+    pictures = []
+    for seed in (1, 2):
+        env.reset(seed=seed)
+        picture = env.render()
+        assert picture is not None
+        for o in env.obstacles():
+            if o["type"] == "circle":
+                x, y = o["center"]
+            elif o["type"] == "rect":
+                x, y = np.add(o["min"], o["max"]) / 2
+            else:
+                x, y = np.mean(o["vertices"], axis=0)
+            row, col = int((env.config.height - y) * ppm), int(x * ppm)
+            # the centre of an obstacle is drawn as obstacle (no sensor circle over it there
+            # unless an agent is near: one of the two colours)
+            assert (picture[row, col] == obstacle).all() or picture[row, col].max() > 200
+        pictures.append(picture)
+    assert not np.array_equal(pictures[0], pictures[1])
+
+
+@pytest.mark.parametrize(
+    ("fields", "field", "allowed"),
+    [
+        ({"clutter_count": (5, 2)}, "clutter_count", "min <= max"),
+        ({"clutter_size": (0.0, 3.0)}, "clutter_size", "0 < min"),
+        ({"clutter_size": (1.0,)}, "clutter_size", "a list of 2"),
+        ({"clutter_gap": 4.0}, "clutter_gap", "turning diameter"),
+        ({"clutter_shapes": (0.0, 0.0, 0.0)}, "clutter_shapes", "not all 0"),
+        ({"clutter_version": 2}, "clutter_version", "[1]"),
+        ({"clutter_count": (40, 60), "clutter_size": (30.0, 30.0)}, "clutter_count", "fits"),
+    ],
+)
+def test_bad_clutter_fields_name_the_field_and_the_range(
+    fields: dict[str, Any], field: str, allowed: str
+) -> None:
+    # a count that cannot fit is found by the trial placement of the env's construction
+    with pytest.raises(ValueError, match=field) as info:
+        coopsearch_env.parallel_env(preset="cluttered", **fields)
+    assert allowed in str(info.value)
+
+
+def test_the_cluttered_preset_is_a_set_of_fields() -> None:
+    config = CoopSearchConfig.from_kwargs(preset="cluttered")
+    assert (config.clutter_count, config.clutter_size, config.clutter_gap) == (
+        (12, 20),
+        (4.0, 14.0),
+        8.0,
+    )
+    assert (config.clutter_shapes, config.clutter_version) == ((1.0, 1.0, 1.0), 1)
+    assert config.replace(clutter_count=(0, 0)).clutter_count == (0, 0)
+    defaults = CoopSearchConfig()
+    assert defaults.clutter_count == (0, 0)
