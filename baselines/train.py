@@ -114,6 +114,14 @@ RUN_ONLY = (
 #: The figures of ``summary.json`` that describe the session that trained the last steps.
 SESSION_FIGURES = ("session_steps", "session_s", "agent_steps_per_s", "rollout_s", "update_s",
                    "eval_s")  # fmt: skip
+#: PPO options whose default depends on ``--learner``. The lean learner takes one epoch of
+#: minibatches of 1600 per rollout: as many gradient steps per rollout as SB3's four epochs of
+#: 6400 (24 for the default rollout of 38,400 agent-steps) for a quarter of the update's
+#: compute; at equal agent-steps it learns as SB3 does (docs/training.md).
+LEARNER_DEFAULTS: dict[str, dict[str, Any]] = {
+    "sb3": {"n_epochs": 4, "batch_size": 6400},
+    "lean": {"n_epochs": 1, "batch_size": 1600},
+}
 #: Config fields with their own option.
 RESERVED = {
     "n_agents": "--agents",
@@ -243,8 +251,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ppo = parser.add_argument_group("PPO")
     ppo.add_argument("--n-steps", type=_positive_int, default=200, help="rollout steps per slot")
-    ppo.add_argument("--batch-size", type=_positive_int, default=6400)
-    ppo.add_argument("--n-epochs", type=_positive_int, default=4)
+    ppo.add_argument(
+        "--batch-size", type=_positive_int, default=None, help="minibatch (sb3: 6400, lean: 1600)"
+    )
+    ppo.add_argument(
+        "--n-epochs", type=_positive_int, default=None, help="epochs per rollout (sb3: 4, lean: 1)"
+    )
     ppo.add_argument("--learning-rate", type=_fraction, default=3e-4)
     ppo.add_argument("--anneal-lr", action=argparse.BooleanOptionalAction, default=False)
     ppo.add_argument("--gamma", type=_fraction, default=0.99)
@@ -283,7 +295,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for name in ("gamma", "gae_lambda"):
         if getattr(args, name) > 1:
             raise TrainError(f"--{name.replace('_', '-')} must be in [0, 1]")
-    return args
+    return learner_defaults(args)
+
+
+def learner_defaults(args: argparse.Namespace, learner: str | None = None) -> argparse.Namespace:
+    """``args`` with the options left unset given ``learner``'s defaults
+    (:data:`LEARNER_DEFAULTS`; ``learner`` defaults to ``args.learner``), as a copy."""
+    out = argparse.Namespace(**vars(args))
+    out.learner = learner or args.learner
+    for name, value in LEARNER_DEFAULTS[out.learner].items():
+        if getattr(out, name) is None:
+            setattr(out, name, value)
+    return out
 
 
 def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:
@@ -312,6 +335,9 @@ NEEDS = (
     ("stable_baselines3", "training", "[train]"),
     ("matplotlib", "learning_curves.png", "[train]"),
 )
+
+#: What ``--learner lean`` imports: not stable-baselines3.
+LEAN_NEEDS = tuple(need for need in NEEDS if need[0] != "stable_baselines3")
 
 
 def _import_training(needs: Sequence[tuple[str, str, str]] = NEEDS) -> Any:
@@ -976,7 +1002,8 @@ class LeanTrainer(Trainer):
     and exports."""
 
     def setup(self, resume: bool) -> None:
-        torch, _ = _import_training()
+        require(LEAN_NEEDS, TrainError)
+        import torch
         from ppo import LeanPPO
 
         torch.set_num_threads(self.args.torch_threads)
@@ -1146,7 +1173,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parse_args(argv)
         trainer = (LeanTrainer if args.learner == "lean" else Trainer)(args, argv)
-        _import_training()  # after bad options, before the output folder is made
+        # after bad options, before the output folder is made
+        if args.learner == "lean":
+            require(LEAN_NEEDS, TrainError)
+        else:
+            _import_training()
         resume = trainer.prepare()
         trainer.setup(resume)
     except TrainError as exc:

@@ -20,6 +20,15 @@ building and the first reset are not counted), the same for the rollouts alone (
 and the policy's forward passes, without the updates, which cost the same for both), and
 the vector env's ratio to each.
 
+First (``--no-lean``: not at all) it measures ``train.py --learner lean``, the lean PPO of
+``baselines/ppo.py`` over the vector env's arrays, the same way (whole iterations after the
+learner is built), and then prints, for every trainer, agent-steps per second end to end,
+the lean trainer's ratio to it and where the time went: the env (stepping, the egocentric
+features and the normalisation; for SB3 its whole ``VecEnv`` stack), inference (the
+networks' rollout passes; for SB3 the rest of its rollout loop) and the update. Each learner
+takes its own defaults for ``--n-epochs`` and ``--batch-size`` (``train.LEARNER_DEFAULTS``)
+unless they are given.
+
 Needs the ``[train]`` extra (``pip install "coopsearch-env[train]"``: torch,
 stable-baselines3, supersuit), imported before anything runs (supersuit only with
 ``--supersuit-cpus``; ``--supersuit-cpus`` with no value measures the vector env alone).
@@ -201,15 +210,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     torch.set_num_threads(args.torch_threads)
     slots = args.num_envs * config.n_agents
+    # each learner with its own defaults for what is not given (train.LEARNER_DEFAULTS)
+    lean_args = train.learner_defaults(args, "lean")
+    args = train.learner_defaults(args, "sb3")
     print(
-        f"PPO {args.net} {args.activation}, n_steps {args.n_steps}, batch {args.batch_size}, "
-        f"{args.n_epochs} epochs, {args.num_envs} sub-environments x {config.n_agents} agents = "
-        f"{slots} slots, action_mode {config.action_mode}, ~{args.seconds:g} s each",
+        f"PPO {args.net} {args.activation}, n_steps {args.n_steps}, SB3 batch {args.batch_size} "
+        f"x {args.n_epochs} epochs, lean batch {lean_args.batch_size} x {lean_args.n_epochs} "
+        f"epochs, {args.num_envs} sub-environments x {config.n_agents} agents = {slots} slots, "
+        f"action_mode {config.action_mode}, features {args.features}, ~{args.seconds:g} s each",
         flush=True,
     )
     results: list[tuple[str, dict[str, Any]]] = []
     if args.lean:
-        results.append(("lean PPO, vector env", measure_lean(args, config, args.seconds)))
+        results.append(("lean PPO, vector env", measure_lean(lean_args, config, args.seconds)))
         print(f"  lean PPO: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
     results.append(
         ("vector (SB3 adapter)", measure(args, train.make_venv(args, config), args.seconds))
