@@ -211,3 +211,98 @@ def test_the_cluttered_preset_is_a_set_of_fields() -> None:
     assert config.replace(clutter_count=(0, 0)).clutter_count == (0, 0)
     defaults = CoopSearchConfig()
     assert defaults.clutter_count == (0, 0)
+
+
+# ------------------------------------------------------------------------------ reverse driving
+# v_min down to -v_max: the car backs out of a wall it faces (README "Scenario suite").
+
+REVERSE: list[dict[str, Any]] = [
+    {"v_min": -5.0},
+    {"v_min": -2.0, "preset": "cluttered", "action_mode": "control"},
+]
+REVERSE_IDS = ["reverse", "reverse-cluttered-control"]
+
+
+def _reverse_kwargs(fields: dict[str, Any], **more: Any) -> dict[str, Any]:
+    return {"preset": "default", **fields, **more}
+
+
+@pytest.mark.parametrize("fields", REVERSE, ids=REVERSE_IDS)
+def test_reverse_passes_the_checkers(fields: dict[str, Any]) -> None:
+    kwargs = _reverse_kwargs(fields, max_steps=CHECKER_MAX_STEPS)
+    env = coopsearch_env.parallel_env(**kwargs)
+    parallel_api_test(env, num_cycles=3 * CHECKER_MAX_STEPS)
+    env.close()
+    aec = parallel_to_aec(coopsearch_env.parallel_env(**kwargs))
+    api_test(aec, num_cycles=3 * CHECKER_MAX_STEPS)
+    aec.close()
+    parallel_seed_test(lambda **extra: coopsearch_env.parallel_env(**kwargs, **extra))
+    pytest.importorskip("pygame")
+    render_test(lambda **extra: coopsearch_v0.env(**kwargs, **extra))
+    gym = gymnasium.make(coopsearch_env.gym_env.GYM_ENV_ID, **kwargs)
+    check_env(gym.unwrapped)
+    gym.close()
+
+
+def test_reverse_scales_the_speed_action_and_observation() -> None:
+    env = coopsearch_env.parallel_env(v_min=-5.0, n_agents=1, max_steps=4)
+    observations, _ = env.reset(seed=0)
+    space = env.observation_space("agent_0")
+    speed = env.obs_layout["own_pose"].start + 4
+    assert space.low[speed] == -1.0 and space.high[speed] == 1.0
+    assert coopsearch_env.parallel_env().observation_space("agent_0").low[speed] == 0.0
+    # a[0] = -1 is full reverse: the car backs up 2.5 m in a step, its speed entry -1
+    before = env.core.poses()[0].copy()
+    observations, *_ = env.step({"agent_0": np.array([-1.0, 0.0, -1.0], dtype=np.float32)})
+    after = env.core.poses()[0]
+    heading = np.array([np.cos(before[2]), np.sin(before[2])])
+    moved = after[:2] - before[:2]
+    if env.core.metrics()["obstacle_collisions"] == 0:
+        assert moved @ heading == pytest.approx(-2.5)
+    assert observations["agent_0"][speed] == -1.0
+    assert space.contains(observations["agent_0"])
+    # the discrete space keeps its forward primitives
+    discrete = coopsearch_env.parallel_env(v_min=-5.0, action_mode="discrete")
+    assert discrete.action_space("agent_0") == coopsearch_env.parallel_env(
+        action_mode="discrete"
+    ).action_space("agent_0")
+
+
+@pytest.mark.parametrize("policy", ["idc", "random", "lawnmower", "greedy"])
+def test_a_car_facing_a_wall_backs_out_when_it_can_reverse(policy: str) -> None:
+    def final_x(v_min: float) -> float:
+        env = coopsearch_env.parallel_env(
+            n_agents=1,
+            v_min=v_min,
+            max_steps=30,
+            spawn="explicit",
+            start_poses=[(149.5, 50.0, 0.0)],
+        )
+        agent = make_policy(policy, env, 2)
+        observations, _ = env.reset(seed=2)
+        agent.reset(2)
+        while env.agents:
+            observations, *_ = env.step(agent(observations))
+        return float(env.core.poses()[0][0])
+
+    assert final_x(-5.0) < 144.0
+    assert final_x(0.0) > 145.0  # forwards only, it cannot turn away within 0.5 m
+
+
+def test_reverse_episodes_in_the_core_are_the_stepped_ones() -> None:
+    config = CoopSearchConfig.from_kwargs(v_min=-5.0, n_agents=4, max_steps=40)
+    for policy in ("random", "lawnmower", "greedy"):
+        (episode,) = run_episodes(config, policy, [6])
+        env = coopsearch_env.parallel_env(config=config)
+        agent = make_policy(policy, env, 6)
+        observations, _ = env.reset(seed=6)
+        agent.reset(6)
+        while env.agents:
+            observations, *_ = env.step(agent(observations))
+        np.testing.assert_equal(episode.metrics, dict(env.core.metrics()))
+
+
+def test_v_min_below_minus_v_max_is_refused() -> None:
+    with pytest.raises(ValueError, match="v_min") as info:
+        coopsearch_env.parallel_env(v_min=-6.0)
+    assert "-v_max" in str(info.value)

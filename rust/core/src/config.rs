@@ -105,7 +105,7 @@ pub struct Config {
     /// Step length in s.
     pub dt: f64,
     pub max_steps: usize,
-    /// Speed range in m/s.
+    /// Speed range in m/s; `v_min < 0` (down to `-v_max`) lets the car reverse.
     pub v_min: f64,
     pub v_max: f64,
     /// Steering limit in rad.
@@ -458,11 +458,12 @@ impl Config {
         float_in("dt", self.dt, DT.0, DT.1)?;
         int_in("max_steps", self.max_steps, 1, MAX_STEPS)?;
         positive_at_most("v_max", self.v_max, MAX_SPEED)?;
-        if !(self.v_min.is_finite() && self.v_min >= 0.0 && self.v_min <= self.v_max) {
+        // Below 0 the car reverses (at most as fast as it drives forward).
+        if !(self.v_min.is_finite() && self.v_min >= -self.v_max && self.v_min <= self.v_max) {
             return Err(CoreError::config(
                 "v_min",
                 Num(self.v_min),
-                format!("[0, v_max = {}]", self.v_max),
+                format!("[-v_max, v_max] = [{}, {}]", -self.v_max, self.v_max),
             ));
         }
         if !(self.phi_max.is_finite() && self.phi_max >= 0.0 && self.phi_max < 1.5) {

@@ -3,7 +3,7 @@
 //!
 //! | part | length | content |
 //! |---|---|---|
-//! | `own_pose` | 6 | `x / W`, `y / H`, `cos theta`, `sin theta`, `v / v_max`, `phi / phi_max` (last controls) |
+//! | `own_pose` | 6 | `x / W`, `y / H`, `cos theta`, `sin theta`, `v / v_max` (negative reversing, with `v_min < 0`), `phi / phi_max` (last controls) |
 //! | `own_map` | `nx * ny` | `eta` of each cell of the agent's own map `U_i`, row-major from the bottom-left cell |
 //! | `neighbors` | `6 K` | per slot, nearest perceived first: `present`, `dx / R`, `dy / R`, `cos theta_j`, `sin theta_j`, `v_j / v_max`; relative offsets in the world frame, clipped to `[-3, 3]`; empty slots are 0 |
 //! | `targets` | `4 m` | per target: `known` (the agent has detected it), `dx / W`, `dy / H`, strength `T_k` as the agent knows it; unknown targets are 0 |
@@ -75,11 +75,21 @@ pub fn state_dim(sim: &Simulator) -> usize {
     total(&state_layout(sim))
 }
 
+/// The lowest `v / v_max` of the `own_pose` part: 0, or -1 when the car can
+/// reverse (`v_min < 0`, never below `-v_max`).
+fn speed_low(c: &crate::config::Config) -> f32 {
+    if c.v_min < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
 /// `(low, high)` of every observation entry.
 pub fn obs_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
     let c = sim.config();
     let mut low = Vec::with_capacity(obs_dim(sim));
-    low.extend([0.0, 0.0, -1.0, -1.0, 0.0, -1.0]);
+    low.extend([0.0, 0.0, -1.0, -1.0, speed_low(c), -1.0]);
     low.extend(std::iter::repeat_n(0.0, c.n_cells()));
     for _ in 0..c.obs_neighbors {
         low.extend([
@@ -107,7 +117,7 @@ pub fn state_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
     let c = sim.config();
     let mut low = Vec::with_capacity(state_dim(sim));
     for _ in 0..c.n_agents {
-        low.extend([0.0, 0.0, -1.0, -1.0, 0.0, -1.0]);
+        low.extend([0.0, 0.0, -1.0, -1.0, speed_low(c), -1.0]);
     }
     low.extend(std::iter::repeat_n(
         0.0,

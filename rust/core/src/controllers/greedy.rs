@@ -14,7 +14,7 @@
 use super::{
     check_agent, eta_weight, fallback_rank, Action, Checker, Codec, Command, Controller, OwnView,
 };
-use crate::action::ActionMode;
+use crate::action::{ActionMode, CONTROL_PRIMITIVES};
 use crate::config::Config;
 use crate::dynamics::{yaw_rate, Control, Pose};
 use crate::error::{CoreError, Result};
@@ -119,12 +119,27 @@ impl Greedy {
             ));
         }
         let codec = Codec::new(mode, config);
-        let options: Vec<Command> = (0..codec.primitives().len())
+        let mut options: Vec<Command> = (0..codec.primitives().len())
             .map(|k| match mode {
                 ActionMode::Discrete => codec.command(Action::Discrete(k)),
                 ActionMode::Control | ActionMode::Hybrid => codec.encode(codec.primitives()[k]),
             })
             .collect();
+        if config.v_min < 0.0 && mode != ActionMode::Discrete {
+            // The car can reverse: each moving primitive backwards too, at the
+            // same share of the reverse range (a car facing a wall backs away).
+            let backwards: Vec<Command> = CONTROL_PRIMITIVES
+                .iter()
+                .filter(|&&(speed, _)| speed > 0.0)
+                .map(|&(speed, steer)| {
+                    codec.encode(Control {
+                        v: speed * config.v_min,
+                        phi: steer * config.phi_max,
+                    })
+                })
+                .collect();
+            options.extend(backwards);
+        }
         let tie_break = options
             .iter()
             .map(|o| 1e-6 * o.control.v / config.v_max.max(1e-9) - 1e-7 * o.control.phi.abs())

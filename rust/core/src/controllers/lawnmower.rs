@@ -184,10 +184,25 @@ impl Lawnmower {
                         })
                     })
                     .collect();
-                // and the slowest speed: when every move loses room (a start pose
-                // facing a wall too closely to turn), waiting beats pressing into it
+                // when the car can reverse, the same steerings backwards (a car
+                // facing a wall backs away from it)
+                if config.v_min < 0.0 {
+                    let backwards: Vec<Command> = options
+                        .iter()
+                        .map(|o| {
+                            codec.encode(Control {
+                                v: config.v_min,
+                                phi: o.control.phi,
+                            })
+                        })
+                        .collect();
+                    options.extend(backwards);
+                }
+                // and the slowest forward speed: when every move loses room (a
+                // start pose facing a wall too closely to turn), waiting beats
+                // pressing into it
                 options.push(codec.encode(Control {
-                    v: config.v_min,
+                    v: config.v_min.max(0.0),
                     phi: 0.0,
                 }));
                 options
@@ -255,7 +270,14 @@ impl Lawnmower {
         for candidate in std::iter::once(desired).chain(self.options.iter().copied()) {
             let c = candidate.control;
             let rank = if self.checker.is_safe(pose, c, 1, 1) {
-                let moving = if c.v > 1e-9 { 10.0 } else { 0.0 };
+                // forwards before backwards before standing
+                let moving = if c.v > 1e-9 {
+                    10.0
+                } else if c.v < -1e-9 {
+                    5.0
+                } else {
+                    0.0
+                };
                 1e9 + moving - (c.phi - desired.control.phi).abs()
             } else {
                 fallback_rank(&mut self.checker, pose, c)

@@ -11,10 +11,12 @@
 //! The collision checks are the core's own ([`Checker`]): held controls are
 //! stepped with the environment's arcs and checked with the planner's edge
 //! check ([`Rrt::edge_is_free`]), and a pose is *live* when the car can circle
-//! there at full lock without touching anything. A car has no reverse gear: one
-//! that stops facing a wall closer than it can turn away from stays there for
-//! the rest of the episode, so all three controllers only ever step from live
-//! pose to live pose when they can.
+//! there at full lock without touching anything (the same circle forwards or
+//! backwards). Without reverse (`v_min >= 0`, the default) a car that stops
+//! facing a wall closer than it can turn away from stays there for the rest
+//! of the episode, so all three controllers only ever step from live pose to
+//! live pose when they can; with `v_min < 0` they also try reverse controls
+//! when no forward one is safe, and so back such a car out.
 //!
 //! Each controller is driven by [`Controller::command`] (one agent, from its
 //! view) or [`Controller::controls`] (all agents of a [`Simulator`], their views
@@ -520,7 +522,7 @@ impl Checker {
 /// no longer avoid the wall waits instead of pressing into it for the rest of
 /// the episode); then the moves that hit, the later the better.
 pub(crate) fn fallback_rank(checker: &mut Checker, pose: Pose, control: Control) -> f64 {
-    let moving = control.v > 1e-9;
+    let moving = control.v.abs() > 1e-9; // forwards or, with v_min < 0, backwards
     if !moving {
         return 0.0;
     }

@@ -11,16 +11,23 @@
 //!    live, is taken;
 //! 2. the same draws without the look-ahead, then the escapes: full lock to
 //!    the left, to the right, and straight ahead at top speed, each held `low`
-//!    steps: the first that is free and ends live. From a live pose this always
-//!    succeeds (driving its free turning circle keeps the car live), so an agent
-//!    never drives into a pose it cannot leave;
+//!    steps (and, when the car can reverse, `v_min < 0`, the same three
+//!    backwards at `v_min`): the first that is free and ends live. From a live
+//!    pose this always succeeds (driving its free turning circle keeps the car
+//!    live), so an agent never drives into a pose it cannot leave, and one
+//!    that faces a wall backs away from it when it can reverse;
 //! 3. when the agent is not live itself (a start pose, or a user's), no draw
 //!    can end live: the candidate that stays free for the most whole steps,
 //!    its hold cut to them;
 //! 4. when not even one step of any candidate is free (the car faces a wall
-//!    it cannot turn away from): the slowest straight control for one step. At
-//!    `v_min = 0` (the default) the car stands still rather than pressing into
-//!    the wall, and draws again at the next step.
+//!    it cannot turn away from): the slowest straight control for one step,
+//!    standing still when the car can reverse. At `v_min <= 0` (the default 0)
+//!    the car stands still rather than pressing into the wall, and draws again
+//!    at the next step.
+//!
+//! Draws are uniform over the action space, so with `v_min < 0` a share
+//! `-v_min / (v_max - v_min)` of the continuous draws reverses (the discrete
+//! primitives are all forward).
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -183,11 +190,12 @@ impl RandomSearch {
 
     /// Whole steps the look-ahead adds to an arc of `control`.
     fn lookahead_steps(&self, control: Control) -> usize {
-        if control.v <= 1e-9 {
+        let speed = control.v.abs(); // reversing cars look behind them as far
+        if speed <= 1e-9 {
             return 0; // a standing car needs none
         }
         // saturating cast: a huge look-ahead is cut where the arc repeats
-        (self.lookahead / control.v.max(self.crawl) / self.dt).ceil() as usize
+        (self.lookahead / speed.max(self.crawl) / self.dt).ceil() as usize
     }
 
     /// A new (command, hold) for agent `agent` at `pose` (see the module docs).
@@ -216,11 +224,15 @@ impl RandomSearch {
                 return (command, hold);
             }
         }
-        let escapes = [self.phi_max, -self.phi_max, 0.0].map(|phi| {
-            let command = self.codec.encode(Control { v: self.v_max, phi });
-            (command, low)
-        });
-        let candidates: Vec<(Command, usize)> = draws.into_iter().chain(escapes).collect();
+        let escape = |v: f64, phi: f64| (self.codec.encode(Control { v, phi }), low);
+        let escapes = [self.phi_max, -self.phi_max, 0.0].map(|phi| escape(self.v_max, phi));
+        let reverse = [self.phi_max, -self.phi_max, 0.0].map(|phi| escape(self.v_min, phi));
+        let reverse = &reverse[..if self.v_min < 0.0 { 3 } else { 0 }];
+        let candidates: Vec<(Command, usize)> = draws
+            .into_iter()
+            .chain(escapes)
+            .chain(reverse.iter().copied())
+            .collect();
         for &(command, hold) in &candidates {
             if checker.is_safe(pose, command.control, hold, hold) {
                 return (command, hold);
@@ -228,7 +240,7 @@ impl RandomSearch {
         }
         let mut best: Option<(Command, usize)> = None;
         for &(command, hold) in &candidates {
-            if command.control.v <= 1e-9 {
+            if command.control.v.abs() <= 1e-9 {
                 continue; // standing is step 4
             }
             let free = checker.free_steps(pose, command.control, hold);
@@ -238,7 +250,7 @@ impl RandomSearch {
         }
         best.unwrap_or_else(|| {
             let stop = self.codec.encode(Control {
-                v: self.v_min,
+                v: self.v_min.max(0.0),
                 phi: 0.0,
             });
             (stop, 1)

@@ -296,8 +296,10 @@ pub struct Rrt<'a> {
     /// Bounding circles of the obstacles, for quick clearance bounds.
     bounds: Vec<(Vec2, f64)>,
     /// The extreme edges' controls at `v_max` (full left, straight, full
-    /// right) and their yaw rates.
-    extremes: [(Control, f64); 3],
+    /// right), then, when the car can reverse (`v_min < 0`), the same at
+    /// `v_min`, and their yaw rates; the first `n_extremes` are in use.
+    extremes: [(Control, f64); 6],
+    n_extremes: usize,
 }
 
 impl<'a> Rrt<'a> {
@@ -306,10 +308,11 @@ impl<'a> Rrt<'a> {
     pub fn new(world: &'a World, car: Car, settings: RrtSettings) -> Rrt<'a> {
         let low = settings.duration_steps[0].max(1);
         let high = settings.duration_steps[1].max(low);
-        let extreme = |phi: f64| {
-            let control = Control { v: car.v_max, phi };
+        let extreme = |v: f64, phi: f64| {
+            let control = Control { v, phi };
             (control, yaw_rate(control, car.wheelbase))
         };
+        let (ahead, back) = (car.v_max, car.v_min);
         Rrt {
             world,
             car,
@@ -327,7 +330,15 @@ impl<'a> Rrt<'a> {
                 .iter()
                 .map(|o| o.bounding_circle())
                 .collect(),
-            extremes: [extreme(car.phi_max), extreme(0.0), extreme(-car.phi_max)],
+            extremes: [
+                extreme(ahead, car.phi_max),
+                extreme(ahead, 0.0),
+                extreme(ahead, -car.phi_max),
+                extreme(back, car.phi_max),
+                extreme(back, 0.0),
+                extreme(back, -car.phi_max),
+            ],
+            n_extremes: if car.v_min < 0.0 { 6 } else { 3 },
         }
     }
 
@@ -417,9 +428,11 @@ impl<'a> Rrt<'a> {
 
     /// Adds, from the root, each of the three extreme edges (full left,
     /// straight, full right at `v_max` for a longest edge) that is free, and
-    /// returns how many were added. Random controls rarely hit full lock, yet
-    /// near an obstacle it is often the only way out; with these edges in the
-    /// tree an escape the car can make is never missed by chance.
+    /// returns how many were added; when the car can reverse (`v_min < 0`),
+    /// also the same three at `v_min`, backwards. Random controls rarely hit
+    /// full lock, yet near an obstacle it is often the only way out; with
+    /// these edges in the tree an escape the car can make is never missed by
+    /// chance.
     pub fn add_extremes(&mut self, tree: &mut Tree) -> usize {
         let (root, steps) = (tree.root(), self.settings.duration_steps[1]);
         if !self.world.is_free(root.position()) {
@@ -427,7 +440,8 @@ impl<'a> Rrt<'a> {
         }
         let sin_cos = tree.sin_cos[0];
         let mut added = 0;
-        for (control, omega) in self.extremes {
+        for k in 0..self.n_extremes {
+            let (control, omega) = self.extremes[k];
             self.drive_edge(root, sin_cos, control, omega, steps);
             if self.edge_is_free(root, control, &self.edge_states) {
                 tree.push(0, control, &self.edge_states, self.edge_end_sin_cos);
@@ -488,14 +502,20 @@ impl<'a> Rrt<'a> {
     }
 
     /// True when the car can keep driving from `pose`: full left, straight or
-    /// full right at `v_max` stays free (and `NEAR` clear) for a longest edge.
-    /// A car facing a wall closer than it can turn away from is not live:
-    /// without reverse it could only stop there for good.
+    /// full right at `v_max` (or, when it can reverse, at `v_min`) stays free
+    /// (and `NEAR` clear) for a longest edge. A car facing a wall closer than
+    /// it can turn away from is not live unless it can back away: without
+    /// reverse it could only stop there for good.
     pub fn is_live(&mut self, pose: Pose) -> bool {
         let steps = self.settings.duration_steps[1];
         let sin_cos = pose.theta.sin_cos();
-        // Straight first, then full left and full right.
-        [1, 0, 2].into_iter().any(|k| {
+        // Straight first, then full left and full right; then backwards.
+        let order: &[usize] = if self.n_extremes == 6 {
+            &[1, 0, 2, 4, 3, 5]
+        } else {
+            &[1, 0, 2]
+        };
+        order.iter().any(|&k| {
             let (control, omega) = self.extremes[k];
             self.drive_edge(pose, sin_cos, control, omega, steps);
             self.edge_is_free(pose, control, &self.edge_states)
