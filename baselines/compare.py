@@ -85,6 +85,7 @@ import coopsearch_env
 from coopsearch_env import rollout
 from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.seeding import seed_argument
 
 BASELINES = Path(__file__).resolve().parent
 if str(BASELINES) not in sys.path:  # the sibling modules, also when imported from elsewhere
@@ -295,7 +296,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     add("--sigma", nargs="+", type=float, default=[0.0, 2.0, 4.0], help="perception noise (m)")
     add("--trials", type=int, default=None, help="trials per policy and setting (500)")
     add("--steps", type=int, default=None, help="steps per episode (400)")
-    add("--seed", type=int, default=0, help="base seed of the study")
+    add(
+        "--seed",
+        type=seed_argument,
+        default=0,
+        help="base seed of the study, an int in [0, 2**64 - 1]",
+    )
     add(
         "--set",
         action="append",

@@ -102,6 +102,7 @@ class VectorSimulator:
         clip_actions: bool,
         autoreset_mode: str,
         num_threads: int | None = None,
+        extra_bytes_per_env: int = 0,
     ) -> VectorSimulator: ...
     @property
     def num_envs(self) -> int: ...

@@ -219,7 +219,11 @@ class HybridCodec(ControlCodec):
 
 class DiscreteCodec(ActionCodec):
     """``Discrete(K + 1)``: an index into :data:`CONTROL_PRIMITIVES`, or
-    :data:`PLANNER_ACTION` (the last index) for the IDC planner."""
+    :data:`PLANNER_ACTION` (the last index) for the IDC planner.
+
+    An index out of range is refused even with ``clip=True``: clipping is for ``Box`` actions,
+    and a clipped index would be another action (any index past the end, the planner).
+    """
 
     def __init__(
         self, n: int, v_min: float, v_max: float, phi_max: float, clip: bool = False
@@ -241,9 +245,9 @@ class DiscreteCodec(ActionCodec):
         return self._buf, idx == PLANNER_ACTION
 
     def _indices(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.integer[Any]]:
-        """The ``(n,)`` indices, clipped with ``clip_actions=True``; vectorised unless some
-        action is bad or the actions do not stack into one integer array (say Python ints with
-        a ``np.uint64``, which numpy stacks as floats)."""
+        """The ``(n,)`` indices; vectorised unless some action is bad or the actions do not
+        stack into one integer array (say Python ints with a ``np.uint64``, which numpy stacks
+        as floats)."""
         for value in values:
             kind = type(value)
             if kind is bool or kind is np.bool_:
@@ -255,9 +259,7 @@ class DiscreteCodec(ActionCodec):
         if idx.shape != (self.n,) or idx.dtype.kind not in "iu":
             return self._one_by_one(agents, values)
         if idx.min() < 0 or idx.max() >= self.k:  # compared as integers: no overflow
-            if not self.clip:
-                return self._one_by_one(agents, values)
-            idx = np.clip(idx, 0, self.k - 1)
+            return self._one_by_one(agents, values)
         return idx
 
     def _one_by_one(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.intp]:
@@ -278,12 +280,10 @@ class DiscreteCodec(ActionCodec):
                 )
             index = int(value)
             if not 0 <= index < self.k:
-                if not self.clip:
-                    raise ValueError(
-                        f"action of {agent!r} is out of range: {index}; {expected} "
-                        "(or pass clip_actions=True to clip)"
-                    )
-                index = min(max(index, 0), self.k - 1)
+                raise ValueError(
+                    f"action of {agent!r} is out of range: {index}; {expected} "
+                    "(clip_actions does not apply to discrete actions)"
+                )
             out.append(index)
         return np.array(out, dtype=np.intp)
 

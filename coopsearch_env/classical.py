@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from coopsearch_env import _core
+from coopsearch_env.seeding import check_policy_seed
 
 if TYPE_CHECKING:  # policies.py re-exports this module: import it lazily at run time
     from coopsearch_env.policies import Policy
@@ -87,10 +88,12 @@ class _ScriptedPolicy:
         controller = build(config.to_core_json(), _action_mode(owner, space))
         self._driver = _ControllerDriver(owner, env, self.agents, space, controller)
         self._settings = controller.settings()
-        self.seed = seed
+        self.seed = check_policy_seed(seed)
 
     def reset(self, seed: SeedLike = None) -> None:
-        """Forget the episode (the policies draw nothing at random: ``seed`` is only kept)."""
+        """Forget the episode (the policies draw nothing at random: ``seed`` is only checked
+        and kept)."""
+        seed = check_policy_seed(seed)
         if seed is not None:
             self.seed = seed
         self._driver.controller.reset()

@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from coopsearch_env.actions import make_codec
 from coopsearch_env.parallel_env import CoopSearchParallelEnv, _Exclusive
 from coopsearch_env.policies import IdcPolicy, Policy, RandomSearchPolicy
+from coopsearch_env.seeding import check_seed
 
 __all__ = ["GYM_ENV_ID", "TEAMMATE_POLICIES", "CoopSearchEnv"]
 
@@ -84,6 +85,7 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
     def _reset(
         self, seed: int | None, options: dict[str, Any] | None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        seed = check_seed(seed)  # the package's rule (Gymnasium's alone refuses numpy ints)
         super().reset(seed=seed)
         observations, infos = self._env.reset(seed=seed, options=options)
         core_seed = self._env.last_seed

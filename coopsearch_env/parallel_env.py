@@ -20,10 +20,11 @@ from coopsearch_env.actions import ActionCodec, make_codec
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.observation import ObservationLayout
 from coopsearch_env.rendering import HumanRenderer
+from coopsearch_env.seeding import check_seed
 
 __all__ = ["BUSY_MESSAGE", "CoopSearchParallelEnv", "FlatInfos"]
 
-_MAX_SEED = 2**64  # the core takes seeds in [0, 2**64)
+_MAX_SEED = 2**64  # seeds drawn for reset(seed=None) lie in [0, 2**64)
 
 #: What ``step`` returns: observations, rewards, terminations, truncations, infos per agent.
 StepResult = tuple[
@@ -68,17 +69,10 @@ def _episode_metrics(metrics: Mapping[str, float]) -> dict[str, float | None]:
 def next_seed(seed: object, rng: np.random.Generator | None) -> tuple[int, np.random.Generator]:
     """The core seed of a reset with ``seed`` (``None``: drawn from ``rng``, the generator of
     the previous reset, or from fresh entropy), and the generator of the next unseeded reset."""
-    if seed is None:
+    value = check_seed(seed)
+    if value is None:
         rng = rng if rng is not None else np.random.default_rng()
         return int(rng.integers(0, _MAX_SEED, dtype=np.uint64)), rng
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(
-            f"seed must be None or a non-negative int below 2**64, not "
-            f"{type(seed).__name__} {seed!r}"
-        )
-    value = int(seed)
-    if not 0 <= value < _MAX_SEED:
-        raise ValueError(f"seed must be a non-negative int below 2**64, got {value}")
     # seed=None resets after this one continue reproducibly from this seed
     return value, np.random.default_rng(value)
 
@@ -122,7 +116,8 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
     ``replan_every`` steps; it has exactly the dynamics, sensing and reward of any other agent.
 
     Actions are validated before the core is touched: NaN/inf are always rejected, out-of-range
-    values are rejected unless ``clip_actions=True`` (then clipped).
+    values are rejected unless ``clip_actions=True`` (then clipped; a discrete index out of
+    range is always rejected: clipping is for ``Box`` actions).
 
     ## Observation Space
 

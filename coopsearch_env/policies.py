@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from coopsearch_env import _core
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
+from coopsearch_env.seeding import check_policy_seed
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -101,7 +102,9 @@ class IdcPolicy:
                 )
 
     def reset(self, seed: SeedLike = None) -> None:
-        """Nothing to forget: the planner's state and randomness live in the env."""
+        """Nothing to forget: the planner's state and randomness live in the env (``seed`` is
+        only checked, by the rule every policy follows)."""
+        check_policy_seed(seed)
 
     def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
         actions: dict[str, Any] = {}
@@ -228,18 +231,13 @@ class RandomSearchPolicy:
 
 def _seed_bits(seed: SeedLike) -> int:
     """A policy seed as the 64-bit seed of the core's streams (an int is taken as it is)."""
+    seed = check_policy_seed(seed)
     if seed is None:
         seed = np.random.SeedSequence()
     if isinstance(seed, np.random.SeedSequence):
         low, high = seed.generate_state(2, dtype=np.uint32)
         return int(low) | (int(high) << 32)
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(
-            f"seed={seed!r} must be None, an int in [0, 2**64) or a numpy SeedSequence"
-        )
-    if not 0 <= int(seed) < 2**64:
-        raise ValueError(f"seed={seed!r} is outside [0, 2**64)")
-    return int(seed)
+    return seed
 
 
 def _common_space(owner: str, env: _EnvLike, agents: Sequence[str]) -> spaces.Space[Any]:

@@ -26,8 +26,12 @@ from numpy.typing import NDArray
 from coopsearch_env import _core
 from coopsearch_env.classical import LEARNED_POLICIES, policy_config
 from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.seeding import SeedTypeError, require_seed
 
-__all__ = ["ROLLOUT_POLICIES", "Episode", "batched", "run_episodes"]
+__all__ = ["MAX_THREADS", "ROLLOUT_POLICIES", "Episode", "batched", "run_episodes"]
+
+#: The most threads a rollout takes (a vector env's bound too).
+MAX_THREADS = 1024
 
 #: Policies whose whole episodes run inside the Rust core.
 ROLLOUT_POLICIES: tuple[str, ...] = ("idc", "idc-paper", "random", "lawnmower", "greedy")
@@ -60,12 +64,14 @@ def run_episodes(
             that fixes config fields (``"idc-paper"``: ``planner_variant="paper"``) must find
             them set, as :func:`coopsearch_env.classical.make_policy` does.
         policy: a name :func:`batched` accepts.
-        seeds: the env (and policy) seed of each episode.
-        num_threads: threads the episodes are spread over (results do not depend on it).
+        seeds: the env (and policy) seed of each episode (ints in ``[0, 2**64 - 1]``, see
+            :mod:`coopsearch_env.seeding`).
+        num_threads: threads the episodes are spread over, 1 to :data:`MAX_THREADS` (never
+            more are started than there are episodes); results do not depend on it.
 
     Raises:
         ValueError: for a policy :func:`batched` does not accept, a config the policy does not
-            run on, or bad seeds.
+            run on, bad seeds or a bad ``num_threads``.
     """
     if isinstance(config, dict):
         config = CoopSearchConfig.from_kwargs(**config)
@@ -75,7 +81,12 @@ def run_episodes(
                 f"policy {policy!r} runs with {field}={value!r}, but the config has "
                 f"{field}={getattr(config, field)!r}"
             )
-    values = [_checked_seed(s) for s in seeds]
+    if isinstance(seeds, (str, bytes)) or not isinstance(seeds, Sequence | np.ndarray):
+        raise SeedTypeError(f"seeds must be a list of seeds, not {type(seeds).__name__}")
+    values = [require_seed(s, f"seeds[{i}]") for i, s in enumerate(seeds)]
+    ok = isinstance(num_threads, (int, np.integer)) and not isinstance(num_threads, bool)
+    if not ok or not 1 <= int(num_threads) <= MAX_THREADS:
+        raise ValueError(f"num_threads={num_threads!r} must be an int in [1, {MAX_THREADS}]")
     if not values:
         return []
     if policy in ROLLOUT_POLICIES:
@@ -129,12 +140,3 @@ def _learned_episodes(
 def _episode(seed: int, sim: Any) -> Episode:
     metrics = {k: float(v) for k, v in sim.metrics().items()}
     return Episode(seed=seed, metrics=metrics, series=dict(sim.time_series()))
-
-
-def _checked_seed(seed: object) -> int:
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seeds must be ints in [0, 2**64), got {seed!r}")
-    value = int(seed)
-    if not 0 <= value < 2**64:
-        raise ValueError(f"seeds must be ints in [0, 2**64), got {value}")
-    return value

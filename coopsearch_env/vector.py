@@ -45,6 +45,7 @@ from coopsearch_env import _core
 from coopsearch_env.actions import make_codec
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.parallel_env import next_seed
+from coopsearch_env.seeding import MAX_SEED, SeedError, SeedTypeError, require_seed
 
 if TYPE_CHECKING:
     from coopsearch_env.integrations.sb3 import CoopSearchSB3VecEnv
@@ -58,8 +59,6 @@ __all__ = [
     "torchrl_env",
     "vector_env",
 ]
-
-_MAX_SEED = 2**64
 
 #: Autoreset modes by name (Gymnasium's ``AutoresetMode`` values).
 AUTORESET_MODES: dict[str, AutoresetMode] = {
@@ -79,6 +78,9 @@ INFO_TERMS: tuple[str, ...] = (
 INFO_EVENTS: tuple[str, ...] = ("agent_collisions", "obstacle_collisions", "detected_targets")
 
 _BUSY = "this vector environment is being stepped by another thread; use one environment per thread"
+
+#: The keys ``reset(options=...)`` reads.
+RESET_OPTIONS: tuple[str, ...] = ("reset_mask",)
 
 
 class _Buffers:
@@ -125,9 +127,12 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
     """``num_envs`` independent cooperative-search environments stepped together in Rust.
 
     Arguments:
-        num_envs: number of sub-environments (1 to 1048576).
-        num_threads: threads of the Rust pool; ``None`` uses every core. Results never
-            depend on it.
+        num_envs: number of sub-environments (1 to 1048576, as many as the memory holds: a
+            sub-environment takes about 150 KiB at the defaults, and a ``num_envs`` that needs
+            more memory than is available raises ``MemoryError`` before anything is allocated,
+            saying how many fit).
+        num_threads: threads of the Rust pool, 1 to 1024; ``None`` uses every core. Results
+            never depend on it.
         autoreset_mode: ``"next_step"`` (default, Gymnasium's default: the step after an
             episode's end resets that sub-environment, ignores its actions and returns its
             first observation with reward 0), ``"same_step"`` (the ending step resets at once;
@@ -184,6 +189,14 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self.copy = bool(copy)
         self.autoreset_mode = AUTORESET_MODES[mode]
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
+        template = _core.Simulator(config.to_core_json())
+        # checked with the core's own memory against what is available, before either allocates
+        python_bytes = _python_bytes_per_env(
+            config,
+            obs_dim=len(template.obs_bounds()[0]),
+            state_dim=len(template.state_bounds()[0]),
+            same_step=self.autoreset_mode == AutoresetMode.SAME_STEP,
+        )
         self._sim = _core.VectorSimulator(
             config.to_core_json(),
             self.num_envs,
@@ -191,8 +204,8 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
             config.clip_actions,
             mode,
             None if num_threads is None else int(num_threads),
+            extra_bytes_per_env=python_bytes,
         )
-        template = _core.Simulator(config.to_core_json())
         self.n_agents = int(self._sim.n_agents)
         self.possible_agents = [f"agent_{i}" for i in range(self.n_agents)]
         self.obs_dim = int(self._sim.obs_dim)
@@ -234,13 +247,21 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
     def reset(
         self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Reset every sub-environment (``seed``: None, an int ``s`` giving ``s + i``, or one
-        seed per sub-environment), or with ``options={"reset_mask": mask}`` only those where
-        the bool ``(num_envs,)`` mask is true, into their next episode."""
+        """Reset every sub-environment (``seed``: None, one seed ``s`` giving ``s + i``, or a
+        list or 1-d integer array of one seed per sub-environment; a seed is an int in
+        ``[0, 2**64 - 1]``, see :mod:`coopsearch_env.seeding`), or with
+        ``options={"reset_mask": mask}`` only those where the bool ``(num_envs,)`` mask is
+        true, into their next episode. Other option keys are refused."""
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(f"options must be a dict or None, not {type(options).__name__}")
+        unknown = [key for key in (options or {}) if key not in RESET_OPTIONS]
+        if unknown:
+            raise ValueError(
+                f"reset(options=...) got unknown keys {unknown}; allowed keys: "
+                + ", ".join(repr(k) for k in RESET_OPTIONS)
+            )
         mask = None if options is None else options.get("reset_mask")
-        with self._exclusive():
+        with self._exclusive("reset()"):
             if mask is not None:
                 if seed is not None:
                     raise ValueError(
@@ -274,28 +295,28 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
 
     def _seeds(self, seed: object) -> NDArray[np.uint64]:
         e = self.num_envs
-        single = isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_))
-        if seed is None or single:
-            # the ParallelEnv's rule for sub-environment 0; the others follow it
-            base, self._seed_rng = next_seed(seed, self._seed_rng)
-            return _consecutive(base, e)
-        if isinstance(seed, (Sequence, np.ndarray)):
-            values = list(seed)
-            if len(values) != e:
-                raise ValueError(
-                    f"seed lists need {e} seeds (one per sub-environment), got {len(values)}"
-                )
-            for i, v in enumerate(values):
-                ok = isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
-                if not ok or not 0 <= int(v) < _MAX_SEED:
-                    raise ValueError(
-                        f"seed[{i}] = {v!r}; seeds must be non-negative ints below 2**64"
-                    )
-            self._seed_rng = np.random.default_rng([int(v) for v in values])
-            return np.array([int(v) for v in values], dtype=np.uint64)
-        raise TypeError(
-            f"seed must be None, an int, or a list of {e} ints, not {type(seed).__name__} {seed!r}"
+        listed = isinstance(seed, (list, tuple)) or (
+            isinstance(seed, np.ndarray) and seed.ndim == 1
         )
+        if not listed:
+            # one seed (or None): the ParallelEnv's rule for sub-environment 0, the others
+            # follow it; str, bytes and anything else that is not a seed is refused here
+            try:
+                base, seed_rng = next_seed(seed, self._seed_rng)
+            except SeedTypeError as exc:
+                raise SeedTypeError(
+                    f"{exc}; or a list or 1-d integer array of {e} seeds, one per sub-environment"
+                ) from None
+            self._seed_rng = seed_rng
+            return _consecutive(base, e)
+        values = list(seed)  # type: ignore[call-overload]
+        if len(values) != e:
+            raise SeedError(
+                f"seed lists need {e} seeds (one per sub-environment), got {len(values)}"
+            )
+        seeds = [require_seed(v, f"seed[{i}]") for i, v in enumerate(values)]
+        self._seed_rng = np.random.default_rng(seeds)
+        return np.array(seeds, dtype=np.uint64)
 
     # ------------------------------------------------------------------------------ step
     def step(
@@ -308,7 +329,7 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         dict[str, Any],
     ]:
         """Step every sub-environment; see the class docstring for shapes and infos."""
-        with self._exclusive():
+        with self._exclusive("step()"):
             if not self._sim.is_reset:
                 raise RuntimeError("step() called before reset(); call reset(seed=...) first")
             batch = self._checked_actions(actions)
@@ -342,7 +363,7 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
                     f"allowed values: 0 to {self.single_action_space.n - 1}"
                 )
             if kind == "u":
-                # beyond int64 is out of range anyway; keep it out of range (or clip to the top)
+                # beyond int64 is out of range anyway; keep it out of range
                 arr = np.minimum(arr, np.uint64(2**62))
             return np.ascontiguousarray(arr, dtype=np.int64)
         if kind not in "fiu":
@@ -354,7 +375,7 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
     # ------------------------------------------------------------------------------ views
     def state(self) -> NDArray[np.float32]:
         """Every sub-environment's global state, float32 ``(num_envs, state_dim)``."""
-        with self._exclusive():
+        with self._exclusive("state()"):
             out = np.empty((self.num_envs, self.state_dim), dtype=np.float32)
             self._sim.states(out)
             return out
@@ -374,11 +395,16 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         return int(self._sim.num_threads)
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Nothing to release: the sub-environments live in this process."""
+        """Nothing to release: the sub-environments live in this process. Once closed,
+        ``reset``, ``step`` and ``state`` raise ``RuntimeError``."""
 
     # ------------------------------------------------------------------------------ helpers
     @contextmanager
-    def _exclusive(self) -> Iterator[None]:
+    def _exclusive(self, call: str) -> Iterator[None]:
+        if self.closed:
+            raise RuntimeError(
+                f"{call} called on a closed vector environment; make a new one with vector_env()"
+            )
         if not self._lock.acquire(blocking=False):
             raise RuntimeError(_BUSY)
         try:
@@ -446,7 +472,28 @@ def _check_int(name: str, value: object, low: int, high: int) -> None:
 
 def _consecutive(base: int, count: int) -> NDArray[np.uint64]:
     """``base + i`` for every sub-environment, wrapping below 2**64."""
-    return np.array([(base + i) % _MAX_SEED for i in range(count)], dtype=np.uint64)
+    return np.array([(base + i) % (MAX_SEED + 1) for i in range(count)], dtype=np.uint64)
+
+
+def _python_bytes_per_env(
+    config: CoopSearchConfig, obs_dim: int, state_dim: int, same_step: bool
+) -> int:
+    """Memory this class allocates per sub-environment, estimated in bytes.
+
+    The batched spaces (a ``Box`` keeps float32 ``low`` and ``high`` and two bool masks: 10
+    bytes per entry), the reused step buffers, a fresh set per step and the previous set the
+    caller still holds (three sets; four observation arrays more in same-step mode, for
+    ``final_obs``), the float64 copy of the actions and ``state()``'s array. Measured at the
+    defaults: about 30 KiB per sub-environment beside the core's 123 KiB.
+    """
+    n = config.n_agents
+    width = 1 if config.action_mode == "discrete" else (3 if config.action_mode == "hybrid" else 2)
+    obs = n * obs_dim
+    per_agent = 4 + 1 + 1 + 16 + 4 + 4 + 4 + 1  # rewards .. used_planner, as in _Buffers
+    metrics = 8 * 16  # the episode row (its column count is well below 16)
+    sets = 3 * (4 * obs + per_agent * n + metrics + 2) + (2 * 4 * obs if same_step else 0)
+    spaces_bytes = 10 * (obs + state_dim + n * width)
+    return sets + spaces_bytes + 8 * n * width + 4 * state_dim
 
 
 # ---------------------------------------------------------------------------------- factories

@@ -410,23 +410,22 @@ def test_wrong_type_discrete(denv: Any, value: Any, problem: str) -> None:
 @pytest.mark.parametrize("value", [-1, 12, 200, np.int64(-5), np.uint8(12)])
 def test_out_of_range_discrete_is_rejected(denv: Any, value: Any) -> None:
     with raises_naming(
-        "agent_2", "is out of range", DISCRETE_EXPECTED + " (or pass clip_actions=True to clip)"
+        "agent_2",
+        "is out of range",
+        DISCRETE_EXPECTED + " (clip_actions does not apply to discrete actions)",
     ):
         denv.step(as_actions(denv, [0, PLANNER_ACTION, value]))
     assert denv.core.step_count == 0
 
 
-def test_out_of_range_discrete_is_clipped_with_clip_actions(make_env: Any) -> None:
-    # clipped into the space Discrete(12): too high becomes its last index, the planner
-    clipped = make_env(n_agents=3, action_mode="discrete", clip_actions=True)
-    exact = make_env(n_agents=3, action_mode="discrete")
-    clipped.reset(seed=4)
-    exact.reset(seed=4)
-    a = clipped.step({"agent_0": 99, "agent_1": -4, "agent_2": np.int64(12)})
-    b = exact.step({"agent_0": PLANNER_ACTION, "agent_1": 0, "agent_2": PLANNER_ACTION})
-    assert np.array_equal(clipped.core.poses(), exact.core.poses())
-    assert [a[4][k]["used_planner"] for k in clipped.possible_agents] == [True, False, True]
-    assert a[4] == b[4] and a[1] == b[1]
+@pytest.mark.parametrize("value", [99, -4, np.int64(12), np.uint64(2**64 - 1), -(2**63), 2**70])
+def test_out_of_range_discrete_is_rejected_with_clip_actions_too(make_env: Any, value: Any) -> None:
+    # clipping is for Box actions: a clipped index would be another action (the planner)
+    env = make_env(n_agents=3, action_mode="discrete", clip_actions=True)
+    env.reset(seed=4)
+    with raises_naming("agent_1", "is out of range", "clip_actions does not apply"):
+        env.step({"agent_0": 0, "agent_1": value, "agent_2": PLANNER_ACTION})
+    assert env.core.step_count == 0
 
 
 # ---------------------------------------------------------------------------- keys and state
@@ -484,16 +483,16 @@ def test_step_after_the_end(make_env: Any) -> None:
 @pytest.mark.parametrize("seed", [True, 1.0, 2.5, "3", [1], np.float64(4.0)])
 def test_non_integer_seed_is_rejected(make_env: Any, seed: Any) -> None:
     env = make_env(n_agents=2)
-    with pytest.raises(TypeError, match=r"seed must be None or a non-negative int"):
+    with pytest.raises(
+        TypeError, match=r"is not a seed; a seed is None or an int in \[0, 2\*\*64 - 1\]"
+    ):
         env.reset(seed=seed)
 
 
 @pytest.mark.parametrize("seed", [-1, 2**64, -(2**70)])
 def test_out_of_range_seed_is_rejected(make_env: Any, seed: int) -> None:
     env = make_env(n_agents=2)
-    with pytest.raises(
-        ValueError, match=rf"seed must be a non-negative int below 2\*\*64, got {seed}"
-    ):
+    with pytest.raises(ValueError, match=rf"seed={seed} is outside \[0, 2\*\*64 - 1\]"):
         env.reset(seed=seed)
 
 
@@ -804,9 +803,6 @@ def test_extreme_integer_actions_are_rejected_naming_the_agent(
         ("control", [2**64, -(2**70)], [1.0, -1.0]),
         ("hybrid", [0, 0, INT64_MIN], [0.0, 0.0, -1.0]),
         ("hybrid", np.array([U64_MAX, 0, U64_MAX], np.uint64), [1.0, 0.0, 1.0]),
-        ("discrete", np.uint64(U64_MAX), PLANNER_ACTION),
-        ("discrete", INT64_MIN, 0),
-        ("discrete", 2**70, PLANNER_ACTION),
     ],
 )
 def test_extreme_integer_actions_are_clipped_with_clip_actions(

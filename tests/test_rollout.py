@@ -71,7 +71,7 @@ def test_bad_rollouts_are_refused_with_the_allowed_values() -> None:
         run_episodes(config_for("idc-paper"), "idc", [1])
     with pytest.raises(ValueError, match="allowed: idc, idc-paper"):
         run_episodes(config_for("idc"), "coopsearch_env.policies:RandomSearchPolicy", [1])
-    with pytest.raises(ValueError, match=r"seeds must be ints in \[0, 2\*\*64\)"):
+    with pytest.raises(ValueError, match=r"seeds\[0\]=-1 is outside \[0, 2\*\*64 - 1\]"):
         run_episodes(config_for("idc"), "idc", [-1])
     with pytest.raises(ValueError, match="hybrid"):
         run_episodes(config_for("idc", action_mode="control"), "idc", [1])

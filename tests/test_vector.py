@@ -233,16 +233,13 @@ def test_bad_values_name_the_sub_environment_and_agent(mode, value, message):
     assert [venv.core.env_bytes(i) for i in range(3)] == before
 
 
-def test_huge_unsigned_discrete_actions_are_out_of_range_or_clipped():
-    venv = vector_env(1, action_mode="discrete", **SMALL)
-    venv.reset(seed=0)
+def test_huge_unsigned_discrete_actions_are_out_of_range_even_with_clip_actions():
     actions = np.array([[0, 0, 2**64 - 1]], dtype=np.uint64)
-    with pytest.raises(ValueError, match="agent_2: action is out of range"):
-        venv.step(actions)
-    clipped = vector_env(1, action_mode="discrete", clip_actions=True, **SMALL)
-    clipped.reset(seed=0)
-    *_, infos = clipped.step(actions)
-    assert infos["used_planner"][0, 2]  # clipped to the top index: the planner
+    for clip in (False, True):  # clipping is for Box actions, never for an index
+        venv = vector_env(1, action_mode="discrete", clip_actions=clip, **SMALL)
+        venv.reset(seed=0)
+        with pytest.raises(ValueError, match="agent_2: action is out of range"):
+            venv.step(actions)
 
 
 def test_calls_before_reset_and_bad_constructor_arguments():
@@ -279,7 +276,7 @@ def test_seed_lists_and_unseeded_resets_are_reproducible():
 def test_a_concurrent_call_is_refused_not_mixed():
     venv = vector_env(2, **SMALL)
     venv.reset(seed=0)
-    with venv._exclusive(), pytest.raises(RuntimeError, match="another thread"):
+    with venv._exclusive("step()"), pytest.raises(RuntimeError, match="another thread"):
         venv.step(np.zeros((2, 3, 3), dtype=np.float32))
     errors: list[BaseException] = []
 
@@ -289,7 +286,7 @@ def test_a_concurrent_call_is_refused_not_mixed():
         except RuntimeError as exc:
             errors.append(exc)
 
-    with venv._exclusive():
+    with venv._exclusive("step()"):
         thread = threading.Thread(target=work)
         thread.start()
         thread.join()

@@ -66,7 +66,9 @@ pub const PLANNER_ACTION: usize = CONTROL_PRIMITIVES.len();
 #[derive(Debug, Clone)]
 pub struct ActionDecoder {
     pub mode: ActionMode,
-    /// Clip out-of-range (finite) actions instead of rejecting them.
+    /// Clip out-of-range (finite) continuous actions instead of rejecting
+    /// them. A discrete index names a choice, so one out of range is refused
+    /// whatever this says.
     pub clip: bool,
     lo: [f64; 2],
     hi: [f64; 2],
@@ -149,16 +151,18 @@ impl ActionDecoder {
         }))
     }
 
-    /// A discrete action.
+    /// A discrete action: an index in range, in every mode (`clip_actions`
+    /// is for continuous actions; clipping an index would pick a different
+    /// action, such as the planner for any index past the end).
     pub fn decode_discrete(&self, index: i64) -> Result<AgentAction, String> {
         let top = self.n_discrete() as i64 - 1;
-        if !(0..=top).contains(&index) && !self.clip {
+        if !(0..=top).contains(&index) {
             return Err(format!(
-                "is out of range: {index}; {} (or pass clip_actions=True to clip)",
+                "is out of range: {index}; {} (clip_actions does not apply to discrete actions)",
                 self.expected()
             ));
         }
-        let index = index.clamp(0, top) as usize;
+        let index = index as usize;
         Ok(if index == PLANNER_ACTION {
             AgentAction::Planner
         } else {
@@ -235,7 +239,16 @@ mod tests {
         assert_eq!(d.decode_discrete(11).unwrap(), AgentAction::Planner);
         assert!(d.decode_discrete(12).is_err());
         assert!(d.decode_discrete(i64::MIN).is_err());
+    }
+
+    #[test]
+    fn clip_actions_never_clips_a_discrete_index() {
         let clipping = decoder(ActionMode::Discrete, true);
-        assert_eq!(clipping.decode_discrete(99).unwrap(), AgentAction::Planner);
+        assert_eq!(clipping.decode_discrete(11).unwrap(), AgentAction::Planner);
+        for bad in [12, 1 << 40, -1, i64::MIN, i64::MAX] {
+            let err = clipping.decode_discrete(bad).unwrap_err();
+            assert!(err.contains("out of range"), "{err}");
+            assert!(err.contains("does not apply"), "{err}");
+        }
     }
 }

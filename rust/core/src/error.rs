@@ -29,6 +29,9 @@ pub enum CoreError {
     /// core cannot use (the message names the layer or entry and the rule).
     #[error("{0}")]
     Policy(String),
+    /// More memory asked for than the machine has (a vector env's `num_envs`).
+    #[error("{0}")]
+    OutOfMemory(String),
 }
 
 impl CoreError {

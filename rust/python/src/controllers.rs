@@ -4,7 +4,9 @@
 
 use std::sync::{Mutex, MutexGuard, TryLockError};
 
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
@@ -16,7 +18,7 @@ use coopsearch_core::controllers::{
 };
 use coopsearch_core::Config;
 
-use crate::error::to_py;
+use crate::error::{borrow_refused, to_py};
 
 /// The error of a call that meets another thread's call on the same controller.
 const BUSY: &str = "this policy is being called by another thread; use one policy per thread";
@@ -474,17 +476,24 @@ impl ScriptedController {
         agents: &Bound<'py, PyAny>,
         observations: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let agents: PyReadonlyArray1<'py, i64> = agents.extract().map_err(|_| {
-            PyValueError::new_err("agents must be an int64 numpy array of shape (k,)")
-        })?;
+        let agents: PyReadonlyArray1<'py, i64> = agents
+            .cast::<PyArray1<i64>>()
+            .map_err(|_| {
+                PyValueError::new_err("agents must be an int64 numpy array of shape (k,)")
+            })?
+            .try_readonly()
+            .map_err(|e| borrow_refused("agents", e))?;
         let dim = obs_dim(&self.config);
         let observations: Option<PyReadonlyArray2<'py, f32>> = observations
             .map(|o| {
-                o.extract().map_err(|_| {
-                    PyValueError::new_err(format!(
-                        "observations must be a float32 numpy array of shape (k, {dim})"
-                    ))
-                })
+                o.cast::<PyArray2<f32>>()
+                    .map_err(|_| {
+                        PyValueError::new_err(format!(
+                            "observations must be a float32 numpy array of shape (k, {dim})"
+                        ))
+                    })?
+                    .try_readonly()
+                    .map_err(|e| borrow_refused("observations", e))
             })
             .transpose()?;
         let mut controller = self.lock()?;

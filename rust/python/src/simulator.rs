@@ -17,7 +17,7 @@ use coopsearch_core::rng::{stream, Stream};
 use coopsearch_core::sim::AgentAction;
 use coopsearch_core::{render, Config, Control, Pose, Simulator as CoreSimulator};
 
-use crate::error::to_py;
+use crate::error::{borrow_refused, to_py};
 
 /// One environment instance of the Rust core. The state sits behind a mutex
 /// (the class is frozen, so pyo3 keeps no borrow flag): a call made while
@@ -207,11 +207,15 @@ impl Simulator {
     ) -> PyResult<StepResult<'py>> {
         let mut guard = self.lock()?;
         let n = guard.config().n_agents;
-        let array: PyReadonlyArray2<f64> = controls.extract().map_err(|_| {
-            PyValueError::new_err(format!(
-                "controls must be a float64 numpy array of shape ({n}, 2) holding (v, phi) per agent"
-            ))
-        })?;
+        let array: PyReadonlyArray2<f64> = controls
+            .cast::<PyArray2<f64>>()
+            .map_err(|_| {
+                PyValueError::new_err(format!(
+                    "controls must be a float64 numpy array of shape ({n}, 2) holding (v, phi) per agent"
+                ))
+            })?
+            .try_readonly()
+            .map_err(|e| borrow_refused("controls", e))?;
         if array.shape() != [n, 2] {
             return Err(PyValueError::new_err(format!(
                 "controls must have shape ({n}, 2), got {:?}",
@@ -221,11 +225,15 @@ impl Simulator {
         let planner_mask: Vec<bool> = match use_planner {
             None => vec![false; n],
             Some(mask) => {
-                let mask: PyReadonlyArray1<bool> = mask.extract().map_err(|_| {
-                    PyValueError::new_err(format!(
-                        "use_planner must be a bool numpy array of shape ({n},)"
-                    ))
-                })?;
+                let mask: PyReadonlyArray1<bool> = mask
+                    .cast::<PyArray1<bool>>()
+                    .map_err(|_| {
+                        PyValueError::new_err(format!(
+                            "use_planner must be a bool numpy array of shape ({n},)"
+                        ))
+                    })?
+                    .try_readonly()
+                    .map_err(|e| borrow_refused("use_planner", e))?;
                 if mask.shape() != [n] {
                     return Err(PyValueError::new_err(format!(
                         "use_planner must have shape ({n},), got {:?}",

@@ -1,8 +1,17 @@
 //! `VectorSimulator`: `num_envs` simulators stepped in one call, the
 //! interpreter lock released while a thread pool works. Outputs are written
 //! into numpy arrays that the caller owns (fresh or reused, its choice).
+//!
+//! Every array argument is borrowed with rust-numpy's fallible borrows: a
+//! read-only output, or one array passed for two arguments, is a `ValueError`
+//! naming the arguments, never a panic.
 
-use numpy::{PyArray1, PyReadonlyArrayDyn, PyReadwriteArrayDyn};
+use std::sync::{Mutex, MutexGuard, TryLockError};
+
+use numpy::{
+    BorrowError, Element, PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
+    PyReadwriteArrayDyn, PyUntypedArray,
+};
 use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -13,27 +22,123 @@ use coopsearch_core::Config;
 
 use crate::error::to_py;
 
-/// `num_envs` independent environments of one config, stepped together.
-#[pyclass(module = "coopsearch_env._core")]
+/// `num_envs` independent environments of one config, stepped together. The
+/// state sits behind a mutex (the class is frozen, so pyo3 keeps no borrow
+/// flag): any call made while another thread is inside one (a step releases
+/// the interpreter lock) gets [`BUSY`]; the sizes fixed at construction are
+/// plain fields, readable at any time.
+#[pyclass(module = "coopsearch_env._core", frozen)]
 pub struct VectorSimulator {
-    inner: VectorSim,
+    inner: Mutex<VectorSim>,
+    num_envs: usize,
+    n_agents: usize,
+    obs_dim: usize,
+    state_dim: usize,
+    num_threads: usize,
+    metric_names: Vec<String>,
 }
 
-const BUSY: &str =
+/// The error of a call that meets another thread's call on the same vector simulator.
+pub const BUSY: &str =
     "this vector environment is being stepped by another thread; use one environment per thread";
 
-fn busy<T>(_: T) -> PyErr {
-    PyRuntimeError::new_err(BUSY)
+/// The array arguments of one call borrowed so far, so that an array given
+/// twice is refused naming both arguments.
+struct Borrows<'py> {
+    py: Python<'py>,
+    taken: Vec<(&'static str, Bound<'py, PyUntypedArray>)>,
 }
 
-/// A writable, C-contiguous numpy array's data.
-fn slice_mut<'a, T: numpy::Element>(
+impl<'py> Borrows<'py> {
+    fn new(py: Python<'py>) -> Self {
+        Borrows {
+            py,
+            taken: Vec::new(),
+        }
+    }
+
+    /// `array` (argument `name`) borrowed for reading.
+    fn read<T: Element>(
+        &mut self,
+        name: &'static str,
+        array: &Bound<'py, PyArrayDyn<T>>,
+    ) -> PyResult<PyReadonlyArrayDyn<'py, T>> {
+        let borrowed = array
+            .try_readonly()
+            .map_err(|e| self.refusal(name, array.as_untyped(), e))?;
+        self.taken.push((name, array.as_untyped().clone()));
+        Ok(borrowed)
+    }
+
+    /// `array` (argument `name`) borrowed for writing.
+    fn write<T: Element>(
+        &mut self,
+        name: &'static str,
+        array: &Bound<'py, PyArrayDyn<T>>,
+    ) -> PyResult<PyReadwriteArrayDyn<'py, T>> {
+        let borrowed = array
+            .try_readwrite()
+            .map_err(|e| self.refusal(name, array.as_untyped(), e))?;
+        self.taken.push((name, array.as_untyped().clone()));
+        Ok(borrowed)
+    }
+
+    /// Why `array` cannot be borrowed, naming the earlier argument it repeats.
+    fn refusal(&self, name: &str, array: &Bound<'py, PyUntypedArray>, err: BorrowError) -> PyErr {
+        if let BorrowError::NotWriteable = err {
+            return PyValueError::new_err(format!(
+                "{name}: the array is read-only; pass a writable array (this call writes into it)"
+            ));
+        }
+        for (other, earlier) in &self.taken {
+            if earlier.is(array) {
+                return PyValueError::new_err(format!(
+                    "{other} and {name} are the same array; pass a separate array for each"
+                ));
+            }
+            if self.may_share_memory(earlier, array) {
+                return PyValueError::new_err(format!(
+                    "{other} and {name} share memory (views of one buffer); pass separate arrays"
+                ));
+            }
+        }
+        PyValueError::new_err(format!(
+            "{name}: the array is in use by a call on another thread; pass an array that no \
+             running call reads or writes"
+        ))
+    }
+
+    fn may_share_memory(
+        &self,
+        a: &Bound<'py, PyUntypedArray>,
+        b: &Bound<'py, PyUntypedArray>,
+    ) -> bool {
+        // numpy's bounds test, as conservative as rust-numpy's own borrow check
+        self.py
+            .import("numpy")
+            .and_then(|np| np.call_method1("may_share_memory", (a, b)))
+            .and_then(|r| r.is_truthy())
+            .unwrap_or(false)
+    }
+}
+
+/// A C-contiguous numpy array's data, for writing.
+fn slice_mut<'a, T: Element>(
     array: &'a mut PyReadwriteArrayDyn<'_, T>,
     name: &str,
 ) -> PyResult<&'a mut [T]> {
     array.as_slice_mut().map_err(|_| {
         PyValueError::new_err(format!(
-            "the {name} buffer must be a C-contiguous numpy array"
+            "{name}: the array must be C-contiguous (numpy.ascontiguousarray makes one)"
+        ))
+    })
+}
+
+/// A C-contiguous numpy array's data, for reading.
+fn slice<'a, T: Element>(array: &'a PyReadonlyArrayDyn<'_, T>, name: &str) -> PyResult<&'a [T]> {
+    array.as_slice().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{name}: the array must be C-contiguous (numpy.ascontiguousarray makes one)"
         ))
     })
 }
@@ -42,15 +147,22 @@ fn slice_mut<'a, T: numpy::Element>(
 impl VectorSimulator {
     /// `action_mode`: `"hybrid"`, `"control"` or `"discrete"`; `autoreset_mode`:
     /// `"next_step"`, `"same_step"` or `"disabled"`; `num_threads=None`: all cores.
+    /// `extra_bytes_per_env`: memory the caller will allocate per sub-environment
+    /// (its buffers), counted with the core's own when checking, before anything
+    /// is allocated, that `num_envs` sub-environments fit in the available memory
+    /// (`MemoryError` if not).
     #[new]
-    #[pyo3(signature = (config_json, num_envs, action_mode, clip_actions, autoreset_mode, num_threads=None))]
+    #[pyo3(signature = (config_json, num_envs, action_mode, clip_actions, autoreset_mode, num_threads=None, extra_bytes_per_env=0))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         config_json: &str,
         num_envs: usize,
         action_mode: &str,
         clip_actions: bool,
         autoreset_mode: &str,
         num_threads: Option<usize>,
+        extra_bytes_per_env: usize,
     ) -> PyResult<Self> {
         let mode = ActionMode::parse(action_mode).ok_or_else(|| {
             PyValueError::new_err(format!(
@@ -65,82 +177,99 @@ impl VectorSimulator {
             ))
         })?;
         let config = Config::from_json(config_json).map_err(to_py)?;
-        VectorSim::new(config, num_envs, mode, clip_actions, autoreset, num_threads)
-            .map(|inner| VectorSimulator { inner })
-            .map_err(to_py)
+        let inner = py
+            .detach(|| {
+                VectorSim::new(
+                    config,
+                    num_envs,
+                    mode,
+                    clip_actions,
+                    autoreset,
+                    num_threads,
+                    extra_bytes_per_env,
+                )
+            })
+            .map_err(to_py)?;
+        Ok(VectorSimulator {
+            num_envs: inner.num_envs(),
+            n_agents: inner.n_agents(),
+            obs_dim: inner.obs_dim(),
+            state_dim: inner.state_dim(),
+            num_threads: inner.num_threads(),
+            metric_names: inner.metric_names().iter().map(|s| s.to_string()).collect(),
+            inner: Mutex::new(inner),
+        })
     }
 
     #[getter]
     fn num_envs(&self) -> usize {
-        self.inner.num_envs()
+        self.num_envs
     }
 
     #[getter]
     fn n_agents(&self) -> usize {
-        self.inner.n_agents()
+        self.n_agents
     }
 
     #[getter]
     fn obs_dim(&self) -> usize {
-        self.inner.obs_dim()
+        self.obs_dim
     }
 
     #[getter]
     fn state_dim(&self) -> usize {
-        self.inner.state_dim()
+        self.state_dim
     }
 
     #[getter]
     fn num_threads(&self) -> usize {
-        self.inner.num_threads()
+        self.num_threads
     }
 
     #[getter]
-    fn is_reset(&self) -> bool {
-        self.inner.is_started()
+    fn is_reset(&self) -> PyResult<bool> {
+        Ok(self.lock()?.is_started())
     }
 
     /// Names of the episode metrics, in the column order of `step`'s `episode` buffer.
     #[getter]
     fn metric_names(&self) -> Vec<String> {
-        self.inner
-            .metric_names()
-            .iter()
-            .map(|s| s.to_string())
-            .collect()
+        self.metric_names.clone()
     }
 
     /// Resets sub-environment `i` with `seeds[i]` (uint64 `(num_envs,)`) and
     /// writes the first observations into `obs` (float32 `(num_envs, n, obs_dim)`).
-    fn reset(
-        slf: &Bound<'_, Self>,
-        py: Python<'_>,
-        seeds: PyReadonlyArrayDyn<'_, u64>,
-        mut obs: PyReadwriteArrayDyn<'_, f32>,
+    fn reset<'py>(
+        &self,
+        py: Python<'py>,
+        seeds: &Bound<'py, PyArrayDyn<u64>>,
+        obs: &Bound<'py, PyArrayDyn<f32>>,
     ) -> PyResult<()> {
-        let mut this = slf.try_borrow_mut().map_err(busy)?;
-        let seeds = seeds
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("seeds must be a C-contiguous uint64 array"))?;
-        let obs = slice_mut(&mut obs, "observations")?;
-        let inner = &mut this.inner;
+        let mut inner = self.lock()?;
+        let mut borrows = Borrows::new(py);
+        let seeds = borrows.read("seeds", seeds)?;
+        let mut obs = borrows.write("obs", obs)?;
+        let seeds = slice(&seeds, "seeds")?;
+        let obs = slice_mut(&mut obs, "obs")?;
+        let inner = &mut *inner;
         py.detach(|| inner.reset(seeds, obs)).map_err(to_py)
     }
 
     /// Resets the sub-environments where the bool `(num_envs,)` `mask` is true
     /// into their next episode; writes their rows of `obs` only.
-    fn reset_envs(
-        slf: &Bound<'_, Self>,
-        py: Python<'_>,
-        mask: PyReadonlyArrayDyn<'_, bool>,
-        mut obs: PyReadwriteArrayDyn<'_, f32>,
+    fn reset_envs<'py>(
+        &self,
+        py: Python<'py>,
+        mask: &Bound<'py, PyArrayDyn<bool>>,
+        obs: &Bound<'py, PyArrayDyn<f32>>,
     ) -> PyResult<()> {
-        let mut this = slf.try_borrow_mut().map_err(busy)?;
-        let mask = mask
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("mask must be a C-contiguous bool array"))?;
-        let obs = slice_mut(&mut obs, "observations")?;
-        let inner = &mut this.inner;
+        let mut inner = self.lock()?;
+        let mut borrows = Borrows::new(py);
+        let mask = borrows.read("mask", mask)?;
+        let mut obs = borrows.write("obs", obs)?;
+        let mask = slice(&mask, "mask")?;
+        let obs = slice_mut(&mut obs, "obs")?;
+        let inner = &mut *inner;
         py.detach(|| inner.reset_envs(mask, obs)).map_err(to_py)
     }
 
@@ -149,84 +278,105 @@ impl VectorSimulator {
     /// discrete mode) and writes the results into the given arrays. A rejected
     /// call writes nothing and changes no sub-environment.
     #[allow(clippy::too_many_arguments)]
-    fn step(
-        slf: &Bound<'_, Self>,
-        py: Python<'_>,
-        actions: &Bound<'_, PyAny>,
-        mut obs: PyReadwriteArrayDyn<'_, f32>,
-        mut rewards: PyReadwriteArrayDyn<'_, f32>,
-        mut terminated: PyReadwriteArrayDyn<'_, bool>,
-        mut truncated: PyReadwriteArrayDyn<'_, bool>,
-        mut terms: PyReadwriteArrayDyn<'_, f32>,
-        mut agent_collisions: PyReadwriteArrayDyn<'_, i32>,
-        mut obstacle_collisions: PyReadwriteArrayDyn<'_, i32>,
-        mut detections: PyReadwriteArrayDyn<'_, i32>,
-        mut used_planner: PyReadwriteArrayDyn<'_, bool>,
-        mut finished: PyReadwriteArrayDyn<'_, bool>,
-        mut was_reset: PyReadwriteArrayDyn<'_, bool>,
-        mut final_obs: PyReadwriteArrayDyn<'_, f32>,
-        mut episode: PyReadwriteArrayDyn<'_, f64>,
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+        obs: &Bound<'py, PyArrayDyn<f32>>,
+        rewards: &Bound<'py, PyArrayDyn<f32>>,
+        terminated: &Bound<'py, PyArrayDyn<bool>>,
+        truncated: &Bound<'py, PyArrayDyn<bool>>,
+        terms: &Bound<'py, PyArrayDyn<f32>>,
+        agent_collisions: &Bound<'py, PyArrayDyn<i32>>,
+        obstacle_collisions: &Bound<'py, PyArrayDyn<i32>>,
+        detections: &Bound<'py, PyArrayDyn<i32>>,
+        used_planner: &Bound<'py, PyArrayDyn<bool>>,
+        finished: &Bound<'py, PyArrayDyn<bool>>,
+        was_reset: &Bound<'py, PyArrayDyn<bool>>,
+        final_obs: &Bound<'py, PyArrayDyn<f32>>,
+        episode: &Bound<'py, PyArrayDyn<f64>>,
     ) -> PyResult<()> {
-        let mut this = slf.try_borrow_mut().map_err(busy)?;
-        let continuous: Option<PyReadonlyArrayDyn<'_, f64>> = actions.extract().ok();
-        let discrete: Option<PyReadonlyArrayDyn<'_, i64>> = if continuous.is_none() {
-            actions.extract().ok()
-        } else {
-            None
-        };
-        let contiguous =
+        let mut inner = self.lock()?;
+        let mut borrows = Borrows::new(py);
+        let wrong_type =
             || PyValueError::new_err("actions must be a C-contiguous float64 or int64 array");
+        let (continuous, discrete) = if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
+            (Some(borrows.read("actions", a)?), None)
+        } else if let Ok(a) = actions.cast::<PyArrayDyn<i64>>() {
+            (None, Some(borrows.read("actions", a)?))
+        } else {
+            return Err(wrong_type());
+        };
+        let mut obs = borrows.write("obs", obs)?;
+        let mut rewards = borrows.write("rewards", rewards)?;
+        let mut terminated = borrows.write("terminated", terminated)?;
+        let mut truncated = borrows.write("truncated", truncated)?;
+        let mut terms = borrows.write("terms", terms)?;
+        let mut agent_collisions = borrows.write("agent_collisions", agent_collisions)?;
+        let mut obstacle_collisions = borrows.write("obstacle_collisions", obstacle_collisions)?;
+        let mut detections = borrows.write("detections", detections)?;
+        let mut used_planner = borrows.write("used_planner", used_planner)?;
+        let mut finished = borrows.write("finished", finished)?;
+        let mut was_reset = borrows.write("was_reset", was_reset)?;
+        let mut final_obs = borrows.write("final_obs", final_obs)?;
+        let mut episode = borrows.write("episode", episode)?;
         let actions = match (&continuous, &discrete) {
-            (Some(a), _) => Actions::Continuous(a.as_slice().map_err(|_| contiguous())?),
-            (None, Some(a)) => Actions::Discrete(a.as_slice().map_err(|_| contiguous())?),
-            (None, None) => return Err(contiguous()),
+            (Some(a), _) => Actions::Continuous(slice(a, "actions")?),
+            (None, Some(a)) => Actions::Discrete(slice(a, "actions")?),
+            (None, None) => return Err(wrong_type()),
         };
         let buffers = StepBuffers {
-            obs: slice_mut(&mut obs, "observations")?,
+            obs: slice_mut(&mut obs, "obs")?,
             rewards: slice_mut(&mut rewards, "rewards")?,
-            terminated: slice_mut(&mut terminated, "terminations")?,
-            truncated: slice_mut(&mut truncated, "truncations")?,
-            terms: slice_mut(&mut terms, "reward terms")?,
-            agent_collisions: slice_mut(&mut agent_collisions, "agent collisions")?,
-            obstacle_collisions: slice_mut(&mut obstacle_collisions, "obstacle collisions")?,
+            terminated: slice_mut(&mut terminated, "terminated")?,
+            truncated: slice_mut(&mut truncated, "truncated")?,
+            terms: slice_mut(&mut terms, "terms")?,
+            agent_collisions: slice_mut(&mut agent_collisions, "agent_collisions")?,
+            obstacle_collisions: slice_mut(&mut obstacle_collisions, "obstacle_collisions")?,
             detections: slice_mut(&mut detections, "detections")?,
             used_planner: slice_mut(&mut used_planner, "used_planner")?,
             finished: slice_mut(&mut finished, "finished")?,
             was_reset: slice_mut(&mut was_reset, "was_reset")?,
-            final_obs: slice_mut(&mut final_obs, "final observations")?,
-            episode: slice_mut(&mut episode, "episode metrics")?,
+            final_obs: slice_mut(&mut final_obs, "final_obs")?,
+            episode: slice_mut(&mut episode, "episode")?,
         };
-        let inner = &mut this.inner;
+        let inner = &mut *inner;
         py.detach(|| inner.step(actions, buffers)).map_err(to_py)
     }
 
     /// Writes every sub-environment's global state into `out` (float32 `(num_envs, state_dim)`).
-    fn states(&self, mut out: PyReadwriteArrayDyn<'_, f32>) -> PyResult<()> {
-        let out = slice_mut(&mut out, "states")?;
-        self.inner.write_states(out).map_err(to_py)
+    fn states<'py>(&self, py: Python<'py>, out: &Bound<'py, PyArrayDyn<f32>>) -> PyResult<()> {
+        let inner = self.lock()?;
+        let mut out = Borrows::new(py).write("out", out)?;
+        let out = slice_mut(&mut out, "out")?;
+        let inner = &*inner;
+        py.detach(|| inner.write_states(out)).map_err(to_py)
     }
 
     /// Sub-environment `index`'s whole state as bytes (`Simulator.from_bytes` reads it).
     fn env_bytes<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyBytes>> {
-        let env = self.env(index)?;
+        let inner = self.lock()?;
+        let env = self.env(&inner, index)?;
         Ok(PyBytes::new(py, &env.to_bytes()))
     }
 
     /// Sub-environment `index`'s episode metrics so far.
     fn env_metrics<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+        let inner = self.lock()?;
         let dict = PyDict::new(py);
-        for (name, value) in self.env(index)?.metrics().summary() {
+        for (name, value) in self.env(&inner, index)?.metrics().summary() {
             dict.set_item(name, value)?;
         }
         Ok(dict)
     }
 
     /// Episodes each sub-environment began since the last `reset`, uint64 `(num_envs,)`.
-    fn episode_indices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
-        let counts = (0..self.inner.num_envs())
-            .map(|i| self.inner.episode_index(i).unwrap_or(0))
+    fn episode_indices<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<u64>>> {
+        let inner = self.lock()?;
+        let counts = (0..inner.num_envs())
+            .map(|i| inner.episode_index(i).unwrap_or(0))
             .collect();
-        PyArray1::from_vec(py, counts)
+        Ok(PyArray1::from_vec(py, counts))
     }
 
     /// The seed of episode `episode` of a sub-environment first seeded `first`.
@@ -237,9 +387,24 @@ impl VectorSimulator {
 }
 
 impl VectorSimulator {
-    fn env(&self, index: usize) -> PyResult<&coopsearch_core::Simulator> {
-        let n = self.inner.num_envs();
-        self.inner.env(index).ok_or_else(|| {
+    /// The state, or [`BUSY`] when another thread is inside a call on it.
+    fn lock(&self) -> PyResult<MutexGuard<'_, VectorSim>> {
+        self.inner.try_lock().map_err(|e| match e {
+            TryLockError::WouldBlock => PyRuntimeError::new_err(BUSY),
+            // Nothing in the core panics; should it, a step may be half done.
+            TryLockError::Poisoned(_) => PyRuntimeError::new_err(
+                "this vector environment was interrupted by an internal error in the middle of a call and cannot be used; build a new one",
+            ),
+        })
+    }
+
+    fn env<'a>(
+        &self,
+        inner: &'a VectorSim,
+        index: usize,
+    ) -> PyResult<&'a coopsearch_core::Simulator> {
+        let n = inner.num_envs();
+        inner.env(index).ok_or_else(|| {
             PyIndexError::new_err(format!("sub-environment {index} outside [0, {n})"))
         })
     }
