@@ -59,6 +59,7 @@ import numpy as np
 
 import coopsearch_env
 from coopsearch_env import _core
+from coopsearch_env.seeding import seed_argument
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling script_options
 from script_options import require
@@ -292,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         help=f"sub-environments of the batched cases ({VECTOR_ENVS}; {QUICK_VECTOR_ENVS} "
         "with --quick)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_argument, default=0)
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")  # mpe2/pygame import-time deprecation notices

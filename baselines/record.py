@@ -50,6 +50,7 @@ from coopsearch_env.animation import EpisodePanel, GifQuantizer, compose
 from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.parallel_env import CoopSearchParallelEnv
+from coopsearch_env.seeding import seed_argument
 
 FORMATS = (".gif", ".mp4")
 #: Config fields that have their own option here.
@@ -442,7 +443,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     add("--agents", type=int, default=6, help="team size n (6)")
     add("--sigma", type=float, default=0.0, help="perception noise in metres (0)")
-    add("--seed", type=int, default=0, help="episode (and policy) seed (0)")
+    add("--seed", type=seed_argument, default=0, help="episode (and policy) seed (0)")
     add("--steps", type=int, default=None, help="steps of the episode (the config's, 400)")
     add("--stride", type=int, default=2, help="a frame every STRIDE steps (2)")
     add("--size", type=int, default=600, help="width of one map in pixels (600)")
