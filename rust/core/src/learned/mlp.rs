@@ -12,10 +12,11 @@
 //! the threads nor the CPU's vector width changes a bit.
 //!
 //! The kernel keeps the weights of [`BLOCK`] outputs together, input by input,
-//! and each input repeated [`BLOCK`] times, so that the eight lane sums of the
-//! block's outputs are eight vector registers and every step is one vector
-//! multiply and add; this is only a layout: each output's operations are the
-//! ones above, in that order.
+//! and each input repeated across a vector, so that the eight lane sums of a
+//! vector's worth of outputs are eight vector registers and every step is one
+//! vector multiply and one add: 8-wide where the CPU has AVX (detected at run
+//! time), 4-wide otherwise. This is only a layout: each output's operations
+//! are the ones above, in that order, so both give the same bits.
 
 use rayon::prelude::*;
 
@@ -33,8 +34,8 @@ pub const MAX_PARAMETERS: usize = 1 << 23;
 pub const MAX_ABS_PARAMETER: f32 = 1e6;
 /// Largest observation clip.
 pub const MAX_OBS_CLIP: f64 = 1e6;
-/// Outputs computed together by the kernel (a 128-bit vector of float32).
-pub const BLOCK: usize = 4;
+/// Outputs whose weights are stored together (a 256-bit vector of float32).
+pub const BLOCK: usize = 8;
 /// Rows a thread takes at a time; smaller batches run on the calling thread.
 const BLOCK_ROWS: usize = 64;
 
@@ -202,38 +203,77 @@ impl Dense {
     /// `rows` padded rows of `x` into rows of `y` (`padded(outputs)` entries
     /// each, whose padding is left as it is); `spread` is scratch.
     fn apply(&self, x: &[f32], rows: usize, y: &mut [f32], spread: &mut Vec<f32>) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX, checked just above.
+            unsafe { self.apply_avx(x, rows, y, spread) };
+            return;
+        }
+        self.apply_in::<4>(x, rows, y, spread);
+    }
+
+    /// [`Dense::apply`] compiled for AVX (the same operations, 8 lanes a vector).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    fn apply_avx(&self, x: &[f32], rows: usize, y: &mut [f32], spread: &mut Vec<f32>) {
+        self.apply_in::<8>(x, rows, y, spread);
+    }
+
+    /// The kernel with vectors of `W` outputs (`W` divides [`BLOCK`]).
+    #[inline(always)]
+    fn apply_in<const W: usize>(
+        &self,
+        x: &[f32],
+        rows: usize,
+        y: &mut [f32],
+        spread: &mut Vec<f32>,
+    ) {
         let (xs, ys) = (padded(self.inputs), padded(self.outputs));
-        spread.resize(xs * BLOCK, 0.0);
+        spread.resize(xs * W, 0.0);
         for (xr, yr) in x.chunks_exact(xs).zip(y.chunks_exact_mut(ys)).take(rows) {
-            // each input repeated for the block's outputs
-            for (s, &v) in spread.chunks_exact_mut(BLOCK).zip(xr) {
+            // each input repeated across a vector
+            for (s, &v) in spread.chunks_exact_mut(W).zip(xr) {
                 s.fill(v);
             }
-            let block_len = xs * BLOCK;
-            for (k, weights) in self.blocks.chunks_exact(block_len).enumerate() {
-                // acc[l][q]: lane l of output k * BLOCK + q
-                let mut acc = [[0.0f32; BLOCK]; LANES];
-                let step = LANES * BLOCK;
-                for (w8, x8) in weights.chunks_exact(step).zip(spread.chunks_exact(step)) {
-                    for (l, a) in acc.iter_mut().enumerate() {
-                        let w: &[f32; BLOCK] = w8[l * BLOCK..][..BLOCK].try_into().expect("block");
-                        let x: &[f32; BLOCK] = x8[l * BLOCK..][..BLOCK].try_into().expect("block");
-                        for q in 0..BLOCK {
-                            a[q] += w[q] * x[q];
-                        }
+            for (k, weights) in self.blocks.chunks_exact(xs * BLOCK).enumerate() {
+                for part in 0..BLOCK / W {
+                    let first = k * BLOCK + part * W;
+                    let last = (first + W).min(self.outputs);
+                    if first >= last {
+                        break;
                     }
-                }
-                let first = k * BLOCK;
-                let last = (first + BLOCK).min(self.outputs);
-                let outputs = yr[first..last].iter_mut().zip(&self.bias[first..last]);
-                for (q, (y, &b)) in outputs.enumerate() {
-                    let a = |l: usize| acc[l][q];
-                    let sum = ((a(0) + a(1)) + (a(2) + a(3))) + ((a(4) + a(5)) + (a(6) + a(7)));
-                    *y = self.activation.apply(sum + b);
+                    let acc = lane_sums::<W>(weights, spread, part * W);
+                    let outputs = yr[first..last].iter_mut().zip(&self.bias[first..last]);
+                    for (q, (y, &b)) in outputs.enumerate() {
+                        let a = |l: usize| acc[l][q];
+                        let sum = ((a(0) + a(1)) + (a(2) + a(3))) + ((a(4) + a(5)) + (a(6) + a(7)));
+                        *y = self.activation.apply(sum + b);
+                    }
                 }
             }
         }
     }
+}
+
+/// The lane sums `acc[l][q]` of outputs `offset + q` of a block: `weights` holds
+/// the block's [`BLOCK`] weights input by input, `spread` each input `W` times.
+#[inline(always)]
+fn lane_sums<const W: usize>(weights: &[f32], spread: &[f32], offset: usize) -> [[f32; W]; LANES] {
+    let mut acc = [[0.0f32; W]; LANES];
+    let steps = weights
+        .chunks_exact(LANES * BLOCK)
+        .zip(spread.chunks_exact(LANES * W));
+    for (w8, x8) in steps {
+        for (l, a) in acc.iter_mut().enumerate() {
+            let start = l * BLOCK + offset;
+            let w: &[f32; W] = w8[start..start + W].try_into().expect("W entries");
+            let x: &[f32; W] = x8[l * W..l * W + W].try_into().expect("W entries");
+            for q in 0..W {
+                a[q] += w[q] * x[q];
+            }
+        }
+    }
+    acc
 }
 
 /// The observation normalisation of Stable-Baselines3's `VecNormalize`:
@@ -587,6 +627,43 @@ mod tests {
         layer.apply(&padded_x, 1, &mut y, &mut Vec::new());
         assert_eq!(y[0].to_bits(), want.to_bits());
         assert!(y[1..].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn every_vector_width_gives_the_same_bits() {
+        // 4-wide (any CPU), 8-wide without and (through apply, where the CPU has it) with
+        // AVX; outputs across whole and partial blocks
+        for (inputs, outputs) in [(37, 19), (8, 3), (269, 128), (5, 8), (16, 17)] {
+            let w = values(outputs * inputs, 5, 1.0);
+            let b = values(outputs, 6, 0.5);
+            let layer = Dense::new(0, &w, &[outputs, inputs], &b, &[outputs], "tanh").unwrap();
+            let rows = 7;
+            let mut x = values(rows * padded(inputs), 7, 2.0);
+            for row in x.chunks_exact_mut(padded(inputs)) {
+                row[inputs..].fill(0.0);
+            }
+            let run = |f: &dyn Fn(&mut [f32], &mut Vec<f32>)| {
+                let mut y = vec![0.0; rows * padded(outputs)];
+                f(&mut y, &mut Vec::new());
+                y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>()
+            };
+            let four = run(&|y, s| layer.apply_in::<4>(&x, rows, y, s));
+            assert_eq!(four, run(&|y, s| layer.apply_in::<8>(&x, rows, y, s)));
+            assert_eq!(four, run(&|y, s| layer.apply(&x, rows, y, s)));
+            // and the float64 sum is near
+            for r in 0..rows {
+                for o in 0..outputs {
+                    let s: f64 = (0..inputs)
+                        .map(|i| {
+                            f64::from(w[o * inputs + i]) * f64::from(x[r * padded(inputs) + i])
+                        })
+                        .sum();
+                    let want = (s + f64::from(b[o])).tanh();
+                    let got = f64::from(f32::from_bits(four[r * padded(outputs) + o]));
+                    assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+                }
+            }
+        }
     }
 
     #[test]
