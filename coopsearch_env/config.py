@@ -39,6 +39,7 @@ PlannerVariant = Literal["tuned", "paper"]
 PlannerCost = Literal["frechet", "hull", "uncertainty"]
 PlannerSampling = Literal["importance", "uniform"]
 NeighborGuess = Literal["rrt", "constant_velocity"]
+TargetMotion = Literal["static", "random_walk", "waypoints"]
 RenderMode = Literal["rgb_array", "human"]
 
 #: Action modes: "hybrid" (controls plus "use the IDC planner"), "control", "discrete".
@@ -119,6 +120,17 @@ class CoopSearchConfig:
     replan_every: int = 2  # env steps a plan is followed before replanning
     neighbor_guess: NeighborGuess = "rrt"
     guess_nodes: int = 4  # nodes of each guessed neighbour branch
+    # the scenario suite (SPEC section 11; README "Scenario suite")
+    # `hotspots`: targets from seeded clusters, and a prior map every agent knows
+    hotspot_clusters: int = 0  # 0: uniform targets, flat prior
+    hotspot_spread: float = 8.0  # standard deviation of each cluster, m
+    hotspot_weight: float = 1.0  # share of the targets drawn from the clusters
+    obs_prior: bool = False  # observations and state end with the `prior` part
+    render_prior: bool = False  # render() tints the cells by the prior
+    # `moving`: targets that move and bounce off walls and obstacles
+    target_motion: TargetMotion = "static"
+    target_speed: float = 1.0  # m/s
+    target_turn: float = 0.5  # largest heading change per step of a random walk, rad
 
     # --- Python-only fields --------------------------------------------------------------------
     action_mode: ActionMode = "hybrid"
@@ -365,6 +377,7 @@ _LITERALS: dict[str, tuple[str, ...]] = {
     "PlannerVariant": typing.get_args(PlannerVariant),
     "PlannerSampling": typing.get_args(PlannerSampling),
     "NeighborGuess": typing.get_args(NeighborGuess),
+    "TargetMotion": typing.get_args(TargetMotion),
 }
 #: Each Rust field's kind, from its annotation.
 _KINDS: dict[str, str] = {

@@ -12,6 +12,8 @@ neighbors     ``(K, 6)``      the ``K`` nearest perceived neighbours (relative, 
                               presence flag), ``K = obs_neighbors``
 targets       ``(m, 4)``      what the agent knows of each target, ``m = n_targets``
 time_left     ``(1,)``        share of the episode left
+prior         ``(ny, nx)``    only with ``obs_prior=True``: the prior map, the probability
+                              of a target per cell (flat without hotspot clusters)
 ============  ==============  ==========================================================
 
 Parts are views (no copy). Batched observations of shape ``(..., obs_dim)`` split into parts
@@ -31,6 +33,8 @@ __all__ = ["ObservationLayout", "ObservationPart", "split_observation"]
 
 #: Row width of the parts that hold one row per neighbour / target.
 ROW_WIDTHS: Mapping[str, int] = {"neighbors": 6, "targets": 4}
+#: Parts that hold one value per cell, shaped ``(ny, nx)``.
+MAP_PARTS: tuple[str, ...] = ("own_map", "prior")
 #: Fixed lengths of the single-vector parts.
 FIXED_LENGTHS: Mapping[str, int] = {"own_pose": 6, "time_left": 1}
 
@@ -67,10 +71,10 @@ class ObservationLayout:
         for name, start, length in raw:
             start, length = int(start), int(length)
             shape: tuple[int, ...]
-            if name == "own_map":
+            if name in MAP_PARTS:
                 if length != nx * ny:
                     raise ValueError(
-                        f"observation part 'own_map' has length {length}, expected "
+                        f"observation part {name!r} has length {length}, expected "
                         f"nx * ny = {nx} * {ny} = {nx * ny}"
                     )
                 shape = (ny, nx)

@@ -392,6 +392,15 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
             self._require_reset("state()")
             return self._sim.state()
 
+    def prior(self) -> NDArray[np.float64]:
+        """The episode's prior map, float64 ``(ny, nx)``: the probability of a target in each
+        cell (row 0 at the bottom, summing to 1), known to every agent from the start. With
+        ``hotspot_clusters > 0`` it is the targets' cluster mixture integrated over each
+        cell; otherwise it is flat. ``obs_prior=True`` puts it in observations and state."""
+        with self._exclusive:
+            self._require_reset("prior()")
+            return self._sim.prior()
+
     def last_plans(self) -> dict[str, dict[str, Any] | None]:
         """The latest IDC decision of every agent (``None`` before it used the planner).
 

@@ -280,6 +280,10 @@ class _ControllerDriver:
         # The collision checks follow the episode's obstacles (generated per episode in the
         # cluttered scenario), read from the env's core at every call.
         self._obstacles_env = getattr(env, "unwrapped", env)
+        # The greedy controller weights its gain by the episode's prior map (the hotspots
+        # scenario), which every agent knows: it is read from the env at every call.
+        self._env = getattr(env, "unwrapped", env)
+        self._uses_prior = controller.kind == "greedy"
         self._agents = list(agents)
         self._index = {a: env.possible_agents.index(a) for a in agents}
         self._obs_dim = controller.obs_dim
@@ -304,6 +308,10 @@ class _ControllerDriver:
         core = getattr(self._obstacles_env, "core", None)
         if core is not None and hasattr(core, "obstacles_json"):
             self.controller.set_obstacles(core.obstacles_json())
+        if self._uses_prior:
+            core = getattr(self._env, "core", None)
+            prior = core.prior() if core is not None and core.has_prior() else None
+            self.controller.set_prior(prior)
         rows = None
         if self._obs_dim:
             rows = np.empty((len(names), self._obs_dim), dtype=np.float32)

@@ -90,6 +90,20 @@ pub enum NeighborGuess {
     ConstantVelocity,
 }
 
+/// How targets move (SPEC section 11, the `moving` preset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetMotion {
+    /// Targets stay where they were placed (the paper).
+    Static,
+    /// Each target drives straight at `target_speed`, its heading turned by
+    /// a uniform draw in `[-target_turn, target_turn]` rad at every step.
+    RandomWalk,
+    /// Each target drives straight at `target_speed` to a random free
+    /// waypoint, then to the next one.
+    Waypoints,
+}
+
 /// Every parameter of the world, the agents, sensing, rewards and observations.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -229,6 +243,28 @@ pub struct Config {
     /// 4: a guessed path of ~12 steps (6 s), the part of a neighbour's future
     /// that matters before both replan; 2 and 6 were no better.
     pub guess_nodes: usize,
+    // --- scenario suite: `hotspots` (targets from seeded clusters, a prior map) ---
+    /// Clusters the targets are drawn from (0: uniform targets, no prior).
+    pub hotspot_clusters: usize,
+    /// Standard deviation, m, of each cluster (an isotropic normal around
+    /// its centre, truncated to the free area).
+    pub hotspot_spread: f64,
+    /// Share of the targets drawn from the clusters in expectation; the
+    /// others are uniform over the free area.
+    pub hotspot_weight: f64,
+    /// Observations and the state end with a `prior` part: the probability
+    /// of a target per cell (flat when there are no clusters). Off by
+    /// default, so that the default layout is unchanged; the suite's
+    /// training layout turns it on for every preset.
+    pub obs_prior: bool,
+    /// `render_rgb` tints the cells by the prior map.
+    pub render_prior: bool,
+    // --- scenario suite: `moving` (targets that move and bounce) ---
+    pub target_motion: TargetMotion,
+    /// Target speed, m/s (with a moving `target_motion`).
+    pub target_speed: f64,
+    /// Largest heading change per step of a random walk, rad.
+    pub target_turn: f64,
 }
 
 impl Default for Config {
@@ -287,12 +323,20 @@ impl Default for Config {
             replan_every: 2,
             neighbor_guess: NeighborGuess::Rrt,
             guess_nodes: 4,
+            hotspot_clusters: 0,
+            hotspot_spread: 8.0,
+            hotspot_weight: 1.0,
+            obs_prior: false,
+            render_prior: false,
+            target_motion: TargetMotion::Static,
+            target_speed: 1.0,
+            target_turn: 0.5,
         }
     }
 }
 
 /// Names accepted by [`Config::preset`].
-pub const PRESET_NAMES: [&str; 3] = ["default", "obstacles", "cluttered"];
+pub const PRESET_NAMES: &[&str] = &["default", "obstacles", "cluttered", "hotspots", "moving"];
 
 const MAX_AGENTS: usize = 256;
 const MAX_TARGETS: usize = 256;
@@ -342,11 +386,17 @@ const MAX_PLANNER_CONTROL_SAMPLES: usize = 1_000;
 const MAX_PLANNER_DURATION_STEPS: usize = 100;
 const MAX_GUESS_NODES: usize = 1_000;
 const MAX_REPLAN_EVERY: usize = MAX_STEPS;
+/// Target clusters of the `hotspots` scenario (the prior costs a pass over
+/// the grid per cluster at each reset).
+const MAX_HOTSPOT_CLUSTERS: usize = 16;
 
 impl Config {
     /// A named scenario: `"default"` (the paper's open field), `"obstacles"`
-    /// (the same field with a few circles and convex polygons) or
-    /// `"cluttered"` (obstacles generated per episode, crate::layout).
+    /// (the same field with a few circles and convex polygons),
+    /// `"cluttered"` (obstacles generated per episode, crate::layout),
+    /// `"hotspots"` (targets from seeded clusters, with a prior map) or
+    /// `"moving"` (targets on a random walk). Each is a set of fields over
+    /// the default.
     pub fn preset(name: &str) -> Result<Config> {
         match name {
             "default" => Ok(Config::default()),
@@ -374,6 +424,22 @@ impl Config {
                 clutter_gap: 8.0,
                 clutter_shapes: [1.0, 1.0, 1.0],
                 clutter_version: 1,
+                ..Config::default()
+            }),
+            // Targets from 3 clusters of 8 m (one target in ten uniform), a
+            // prior map every agent knows; the open field otherwise.
+            "hotspots" => Ok(Config {
+                hotspot_clusters: 3,
+                hotspot_spread: 8.0,
+                hotspot_weight: 0.9,
+                ..Config::default()
+            }),
+            // Targets on a random walk at 1 m/s (a fifth of the cars' top
+            // speed), turning up to 0.5 rad a step; the open field otherwise.
+            "moving" => Ok(Config {
+                target_motion: TargetMotion::RandomWalk,
+                target_speed: 1.0,
+                target_turn: 0.5,
                 ..Config::default()
             }),
             other => Err(CoreError::config(
@@ -549,8 +615,24 @@ impl Config {
                 ),
             ));
         }
+        self.validate_scenario()?;
         self.validate_clutter()?;
         self.validate_planner()
+    }
+
+    /// The fields of the `hotspots` and `moving` scenarios.
+    fn validate_scenario(&self) -> Result<()> {
+        int_in(
+            "hotspot_clusters",
+            self.hotspot_clusters,
+            0,
+            MAX_HOTSPOT_CLUSTERS,
+        )?;
+        positive_at_most("hotspot_spread", self.hotspot_spread, MAX_DISTANCE)?;
+        float_in("hotspot_weight", self.hotspot_weight, 0.0, 1.0)?;
+        float_in("target_speed", self.target_speed, 0.0, MAX_SPEED)?;
+        float_in("target_turn", self.target_turn, 0.0, std::f64::consts::PI)?;
+        Ok(())
     }
 
     /// The fields of the `cluttered` scenario (crate::layout). The gap and

@@ -18,18 +18,20 @@ pub mod metrics;
 pub mod observation;
 pub mod perception;
 pub mod planner;
+pub mod prior;
 pub mod render;
 pub mod rng;
 pub mod rollout;
 pub mod sim;
 pub mod spawn;
+pub mod targets;
 pub mod uncertainty;
 pub mod vector;
 pub mod world;
 
 pub use config::{
     Config, MapSharing, NeighborGuess, PlannerCost, PlannerSampling, PlannerVariant, RewardMode,
-    SpawnMode,
+    SpawnMode, TargetMotion,
 };
 pub use dynamics::{Control, Pose};
 pub use error::{CoreError, Result};

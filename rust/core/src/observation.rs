@@ -6,11 +6,15 @@
 //! | `own_pose` | 6 | `x / W`, `y / H`, `cos theta`, `sin theta`, `v / v_max` (negative reversing, with `v_min < 0`), `phi / phi_max` (last controls) |
 //! | `own_map` | `nx * ny` | `eta` of each cell of the agent's own map `U_i`, row-major from the bottom-left cell |
 //! | `neighbors` | `6 K` | per slot, nearest perceived first: `present`, `dx / R`, `dy / R`, `cos theta_j`, `sin theta_j`, `v_j / v_max`; relative offsets in the world frame, clipped to `[-3, 3]`; empty slots are 0 |
-//! | `targets` | `4 m` | per target: `known` (the agent has detected it), `dx / W`, `dy / H`, strength `T_k` as the agent knows it; unknown targets are 0 |
+//! | `targets` | `4 m` | per target: `known` (the agent has detected it), `dx / W`, `dy / H` (to where the agent last detected it: a moving target may have moved on), strength `T_k` as the agent knows it; unknown targets are 0 |
 //! | `time_left` | 1 | `1 - step / max_steps` |
+//! | `prior` | `nx * ny` | only with `obs_prior`: the probability of a target per cell (the prior map, summing to 1; flat `1 / (nx ny)` without hotspot clusters), row-major as `own_map` |
 //!
 //! The state is `6 n` agent poses (as `own_pose`), the global map (`nx * ny`),
-//! `4 m` targets (`x / W`, `y / H`, `ever detected`, global strength) and `time_left`.
+//! `4 m` targets (`x / W`, `y / H`, `ever detected`, global strength),
+//! `time_left` and, with `obs_prior`, the same `prior` part.
+
+use crate::config::Config;
 
 use crate::sim::Simulator;
 
@@ -40,27 +44,52 @@ fn layout_of(parts: &[(&'static str, usize)]) -> Vec<Part> {
         .collect()
 }
 
-/// Layout of one agent's observation.
-pub fn obs_layout(sim: &Simulator) -> Vec<Part> {
-    let c = sim.config();
-    layout_of(&[
+/// Length of the `prior` part under `c` (0 without `obs_prior`).
+fn prior_len(c: &Config) -> usize {
+    if c.obs_prior {
+        c.n_cells()
+    } else {
+        0
+    }
+}
+
+/// Layout of one agent's observation under `c`.
+pub fn obs_layout_of(c: &Config) -> Vec<Part> {
+    let mut parts = vec![
         ("own_pose", POSE_LEN),
         ("own_map", c.n_cells()),
         ("neighbors", NEIGHBOR_LEN * c.obs_neighbors),
         ("targets", TARGET_LEN * c.n_targets),
         ("time_left", 1),
-    ])
+    ];
+    if c.obs_prior {
+        parts.push(("prior", prior_len(c)));
+    }
+    layout_of(&parts)
 }
 
-/// Layout of the global state.
-pub fn state_layout(sim: &Simulator) -> Vec<Part> {
-    let c = sim.config();
-    layout_of(&[
+/// Layout of the global state under `c`.
+pub fn state_layout_of(c: &Config) -> Vec<Part> {
+    let mut parts = vec![
         ("agents", POSE_LEN * c.n_agents),
         ("global_map", c.n_cells()),
         ("targets", TARGET_LEN * c.n_targets),
         ("time_left", 1),
-    ])
+    ];
+    if c.obs_prior {
+        parts.push(("prior", prior_len(c)));
+    }
+    layout_of(&parts)
+}
+
+/// Layout of one agent's observation.
+pub fn obs_layout(sim: &Simulator) -> Vec<Part> {
+    obs_layout_of(sim.config())
+}
+
+/// Layout of the global state.
+pub fn state_layout(sim: &Simulator) -> Vec<Part> {
+    state_layout_of(sim.config())
 }
 
 fn total(layout: &[Part]) -> usize {
@@ -68,7 +97,12 @@ fn total(layout: &[Part]) -> usize {
 }
 
 pub fn obs_dim(sim: &Simulator) -> usize {
-    total(&obs_layout(sim))
+    obs_dim_of(sim.config())
+}
+
+/// The length of one agent's observation under `c`.
+pub fn obs_dim_of(c: &Config) -> usize {
+    total(&obs_layout_of(c))
 }
 
 pub fn state_dim(sim: &Simulator) -> usize {
@@ -105,6 +139,7 @@ pub fn obs_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
         low.extend([0.0, -1.0, -1.0, 0.0]);
     }
     low.push(0.0);
+    low.extend(std::iter::repeat_n(0.0, prior_len(c)));
     let high = low
         .iter()
         .map(|&l| if l < 0.0 { -l } else { 1.0 })
@@ -121,7 +156,7 @@ pub fn state_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
     }
     low.extend(std::iter::repeat_n(
         0.0,
-        c.n_cells() + TARGET_LEN * c.n_targets + 1,
+        c.n_cells() + TARGET_LEN * c.n_targets + 1 + prior_len(c),
     ));
     let high = low
         .iter()
@@ -180,18 +215,30 @@ pub fn write_observation(sim: &Simulator, agent: usize, out: &mut impl Extend<f3
             None => out.extend([0.0; NEIGHBOR_LEN]),
         }
     }
-    for (k, target) in sim.targets().iter().enumerate() {
+    for k in 0..sim.targets().len() {
         match sim.known_target(agent, k) {
-            Some(strength) => out.extend([
-                1.0,
-                ((target.x - me.x) / c.width) as f32,
-                ((target.y - me.y) / c.height) as f32,
-                strength as f32,
-            ]),
+            Some(strength) => {
+                // Where the agent last detected it (a moving target is elsewhere now).
+                let target = sim.known_target_position(agent, k);
+                out.extend([
+                    1.0,
+                    ((target.x - me.x) / c.width) as f32,
+                    ((target.y - me.y) / c.height) as f32,
+                    strength as f32,
+                ])
+            }
             None => out.extend([0.0; TARGET_LEN]),
         }
     }
     out.extend([time_left(sim)]);
+    push_prior(sim, out);
+}
+
+/// The `prior` part, with `obs_prior`.
+fn push_prior(sim: &Simulator, out: &mut impl Extend<f32>) {
+    if sim.config().obs_prior {
+        out.extend(sim.prior().iter().map(|&p| p as f32));
+    }
 }
 
 /// Writes into a slice front to back, so that observations go straight into a
@@ -281,6 +328,7 @@ pub fn write_state(sim: &Simulator, out: &mut impl Extend<f32>) {
         ]);
     }
     out.extend([time_left(sim)]);
+    push_prior(sim, out);
 }
 
 #[cfg(test)]

@@ -1,5 +1,7 @@
-//! `render_rgb`: an `H x W x 3` picture of the global uncertainty map, obstacles,
-//! targets shaded by strength, sensor circles and agents with their heading.
+//! `render_rgb`: an `H x W x 3` picture of the global uncertainty map (tinted
+//! by the prior map with `render_prior`), obstacles, moving targets' recent
+//! tracks, targets shaded by strength, sensor circles and agents with their
+//! heading.
 //! Drawn directly into a byte buffer: no drawing library, a few microseconds.
 
 use crate::dynamics::Pose;
@@ -18,6 +20,11 @@ const HEADING: Rgb = [250, 250, 250];
 const TARGET_FRESH: Rgb = [255, 196, 0];
 const TARGET_STRONG: Rgb = [214, 24, 40];
 const GUESS: Rgb = [150, 150, 150];
+/// The prior map's tint (`render_prior`): the likeliest cell gets `PRIOR_MIX` of it.
+const PRIOR: Rgb = [150, 40, 170];
+const PRIOR_MIX: f64 = 0.65;
+/// The tracks of moving targets.
+const TRACK: Rgb = [255, 140, 0];
 /// Agent colours, cycled.
 const PALETTE: [Rgb; 8] = [
     [230, 85, 13],
@@ -233,13 +240,28 @@ pub fn render(sim: &Simulator) -> Canvas {
     let grid = sim.grid();
     let t = sim.time();
     let map = sim.global_map();
+    let prior = sim.prior();
+    let top = prior.iter().copied().fold(0.0, f64::max);
+    let tint = c.render_prior && top > 0.0 && prior.len() == grid.len();
     canvas.fill_cells(grid, |cell| {
-        lerp(SCANNED, UNCERTAIN, eta(t, map.last_scan[cell], c.tau))
+        let base = lerp(SCANNED, UNCERTAIN, eta(t, map.last_scan[cell], c.tau));
+        if tint {
+            lerp(base, PRIOR, PRIOR_MIX * prior[cell] / top)
+        } else {
+            base
+        }
     });
     for obstacle in &sim.world().obstacles {
         let (centre, radius) = obstacle.bounding_circle();
         let r = Vec2::new(radius, radius);
         canvas.fill_where(centre - r, centre + r, OBSTACLE, |p| obstacle.contains(p));
+    }
+    if let Some(motion) = sim.target_motion() {
+        for trail in &motion.trails {
+            for pair in trail.windows(2) {
+                canvas.line(pair[0], pair[1], TRACK);
+            }
+        }
     }
     for (k, target) in sim.targets().iter().enumerate() {
         let color = lerp(TARGET_FRESH, TARGET_STRONG, sim.target_strength(k));

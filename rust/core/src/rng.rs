@@ -16,6 +16,10 @@ pub enum Stream {
     Controls = 5,
     /// The obstacles generated for the `cluttered` scenario (crate::layout).
     Layout = 6,
+    /// The cluster centres of the `hotspots` scenario.
+    Hotspots = 10,
+    /// The motion of moving targets (headings, turns, waypoints).
+    TargetMotion = 11,
     /// Agent `i` plans from stream `Planner + i`.
     Planner = 1000,
 }

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Config, MapSharing, RewardMode};
+use crate::config::{Config, MapSharing, RewardMode, TargetMotion};
 use crate::dynamics::{Arc, Control, Pose};
 use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
@@ -19,8 +19,10 @@ use crate::grid::Grid;
 use crate::metrics::Metrics;
 use crate::perception::{perceive, Noise, Perceived};
 use crate::planner::{self, Plan, PlanInput, PlannerSettings};
+use crate::prior::{admissible, cluster_centres, clustered_targets, prior_map};
 use crate::rng::{stream, stream_at, Stream};
 use crate::spawn::{start_poses, target_positions};
+use crate::targets::Motion;
 use crate::uncertainty::{EtaTable, ScanMap, NEVER};
 use crate::world::World;
 
@@ -116,6 +118,14 @@ pub struct Simulator {
     /// The controls applied in the last step.
     controls: Vec<Control>,
     targets: Vec<Vec2>,
+    /// The cluster centres of the `hotspots` scenario (empty without clusters).
+    hotspots: Vec<Vec2>,
+    /// The prior map, probability of a target per cell (derived from the
+    /// centres, not stored).
+    #[serde(skip)]
+    prior: Vec<f64>,
+    /// The motion of moving targets (`None` for static targets).
+    motion: Option<Motion>,
     global: ScanMap,
     /// `U_i`; unused (empty) under `map_sharing = "global"`.
     agent_maps: Vec<ScanMap>,
@@ -171,6 +181,9 @@ impl Simulator {
             poses: Vec::new(),
             controls: vec![Control::default(); n],
             targets: Vec::new(),
+            hotspots: Vec::new(),
+            prior: Vec::new(),
+            motion: None,
             global: ScanMap::new(cells),
             agent_maps,
             target_last: vec![NEVER; m],
@@ -213,17 +226,32 @@ impl Simulator {
     /// [`Simulator::reset`] in the current world.
     fn reset_in_world(&mut self, seed: u64) -> Result<()> {
         let poses = start_poses(&self.config, &self.world, &mut stream(seed, Stream::Spawn))?;
-        let targets = target_positions(
-            &self.config,
-            &self.world,
-            &mut stream(seed, Stream::Targets),
-        )?;
+        let (hotspots, targets) = if self.config.hotspot_clusters > 0 {
+            let (cfg, world) = (&self.config, &self.world);
+            let centres = cluster_centres(cfg, world, &mut stream(seed, Stream::Hotspots))?;
+            let targets =
+                clustered_targets(cfg, world, &centres, &mut stream(seed, Stream::Targets))?;
+            (centres, targets)
+        } else {
+            let targets = target_positions(
+                &self.config,
+                &self.world,
+                &mut stream(seed, Stream::Targets),
+            )?;
+            (Vec::new(), targets)
+        };
+        let motion = Motion::new(&self.config, &self.world, &targets, seed)?;
         let n = self.config.n_agents;
         self.seed = seed;
         self.started = true;
         self.step = 0;
         self.poses = poses;
         self.targets = targets;
+        if !(hotspots.is_empty() && self.hotspots.is_empty() && !self.prior.is_empty()) {
+            self.prior = prior_map(&self.config, &self.world, &self.grid, &hotspots);
+        }
+        self.hotspots = hotspots;
+        self.motion = motion;
         self.controls.fill(Control::default());
         self.global.reset();
         self.agent_maps.iter_mut().for_each(ScanMap::reset);
@@ -388,13 +416,24 @@ impl Simulator {
                 };
             }
         }
+        if let Some(motion) = self.motion.as_mut() {
+            motion.begin_step(&self.config);
+        }
+        // Moving targets advance this far before each instant's detections.
+        let target_move = self.config.target_speed * spacing;
         for s in 0..k {
             let positions = &samples[s * n..(s + 1) * n];
             let instant = (self.step * k + s + 1) as u64;
             let t = self.instant_time(instant);
             self.scan_at(instant, positions, &mut removed);
+            if let Some(motion) = self.motion.as_mut() {
+                motion.advance(&self.config, &self.world, &mut self.targets, target_move);
+            }
             self.detect_at(t, positions, &mut strength, &mut out.detections);
             self.count_contacts(positions, &mut out.agent_collisions);
+        }
+        if let Some(motion) = self.motion.as_mut() {
+            motion.end_step(&self.targets);
         }
         self.scratch.samples = samples;
         for (i, drive) in drives.iter().enumerate() {
@@ -555,6 +594,9 @@ impl Simulator {
             let before = self.target_table.eta(t, self.target_last[k]);
             strength[i] += before / (self.scratch.detectors_of_target[k] as f64 * m as f64);
             self.agent_target_last[i * m + k] = t;
+            if let Some(motion) = self.motion.as_mut() {
+                motion.detected(i, k, self.targets[k]);
+            }
             if !self.scratch.detected_this_step[i * m + k] {
                 self.scratch.detected_this_step[i * m + k] = true;
                 detections.push((i, k));
@@ -718,6 +760,36 @@ impl Simulator {
         &self.targets
     }
 
+    /// The prior map: the probability of a target per cell, row-major from
+    /// the bottom-left cell, summing to 1 (flat without hotspot clusters).
+    pub fn prior(&self) -> &[f64] {
+        &self.prior
+    }
+
+    /// The motion state of moving targets (`None` for static ones).
+    pub fn target_motion(&self) -> Option<&Motion> {
+        self.motion.as_ref()
+    }
+
+    /// Where agent `agent` knows target `target` to be: where it last detected
+    /// it (a static target's position).
+    pub fn known_target_position(&self, agent: usize, target: usize) -> Vec2 {
+        match &self.motion {
+            Some(motion) => motion.known_position(&self.config, agent, target),
+            None => self.targets[target],
+        }
+    }
+
+    /// The episode's hotspot cluster centres (empty without clusters).
+    pub fn hotspots(&self) -> &[Vec2] {
+        &self.hotspots
+    }
+
+    /// Whether the episode has a prior that is not flat (hotspot clusters).
+    pub fn has_prior(&self) -> bool {
+        !self.hotspots.is_empty()
+    }
+
     /// Whether `agent` is following an IDC plan (it used the planner last step).
     pub fn is_planning(&self, agent: usize) -> bool {
         self.active_plans.get(agent).is_some_and(Option::is_some)
@@ -798,6 +870,8 @@ impl Simulator {
         sim.eta_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau);
         sim.target_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau_target);
         sim.check_state().map_err(CoreError::Serialization)?;
+        let c = &sim.config;
+        sim.prior = prior_map(c, &sim.world, &sim.grid, &sim.hotspots);
         Ok(sim)
     }
 
@@ -874,6 +948,33 @@ impl Simulator {
                 return Err(format!(
                     "the pose of agent {i} ({}, {}, {}) is not a free point of the {w} x {h} m area with a heading in (-pi, pi]",
                     p.x, p.y, p.theta
+                ));
+            }
+        }
+        match (&self.motion, c.target_motion) {
+            (None, TargetMotion::Static) => {}
+            (Some(motion), motion_kind) if motion_kind != TargetMotion::Static => {
+                motion.check(c, &self.world, &self.targets)?;
+            }
+            _ => {
+                return Err(format!(
+                    "the target motion state does not match target_motion = {:?}",
+                    c.target_motion
+                ))
+            }
+        }
+        let clusters = c.hotspot_clusters;
+        if self.hotspots.len() != clusters {
+            return Err(format!(
+                "{} hotspot centres, the config needs {clusters}",
+                self.hotspots.len()
+            ));
+        }
+        for (k, p) in self.hotspots.iter().enumerate() {
+            if !admissible(c, &self.world, *p) {
+                return Err(format!(
+                    "hotspot centre {k} at ({}, {}) is not a free point of the area",
+                    p.x, p.y
                 ));
             }
         }

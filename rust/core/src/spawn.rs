@@ -12,7 +12,7 @@ use crate::world::World;
 /// Random placements keep this far from the walls, m.
 pub(crate) const WALL_MARGIN: f64 = 1.0;
 /// Random placement tries per agent or target before giving up.
-const ATTEMPTS: usize = 10_000;
+pub(crate) const ATTEMPTS: usize = 10_000;
 
 /// Start poses for every agent.
 pub fn start_poses<R: Rng>(config: &Config, world: &World, rng: &mut R) -> Result<Vec<Pose>> {
@@ -97,7 +97,7 @@ pub fn target_positions<R: Rng>(config: &Config, world: &World, rng: &mut R) -> 
         .collect()
 }
 
-fn random_point<R: Rng>(config: &Config, rng: &mut R) -> Vec2 {
+pub(crate) fn random_point<R: Rng>(config: &Config, rng: &mut R) -> Vec2 {
     let margin_x = WALL_MARGIN.min(0.25 * config.width);
     let margin_y = WALL_MARGIN.min(0.25 * config.height);
     Vec2::new(

@@ -518,6 +518,8 @@ fn odd_inputs_never_panic() {
                         map,
                         perceived: &perceived,
                         time: f64::NAN,
+                        // A prior that matches no grid and holds NaN and infinities.
+                        prior: Some(&[f64::NAN, f64::INFINITY, -1.0]),
                     };
                     let p = plan(&input, settings, &mut stream_at(1, Stream::Planner as u64));
                     assert!(!p.controls.is_empty());

@@ -441,6 +441,36 @@ impl ScriptedController {
         Ok(dict)
     }
 
+    /// The episode's prior map (float64 `(ny, nx)`, the probability of a
+    /// target per cell, as `Simulator.prior()` gives it), or `None` for no
+    /// prior. Only the greedy controller uses it (it weights each cell's
+    /// `eta` by `p * nx * ny`); the others ignore it. A wrong shape raises
+    /// and changes nothing.
+    #[pyo3(signature = (prior=None))]
+    fn set_prior<'py>(&self, prior: Option<&Bound<'py, PyAny>>) -> PyResult<()> {
+        let [nx, ny] = self.config.grid;
+        let values: Option<Vec<f64>> = match prior {
+            None => None,
+            Some(p) => {
+                let wrong = || {
+                    PyValueError::new_err(format!(
+                        "prior must be None or a float64 numpy array of shape ({ny}, {nx}) (the config's grid)"
+                    ))
+                };
+                let array = p.cast::<PyArray2<f64>>().map_err(|_| wrong())?;
+                let array = array
+                    .try_readonly()
+                    .map_err(|e| borrow_refused("prior", e))?;
+                if array.shape() != [ny, nx] {
+                    return Err(wrong());
+                }
+                Some(array.as_array().iter().copied().collect())
+            }
+        };
+        self.lock()?.set_prior(values.as_deref());
+        Ok(())
+    }
+
     /// A new episode: with `seed`, the random streams of that seed; without,
     /// the streams go on where they are.
     #[pyo3(signature = (seed=None))]

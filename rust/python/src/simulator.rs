@@ -449,6 +449,27 @@ impl Simulator {
         matrix(py, data, sim.targets().len(), 2)
     }
 
+    /// The prior map, float64 `(ny, nx)`: the probability of a target per
+    /// cell (row 0 at the bottom), summing to 1; flat without hotspot clusters.
+    fn prior<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let sim = self.lock()?;
+        let c = sim.config();
+        matrix(py, sim.prior().to_vec(), c.grid[1], c.grid[0])
+    }
+
+    /// Whether the episode has a prior that is not flat (hotspot clusters).
+    fn has_prior(&self) -> PyResult<bool> {
+        Ok(self.lock()?.has_prior())
+    }
+
+    /// The episode's hotspot cluster centres, float64 `(k, 2)` (`(0, 2)`
+    /// without clusters).
+    fn hotspots<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let sim = self.lock()?;
+        let data: Vec<f64> = sim.hotspots().iter().flat_map(|p| [p.x, p.y]).collect();
+        matrix(py, data, sim.hotspots().len(), 2)
+    }
+
     /// The global uncertainty map, float64 `(ny, nx)`.
     fn global_uncertainty<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let sim = self.lock()?;

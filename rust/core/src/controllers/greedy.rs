@@ -10,6 +10,11 @@
 //! The agent drives the first step of the best primitive and decides again at
 //! the next step. Nothing is random: ties go to moving before stopping, then
 //! to straighter steering.
+//!
+//! With a prior map (the `hotspots` scenario, given by
+//! [`Controller::set_prior`]), each cell's `eta` is weighted by the prior's
+//! probability of a target there relative to a flat prior (`p_c * cells`), so
+//! that the agent heads for uncertain cells where targets are likely.
 
 use super::{
     check_agent, eta_weight, fallback_rank, Action, Checker, Codec, Command, Controller, OwnView,
@@ -73,6 +78,8 @@ pub struct Greedy {
     sweeps: Vec<Sweep>,
     /// Tie-breaks, far below one cell's `eta`.
     tie_break: Vec<f64>,
+    /// Per cell, the prior's weight `p_c * cells`; empty without a prior.
+    prior_weight: Vec<f64>,
     /// Reused buffers of one decision.
     scratch: Scratch,
 }
@@ -172,6 +179,7 @@ impl Greedy {
             options,
             sweeps,
             tie_break,
+            prior_weight: Vec::new(),
             scratch: Scratch::default(),
         })
     }
@@ -312,6 +320,17 @@ impl Greedy {
         let nx = self.grid.nx;
         let prefix = &mut self.scratch.prefix;
         prefix.clear();
+        if self.prior_weight.len() == eta.len() {
+            for (row, weights) in eta.chunks(nx).zip(self.prior_weight.chunks(nx)) {
+                let mut total = 0.0;
+                prefix.push(0.0);
+                for (&e, &w) in row.iter().zip(weights) {
+                    total += eta_weight(e) * w;
+                    prefix.push(total);
+                }
+            }
+            return;
+        }
         for row in eta.chunks(nx) {
             let mut total = 0.0;
             prefix.push(0.0);
@@ -361,6 +380,21 @@ impl Controller for Greedy {
     }
 
     fn reset(&mut self, _seed: u64) {}
+
+    fn set_prior(&mut self, prior: Option<&[f64]>) {
+        self.prior_weight.clear();
+        if let Some(prior) = prior.filter(|p| p.len() == self.grid.len()) {
+            let cells = prior.len() as f64;
+            // Non-finite or negative entries weigh nothing.
+            self.prior_weight.extend(prior.iter().map(|&p| {
+                if p.is_finite() && p > 0.0 {
+                    p * cells
+                } else {
+                    0.0
+                }
+            }));
+        }
+    }
 
     fn restart(&mut self) {}
 

@@ -35,7 +35,7 @@ use crate::config::Config;
 use crate::dynamics::{turning_radius, Arc, Control, Pose};
 use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
-use crate::observation::{NEIGHBOR_LEN, POSE_LEN, TARGET_LEN};
+use crate::observation::POSE_LEN;
 use crate::planner::{Car, Rrt, RrtSettings};
 use crate::sim::{AgentAction, Simulator};
 use crate::world::World;
@@ -187,11 +187,7 @@ impl Codec {
 
 /// The length of one agent's observation under `config` (SPEC section 7).
 pub fn obs_dim(config: &Config) -> usize {
-    POSE_LEN
-        + config.n_cells()
-        + NEIGHBOR_LEN * config.obs_neighbors
-        + TARGET_LEN * config.n_targets
-        + 1
+    crate::observation::obs_dim_of(config)
 }
 
 /// What an agent knows of itself: its pose and its own map, as its
@@ -565,6 +561,12 @@ pub trait Controller {
     /// Starts a new episode, the random streams going on where they are.
     fn restart(&mut self);
 
+    /// The episode's prior map (probability of a target per cell, see
+    /// `Simulator::prior`), or `None` without hotspot clusters. Only the
+    /// greedy controller uses it; [`Controller::commands`] sets it from the
+    /// simulator, drivers that see only observations set it after each reset.
+    fn set_prior(&mut self, _prior: Option<&[f64]>) {}
+
     /// The command of agent `agent`, seeing `view`. Call once per agent and step.
     fn command(&mut self, agent: usize, view: &OwnView) -> Result<Command>;
 
@@ -578,6 +580,7 @@ pub trait Controller {
             )));
         }
         self.set_obstacles(&sim.world().obstacles);
+        self.set_prior(sim.has_prior().then(|| sim.prior()));
         let mut eta = Vec::new();
         (0..n)
             .map(|agent| {
@@ -668,6 +671,10 @@ impl Controller for Scripted {
 
     fn checker_mut(&mut self) -> Option<&mut Checker> {
         self.inner_mut().checker_mut()
+    }
+
+    fn set_prior(&mut self, prior: Option<&[f64]>) {
+        self.inner_mut().set_prior(prior)
     }
 
     fn restart(&mut self) {

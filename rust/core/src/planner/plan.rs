@@ -39,6 +39,9 @@ pub struct PlanInput<'a> {
     pub perceived: &'a [Perceived],
     /// The current time, s.
     pub time: f64,
+    /// The prior map (probability of a target per cell, summing to 1) when
+    /// the scenario has one (`hotspots`); `None` otherwise.
+    pub prior: Option<&'a [f64]>,
 }
 
 impl<'a> PlanInput<'a> {
@@ -60,6 +63,7 @@ impl<'a> PlanInput<'a> {
             map: sim.agent_map(agent),
             perceived: sim.perceived(agent),
             time: sim.time(),
+            prior: sim.has_prior().then(|| sim.prior()),
         })
     }
 }
@@ -191,13 +195,22 @@ pub fn plan<R: Rng + ?Sized>(
     let cfg = input.config;
     let (grid, world) = (input.grid, input.world);
     let car = Car::from_config(cfg);
-    let eta: Vec<f64> = (0..grid.len())
+    let mut eta: Vec<f64> = (0..grid.len())
         .map(|c| {
             input.map.last_scan.get(c).map_or(1.0, |&last| {
                 crate::uncertainty::eta(input.time, last, cfg.tau)
             })
         })
         .collect();
+    if let Some(prior) = input.prior {
+        // With a prior, each cell's uncertainty counts in proportion to the
+        // probability of a target in it (relative to a flat prior): the
+        // sampler, the branch gains and the guesses all see `eta_c * p_c * cells`.
+        let cells = grid.len() as f64;
+        for (e, p) in eta.iter_mut().zip(prior) {
+            *e *= p * cells;
+        }
+    }
     let sampler = Sampler::new(grid, cfg.width, cfg.height, &eta, settings.sampling);
     let mut rrt = Rrt::new(
         world,
