@@ -20,6 +20,12 @@ observation in each agent's own frame (the own map by direction and distance, wa
 neighbours and targets rotated into the heading; ``coopsearch_env.learned.egocentric_features``,
 which the exported actor computes as well).
 
+``--learner lean`` trains the same PPO (the same networks, normalisation, losses and options)
+with ``baselines/ppo.py`` instead of SB3: a loop in plain PyTorch over the vector env's own
+arrays, on the GPU where torch sees one; it checkpoints ``learner.pt`` instead of
+``model.zip`` and ends with its time breakdown (env, inference, update). ``docs/training.md``
+has both learners' speed and learning curves.
+
 Every ``--eval-every`` agent-steps (at the first rollout boundary after it that is also an
 episode boundary, so no training episode is cut) the actor is exported to numpy and evaluated
 deterministically (the Gaussian's mean) on ``--eval-episodes`` held-out episodes, seeds
@@ -114,14 +120,6 @@ RUN_ONLY = (
 #: The figures of ``summary.json`` that describe the session that trained the last steps.
 SESSION_FIGURES = ("session_steps", "session_s", "agent_steps_per_s", "rollout_s", "update_s",
                    "eval_s")  # fmt: skip
-#: PPO options whose default depends on ``--learner``. The lean learner takes one epoch of
-#: minibatches of 1600 per rollout: as many gradient steps per rollout as SB3's four epochs of
-#: 6400 (24 for the default rollout of 38,400 agent-steps) for a quarter of the update's
-#: compute; at equal agent-steps it learns as SB3 does (docs/training.md).
-LEARNER_DEFAULTS: dict[str, dict[str, Any]] = {
-    "sb3": {"n_epochs": 4, "batch_size": 6400},
-    "lean": {"n_epochs": 1, "batch_size": 1600},
-}
 #: Config fields with their own option.
 RESERVED = {
     "n_agents": "--agents",
@@ -251,12 +249,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ppo = parser.add_argument_group("PPO")
     ppo.add_argument("--n-steps", type=_positive_int, default=200, help="rollout steps per slot")
-    ppo.add_argument(
-        "--batch-size", type=_positive_int, default=None, help="minibatch (sb3: 6400, lean: 1600)"
-    )
-    ppo.add_argument(
-        "--n-epochs", type=_positive_int, default=None, help="epochs per rollout (sb3: 4, lean: 1)"
-    )
+    ppo.add_argument("--batch-size", type=_positive_int, default=6400)
+    ppo.add_argument("--n-epochs", type=_positive_int, default=4)
     ppo.add_argument("--learning-rate", type=_fraction, default=3e-4)
     ppo.add_argument("--anneal-lr", action=argparse.BooleanOptionalAction, default=False)
     ppo.add_argument("--gamma", type=_fraction, default=0.99)
@@ -295,18 +289,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for name in ("gamma", "gae_lambda"):
         if getattr(args, name) > 1:
             raise TrainError(f"--{name.replace('_', '-')} must be in [0, 1]")
-    return learner_defaults(args)
-
-
-def learner_defaults(args: argparse.Namespace, learner: str | None = None) -> argparse.Namespace:
-    """``args`` with the options left unset given ``learner``'s defaults
-    (:data:`LEARNER_DEFAULTS`; ``learner`` defaults to ``args.learner``), as a copy."""
-    out = argparse.Namespace(**vars(args))
-    out.learner = learner or args.learner
-    for name, value in LEARNER_DEFAULTS[out.learner].items():
-        if getattr(out, name) is None:
-            setattr(out, name, value)
-    return out
+    return args
 
 
 def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:

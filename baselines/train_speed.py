@@ -26,8 +26,9 @@ learner is built), and then prints, for every trainer, agent-steps per second en
 the lean trainer's ratio to it and where the time went: the env (stepping, the egocentric
 features and the normalisation; for SB3 its whole ``VecEnv`` stack), inference (the
 networks' rollout passes; for SB3 the rest of its rollout loop) and the update. Each learner
-takes its own defaults for ``--n-epochs`` and ``--batch-size`` (``train.LEARNER_DEFAULTS``)
-unless they are given.
+takes ``--n-epochs`` and ``--batch-size`` unless ``--lean-n-epochs`` and
+``--lean-batch-size`` are given (to set the lean learner's throughput settings beside SB3's
+reference ones in one run).
 
 Needs the ``[train]`` extra (``pip install "coopsearch-env[train]"``: torch,
 stable-baselines3, supersuit), imported before anything runs (supersuit only with
@@ -191,6 +192,12 @@ def main(argv: list[str] | None = None) -> int:
         help="measure train.py --learner lean (baselines/ppo.py) first",
     )
     parser.add_argument(
+        "--lean-n-epochs", type=train._positive_int, default=None, help="default: --n-epochs"
+    )
+    parser.add_argument(
+        "--lean-batch-size", type=train._positive_int, default=None, help="default: --batch-size"
+    )
+    parser.add_argument(
         "--supersuit-cpus",
         type=int,
         nargs="*",
@@ -210,9 +217,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     torch.set_num_threads(args.torch_threads)
     slots = args.num_envs * config.n_agents
-    # each learner with its own defaults for what is not given (train.LEARNER_DEFAULTS)
-    lean_args = train.learner_defaults(args, "lean")
-    args = train.learner_defaults(args, "sb3")
+    lean_args = argparse.Namespace(**vars(args))
+    lean_args.n_epochs = args.lean_n_epochs or args.n_epochs
+    lean_args.batch_size = args.lean_batch_size or args.batch_size
     print(
         f"PPO {args.net} {args.activation}, n_steps {args.n_steps}, SB3 batch {args.batch_size} "
         f"x {args.n_epochs} epochs, lean batch {lean_args.batch_size} x {lean_args.n_epochs} "

@@ -221,14 +221,3 @@ def test_train_py_lean_resumes_bit_for_bit(trained: Path, tmp_path: Path) -> Non
     assert [r["mean_uncertainty"] for r in _evals(trained)] == [
         r["mean_uncertainty"] for r in _evals(out)
     ]
-
-
-def test_each_learner_has_its_own_epochs_and_minibatch_unless_given() -> None:
-    import train
-
-    sb3, lean = train.parse_args([]), train.parse_args(["--learner", "lean"])
-    assert (sb3.n_epochs, sb3.batch_size) == (4, 6400)
-    assert (lean.n_epochs, lean.batch_size) == (1, 1600)
-    given = train.parse_args(["--learner", "lean", "--n-epochs", "3", "--batch-size", "800"])
-    assert (given.n_epochs, given.batch_size) == (3, 800)
-    assert train.learner_defaults(given, "sb3").n_epochs == 3
