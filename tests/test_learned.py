@@ -1,4 +1,4 @@
-"""The numpy inference of exported actors (coopsearch_env.learned) and its policy names.
+"""Exported actors (coopsearch_env.learned, inference in the core) and their policy names.
 
 Actors here are synthetic (random layers of the exported format); tests/test_train.py checks
 the export of a trained SB3 actor against SB3's own predictions.

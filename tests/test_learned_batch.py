@@ -11,6 +11,8 @@ import hashlib
 import importlib
 import itertools
 import os
+import pickle
+import re
 import subprocess
 import sys
 import textwrap
@@ -361,3 +363,48 @@ def _cell(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     return str(value)
+
+
+# ------------------------------------------------------------------------ the binding
+def test_the_cores_actor_refuses_malformed_observations() -> None:
+    """``_core.LearnedActor.forward`` and ``FeatureLayout.features`` take C-contiguous
+    float32 ``(B, obs_dim)`` arrays of finite values; anything else is a ValueError that
+    says so (a Fortran-ordered array would otherwise be read column by column)."""
+    actor = network("egocentric", seed=10)._actor
+    layout = LAYOUT._native
+    obs = sampled_observations(4, seed=11)
+    cases = [
+        (obs.astype(np.float64), "must be a float32 numpy array; got ndarray of dtype float64"),
+        (obs.tolist(), "must be a float32 numpy array; got list"),
+        (obs[:, :100], "observations must have shape (B, 269), got [4, 100]"),
+        (obs[0], "observations must have shape (B, 269), got [269]"),
+        (np.asfortranarray(obs), "must be a C-contiguous float32 array"),
+        (np.repeat(obs, 2, axis=0)[::2], "must be a C-contiguous float32 array"),
+    ]
+    for bad, words in cases:
+        for call in (actor.forward, layout.features):
+            with pytest.raises(ValueError, match=re.escape(words)):
+                call(bad)
+    nan = obs.copy()
+    nan[2, 40] = np.nan
+    for call in (actor.forward, layout.features):
+        with pytest.raises(ValueError, match="observation 2 entry 40 is NaN"):
+            call(nan)
+    with pytest.raises(ValueError, match="observation 2 entry 40 is NaN; observations must be"):
+        learned.egocentric_features(nan, LAYOUT)
+    # an empty batch is a batch
+    assert actor.forward(obs[:0]).shape == (0, 3)
+    assert layout.features(obs[:0]).shape == (0, LAYOUT.extra_dim)
+
+
+def test_weights_and_policies_pickle_without_their_core_objects() -> None:
+    """The core objects cached beside a LearnedWeights or ObsLayout are rebuilt after
+    unpickling (worker processes receive policies this way)."""
+    weights = network("egocentric", seed=12)
+    obs = sampled_observations(9, seed=13)
+    again = pickle.loads(pickle.dumps(weights))
+    assert again.forward(obs).tobytes() == weights.forward(obs).tobytes()
+    env = coopsearch_env.parallel_env()
+    policy = LearnedPolicy(env, weights=weights)
+    assert pickle.loads(pickle.dumps(policy)).act(obs).tobytes() == policy.act(obs).tobytes()
+    assert pickle.loads(pickle.dumps(LAYOUT)) == LAYOUT

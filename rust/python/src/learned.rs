@@ -2,7 +2,6 @@
 //! (`coopsearch_env.learned`) in the core, the same bits for a row in any batch.
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -18,20 +17,44 @@ use crate::error::to_py;
 fn batch<'a>(obs: &'a PyReadonlyArrayDyn<'_, f32>, width: usize) -> PyResult<(usize, &'a [f32])> {
     let shape = obs.shape();
     if shape.len() != 2 || shape[1] != width {
-        return Err(PyValueError::new_err(format!(
+        return Err(refused(format!(
             "observations must have shape (B, {width}), got {shape:?}"
         )));
     }
-    let data = obs
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("observations must be a C-contiguous float32 array"))?;
+    // (as_slice also takes a Fortran-ordered array, whose rows are not contiguous)
+    let not_rows = || refused("observations must be a C-contiguous float32 array".into());
+    if !obs.is_c_contiguous() {
+        return Err(not_rows());
+    }
+    let data = obs.as_slice().map_err(|_| not_rows())?;
     Ok((shape[0], data))
 }
 
 /// A count from Python, refused when negative.
 fn count(name: &str, value: i64) -> PyResult<usize> {
     usize::try_from(value)
-        .map_err(|_| PyValueError::new_err(format!("feature layout {name} {value}; allowed: >= 0")))
+        .map_err(|_| refused(format!("feature layout {name} {value}; allowed: >= 0")))
+}
+
+/// A refusal of this module as a Python exception (through the one conversion place).
+fn refused(what: String) -> PyErr {
+    to_py(CoreError::Policy(what))
+}
+
+/// `value` as a float32 numpy array of any shape, or a ValueError naming `name`.
+fn float32<'py>(name: &str, value: &Bound<'py, PyAny>) -> PyResult<PyReadonlyArrayDyn<'py, f32>> {
+    value.extract().map_err(|_| {
+        let dtype = value
+            .getattr("dtype")
+            .map_or_else(|_| String::new(), |d| format!(" of dtype {d}"));
+        let kind = value
+            .get_type()
+            .name()
+            .map_or_else(|_| "?".into(), |n| n.to_string());
+        refused(format!(
+            "{name} must be a float32 numpy array; got {kind}{dtype}"
+        ))
+    })
 }
 
 /// The geometry the egocentric features decode an observation with: the area
@@ -77,8 +100,9 @@ impl FeatureLayout {
     fn features<'py>(
         &self,
         py: Python<'py>,
-        obs: PyReadonlyArrayDyn<'py, f32>,
+        obs: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let obs = float32("observations", obs)?;
         let layout = self.features.layout();
         let (rows, data) = batch(&obs, layout.obs_dim())?;
         let extra = layout.extra_dim();
@@ -108,19 +132,18 @@ impl LearnedActor {
         obs_clip=10.0, layout=None
     ))]
     #[allow(clippy::too_many_arguments)]
-    fn new(
-        weights: Vec<PyReadonlyArrayDyn<'_, f32>>,
-        biases: Vec<PyReadonlyArrayDyn<'_, f32>>,
+    fn new<'py>(
+        weights: Vec<Bound<'py, PyAny>>,
+        biases: Vec<Bound<'py, PyAny>>,
         activations: Vec<String>,
-        obs_mean: Option<PyReadonlyArrayDyn<'_, f32>>,
-        obs_var: Option<PyReadonlyArrayDyn<'_, f32>>,
+        obs_mean: Option<Bound<'py, PyAny>>,
+        obs_var: Option<Bound<'py, PyAny>>,
         obs_epsilon: f64,
         obs_clip: f64,
-        layout: Option<PyRef<'_, FeatureLayout>>,
+        layout: Option<PyRef<'py, FeatureLayout>>,
     ) -> PyResult<Self> {
-        let policy = |what: String| to_py(CoreError::Policy(what));
         if weights.len() != biases.len() || weights.len() != activations.len() {
-            return Err(policy(format!(
+            return Err(refused(format!(
                 "{} weights, {} biases and {} activations; an exported actor has one of each \
                  per layer",
                 weights.len(),
@@ -129,29 +152,27 @@ impl LearnedActor {
             )));
         }
         if weights.len() > mlp::MAX_LAYERS {
-            return Err(policy(format!(
+            return Err(refused(format!(
                 "an exported actor has 1 to {} layers, this one {}",
                 mlp::MAX_LAYERS,
                 weights.len()
             )));
         }
         let values = |a: &PyReadonlyArrayDyn<'_, f32>| a.as_array().iter().copied().collect();
-        let layers = weights
-            .iter()
-            .zip(&biases)
-            .zip(&activations)
-            .enumerate()
-            .map(|(k, ((w, b), act))| {
-                let (wv, bv): (Vec<f32>, Vec<f32>) = (values(w), values(b));
-                Dense::new(k, &wv, w.shape(), &bv, b.shape(), act)
-            })
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(to_py)?;
+        let mut layers = Vec::with_capacity(weights.len());
+        for (k, ((w, b), act)) in weights.iter().zip(&biases).zip(&activations).enumerate() {
+            let w = float32(&format!("weights[{k}]"), w)?;
+            let b = float32(&format!("biases[{k}]"), b)?;
+            let (wv, bv): (Vec<f32>, Vec<f32>) = (values(&w), values(&b));
+            layers.push(Dense::new(k, &wv, w.shape(), &bv, b.shape(), act).map_err(to_py)?);
+        }
+        let obs_mean = obs_mean.map(|m| float32("obs_mean", &m)).transpose()?;
+        let obs_var = obs_var.map(|v| float32("obs_var", &v)).transpose()?;
         let normalisation = match (&obs_mean, &obs_var) {
             (None, None) => None,
             (Some(mean), Some(var)) => {
                 if mean.ndim() != 1 || var.ndim() != 1 {
-                    return Err(policy(format!(
+                    return Err(refused(format!(
                         "obs_mean {:?} and obs_var {:?} must be 1-dimensional",
                         mean.shape(),
                         var.shape()
@@ -160,7 +181,7 @@ impl LearnedActor {
                 let (mean, var): (Vec<f32>, Vec<f32>) = (values(mean), values(var));
                 Some(Normalisation::new(&mean, &var, obs_epsilon, obs_clip).map_err(to_py)?)
             }
-            _ => return Err(policy("obs_mean and obs_var come together".into())),
+            _ => return Err(refused("obs_mean and obs_var come together".into())),
         };
         let network = Mlp::new(layers, normalisation).map_err(to_py)?;
         let layout = layout.map(|l| *l.features.layout());
@@ -191,8 +212,9 @@ impl LearnedActor {
     fn forward<'py>(
         &self,
         py: Python<'py>,
-        obs: PyReadonlyArrayDyn<'py, f32>,
+        obs: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let obs = float32("observations", obs)?;
         let (rows, data) = batch(&obs, self.actor.obs_dim())?;
         let width = self.actor.action_dim();
         let mut out = vec![0.0f32; rows * width];
