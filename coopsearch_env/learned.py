@@ -34,7 +34,6 @@ drives any ``n``; it needs the observation size it was trained on (``grid``,
 from __future__ import annotations
 
 import json
-import struct
 import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -365,9 +364,11 @@ def load_weights(path: str | Path) -> LearnedWeights:
 _LOADED: dict[tuple[str, int, int, int], LearnedWeights] = {}
 
 
-#: Members a policy file may have (two per layer and a few more), and the largest text member
-#: (JSON of the metadata, the config, the command), in bytes as stored.
+#: Members a policy file may have (two per layer and a few more), the largest zip directory
+#: (the list of members), and the largest text member (JSON of the metadata, the config, the
+#: command), in bytes as stored.
 MAX_MEMBERS = 2 * MAX_LAYERS + 32
+MAX_DIRECTORY_BYTES = 2**20
 MAX_TEXT_BYTES = 4 * 2**20
 _ARRAY_DTYPES = ("float16", "float32", "float64")
 
@@ -389,9 +390,16 @@ def _read(source: Path) -> LearnedWeights:
 
 
 def _parse(source: Path) -> LearnedWeights:
-    with open(source, "rb") as handle:
-        _check_member_count(handle)
+    with open(source, "rb") as raw:
+        if raw.seek(0, 2) == 0:
+            raise _BadFile("the file is empty (0 bytes)")
+        raw.seek(0)
+        handle = _BoundedReads(raw, MAX_DIRECTORY_BYTES)
         with zipfile.ZipFile(handle) as archive:
+            handle.limit = None  # the directory is read: members are read as checked
+            count = len(archive.infolist())
+            if count > MAX_MEMBERS:
+                raise _BadFile(f"it lists {count} members; a policy file has at most {MAX_MEMBERS}")
             reader = _Members(archive)
             if not reader.has("format") or reader.text("format") != FORMAT:
                 raise _BadFile(f"not an exported coopsearch policy (format {FORMAT!r})")
@@ -450,21 +458,32 @@ def _parse(source: Path) -> LearnedWeights:
                 raise _BadFile(str(exc)) from None
 
 
-def _check_member_count(handle: Any) -> None:
-    """Refuse a file whose zip directory lists more members than a policy has, before
-    ``zipfile`` builds a record for each (a small file can list millions)."""
-    size = handle.seek(0, 2)
-    if size == 0:
-        raise _BadFile("the file is empty (0 bytes)")
-    tail = min(size, 22 + 0xFFFF)  # the end record and its longest comment
-    handle.seek(size - tail)
-    data = handle.read(tail)
-    at = data.rfind(b"PK\x05\x06")
-    if at >= 0 and at + 22 <= len(data):
-        (members,) = struct.unpack_from("<H", data, at + 10)
-        if members > MAX_MEMBERS:
-            raise _BadFile(f"it lists {members} members; a policy file has at most {MAX_MEMBERS}")
-    handle.seek(0)
+class _BoundedReads:
+    """A binary file whose reads, while ``limit`` is set, take at most ``limit`` bytes at
+    once: ``zipfile`` reads a zip's whole directory in one read of the size the file
+    declares, and builds a record per member listed (a small file can list millions)."""
+
+    def __init__(self, handle: Any, limit: int | None) -> None:
+        self._handle = handle
+        self.limit = limit
+
+    def read(self, size: int | None = -1) -> bytes:
+        if self.limit is not None:
+            wanted = size
+            if wanted is None or wanted < 0:
+                here = self._handle.tell()
+                wanted = self._handle.seek(0, 2) - here
+                self._handle.seek(here)
+            if wanted > self.limit:
+                raise _BadFile(
+                    f"its zip directory takes {wanted} bytes; a policy file's takes at most "
+                    f"{self.limit}"
+                )
+        data: bytes = self._handle.read(size)
+        return data
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._handle, name)  # seek, tell, seekable, ...
 
 
 class _Members:

@@ -406,6 +406,28 @@ def test_a_zip_listing_too_many_members_is_refused(
     refused(path, f"lists {len(entries)} members", "at most 160")
 
 
+def test_a_zip_directory_declared_huge_is_refused_before_reading_it(
+    tmp_path: Path, members: dict[str, np.ndarray]
+) -> None:
+    """zipfile reads the whole directory (the list of members) in one read of the size the
+    end record declares: 32 MiB of padding declared part of it is refused unread."""
+    data = policy_file(tmp_path / "good.npz", members).read_bytes()
+    end = data.rindex(b"PK\x05\x06")
+    size, start = struct.unpack_from("<II", data, end + 12)
+    padding = b"\x00" * (32 * 2**20)
+    record = bytearray(data[end:])
+    struct.pack_into("<I", record, 12, size + len(padding))
+    path = tmp_path / "directory.npz"
+    path.write_bytes(data[:start] + padding + data[start:end] + bytes(record))
+    tracemalloc.start()
+    try:
+        refused(path, f"its zip directory takes {size + len(padding)} bytes", "at most 1048576")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 8 * 2**20, f"peak {peak / 2**20:.1f} MiB"
+
+
 def test_files_that_are_not_zips_are_refused(tmp_path: Path) -> None:
     path = tmp_path / "text.npz"
     path.write_text("weights: none\n" * 100)
