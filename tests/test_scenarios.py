@@ -478,6 +478,13 @@ def test_the_cluttered_preset_is_a_set_of_fields() -> None:
     assert defaults.clutter_count == (0, 0)
 
 
+def test_cluttered_combines_with_hotspots() -> None:
+    # clusters among generated obstacles: the prior and the layout of one episode
+    both = coopsearch_env.parallel_env(preset="cluttered", hotspot_clusters=2)
+    both.reset(seed=1)
+    assert both.core.has_prior() and len(both.obstacles()) >= 12
+
+
 # ------------------------------------------------------------------------------ reverse driving
 # v_min down to -v_max: the car backs out of a wall it faces (README "Scenario suite").
 
