@@ -613,7 +613,7 @@ def _env_mode(env: Any, space: spaces.Space[Any]) -> str:
 
 
 class LearnedPolicy:
-    """A trained actor driving agents of a coopsearch env, in numpy.
+    """A trained actor driving agents of a coopsearch env, without torch (inference in the core).
 
     Args:
         env: a coopsearch ``ParallelEnv`` (``possible_agents``, ``observation_space(agent)``,
