@@ -87,6 +87,19 @@ def detection_time(row: dict[str, Any], n_targets: int) -> float:
     return (found * mean_found + (n_targets - found) * row["time"]) / n_targets
 
 
+def paired_difference(
+    rows: Sequence[dict[str, Any]], n: int, column: str, worse: str, better: str
+) -> dict[str, Any]:
+    """``mean_ci`` of ``worse - better`` over the trials both ran on the same world (seed):
+    every policy of a study meets the same worlds, so the pairs take the worlds' spread out."""
+    by_seed = {(r["policy"], r["seed"]): r[column] for r in rows if r["n_agents"] == n}
+    return results.mean_ci(
+        value - by_seed[(better, seed)]
+        for (policy, seed), value in by_seed.items()
+        if policy == worse and (better, seed) in by_seed
+    )
+
+
 def _cell(stat: dict[str, Any], digits: int) -> str:
     if stat["mean"] is None:
         return "-"
@@ -114,9 +127,11 @@ def preset_table(rows: Sequence[dict[str, Any]], policies: Sequence[str]) -> lis
             if len(ranked) >= 2:
                 (best, leader), (second, runner_up) = ranked[0], ranked[1]
                 margin = 100.0 * (second - best) / second if second else 0.0
+                diff = paired_difference(rows, n, column, runner_up, leader)
                 leads.append(
                     f"- n = {n}, {name}: **{leader}** leads ({best:.3f}), "
-                    f"{margin:.1f} % below {runner_up} ({second:.3f})"
+                    f"{margin:.1f} % below {runner_up} ({second:.3f}); paired difference "
+                    f"{_cell(diff, 3)} over {diff['n']} shared worlds"
                 )
     return [*lines, "", *leads]
 

@@ -47,3 +47,17 @@ def test_unknown_presets_are_refused_naming_the_allowed_ones(
         suite.main(["--presets", "moon"])
     err = capsys.readouterr().err
     assert "moon" in err and "cluttered" in err and "hotspots" in err
+
+
+def test_paired_difference_pairs_trials_by_world_seed() -> None:
+    rows = [
+        {"policy": "a", "seed": 1, "n_agents": 6, "m": 3.0},
+        {"policy": "a", "seed": 2, "n_agents": 6, "m": 5.0},
+        {"policy": "b", "seed": 2, "n_agents": 6, "m": 4.0},
+        {"policy": "b", "seed": 1, "n_agents": 6, "m": 1.0},
+        {"policy": "b", "seed": 3, "n_agents": 6, "m": 0.0},  # no partner: left out
+        {"policy": "a", "seed": 1, "n_agents": 10, "m": 9.0},  # another setting
+    ]
+    diff = suite.paired_difference(rows, 6, "m", "a", "b")
+    # pairs by seed: 3 - 1 and 5 - 4
+    assert diff["n"] == 2 and diff["mean"] == pytest.approx(1.5)
