@@ -7,6 +7,7 @@ version, ``gymnasium.make("coopsearch_env/CoopSearch-v0")`` a single-learner Gym
 
 from __future__ import annotations
 
+import json
 from importlib.machinery import EXTENSION_SUFFIXES
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -14,7 +15,7 @@ from pathlib import Path
 # First the compiled core: without it Python would say "cannot import name '_core' from
 # partially initialized module (most likely due to a circular import)", which misleads.
 try:
-    from coopsearch_env import _core  # noqa: F401 - imported first, for its error
+    from coopsearch_env import _core  # imported first, for its error
 except ImportError as _error:
     _folder = Path(__file__).resolve().parent
     _built = [p for s in EXTENSION_SUFFIXES if (p := _folder / f"_core{s}").exists()]
@@ -69,6 +70,19 @@ from coopsearch_env.observation import split_observation
 from coopsearch_env.parallel_env import CoopSearchParallelEnv, FlatInfos
 from coopsearch_env.vector import CoopSearchVectorEnv, vector_env
 
+
+def presets() -> dict[str, dict[str, object]]:
+    """The scenario presets, each with the config fields it sets (those that differ from the
+    default world), as the core defines them: ``parallel_env(preset=name)`` gives that world,
+    and any keyword still overrides a field (README, "Scenario suite")."""
+    default = json.loads(_core.default_config_json())
+    out: dict[str, dict[str, object]] = {}
+    for name in _core.preset_names():
+        fields = json.loads(_core.preset_config_json(name))
+        out[name] = {k: v for k, v in fields.items() if v != default[k]}
+    return out
+
+
 try:
     __version__ = version("coopsearch-env")
 except PackageNotFoundError:  # running from a source tree that was never installed
@@ -83,6 +97,7 @@ __all__ = [
     "__version__",
     "env",
     "parallel_env",
+    "presets",
     "raw_env",
     "split_observation",
     "vector_env",

@@ -578,3 +578,19 @@ def test_v_min_below_minus_v_max_is_refused() -> None:
     with pytest.raises(ValueError, match="v_min") as info:
         coopsearch_env.parallel_env(v_min=-6.0)
     assert "-v_max" in str(info.value)
+
+
+def test_presets_lists_every_preset_with_the_fields_it_sets() -> None:
+    presets = coopsearch_env.presets()
+    assert list(presets) == ["default", "obstacles", "cluttered", "hotspots", "moving"]
+    assert presets["default"] == {}
+    assert presets["cluttered"]["clutter_count"] == [12, 20]
+    assert presets["hotspots"]["hotspot_clusters"] == 3
+    assert presets["moving"]["target_motion"] == "random_walk"
+    for name, fields in presets.items():
+        # the fields alone, on the default world, make the preset's world
+        by_name = coopsearch_env.parallel_env(preset=name, max_steps=5)
+        by_fields = coopsearch_env.parallel_env(**fields, max_steps=5)
+        by_name.reset(seed=3)
+        by_fields.reset(seed=3)
+        assert by_name.core.to_bytes() == by_fields.core.to_bytes(), name

@@ -20,7 +20,7 @@ fn default_config_json() -> String {
     Config::default().to_json()
 }
 
-/// The full config of a named preset (`"default"` or `"obstacles"`), as JSON.
+/// The full config of a named preset (one of `preset_names()`), as JSON.
 #[pyfunction]
 fn preset_config_json(name: &str) -> PyResult<String> {
     Config::preset(name).map(|c| c.to_json()).map_err(to_py)
