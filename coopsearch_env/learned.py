@@ -69,14 +69,15 @@ FORMAT = "coopsearch-mlp-v1"
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 #: Shipped policy names and the action mode each was trained in.
 SHIPPED: dict[str, str] = {"learned": "control", "learned-hybrid": "hybrid"}
-#: How to train the shipped policies when their files are missing (the command that made a
-#: shipped file is recorded inside it, ``metadata["command"]``).
+#: How to train the shipped policies when their files are missing: the commands that made them
+#: (recorded inside each file, ``metadata["command"]``), with ``--features none`` spelled out
+#: (it was the default then) and an export.
 TRAIN_COMMANDS: dict[str, str] = {
-    "learned": "python baselines/train.py --action-mode control --features egocentric "
-    "--total-steps 20000000 --out results/train/learned "
+    "learned": "python baselines/train.py --action-mode control --features none "
+    "--total-steps 6000000 --eval-every 1000000 --eval-episodes 16 --out results/train/control "
     "--export coopsearch_env/weights/learned.npz",
-    "learned-hybrid": "python baselines/train.py --action-mode hybrid --features egocentric "
-    "--total-steps 10000000 --out results/train/learned-hybrid "
+    "learned-hybrid": "python baselines/train.py --action-mode hybrid --features none "
+    "--total-steps 6000000 --eval-every 1000000 --eval-episodes 16 --out results/train/hybrid "
     "--export coopsearch_env/weights/learned-hybrid.npz",
 }
 
