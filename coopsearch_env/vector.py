@@ -42,7 +42,6 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from coopsearch_env import _core
-from coopsearch_env.actions import make_codec
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.parallel_env import next_seed
 from coopsearch_env.seeding import MAX_SEED, SeedError, SeedTypeError, require_seed
@@ -211,19 +210,17 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self.obs_dim = int(self._sim.obs_dim)
         self.state_dim = int(self._sim.state_dim)
         self.metric_names: list[str] = list(self._sim.metric_names)
-        codec = make_codec(
-            config.action_mode,
-            self.n_agents,
-            config.v_min,
-            config.v_max,
-            config.phi_max,
-            config.clip_actions,
-        )
         low, high = template.obs_bounds()
         self.single_observation_space = spaces.Box(
             np.asarray(low), np.asarray(high), dtype=np.float32
         )
-        self.single_action_space = codec.make_space()
+        # the space the core's decoder reads (a Box of -1..1 numbers, or a Discrete index)
+        kind, size = self._sim.action_space_spec
+        self.single_action_space: spaces.Space[Any] = (
+            spaces.Discrete(size)
+            if kind == "discrete"
+            else spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
+        )
         self.observation_space = batch_space(
             batch_space(self.single_observation_space, self.n_agents), self.num_envs
         )
@@ -235,8 +232,8 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
             np.asarray(s_low), np.asarray(s_high), dtype=np.float32
         )
         self.state_space = batch_space(self.single_state_space, self.num_envs)
-        self._discrete = config.action_mode == "discrete"
-        self._width = 1 if self._discrete else int(self.single_action_space.shape[0])
+        self._discrete = kind == "discrete"
+        self._width = 1 if self._discrete else size
         self._reused = self._new_buffers()
         self._lock = threading.Lock()
         self._seed_rng: np.random.Generator | None = None
@@ -484,7 +481,7 @@ def _python_bytes_per_env(
     bytes per entry), the reused step buffers, a fresh set per step and the previous set the
     caller still holds (three sets; four observation arrays more in same-step mode, for
     ``final_obs``), the float64 copy of the actions and ``state()``'s array. Measured at the
-    defaults: about 30 KiB per sub-environment beside the core's 123 KiB.
+    defaults: about 30 KiB per sub-environment beside the core's 62 KiB.
     """
     n = config.n_agents
     width = 1 if config.action_mode == "discrete" else (3 if config.action_mode == "hybrid" else 2)

@@ -259,8 +259,7 @@ impl Simulator {
         let cfg = &self.config;
         let instant = cfg.dt / cfg.scan_substeps as f64;
         if self.eta_table.is_empty() {
-            self.eta_table = EtaTable::new(instant, cfg.tau);
-            self.target_table = EtaTable::new(instant, cfg.tau_target);
+            (self.eta_table, self.target_table) = EtaTable::pair(instant, cfg.tau, cfg.tau_target);
         }
         self.metrics = Metrics::new(
             self.grid.len(),
@@ -866,8 +865,8 @@ impl Simulator {
         let c = &sim.config;
         let obstacles = std::mem::take(&mut sim.world.obstacles);
         sim.world = World::new(c.width, c.height, obstacles);
-        sim.eta_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau);
-        sim.target_table = EtaTable::new(c.dt / c.scan_substeps as f64, c.tau_target);
+        (sim.eta_table, sim.target_table) =
+            EtaTable::pair(c.dt / c.scan_substeps as f64, c.tau, c.tau_target);
         sim.check_state().map_err(CoreError::Serialization)?;
         let c = &sim.config;
         sim.prior = prior_map(c, &sim.world, &sim.grid, &sim.hotspots);

@@ -3,6 +3,8 @@
 //! A last-scan time of `-inf` stands for "never", which makes the same
 //! formulas give 1 without a special case.
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 /// The last-scan time of something never scanned.
@@ -39,16 +41,31 @@ pub fn eta_integrals_from_decays(span: f64, e0: f64, e1: f64, tau: f64) -> (f64,
 /// Longest table of [`EtaTable`]; longer memories fall back to `exp`.
 const MAX_TABLE: usize = 1 << 16;
 
+impl Default for EtaTable {
+    /// No entries (a placeholder before the config is known).
+    fn default() -> Self {
+        EtaTable {
+            etas: Arc::from(Vec::new()),
+            inv_instant: 0.0,
+            tau: 0.0,
+            saturates: false,
+        }
+    }
+}
+
 /// `eta` after a whole number of sensing instants, from a table instead of
 /// `exp`. Scans and step ends fall on instants `i * h`, so `t - last` is a
 /// whole number `g` of instants for every stored time, and `eta` is
 /// `1 - exp(-g h / tau)` up to rounding; past the table's end it is 1
 /// exactly (the decay is below half an ulp of 1). Times off the instant grid
 /// (a hand-built state) take the exact formula.
-#[derive(Debug, Clone, Default, PartialEq)]
+///
+/// The entries are shared (an `Arc`): every clone of a simulator, such as the
+/// sub-environments of a vector env, reads one copy.
+#[derive(Debug, Clone, PartialEq)]
 pub struct EtaTable {
     /// `1 - exp(-g h / tau)`, `g = 0 ..`.
-    etas: Vec<f64>,
+    etas: Arc<[f64]>,
     inv_instant: f64,
     tau: f64,
     /// Whether gaps past the table give 1 exactly.
@@ -68,11 +85,27 @@ impl EtaTable {
             etas.push(1.0 - decay);
         }
         EtaTable {
-            etas,
+            etas: etas.into(),
             inv_instant: 1.0 / instant,
             tau,
             saturates,
         }
+    }
+
+    /// The tables of `tau` and `tau_target`, one set of entries when the two are equal.
+    pub fn pair(instant: f64, tau: f64, tau_target: f64) -> (Self, Self) {
+        let cells = EtaTable::new(instant, tau);
+        let targets = if tau_target.to_bits() == tau.to_bits() {
+            cells.clone()
+        } else {
+            EtaTable::new(instant, tau_target)
+        };
+        (cells, targets)
+    }
+
+    /// Whether `self` and `other` read the same entries in memory.
+    pub fn shares_entries_with(&self, other: &EtaTable) -> bool {
+        Arc::ptr_eq(&self.etas, &other.etas)
     }
 
     /// No entries (a placeholder before the config is known).
@@ -184,6 +217,19 @@ mod tests {
         let long = EtaTable::new(1e-3, 1e3);
         let t = (MAX_TABLE + 10) as f64 * 1e-3;
         assert!((long.eta(t, 0.0) - eta(t, 0.0, 1e3)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn equal_memories_and_clones_share_one_table() {
+        let (cells, targets) = EtaTable::pair(0.125, 10.0, 10.0);
+        assert!(cells.shares_entries_with(&targets));
+        assert!(cells.clone().shares_entries_with(&cells));
+        let (cells, targets) = EtaTable::pair(0.125, 10.0, 20.0);
+        assert!(!cells.shares_entries_with(&targets));
+        assert_eq!(targets, EtaTable::new(0.125, 20.0));
+        // a fresh table of the same settings reads equal, from its own entries
+        let fresh = EtaTable::new(0.125, 10.0);
+        assert!(fresh == cells && !fresh.shares_entries_with(&cells));
     }
 
     #[test]

@@ -460,29 +460,26 @@ impl VectorSim {
 }
 
 /// Memory one sub-environment of `template`'s config takes in the core,
-/// estimated in bytes: its two `eta` lookup tables (8 bytes per entry, an
-/// entry per sensing instant until the decay is below half an ulp of 1, at
-/// most 2^16), three times its serialised state (the state in memory, with
+/// estimated in bytes: twice its serialised state (the state in memory, with
 /// its working buffers and allocator slack), and in the modes with a planner
-/// action what the planner keeps per agent once it has planned.
+/// action what the planner keeps per agent once it has planned. The `eta`
+/// lookup tables are shared by all sub-environments (cloned from one
+/// template), so they do not count per sub-environment.
 ///
-/// Measured against the resident memory of 256 to 512 sub-environments
-/// reset and stepped 10 times (one thread), the estimate lies within 0.98 to
-/// 1.21 times it over grid, agent, target, planner, `scan_substeps` and `tau`
-/// settings (123 KiB measured at the defaults, 137 KiB estimated).
+/// Measured against the resident memory of the core alone with 512 to 1,024
+/// sub-environments reset and stepped 10 times (one thread, the buffers
+/// allocated before), the estimate lies within 0.96 to 1.16 times it at the
+/// defaults, a 40x20 grid and 12 agents, hybrid and control (62 KiB measured
+/// at the defaults, 70 KiB estimated).
 pub fn core_bytes_per_env(template: &Simulator, mode: ActionMode) -> usize {
     let c = template.config();
-    let instant = c.dt / c.scan_substeps as f64;
-    // 1 - exp(-x) rounds to 1 once exp(-x) < 2^-54, that is x > 54 ln 2
-    let entries = |tau: f64| ((54.0 * std::f64::consts::LN_2 * tau / instant).ceil()).min(65536.0);
-    let tables = 8 * (entries(c.tau) + entries(c.tau_target)) as usize;
     let planner = match mode {
         ActionMode::Control => 0,
         ActionMode::Hybrid | ActionMode::Discrete => {
             c.n_agents * (330 * c.planner_branches + 50 * c.planner_nodes + 2400)
         }
     };
-    std::mem::size_of::<Simulator>() + tables + 3 * template.to_bytes().len() + planner
+    std::mem::size_of::<Simulator>() + 2 * template.to_bytes().len() + planner
 }
 
 /// Memory this process can still take, in bytes, where the system says
@@ -742,11 +739,13 @@ mod tests {
             core_bytes_per_env(&Simulator::new(c).unwrap(), mode)
         };
         let base = at(&|_| {}, ActionMode::Hybrid);
-        assert!((100 << 10..200 << 10).contains(&base), "{base}");
+        assert!((50 << 10..100 << 10).contains(&base), "{base}");
         assert!(at(&|c| c.grid = [40, 20], ActionMode::Hybrid) > base + (50 << 10));
         assert!(at(&|c| c.n_agents = 12, ActionMode::Hybrid) > base + (30 << 10));
         assert!(at(&|_| {}, ActionMode::Control) < base);
-        assert!(at(&|c| c.tau = 1000.0, ActionMode::Hybrid) > base + (400 << 10));
+        // the eta tables are shared by the sub-environments: tau costs nothing per one
+        // (only the config's few bytes of JSON differ)
+        assert!(at(&|c| c.tau = 1000.0, ActionMode::Hybrid).abs_diff(base) < 64);
     }
 
     #[test]

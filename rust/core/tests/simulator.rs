@@ -425,3 +425,26 @@ fn impossible_spawn_is_a_config_error() {
     let inside = explicit(&[[40.0, 65.0, 0.0]], Config::preset("obstacles").unwrap());
     assert!(Simulator::new(inside).is_err());
 }
+
+#[test]
+fn sub_environments_share_one_eta_table() {
+    use coopsearch_core::action::ActionMode;
+    use coopsearch_core::vector::{Autoreset, VectorSim};
+    let venv = VectorSim::new(
+        Config::default(),
+        3,
+        ActionMode::Hybrid,
+        true,
+        Autoreset::NextStep,
+        Some(1),
+        0,
+    )
+    .unwrap();
+    let first = venv.env(0).unwrap().eta_table();
+    for i in 1..3 {
+        assert!(venv.env(i).unwrap().eta_table().shares_entries_with(first));
+    }
+    // a loaded state builds its own, equal table
+    let loaded = Simulator::from_bytes(&venv.env(1).unwrap().to_bytes()).unwrap();
+    assert!(loaded.eta_table() == first && !loaded.eta_table().shares_entries_with(first));
+}
