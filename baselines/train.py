@@ -23,8 +23,10 @@ which the exported actor computes as well).
 ``--learner lean`` trains the same PPO (the same networks, normalisation, losses and options)
 with ``baselines/ppo.py`` instead of SB3: a loop in plain PyTorch over the vector env's own
 arrays, on the GPU where torch sees one; it checkpoints ``learner.pt`` instead of
-``model.zip`` and ends with its time breakdown (env, inference, update). ``docs/training.md``
-has both learners' speed and learning curves.
+``model.zip`` and ends with its time breakdown (env, inference, update). Its defaults are its
+throughput settings, one epoch of minibatches of 1600 at a learning rate of 1e-3 (SB3's: four
+epochs of 6400 at 3e-4; ``LEARNER_DEFAULTS``); ``docs/training.md`` has both learners' speed
+and what they learn at equal agent-steps.
 
 Every ``--eval-every`` agent-steps (at the first rollout boundary after it that is also an
 episode boundary, so no training episode is cut) the actor is exported to numpy and evaluated
@@ -120,6 +122,16 @@ RUN_ONLY = (
 #: The figures of ``summary.json`` that describe the session that trained the last steps.
 SESSION_FIGURES = ("session_steps", "session_s", "agent_steps_per_s", "rollout_s", "update_s",
                    "eval_s")  # fmt: skip
+#: PPO options whose default depends on ``--learner``. SB3's are the reference settings. The
+#: lean learner's are its throughput settings: one epoch of 24 minibatches of 1600 per
+#: rollout (as many gradient steps as SB3's four epochs of 6400, a quarter of the compute)
+#: with a larger step; after 2 M agent-steps at n = 6 its held-out M'[eta] was 0.397
+#: [0.375, 0.410] over 3 seeds against SB3's 0.406 [0.401, 0.415] (docs/training.md); one
+#: epoch at SB3's 3e-4 learned less (0.426, one seed).
+LEARNER_DEFAULTS: dict[str, dict[str, Any]] = {
+    "sb3": {"n_epochs": 4, "batch_size": 6400, "learning_rate": 3e-4},
+    "lean": {"n_epochs": 1, "batch_size": 1600, "learning_rate": 1e-3},
+}
 #: Config fields with their own option.
 RESERVED = {
     "n_agents": "--agents",
@@ -249,9 +261,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ppo = parser.add_argument_group("PPO")
     ppo.add_argument("--n-steps", type=_positive_int, default=200, help="rollout steps per slot")
-    ppo.add_argument("--batch-size", type=_positive_int, default=6400)
-    ppo.add_argument("--n-epochs", type=_positive_int, default=4)
-    ppo.add_argument("--learning-rate", type=_fraction, default=3e-4)
+    ppo.add_argument(
+        "--batch-size", type=_positive_int, default=None, help="minibatch (sb3: 6400, lean: 1600)"
+    )
+    ppo.add_argument(
+        "--n-epochs", type=_positive_int, default=None, help="epochs per rollout (sb3: 4, lean: 1)"
+    )
+    ppo.add_argument(
+        "--learning-rate", type=_fraction, default=None, help="Adam's (sb3: 3e-4, lean: 1e-3)"
+    )
     ppo.add_argument("--anneal-lr", action=argparse.BooleanOptionalAction, default=False)
     ppo.add_argument("--gamma", type=_fraction, default=0.99)
     ppo.add_argument("--gae-lambda", type=_fraction, default=0.95)
@@ -289,7 +307,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for name in ("gamma", "gae_lambda"):
         if getattr(args, name) > 1:
             raise TrainError(f"--{name.replace('_', '-')} must be in [0, 1]")
-    return args
+    return learner_defaults(args)
+
+
+def learner_defaults(args: argparse.Namespace, learner: str | None = None) -> argparse.Namespace:
+    """A copy of ``args`` whose unset PPO options take ``learner``'s defaults
+    (:data:`LEARNER_DEFAULTS`; ``learner``: ``args.learner`` unless given)."""
+    out = argparse.Namespace(**vars(args))
+    out.learner = learner or args.learner
+    for name, value in LEARNER_DEFAULTS[out.learner].items():
+        if getattr(out, name) is None:
+            setattr(out, name, value)
+    return out
 
 
 def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:

@@ -26,9 +26,9 @@ learner is built), and then prints, for every trainer, agent-steps per second en
 the lean trainer's ratio to it and where the time went: the env (stepping, the egocentric
 features and the normalisation; for SB3 its whole ``VecEnv`` stack), inference (the
 networks' rollout passes; for SB3 the rest of its rollout loop) and the update. Each learner
-takes ``--n-epochs`` and ``--batch-size`` unless ``--lean-n-epochs`` and
-``--lean-batch-size`` are given (to set the lean learner's throughput settings beside SB3's
-reference ones in one run).
+takes its own defaults for ``--n-epochs``, ``--batch-size`` and ``--learning-rate``
+(``train.LEARNER_DEFAULTS``: SB3's reference settings, the lean learner's throughput ones)
+unless they are given.
 
 Needs the ``[train]`` extra (``pip install "coopsearch-env[train]"``: torch,
 stable-baselines3, supersuit), imported before anything runs (supersuit only with
@@ -192,12 +192,6 @@ def main(argv: list[str] | None = None) -> int:
         help="measure train.py --learner lean (baselines/ppo.py) first",
     )
     parser.add_argument(
-        "--lean-n-epochs", type=train._positive_int, default=None, help="default: --n-epochs"
-    )
-    parser.add_argument(
-        "--lean-batch-size", type=train._positive_int, default=None, help="default: --batch-size"
-    )
-    parser.add_argument(
         "--supersuit-cpus",
         type=int,
         nargs="*",
@@ -217,12 +211,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     torch.set_num_threads(args.torch_threads)
     slots = args.num_envs * config.n_agents
-    lean_args = argparse.Namespace(**vars(args))
-    lean_args.n_epochs = args.lean_n_epochs or args.n_epochs
-    lean_args.batch_size = args.lean_batch_size or args.batch_size
+    # each learner with its own defaults for the PPO options not given (train.LEARNER_DEFAULTS)
+    lean_args = train.learner_defaults(args, "lean")
+    args = train.learner_defaults(args, "sb3")
     print(
         f"PPO {args.net} {args.activation}, n_steps {args.n_steps}, SB3 batch {args.batch_size} "
-        f"x {args.n_epochs} epochs, lean batch {lean_args.batch_size} x {lean_args.n_epochs} "
+        f"x {args.n_epochs} epochs (lr {args.learning_rate:g}), lean batch "
+        f"{lean_args.batch_size} x {lean_args.n_epochs} (lr {lean_args.learning_rate:g}) "
         f"epochs, {args.num_envs} sub-environments x {config.n_agents} agents = {slots} slots, "
         f"action_mode {config.action_mode}, features {args.features}, ~{args.seconds:g} s each",
         flush=True,

@@ -221,3 +221,14 @@ def test_train_py_lean_resumes_bit_for_bit(trained: Path, tmp_path: Path) -> Non
     assert [r["mean_uncertainty"] for r in _evals(trained)] == [
         r["mean_uncertainty"] for r in _evals(out)
     ]
+
+
+def test_each_learner_has_its_own_ppo_defaults_unless_given() -> None:
+    import train
+
+    sb3, lean = train.parse_args([]), train.parse_args(["--learner", "lean"])
+    assert (sb3.n_epochs, sb3.batch_size, sb3.learning_rate) == (4, 6400, 3e-4)
+    assert (lean.n_epochs, lean.batch_size, lean.learning_rate) == (1, 1600, 1e-3)
+    given = train.parse_args(["--learner", "lean", "--n-epochs", "3", "--batch-size", "800"])
+    assert (given.n_epochs, given.batch_size, given.learning_rate) == (3, 800, 1e-3)
+    assert train.learner_defaults(given, "sb3").n_epochs == 3
