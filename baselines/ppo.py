@@ -199,10 +199,12 @@ class ActorCritic(nn.Module):
         self.log_std = nn.Parameter(torch.full((action_dim,), float(log_std)))
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
-        return self.action_head(self.actor(x))
+        out: torch.Tensor = self.action_head(self.actor(x))
+        return out
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
-        return self.value_head(self.critic(x)).squeeze(-1)
+        out: torch.Tensor = self.value_head(self.critic(x))
+        return out.squeeze(-1)
 
     def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
         z = (actions - mean) * torch.exp(-self.log_std)
@@ -252,7 +254,9 @@ class LeanPPO:
         self.obs_dim = env.obs_dim
         extra = self.layout.extra_dim if settings.features == "egocentric" else 0
         self.input_dim = self.obs_dim + extra
-        self.action_dim = int(env.single_action_space.shape[0])
+        shape = env.single_action_space.shape
+        assert shape is not None  # a Box: control or hybrid
+        self.action_dim = int(shape[0])
         rollout = self.slots * settings.n_steps
         if rollout % settings.batch_size:
             raise ValueError(
@@ -280,7 +284,10 @@ class LeanPPO:
         self.logger = _Log()
         self.timings = {"env_s": 0.0, "inference_s": 0.0, "update_s": 0.0}
         t, n, d, a = settings.n_steps, self.slots, self.input_dim, self.action_dim
-        zeros = lambda *shape: torch.zeros(shape, device=self.device)  # noqa: E731
+
+        def zeros(*shape: int) -> torch.Tensor:
+            return torch.zeros(shape, device=self.device)
+
         self.buf_obs, self.buf_actions = zeros(t, n, d), zeros(t, n, a)
         self.buf_log_prob, self.buf_values = zeros(t, n), zeros(t, n)
         self.buf_rewards, self.buf_starts = zeros(t, n), zeros(t, n)
@@ -425,7 +432,7 @@ class LeanPPO:
                     stop = True
                     break
                 self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                loss.backward()  # type: ignore[no-untyped-call]
                 nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm)
                 self.optimizer.step()
                 for key, value in parts.items():
@@ -441,8 +448,8 @@ class LeanPPO:
         out["explained_variance"] = explained
         out["std"] = float(torch.exp(net.log_std.detach()).mean())
         keys = {"policy": "policy_gradient_loss", "value": "value_loss", "entropy": "entropy_loss"}
-        for key, value in out.items():
-            self.logger.record(f"train/{keys.get(key, key)}", value)
+        for key, figure in out.items():
+            self.logger.record(f"train/{keys.get(key, key)}", figure)
         self.timings["update_s"] += time.perf_counter() - start
         return out
 
