@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"PPO {args.net} {args.activation}, n_steps {args.n_steps}, SB3 batch {args.batch_size} "
         f"x {args.n_epochs} epochs (lr {args.learning_rate:g}), lean batch "
-        f"{lean_args.batch_size} x {lean_args.n_epochs} (lr {lean_args.learning_rate:g}) "
+        f"{lean_args.batch_size} x {lean_args.n_epochs} epochs (lr {lean_args.learning_rate:g}), "
         f"epochs, {args.num_envs} sub-environments x {config.n_agents} agents = {slots} slots, "
         f"action_mode {config.action_mode}, features {args.features}, ~{args.seconds:g} s each",
         flush=True,
