@@ -177,6 +177,23 @@ def test_spaces_describe_the_arrays():
     assert discrete.action_space.shape == (2, 3)
 
 
+@pytest.mark.parametrize(
+    ("mode", "spec"),
+    [("hybrid", ("box", 3)), ("control", ("box", 2)), ("discrete", ("discrete", 12))],
+)
+def test_the_action_space_is_the_one_the_core_decodes(mode, spec):
+    # the vector env asks the core for its action space (no Python codec): the space is the
+    # ParallelEnv's, and every action sampled from it is accepted by the core
+    venv = vector_env(2, action_mode=mode, **SMALL)
+    assert venv._sim.action_space_spec == spec
+    env = coopsearch_env.parallel_env(action_mode=mode, **SMALL)
+    assert venv.single_action_space == env.action_space(env.possible_agents[0])
+    venv.reset(seed=0)
+    venv.action_space.seed(1)
+    for _ in range(3):
+        venv.step(venv.action_space.sample())
+
+
 def test_copy_false_reuses_its_buffers_and_copy_true_does_not():
     reused = vector_env(2, copy=False, **SMALL)
     a, _ = reused.reset(seed=0)

@@ -36,6 +36,8 @@ pub struct VectorSimulator {
     state_dim: usize,
     num_threads: usize,
     metric_names: Vec<String>,
+    /// One agent's action space as the core's decoder reads it.
+    action_space_spec: (&'static str, usize),
 }
 
 /// The error of a call that meets another thread's call on the same vector simulator.
@@ -197,6 +199,10 @@ impl VectorSimulator {
             state_dim: inner.state_dim(),
             num_threads: inner.num_threads(),
             metric_names: inner.metric_names().iter().map(|s| s.to_string()).collect(),
+            action_space_spec: match inner.decoder().mode {
+                ActionMode::Discrete => ("discrete", inner.decoder().n_discrete()),
+                mode => ("box", mode.width()),
+            },
             inner: Mutex::new(inner),
         })
     }
@@ -224,6 +230,14 @@ impl VectorSimulator {
     #[getter]
     fn num_threads(&self) -> usize {
         self.num_threads
+    }
+
+    /// One agent's action space: `("box", width)` for `width` real numbers in
+    /// `[-1, 1]` (the continuous modes), or `("discrete", n)` for an index in
+    /// `[0, n - 1]`, the last meaning "use the IDC planner".
+    #[getter]
+    fn action_space_spec(&self) -> (&'static str, usize) {
+        self.action_space_spec
     }
 
     #[getter]
