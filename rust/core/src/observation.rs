@@ -17,6 +17,7 @@
 use crate::config::Config;
 
 use crate::sim::Simulator;
+use crate::uncertainty::EtaTable;
 
 pub const POSE_LEN: usize = 6;
 pub const NEIGHBOR_LEN: usize = 6;
@@ -189,6 +190,23 @@ fn time_left(sim: &Simulator) -> f32 {
     (1.0 - sim.step_count() as f64 / c.max_steps as f64).max(0.0) as f32
 }
 
+/// Appends `eta` of every cell at `t`, from the cells' last-scan times, as `f32`.
+/// Neighbouring cells are often scanned at the same instant (or never): a run
+/// of equal times reuses the value of its first cell instead of looking it up
+/// again (the same value, as `eta` depends on the time alone).
+fn push_map_etas(table: &EtaTable, t: f64, last_scan: &[f64], out: &mut impl Extend<f32>) {
+    let Some(&first) = last_scan.first() else {
+        return;
+    };
+    let mut previous = (first.to_bits(), table.eta(t, first) as f32);
+    out.extend(last_scan.iter().map(|&last| {
+        if last.to_bits() != previous.0 {
+            previous = (last.to_bits(), table.eta(t, last) as f32);
+        }
+        previous.1
+    }));
+}
+
 /// Appends agent `agent`'s observation to `out` (a `Vec`, or a [`SliceWriter`]
 /// over an output buffer).
 pub fn write_observation(sim: &Simulator, agent: usize, out: &mut impl Extend<f32>) {
@@ -196,8 +214,7 @@ pub fn write_observation(sim: &Simulator, agent: usize, out: &mut impl Extend<f3
     let t = sim.time();
     push_pose(sim, agent, out);
     let map = sim.agent_map(agent);
-    let table = sim.eta_table();
-    out.extend(map.last_scan.iter().map(|&last| table.eta(t, last) as f32));
+    push_map_etas(sim.eta_table(), t, &map.last_scan, out);
     let me = sim.poses()[agent];
     let radius = c.perception_radius().max(f64::MIN_POSITIVE);
     let clip = |v: f64| (v as f32).clamp(-NEIGHBOR_CLIP, NEIGHBOR_CLIP);
@@ -317,8 +334,7 @@ pub fn write_state(sim: &Simulator, out: &mut impl Extend<f32>) {
         push_pose(sim, i, out);
     }
     let map = sim.global_map();
-    let table = sim.eta_table();
-    out.extend(map.last_scan.iter().map(|&last| table.eta(t, last) as f32));
+    push_map_etas(sim.eta_table(), t, &map.last_scan, out);
     for (k, target) in sim.targets().iter().enumerate() {
         out.extend([
             (target.x / c.width) as f32,
@@ -335,6 +351,38 @@ pub fn write_state(sim: &Simulator, out: &mut impl Extend<f32>) {
 mod tests {
     use super::*;
     use crate::Config;
+
+    #[test]
+    fn runs_of_equal_scan_times_give_each_cell_its_own_eta() {
+        use crate::uncertainty::NEVER;
+        let (h, tau) = (0.125, 10.0);
+        let table = EtaTable::new(h, tau);
+        let t = 40.0 * h;
+        // runs, singles, never, off the grid, a NaN and -0.0 beside 0.0
+        let last = [
+            NEVER,
+            NEVER,
+            0.0,
+            0.0,
+            -0.0,
+            2.0 * h,
+            2.0 * h,
+            0.3,
+            f64::NAN,
+            f64::NAN,
+            5.0 * h,
+            NEVER,
+        ];
+        let mut got = Vec::new();
+        push_map_etas(&table, t, &last, &mut got);
+        let want: Vec<f32> = last.iter().map(|&l| table.eta(t, l) as f32).collect();
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(&want) {
+            assert_eq!(g.to_bits(), w.to_bits(), "{got:?} {want:?}");
+        }
+        push_map_etas(&table, t, &[], &mut got);
+        assert_eq!(got.len(), want.len());
+    }
 
     #[test]
     fn slice_writer_writes_runs_of_known_and_unknown_length() {
