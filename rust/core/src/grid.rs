@@ -50,10 +50,8 @@ impl Grid {
     pub fn for_cells_within(&self, p: Vec2, radius: f64, mut visit: impl FnMut(usize)) {
         let range = |centre: f64, size: f64, count: usize| {
             // Centres are at (i + 0.5) * size; keep those in [centre - r, centre + r].
-            let lo = ((centre - radius) / size - 0.5).ceil().max(0.0);
-            let hi = ((centre + radius) / size - 0.5)
-                .floor()
-                .min(count as f64 - 1.0);
+            let lo = ceil_whole((centre - radius) / size - 0.5).max(0.0);
+            let hi = floor_whole((centre + radius) / size - 0.5).min(count as f64 - 1.0);
             (lo as i64, hi as i64)
         };
         let (x0, x1) = range(p.x, self.cell_w, self.nx);
@@ -71,9 +69,80 @@ impl Grid {
     }
 }
 
+/// Below this size every `f64` is a whole number.
+const WHOLE: f64 = 4_503_599_627_370_496.0; // 2^52
+
+/// `x.ceil()` up to the sign of a zero, by truncation: without SSE4.1 `ceil`
+/// is a software routine of some 30 instructions, and a scan calls it for
+/// every agent at every sensing instant.
+#[inline]
+fn ceil_whole(x: f64) -> f64 {
+    if x.abs() < WHOLE {
+        let t = x as i64 as f64;
+        if t < x {
+            t + 1.0
+        } else {
+            t
+        }
+    } else {
+        x // whole already, infinite or NaN
+    }
+}
+
+/// `x.floor()` up to the sign of a zero, as [`ceil_whole`].
+#[inline]
+fn floor_whole(x: f64) -> f64 {
+    if x.abs() < WHOLE {
+        let t = x as i64 as f64;
+        if t > x {
+            t - 1.0
+        } else {
+            t
+        }
+    } else {
+        x
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rounding_by_truncation_matches_ceil_and_floor() {
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5, -2.5, 1e-300, -1e-300];
+        values.extend([WHOLE - 0.5, -(WHOLE - 0.5), WHOLE, -WHOLE, 1e300, -1e300]);
+        values.extend([f64::INFINITY, f64::NEG_INFINITY, f64::MAX, f64::MIN]);
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            values.push((x >> 11) as f64 / (1u64 << 53) as f64 * 400.0 - 200.0);
+            values.push(f64::from_bits(x)); // any finite or not
+        }
+        for &v in &values {
+            if v.is_nan() {
+                assert!(ceil_whole(v).is_nan() && floor_whole(v).is_nan());
+                continue;
+            }
+            // equal as numbers (a zero's sign may differ) and as the indices drawn from them
+            assert!(
+                ceil_whole(v) == v.ceil() && floor_whole(v) == v.floor(),
+                "{v:e}"
+            );
+            assert_eq!(
+                ceil_whole(v).max(0.0) as i64,
+                v.ceil().max(0.0) as i64,
+                "{v:e}"
+            );
+            assert_eq!(
+                floor_whole(v).min(9.0) as i64,
+                v.floor().min(9.0) as i64,
+                "{v:e}"
+            );
+        }
+    }
 
     fn cells_within(g: &Grid, p: Vec2, r: f64) -> Vec<usize> {
         let mut v = Vec::new();
