@@ -120,10 +120,13 @@ impl EtaTable {
             return 1.0;
         }
         let gap = (t - last) * self.inv_instant;
-        // Rounded by truncation (`round` is a library call without SSE4.1).
-        let g = (gap + 0.5) as usize;
+        // Rounded by truncation (`round` is a library call without SSE4.1),
+        // to a `u32` (a shorter conversion than to `usize`): a gap of 2^32
+        // instants or more fails the check and takes the formula, which past
+        // the table's end gives what the table would (1 where it saturates).
+        let g = (gap + 0.5) as u32;
         if gap > -0.5 && (gap - g as f64).abs() <= 1e-6 {
-            match self.etas.get(g) {
+            match self.etas.get(g as usize) {
                 Some(&e) => return e,
                 None if self.saturates => return 1.0,
                 None => {}
@@ -211,12 +214,20 @@ mod tests {
             assert!((a - b).abs() <= 4.0 * f64::EPSILON, "{g}: {a} {b}");
         }
         assert_eq!(table.eta(0.5 + 1e5 * h, 0.5), 1.0);
+        // Gaps about 2^32 instants and past 2^32 (beyond the u32 rounding): still 1.
+        for g in [(1u64 << 32) - 1, 1 << 32, (1 << 32) + 1, 1 << 40, 1 << 60] {
+            assert_eq!(table.eta(g as f64 * h, 0.0), 1.0, "{g}");
+        }
         // Off the instant grid: the exact formula.
         assert_eq!(table.eta(1.3, 0.2), eta(1.3, 0.2, tau));
         // A memory too long to tabulate falls back to exp past the table.
         let long = EtaTable::new(1e-3, 1e3);
         let t = (MAX_TABLE + 10) as f64 * 1e-3;
         assert!((long.eta(t, 0.0) - eta(t, 0.0, 1e3)).abs() < 1e-12);
+        for g in [(1u64 << 32) - 1, 1 << 32, 1 << 40] {
+            let t = g as f64 * 1e-3;
+            assert_eq!(long.eta(t, 0.0), eta(t, 0.0, 1e3), "{g}");
+        }
     }
 
     #[test]
