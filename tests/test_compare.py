@@ -625,8 +625,10 @@ def test_ctrl_c_during_the_figures_exits_as_during_the_trials(tmp_path: Path) ->
     """A real SIGINT while the figures are drawn: the trials' one line and status 130, no
     traceback (it was a KeyboardInterrupt traceback and status -2); the trials are kept."""
     setup = (
-        "import os, signal, study_figures\n"
-        "study_figures.make_figures = lambda *a, **k: os.kill(os.getpid(), signal.SIGINT)"
+        "import os, signal, time, study_figures\n"
+        # the handler runs at the interpreter's next check, which a sleep makes certain
+        "study_figures.make_figures = lambda *a, **k: (os.kill(os.getpid(), signal.SIGINT), "
+        "time.sleep(60))"
     )
     done = run_patched(setup, *TINY, "--workers", "1", "--out", tmp_path)
     assert done.returncode == 130, done.stderr
