@@ -626,6 +626,9 @@ def test_ctrl_c_during_the_figures_exits_as_during_the_trials(tmp_path: Path) ->
     traceback (it was a KeyboardInterrupt traceback and status -2); the trials are kept."""
     setup = (
         "import os, signal, time, study_figures\n"
+        # Ctrl-C as in a terminal: a shell's background job (a CI runner's, say) starts its
+        # children with SIGINT ignored, and Python then installs no handler for it
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         # the handler runs at the interpreter's next check, which a sleep makes certain
         "study_figures.make_figures = lambda *a, **k: (os.kill(os.getpid(), signal.SIGINT), "
         "time.sleep(60))"
