@@ -23,7 +23,7 @@ use crate::config::Config;
 use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
 use crate::grid::Grid;
-use crate::spawn::{random_point, ATTEMPTS, WALL_MARGIN};
+use crate::spawn::{free_point, ATTEMPTS, WALL_MARGIN};
 use crate::world::World;
 
 /// Midpoint-rule points per cell side used to integrate the prior.
@@ -45,16 +45,13 @@ pub fn admissible(config: &Config, world: &World, p: Vec2) -> bool {
 pub fn cluster_centres<R: Rng>(config: &Config, world: &World, rng: &mut R) -> Result<Vec<Vec2>> {
     (0..config.hotspot_clusters)
         .map(|k| {
-            (0..ATTEMPTS)
-                .map(|_| random_point(config, rng))
-                .find(|&p| world.is_free(p))
-                .ok_or_else(|| {
-                    CoreError::config(
-                        "hotspot_clusters",
-                        format!("no free point found for the centre of cluster {k}"),
-                        "obstacles that leave part of the area free",
-                    )
-                })
+            free_point(config, world, rng).ok_or_else(|| {
+                CoreError::config(
+                    "hotspot_clusters",
+                    format!("no free point found for the centre of cluster {k}"),
+                    "obstacles that leave part of the area free",
+                )
+            })
         })
         .collect()
 }
@@ -81,9 +78,7 @@ pub fn clustered_targets<R: Rng>(
                     })
                     .find(|&p| admissible(config, world, p))
             } else {
-                (0..ATTEMPTS)
-                    .map(|_| random_point(config, rng))
-                    .find(|&p| world.is_free(p))
+                free_point(config, world, rng)
             };
             found.ok_or_else(|| {
                 CoreError::config(
@@ -210,28 +205,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn targets_come_from_the_clusters() {
-        let config = Config {
-            hotspot_weight: 1.0,
-            n_targets: 60,
-            ..hotspots()
-        };
+    /// Targets within three spreads of the nearest centre, and all targets, over 30 seeds
+    /// of an open field.
+    fn near_the_centres(config: &Config) -> (usize, usize) {
         let world = World::new(config.width, config.height, vec![]);
-        let mut within = 0;
-        let mut total = 0;
+        let (mut within, mut total) = (0, 0);
         for seed in 0..30 {
             let centres =
-                cluster_centres(&config, &world, &mut stream(seed, Stream::Hotspots)).unwrap();
-            let targets = clustered_targets(
-                &config,
-                &world,
-                &centres,
-                &mut stream(seed, Stream::Targets),
-            )
-            .unwrap();
+                cluster_centres(config, &world, &mut stream(seed, Stream::Hotspots)).unwrap();
+            let targets =
+                clustered_targets(config, &world, &centres, &mut stream(seed, Stream::Targets))
+                    .unwrap();
             for t in &targets {
-                assert!(admissible(&config, &world, *t));
+                assert!(admissible(config, &world, *t));
                 total += 1;
                 let d = centres
                     .iter()
@@ -240,6 +226,17 @@ mod tests {
                 within += usize::from(d <= 3.0 * config.hotspot_spread);
             }
         }
+        (within, total)
+    }
+
+    #[test]
+    fn targets_come_from_the_clusters() {
+        let config = Config {
+            hotspot_weight: 1.0,
+            n_targets: 60,
+            ..hotspots()
+        };
+        let (within, total) = near_the_centres(&config);
         // A 2-d normal lies within 3 standard deviations with probability 0.989
         // (truncation at the walls only moves draws inward).
         assert!(within as f64 > 0.97 * total as f64, "{within} of {total}");
@@ -253,27 +250,7 @@ mod tests {
             n_targets: 60,
             ..hotspots()
         };
-        let world = World::new(config.width, config.height, vec![]);
-        let (mut within, mut total) = (0, 0);
-        for seed in 0..30 {
-            let centres =
-                cluster_centres(&config, &world, &mut stream(seed, Stream::Hotspots)).unwrap();
-            let targets = clustered_targets(
-                &config,
-                &world,
-                &centres,
-                &mut stream(seed, Stream::Targets),
-            )
-            .unwrap();
-            for t in &targets {
-                total += 1;
-                let d = centres
-                    .iter()
-                    .map(|c| (t - c).norm())
-                    .fold(f64::INFINITY, f64::min);
-                within += usize::from(d <= 3.0 * config.hotspot_spread);
-            }
-        }
+        let (within, total) = near_the_centres(&config);
         assert!((within as f64) < 0.6 * total as f64, "{within} of {total}");
     }
 

@@ -83,18 +83,22 @@ fn turning_room(config: &Config) -> f64 {
 pub fn target_positions<R: Rng>(config: &Config, world: &World, rng: &mut R) -> Result<Vec<Vec2>> {
     (0..config.n_targets)
         .map(|k| {
-            (0..ATTEMPTS)
-                .map(|_| random_point(config, rng))
-                .find(|&p| world.is_free(p))
-                .ok_or_else(|| {
-                    CoreError::config(
-                        "obstacles",
-                        format!("no free point found for target {k}"),
-                        "obstacles that leave part of the area free",
-                    )
-                })
+            free_point(config, world, rng).ok_or_else(|| {
+                CoreError::config(
+                    "obstacles",
+                    format!("no free point found for target {k}"),
+                    "obstacles that leave part of the area free",
+                )
+            })
         })
         .collect()
+}
+
+/// A uniform free point of the area (away from the walls), or `None` after `ATTEMPTS` draws.
+pub(crate) fn free_point<R: Rng>(config: &Config, world: &World, rng: &mut R) -> Option<Vec2> {
+    (0..ATTEMPTS)
+        .map(|_| random_point(config, rng))
+        .find(|&p| world.is_free(p))
 }
 
 pub(crate) fn random_point<R: Rng>(config: &Config, rng: &mut R) -> Vec2 {
