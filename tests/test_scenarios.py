@@ -88,10 +88,10 @@ def test_the_vector_env_is_the_parallel_env_with_seed_plus_index(
             assert venv.core.env_bytes(i) == env.core.to_bytes()
 
 
-@pytest.mark.parametrize("preset", ["hotspots", "moving"])
-@pytest.mark.parametrize("policy", POLICIES)
-def test_every_policy_runs_an_episode(preset: str, policy: str) -> None:
-    # the shipped learned policy takes the default observation: obs_prior stays off
+def play_episode(preset: str, policy: str) -> dict[str, float]:
+    """A 40-step episode of ``policy`` on ``preset``, every action in its space; the
+    episode's metrics. The shipped learned policy takes the default observation, so
+    obs_prior stays off."""
     mode = "control" if policy == "learned" else "hybrid"
     env = coopsearch_env.parallel_env(
         preset=preset, max_steps=40, action_mode=mode, **policy_config(policy)
@@ -108,6 +108,13 @@ def test_every_policy_runs_an_episode(preset: str, policy: str) -> None:
     assert steps == 40
     metrics = env.core.metrics()
     assert 0.0 < metrics["mean_uncertainty"] <= 1.0
+    return metrics
+
+
+@pytest.mark.parametrize("preset", ["hotspots", "moving"])
+@pytest.mark.parametrize("policy", POLICIES)
+def test_every_policy_runs_an_episode(preset: str, policy: str) -> None:
+    play_episode(preset, policy)
 
 
 @pytest.mark.parametrize("preset", ["hotspots", "moving"])
@@ -344,22 +351,7 @@ def test_the_cluttered_vector_env_is_the_parallel_env_with_seed_plus_index() -> 
 
 @pytest.mark.parametrize("policy", POLICIES)
 def test_every_policy_runs_a_cluttered_episode(policy: str) -> None:
-    mode = "control" if policy == "learned" else "hybrid"
-    env = coopsearch_env.parallel_env(
-        preset="cluttered", max_steps=40, action_mode=mode, **policy_config(policy)
-    )
-    agent = make_policy(policy, env, 3)
-    observations, _ = env.reset(seed=3)
-    agent.reset(3)
-    steps = 0
-    while env.agents:
-        actions = agent(observations)
-        assert all(env.action_space(a).contains(actions[a]) for a in env.agents)
-        observations, *_ = env.step(actions)
-        steps += 1
-    assert steps == 40
-    metrics = env.core.metrics()
-    assert 0.0 < metrics["mean_uncertainty"] <= 1.0
+    metrics = play_episode("cluttered", policy)
     if policy != "learned":
         # the planner and the scripted checks know the episode's obstacles
         assert metrics["obstacle_collisions"] <= 1, metrics
