@@ -617,7 +617,12 @@ def run_patched(setup: str, *args: str | Path) -> subprocess.CompletedProcess[st
         ]
     )
     return subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+        cwd=BASELINES,  # not the checkout, whose source folder would shadow the installed package
     )
 
 

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -233,13 +234,13 @@ print(json.dumps(out))
 """
 
 
-def test_num_envs_beyond_the_available_memory_is_a_memory_error_up_front() -> None:
+def test_num_envs_beyond_the_available_memory_is_a_memory_error_up_front(tmp_path: Path) -> None:
     """Under a 1 GiB address-space headroom, 65,536 and 2**20 sub-environments (about 10 GiB
     and 150 GiB) are refused with a MemoryError naming ``num_envs``, what it needs and what is
     available, before anything is allocated (before: an abort, or numpy's MemoryError from
     Gymnasium's batch_space); 8 sub-environments still run."""
     done = subprocess.run(
-        [sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=120, cwd=tmp_path
     )
     assert done.returncode == 0, done.stderr[-2000:]
     out = json.loads(done.stdout.strip().splitlines()[-1])
@@ -252,7 +253,7 @@ def test_num_envs_beyond_the_available_memory_is_a_memory_error_up_front() -> No
     assert "of Python buffers" in out["65536"]
 
 
-def test_the_memory_estimate_is_near_what_a_sub_environment_takes() -> None:
+def test_the_memory_estimate_is_near_what_a_sub_environment_takes(tmp_path: Path) -> None:
     """The refusal's per-sub-environment figure against the resident memory that 256
     sub-environments reset and stepped take (in a fresh process): within a factor 1.6."""
     child = r"""
@@ -280,7 +281,7 @@ except MemoryError as exc:
 print(json.dumps([measured, estimate]))
 """
     done = subprocess.run(
-        [sys.executable, "-c", child], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", child], capture_output=True, text=True, timeout=120, cwd=tmp_path
     )
     assert done.returncode == 0, done.stderr[-2000:]
     measured, estimate = json.loads(done.stdout.strip().splitlines()[-1])
