@@ -88,6 +88,19 @@ def test_the_vector_env_is_the_parallel_env_with_seed_plus_index(
             assert venv.core.env_bytes(i) == env.core.to_bytes()
 
 
+def assert_core_rollout_is_the_stepped_episode(config: Any, policy: str, seed: int) -> None:
+    """The core's rollout of ``policy`` and the ParallelEnv stepped by its Python driver give
+    the same episode metrics, bit for bit."""
+    (episode,) = run_episodes(config, policy, [seed])
+    env = coopsearch_env.parallel_env(config=config)
+    agent = make_policy(policy, env, seed)
+    observations, _ = env.reset(seed=seed)
+    agent.reset(seed)
+    while env.agents:
+        observations, *_ = env.step(agent(observations))
+    np.testing.assert_equal(episode.metrics, dict(env.core.metrics()))
+
+
 def play_episode(preset: str, policy: str) -> dict[str, float]:
     """A 40-step episode of ``policy`` on ``preset``, every action in its space; the
     episode's metrics. The shipped learned policy takes the default observation, so
@@ -122,13 +135,7 @@ def test_greedy_rolled_out_in_the_core_is_the_stepped_episode(preset: str) -> No
     # the core's rollout gives the greedy controller the prior from the simulator, the
     # Python policy reads it from the env: the same episodes bit for bit
     config = CoopSearchConfig.from_kwargs(preset=preset, n_agents=4, max_steps=50)
-    (episode,) = run_episodes(config, "greedy", [8])
-    env = coopsearch_env.parallel_env(config=config)
-    agent = make_policy("greedy", env, 8)
-    observations, _ = env.reset(seed=8)
-    while env.agents:
-        observations, *_ = env.step(agent(observations))
-    np.testing.assert_equal(episode.metrics, dict(env.core.metrics()))
+    assert_core_rollout_is_the_stepped_episode(config, "greedy", 8)
 
 
 def test_greedy_uses_the_prior_and_lawnmower_and_random_ignore_it() -> None:
@@ -386,14 +393,7 @@ def test_cluttered_scripted_episodes_in_the_core_are_the_stepped_ones(policy: st
     # the core's rollout gives the controllers the obstacles from the simulator, the Python
     # policy from the env at every call: the same episodes bit for bit
     config = CoopSearchConfig.from_kwargs(preset="cluttered", n_agents=4, max_steps=50)
-    (episode,) = run_episodes(config, policy, [9])
-    env = coopsearch_env.parallel_env(config=config)
-    agent = make_policy(policy, env, 9)
-    observations, _ = env.reset(seed=9)
-    agent.reset(9)
-    while env.agents:
-        observations, *_ = env.step(agent(observations))
-    np.testing.assert_equal(episode.metrics, dict(env.core.metrics()))
+    assert_core_rollout_is_the_stepped_episode(config, policy, 9)
 
 
 def test_a_pickled_cluttered_env_keeps_its_layout() -> None:
@@ -556,14 +556,7 @@ def test_a_car_facing_a_wall_backs_out_when_it_can_reverse(policy: str) -> None:
 def test_reverse_episodes_in_the_core_are_the_stepped_ones() -> None:
     config = CoopSearchConfig.from_kwargs(v_min=-5.0, n_agents=4, max_steps=40)
     for policy in ("random", "lawnmower", "greedy"):
-        (episode,) = run_episodes(config, policy, [6])
-        env = coopsearch_env.parallel_env(config=config)
-        agent = make_policy(policy, env, 6)
-        observations, _ = env.reset(seed=6)
-        agent.reset(6)
-        while env.agents:
-            observations, *_ = env.step(agent(observations))
-        np.testing.assert_equal(episode.metrics, dict(env.core.metrics()))
+        assert_core_rollout_is_the_stepped_episode(config, policy, 6)
 
 
 def test_v_min_below_minus_v_max_is_refused() -> None:
