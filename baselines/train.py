@@ -662,26 +662,39 @@ class Trainer:
         self.venv = make_venv(self.args, self.config)
         self.base_env = self.venv.venv if isinstance(self.venv, VecNormalize) else self.venv
         if resume:
-            folder = self._latest()
-            assert folder is not None
-            with open(folder / "state.pkl", "rb") as handle:
-                saved = pickle.load(handle)
-            self.state = RunState(**saved["run"])
-            self.wall_base = self.state.wall_s
+            folder, rng = self._load_run_state()
             if isinstance(self.venv, VecNormalize):
                 self.venv = VecNormalize.load(str(folder / "vecnormalize.pkl"), self.base_env)
             self.model = PPO.load(
                 folder / "model.zip", env=self.venv, device="cpu", tensorboard_log=tensorboard
             )
-            self._truncate_log(self.state.step)
-            self._restart_envs(reset_stats=False)
-            _set_rng_state(saved["rng"])
-            print(f"resuming {self.out} from step {self.state.step:,}", flush=True)
+            self._resume_from(rng)
         else:
             self.model = make_model(self.args, self.venv, tensorboard)
-            self._restart_envs(reset_stats=True)
-            with open(self.out / "progress.csv", "w", newline="") as handle:
-                csv.DictWriter(handle, CSV_FIELDS).writeheader()
+            self._start_fresh()
+
+    def _load_run_state(self) -> tuple[Path, dict[str, Any]]:
+        """The latest checkpoint's folder and random state; the run's own state restored."""
+        folder = self._latest()
+        assert folder is not None
+        with open(folder / "state.pkl", "rb") as handle:
+            saved = pickle.load(handle)
+        self.state = RunState(**saved["run"])
+        self.wall_base = self.state.wall_s
+        return folder, saved["rng"]
+
+    def _resume_from(self, rng: dict[str, Any]) -> None:
+        """After the learner is loaded: the log cut at the checkpoint, fresh episodes seeded
+        from it, the random state as it was."""
+        self._truncate_log(self.state.step)
+        self._restart_envs(reset_stats=False)
+        _set_rng_state(rng)
+        print(f"resuming {self.out} from step {self.state.step:,}", flush=True)
+
+    def _start_fresh(self) -> None:
+        self._restart_envs(reset_stats=True)
+        with open(self.out / "progress.csv", "w", newline="") as handle:
+            csv.DictWriter(handle, CSV_FIELDS).writeheader()
 
     def _restart_envs(self, reset_stats: bool) -> None:
         """Every training sub-environment at a fresh episode seeded from (seed, checkpoint)."""
@@ -1033,24 +1046,14 @@ class LeanTrainer(Trainer):
         except ValueError as exc:
             raise TrainError(str(exc)) from None
         if resume:
-            folder = self._latest()
-            assert folder is not None
-            with open(folder / "state.pkl", "rb") as handle:
-                saved = pickle.load(handle)
-            self.state = RunState(**saved["run"])
-            self.wall_base = self.state.wall_s
+            folder, rng = self._load_run_state()
             state = torch.load(
                 folder / "learner.pt", map_location=self.model.device, weights_only=False
             )
             self.model.load_state_dict(state)
-            self._truncate_log(self.state.step)
-            self._restart_envs(reset_stats=False)
-            _set_rng_state(saved["rng"])
-            print(f"resuming {self.out} from step {self.state.step:,}", flush=True)
+            self._resume_from(rng)
         else:
-            self._restart_envs(reset_stats=True)
-            with open(self.out / "progress.csv", "w", newline="") as handle:
-                csv.DictWriter(handle, CSV_FIELDS).writeheader()
+            self._start_fresh()
 
     def _restart_envs(self, reset_stats: bool) -> None:
         self.model.reset(train_seed(self.args.seed, self.state.checkpoint), reset_stats)
