@@ -110,6 +110,47 @@ impl Obstacle {
         }
     }
 
+    /// Distance from `origin` along the ray `origin + t dir` (`t >= 0`, `dir` a
+    /// unit vector) to the first point of the obstacle: `Some(0.0)` when
+    /// `origin` is inside or on the boundary, `None` when the ray misses it.
+    /// Exact: a quadratic for circles, edge intersections for polygons and
+    /// rectangles (which touching a vertex or sliding along an edge counts as
+    /// meeting).
+    pub fn ray_distance(&self, origin: Vec2, dir: Vec2) -> Option<f64> {
+        if self.contains(origin) {
+            return Some(0.0);
+        }
+        match self {
+            Obstacle::Circle { center, radius } => {
+                // |f + t dir|^2 = r^2 with f = origin - centre, outside (c > 0):
+                // both roots share a sign, negative unless the ray heads inwards.
+                let f = origin - Vec2::new(center[0], center[1]);
+                let (a, b, c) = (
+                    dir.norm_squared(),
+                    f.dot(&dir),
+                    f.norm_squared() - radius * radius,
+                );
+                let disc = b * b - a * c;
+                if b >= 0.0 || disc < 0.0 {
+                    return None;
+                }
+                // The near root c / (a t_far), free of the cancellation in -b - sqrt(disc).
+                Some(c / (disc.sqrt() - b))
+            }
+            Obstacle::Rect { min, max } => ray_polygon_distance(
+                origin,
+                dir,
+                &[
+                    [min[0], min[1]],
+                    [max[0], min[1]],
+                    [max[0], max[1]],
+                    [min[0], max[1]],
+                ],
+            ),
+            Obstacle::Polygon { vertices } => ray_polygon_distance(origin, dir, vertices),
+        }
+    }
+
     /// A circle `(centre, radius)` that holds the whole obstacle, used to skip
     /// exact checks for arcs that cannot reach it.
     pub fn bounding_circle(&self) -> (Vec2, f64) {
@@ -162,6 +203,32 @@ fn segment_distance(p: Vec2, a: [f64; 2], b: [f64; 2]) -> f64 {
     let ab = b - a;
     let s = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
     (p - (a + s * ab)).norm()
+}
+
+/// The smallest `t >= 0` at which the ray `origin + t dir` meets an edge of
+/// the polygon, `None` when it meets none.
+fn ray_polygon_distance(origin: Vec2, dir: Vec2, vertices: &[[f64; 2]]) -> Option<f64> {
+    let cross = |u: Vec2, v: Vec2| u.x * v.y - u.y * v.x;
+    let n = vertices.len();
+    let mut nearest: Option<f64> = None;
+    for k in 0..n {
+        let a = Vec2::new(vertices[k][0], vertices[k][1]);
+        let b = vertices[(k + 1) % n];
+        let edge = Vec2::new(b[0], b[1]) - a;
+        // origin + t dir = a + s edge: Cramer's rule on the 2 x 2 system.
+        let denom = cross(dir, edge);
+        if denom == 0.0 {
+            // Parallel: a ray along the edge meets the neighbouring edges at its ends.
+            continue;
+        }
+        let w = a - origin;
+        let t = cross(w, edge) / denom;
+        let s = cross(w, dir) / denom;
+        if t >= 0.0 && (0.0..=1.0).contains(&s) && nearest.is_none_or(|best| t < best) {
+            nearest = Some(t);
+        }
+    }
+    nearest
 }
 
 /// Cross product of consecutive edges at each vertex.
@@ -236,6 +303,88 @@ mod tests {
         assert_eq!(tri.distance(p), 3.0);
         assert!((tri.distance(Vec2::new(2.0, 2.0)) - 2f64.sqrt()).abs() < 1e-15);
         assert_eq!(tri.distance(Vec2::new(0.5, 0.5)), 0.0);
+    }
+
+    fn unit(x: f64, y: f64) -> Vec2 {
+        Vec2::new(x, y).normalize()
+    }
+
+    fn close(got: Option<f64>, want: f64) {
+        let got = got.expect("the ray should meet the obstacle");
+        assert!((got - want).abs() < 1e-12, "{got} against {want}");
+    }
+
+    #[test]
+    fn rays_meet_circles_at_the_near_root() {
+        let o = Vec2::new(0.0, 0.0);
+        let c = Obstacle::circle([10.0, 0.0], 2.0);
+        assert_eq!(c.ray_distance(o, unit(1.0, 0.0)), Some(8.0));
+        assert_eq!(c.ray_distance(o, unit(-1.0, 0.0)), None); // behind
+        assert_eq!(c.ray_distance(o, unit(0.0, 1.0)), None); // beside
+        assert_eq!(
+            c.ray_distance(Vec2::new(10.5, 0.5), unit(1.0, 0.0)),
+            Some(0.0)
+        );
+        assert_eq!(
+            c.ray_distance(Vec2::new(12.0, 0.0), unit(1.0, 0.0)),
+            Some(0.0)
+        );
+        // diagonal: 10 sqrt 2 to the centre, less the radius
+        let d = Obstacle::circle([10.0, 10.0], 2f64.sqrt());
+        close(d.ray_distance(o, unit(1.0, 1.0)), 9.0 * 2f64.sqrt());
+        // tangent at (5, 0)
+        close(
+            Obstacle::circle([5.0, 2.0], 2.0).ray_distance(o, unit(1.0, 0.0)),
+            5.0,
+        );
+        // off-centre chord: y = 1.2 meets x^2 + y^2 = 4 at x = -1.6
+        close(
+            Obstacle::circle([0.0, 0.0], 2.0).ray_distance(Vec2::new(-7.0, 1.2), unit(1.0, 0.0)),
+            5.4,
+        );
+    }
+
+    #[test]
+    fn rays_meet_rects_and_polygons_at_their_first_edge() {
+        let o = Vec2::new(0.0, 0.0);
+        let r = Obstacle::rect([4.0, -1.0], [6.0, 1.0]);
+        assert_eq!(r.ray_distance(o, unit(1.0, 0.0)), Some(4.0));
+        assert_eq!(
+            r.ray_distance(Vec2::new(5.0, 5.0), unit(0.0, -1.0)),
+            Some(4.0)
+        );
+        assert_eq!(r.ray_distance(o, unit(-1.0, 0.0)), None);
+        assert_eq!(r.ray_distance(o, unit(0.0, 1.0)), None);
+        assert_eq!(
+            r.ray_distance(Vec2::new(5.0, 0.0), unit(1.0, 0.0)),
+            Some(0.0)
+        );
+        // through a corner, and along an edge (met at the near edge's end)
+        close(
+            Obstacle::rect([2.0, 2.0], [3.0, 3.0]).ray_distance(o, unit(1.0, 1.0)),
+            2.0 * 2f64.sqrt(),
+        );
+        assert_eq!(
+            Obstacle::rect([2.0, 0.0], [4.0, 1.0]).ray_distance(o, unit(1.0, 0.0)),
+            Some(2.0)
+        );
+        // a slanted edge x + y = 4, met at (2, 2); either orientation
+        let ccw = vec![[0.0, 4.0], [4.0, 0.0], [4.0, 4.0]];
+        let cw: Vec<[f64; 2]> = ccw.iter().rev().copied().collect();
+        for vertices in [ccw, cw] {
+            let tri = Obstacle::polygon(vertices);
+            close(tri.ray_distance(o, unit(1.0, 1.0)), 2.0 * 2f64.sqrt());
+            // from the right, the vertical edge x = 4 at y = 3
+            assert_eq!(
+                tri.ray_distance(Vec2::new(10.0, 3.0), unit(-1.0, 0.0)),
+                Some(6.0)
+            );
+            assert_eq!(tri.ray_distance(o, unit(-1.0, -1.0)), None);
+            assert_eq!(
+                tri.ray_distance(Vec2::new(3.0, 3.0), unit(1.0, 0.0)),
+                Some(0.0)
+            );
+        }
     }
 
     #[test]

@@ -91,6 +91,37 @@ impl World {
         nearest
     }
 
+    /// Distance from `p` along the ray `p + t dir` (`dir` a unit vector) to the
+    /// first point of a wall or an obstacle, at most `max`; 0 when `p` is not
+    /// free. Exact (no marching): each wall and each obstacle is intersected
+    /// once, and an obstacle whose bounding circle lies farther from the ray's
+    /// first `nearest` metres than its radius is skipped (it cannot be met
+    /// sooner, so the answer is that of every obstacle checked).
+    pub fn ray_distance(&self, p: Vec2, dir: Vec2, max: f64) -> f64 {
+        if !self.is_free(p) {
+            return 0.0;
+        }
+        let mut nearest = max;
+        for (position, step, side) in [(p.x, dir.x, self.width), (p.y, dir.y, self.height)] {
+            if step > 0.0 {
+                nearest = nearest.min((side - position) / step);
+            } else if step < 0.0 {
+                nearest = nearest.min(-position / step);
+            }
+        }
+        for (o, (c, r)) in self.obstacles.iter().zip(&self.bounds) {
+            // The point of the segment [p, p + nearest dir] closest to the centre.
+            let along = (c - p).dot(&dir).clamp(0.0, nearest);
+            if (p + along * dir - c).norm() > r + BOUND_SLACK {
+                continue;
+            }
+            if let Some(t) = o.ray_distance(p, dir) {
+                nearest = nearest.min(t);
+            }
+        }
+        nearest
+    }
+
     /// Drives from `start` for `duration` seconds, stopping at the last free
     /// point of the arc if it would enter a wall or an obstacle.
     ///
@@ -226,6 +257,118 @@ mod tests {
             let inside = obstacles.iter().any(|o| o.contains(p));
             let in_area = p.x >= 0.0 && p.x <= 150.0 && p.y >= 0.0 && p.y <= 100.0;
             assert_eq!(w.is_free(p), in_area && !inside, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn rays_stop_at_the_walls_straight_and_diagonal_within_the_range() {
+        let w = World::new(100.0, 50.0, vec![]);
+        let p = Vec2::new(30.0, 20.0);
+        assert_eq!(w.ray_distance(p, Vec2::new(1.0, 0.0), 1e3), 70.0);
+        assert_eq!(w.ray_distance(p, Vec2::new(-1.0, 0.0), 1e3), 30.0);
+        assert_eq!(w.ray_distance(p, Vec2::new(0.0, 1.0), 1e3), 30.0);
+        assert_eq!(w.ray_distance(p, Vec2::new(0.0, -1.0), 1e3), 20.0);
+        // 45 degrees: the top wall at (60, 50), 30 sqrt 2 away
+        let diagonal = Vec2::new(1.0, 1.0).normalize();
+        assert!((w.ray_distance(p, diagonal, 1e3) - 30.0 * 2f64.sqrt()).abs() < 1e-12);
+        // 30 degrees below the leftward horizontal: from (30, 20) the left
+        // wall, 30 / cos 30 away; from (60, 20) the bottom wall, 20 / sin 30 = 40
+        let down_left = Vec2::new(-(3f64.sqrt()) / 2.0, -0.5);
+        let left_wall = 60.0 / 3f64.sqrt();
+        assert!((w.ray_distance(p, down_left, 1e3) - left_wall).abs() < 1e-12);
+        let q = Vec2::new(60.0, 20.0);
+        assert!((w.ray_distance(q, down_left, 1e3) - 40.0).abs() < 1e-12);
+        assert_eq!(w.ray_distance(p, Vec2::new(1.0, 0.0), 10.0), 10.0);
+        assert_eq!(
+            w.ray_distance(Vec2::new(0.0, 20.0), Vec2::new(-1.0, 0.0), 10.0),
+            0.0
+        );
+        assert_eq!(
+            w.ray_distance(Vec2::new(-1.0, 20.0), Vec2::new(1.0, 0.0), 10.0),
+            0.0
+        );
+    }
+
+    #[test]
+    fn rays_stop_at_the_nearest_obstacle_and_give_0_inside_one() {
+        let w = World::new(
+            100.0,
+            50.0,
+            vec![
+                Obstacle::circle([60.0, 20.0], 5.0),
+                Obstacle::rect([40.0, 15.0], [45.0, 25.0]),
+            ],
+        );
+        let p = Vec2::new(30.0, 20.0);
+        assert_eq!(w.ray_distance(p, Vec2::new(1.0, 0.0), 1e3), 10.0);
+        assert_eq!(
+            w.ray_distance(Vec2::new(50.0, 20.0), Vec2::new(1.0, 0.0), 1e3),
+            5.0
+        );
+        assert_eq!(
+            w.ray_distance(Vec2::new(50.0, 20.0), Vec2::new(1.0, 0.0), 3.0),
+            3.0
+        );
+        assert_eq!(
+            w.ray_distance(Vec2::new(60.0, 21.0), Vec2::new(0.0, 1.0), 1e3),
+            0.0
+        );
+        assert_eq!(
+            w.ray_distance(Vec2::new(42.0, 20.0), Vec2::new(0.0, 1.0), 1e3),
+            0.0
+        );
+    }
+
+    #[test]
+    fn bounding_circles_skip_no_obstacle_a_ray_meets() {
+        // Every skipped exact test changes no answer: the ray distance is that
+        // of all walls and obstacles, bit for bit, from points in and around them.
+        let obstacles = vec![
+            Obstacle::circle([40.0, 65.0], 8.0),
+            Obstacle::circle([110.0, 30.0], 10.0),
+            Obstacle::rect([70.0, 45.0], [85.0, 80.0]),
+            Obstacle::polygon(vec![[20.0, 15.0], [45.0, 20.0], [30.0, 35.0]]),
+            Obstacle::polygon(vec![
+                [115.0, 70.0],
+                [130.0, 65.0],
+                [138.0, 80.0],
+                [122.0, 88.0],
+            ]),
+        ];
+        let w = World::new(150.0, 100.0, obstacles.clone());
+        for i in 0..=75 {
+            for j in 0..=50 {
+                let p = Vec2::new(i as f64 * 2.0, j as f64 * 2.0);
+                for k in 0..16 {
+                    let (sin, cos) = (std::f64::consts::TAU * k as f64 / 16.0 + 0.1).sin_cos();
+                    let dir = Vec2::new(cos, sin);
+                    let want = if w.is_free(p) {
+                        let walls = [(p.x, cos, 150.0), (p.y, sin, 100.0)]
+                            .iter()
+                            .map(|&(at, step, side)| {
+                                if step > 0.0 {
+                                    (side - at) / step
+                                } else if step < 0.0 {
+                                    -at / step
+                                } else {
+                                    f64::INFINITY
+                                }
+                            })
+                            .fold(60.0, f64::min);
+                        obstacles
+                            .iter()
+                            .filter_map(|o| o.ray_distance(p, dir))
+                            .fold(walls, f64::min)
+                    } else {
+                        0.0
+                    };
+                    assert_eq!(
+                        w.ray_distance(p, dir, 60.0).to_bits(),
+                        want.to_bits(),
+                        "{p:?} {k}"
+                    );
+                }
+            }
         }
     }
 
