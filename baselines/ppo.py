@@ -45,7 +45,7 @@ from torch import nn
 from coopsearch_env.learned import LearnedWeights, ObsLayout, egocentric_features
 from coopsearch_env.vector import CoopSearchVectorEnv
 
-__all__ = ["LeanPPO", "PPOSettings", "RunningMeanStd", "gae", "ppo_loss"]
+__all__ = ["EnvMix", "LeanPPO", "MixStep", "PPOSettings", "RunningMeanStd", "gae", "ppo_loss"]
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -214,6 +214,122 @@ class ActorCritic(nn.Module):
         return (0.5 + _LOG_SQRT_2PI + self.log_std).sum()
 
 
+# ------------------------------------------------------------------------------ the envs
+@dataclass
+class MixStep:
+    """One step of every slot of an :class:`EnvMix`: ``obs`` ``(slots, obs_dim)``, ``rewards``,
+    ``terminated``, ``truncated`` ``(slots,)``; of the sub-environments whose episode ended,
+    the slots of their agents (``finished_slots``) and their metrics (``episodes``); of the
+    slots cut by the time limit, their indices and last observations (``cut_slots``,
+    ``cut_obs``)."""
+
+    obs: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    finished_slots: np.ndarray
+    episodes: list[dict[str, float]]
+    cut_slots: np.ndarray
+    cut_obs: np.ndarray
+
+
+class EnvMix:
+    """Vector envs of several configs (presets, team sizes, noise levels) stepped as one batch
+    of agent slots: env 0's agents first, then env 1's, and so on.
+
+    Every env must give observations of one layout (area, grid, neighbour slots, targets,
+    optional parts) and take actions of one width, so that one shared network acts for all
+    of them; team sizes may differ. Sub-environment ``j`` of the mix (counting across the envs
+    in order) is seeded ``seed + j`` at :meth:`reset`, as one vector env seeds its own.
+    """
+
+    def __init__(self, envs: CoopSearchVectorEnv | list[CoopSearchVectorEnv]) -> None:
+        self.envs = [envs] if isinstance(envs, CoopSearchVectorEnv) else list(envs)
+        if not self.envs:
+            raise ValueError("an EnvMix needs at least one vector env")
+        for env in self.envs:
+            if env.autoreset_mode != AutoresetMode.SAME_STEP or env.copy:
+                raise ValueError(
+                    "LeanPPO needs a vector env with autoreset_mode='same_step', copy=False"
+                )
+            if env.config.action_mode not in ("control", "hybrid"):
+                raise ValueError(
+                    f"LeanPPO trains continuous actions; action_mode "
+                    f"{env.config.action_mode!r} is not one of 'control', 'hybrid'"
+                )
+        first = self.envs[0]
+        self.config = first.config
+        self.layout = ObsLayout.from_config(first.config)
+        self.obs_dim = first.obs_dim
+        shape = first.single_action_space.shape
+        assert shape is not None  # a Box: control or hybrid
+        self.action_dim = int(shape[0])
+        for k, env in enumerate(self.envs[1:], start=1):
+            layout = ObsLayout.from_config(env.config)
+            if layout != self.layout or env.single_action_space.shape != shape:
+                raise ValueError(
+                    f"env {k} of the mix observes {layout} with actions "
+                    f"{env.single_action_space.shape}; env 0 observes {self.layout} with "
+                    f"actions {shape}: one network needs one layout"
+                )
+        self.num_envs = sum(env.num_envs for env in self.envs)
+        counts = [env.num_envs * env.n_agents for env in self.envs]
+        self.slots = sum(counts)
+        self.slot_starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+    def reset(self, seed: int) -> np.ndarray:
+        """Every sub-environment at a fresh episode; the observations ``(slots, obs_dim)``."""
+        parts, first = [], seed
+        for env in self.envs:
+            obs, _ = env.reset(seed=first)
+            parts.append(obs.reshape(-1, self.obs_dim))
+            first += env.num_envs
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def step(self, actions: np.ndarray) -> MixStep:
+        """Steps every env with its rows of ``actions`` ``(slots, action_dim)``."""
+        obs, rewards, terminated, truncated = [], [], [], []
+        finished, episodes, cut, cut_obs = [], [], [], []
+        for env, start, stop in zip(
+            self.envs, self.slot_starts[:-1], self.slot_starts[1:], strict=True
+        ):
+            e, n = env.num_envs, env.n_agents
+            o, r, te, tr, info = env.step(actions[start:stop].reshape(e, n, -1))
+            obs.append(o.reshape(-1, self.obs_dim))
+            rewards.append(r.reshape(-1))
+            terminated.append(te.reshape(-1))
+            truncated.append(tr.reshape(-1))
+            ended = np.flatnonzero(info["_episode"])
+            if len(ended):
+                here = np.flatnonzero((tr & ~te).reshape(-1))
+                if len(here):
+                    cut.append(start + here)
+                    cut_obs.append(info["final_obs"].reshape(e * n, -1)[here])
+                for k in ended:
+                    episodes.append({m: float(v[k]) for m, v in info["episode"].items()})
+                finished.append(start + (ended[:, None] * n + np.arange(n)).reshape(-1))
+
+        def joined(parts: list[np.ndarray], dtype: Any, width: int | None = None) -> np.ndarray:
+            if parts:
+                return parts[0] if len(parts) == 1 else np.concatenate(parts)
+            return np.empty((0,) if width is None else (0, width), dtype=dtype)
+
+        return MixStep(
+            obs=joined(obs, np.float32, self.obs_dim),
+            rewards=joined(rewards, np.float32),
+            terminated=joined(terminated, bool),
+            truncated=joined(truncated, bool),
+            finished_slots=joined(finished, np.int64),
+            episodes=episodes,
+            cut_slots=joined(cut, np.int64),
+            cut_obs=joined(cut_obs, np.float32, self.obs_dim),
+        )
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
 # ------------------------------------------------------------------------------ the learner
 class _Log:
     """The last update's figures under SB3's logger keys (``train/...``)."""
@@ -226,7 +342,8 @@ class _Log:
 
 
 class LeanPPO:
-    """PPO over one :class:`CoopSearchVectorEnv` (``autoreset_mode="same_step"``).
+    """PPO over one :class:`CoopSearchVectorEnv` (``autoreset_mode="same_step"``) or an
+    :class:`EnvMix` of several.
 
     Call :meth:`reset` with the sub-environments' first seed, then alternate :meth:`collect`
     (one rollout of ``n_steps`` per slot) and :meth:`update`. ``num_timesteps`` counts
@@ -236,27 +353,21 @@ class LeanPPO:
     """
 
     def __init__(
-        self, env: CoopSearchVectorEnv, settings: PPOSettings, seed: int, device: str | None = None
+        self,
+        env: CoopSearchVectorEnv | EnvMix,
+        settings: PPOSettings,
+        seed: int,
+        device: str | None = None,
     ) -> None:
-        if env.autoreset_mode != AutoresetMode.SAME_STEP or env.copy:
-            raise ValueError(
-                "LeanPPO needs a vector env with autoreset_mode='same_step', copy=False"
-            )
-        if env.config.action_mode not in ("control", "hybrid"):
-            raise ValueError(
-                f"LeanPPO trains continuous actions; action_mode {env.config.action_mode!r} "
-                "is not one of 'control', 'hybrid'"
-            )
-        self.env, self.s = env, settings
+        self.env = env if isinstance(env, EnvMix) else EnvMix(env)
+        self.s = settings
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        self.layout = ObsLayout.from_config(env.config)
-        self.slots = env.num_envs * env.n_agents
-        self.obs_dim = env.obs_dim
+        self.layout = self.env.layout
+        self.slots = self.env.slots
+        self.obs_dim = self.env.obs_dim
         extra = self.layout.extra_dim if settings.features == "egocentric" else 0
         self.input_dim = self.obs_dim + extra
-        shape = env.single_action_space.shape
-        assert shape is not None  # a Box: control or hybrid
-        self.action_dim = int(shape[0])
+        self.action_dim = self.env.action_dim
         rollout = self.slots * settings.n_steps
         if rollout % settings.batch_size:
             raise ValueError(
@@ -294,7 +405,7 @@ class LeanPPO:
         self._obs = zeros(n, d)
         self._starts = torch.ones(n, device=self.device)
         self._returns = np.zeros(self.slots, dtype=np.float64)  # raw, for the logs
-        self._act = np.empty((env.num_envs, env.n_agents, a), dtype=np.float32)
+        self._act = np.empty((n, a), dtype=np.float32)
 
     # -------------------------------------------------------------------- observations
     def _inputs(self, obs: np.ndarray, update: bool) -> torch.Tensor:
@@ -317,7 +428,7 @@ class LeanPPO:
         the discounted return of the reward normalisation restarts as ``VecNormalize.reset``
         does (``update_stats=False``: the observation statistics are left as they are, for a
         resumed run whose statistics were saved after this very reset)."""
-        obs, _ = self.env.reset(seed=seed)
+        obs = self.env.reset(seed)
         self._obs = self._inputs(obs, update=update_stats)
         self._starts = torch.ones(self.slots, device=self.device)
         self.discounted[:] = 0.0
@@ -328,7 +439,6 @@ class LeanPPO:
         """One rollout of ``n_steps`` steps of every slot into the buffers; returns the
         finished episodes: each agent's return, and each sub-environment's metrics."""
         env, s, net = self.env, self.s, self.net
-        e, n = env.num_envs, env.n_agents
         returns: list[float] = []
         metrics: list[dict[str, float]] = []
         clock = time.perf_counter
@@ -346,12 +456,12 @@ class LeanPPO:
             self.buf_values[t] = value
             self.buf_log_prob[t] = log_prob
             self.buf_starts[t] = self._starts
-            self._act[...] = actions.clamp(-1.0, 1.0).reshape(e, n, -1).cpu().numpy()
+            self._act[...] = actions.clamp(-1.0, 1.0).cpu().numpy()
             middle = clock()
-            obs, rewards, terminated, truncated, info = env.step(self._act)
-            raw = rewards.reshape(-1).astype(np.float64)
-            done = (terminated | truncated).reshape(-1)
-            self._obs = self._inputs(obs, update=True)
+            step = env.step(self._act)
+            raw = step.rewards.astype(np.float64)
+            done = step.terminated | step.truncated
+            self._obs = self._inputs(step.obs, update=True)
             if s.normalize_reward:
                 self.discounted = self.discounted * s.gamma + raw
                 self.ret_rms.update(self.discounted)
@@ -361,21 +471,16 @@ class LeanPPO:
                 scaled = raw
             reward = torch.from_numpy(scaled.astype(np.float32)).to(self.device)
             self._returns += raw
-            finished = np.flatnonzero(info["_episode"])
-            if len(finished):
-                cut = np.flatnonzero((truncated & ~terminated).reshape(-1))
-                if len(cut):  # bootstrap from the last observation, as SB3 does
-                    final = info["final_obs"].reshape(self.slots, -1)[cut]
-                    end = clock()
-                    with torch.no_grad():
-                        tail = net.value(self._inputs(final, update=False))
-                    reward[torch.from_numpy(cut).to(self.device)] += s.gamma * tail
-                    self.timings["inference_s"] += clock() - end
-                for k in finished:
-                    metrics.append({m: float(v[k]) for m, v in info["episode"].items()})
-                slots = (finished[:, None] * n + np.arange(n)).reshape(-1)
-                returns.extend(self._returns[slots].tolist())
-                self._returns[slots] = 0.0
+            if len(step.cut_slots):  # bootstrap from the last observation, as SB3 does
+                end = clock()
+                with torch.no_grad():
+                    tail = net.value(self._inputs(step.cut_obs, update=False))
+                reward[torch.from_numpy(step.cut_slots).to(self.device)] += s.gamma * tail
+                self.timings["inference_s"] += clock() - end
+            if len(step.finished_slots):
+                metrics.extend(step.episodes)
+                returns.extend(self._returns[step.finished_slots].tolist())
+                self._returns[step.finished_slots] = 0.0
             self.buf_rewards[t] = reward
             self._starts = torch.from_numpy(done.astype(np.float32)).to(self.device)
             self.timings["inference_s"] += middle - start
@@ -384,9 +489,13 @@ class LeanPPO:
         return returns, metrics
 
     # -------------------------------------------------------------------- update
-    def update(self, learning_rate: float | None = None) -> dict[str, float]:
+    def update(
+        self, learning_rate: float | None = None, critic_only: bool = False
+    ) -> dict[str, float]:
         """``n_epochs`` of minibatch updates on the last rollout; returns the losses (the
-        means over the minibatches, as SB3 logs them) and records them in ``logger``."""
+        means over the minibatches, as SB3 logs them) and records them in ``logger``.
+        ``critic_only``: the loss is the value term alone (the actor and its standard
+        deviation get no gradient), to fit a new critic to an actor that starts trained."""
         start = time.perf_counter()
         s, net = self.s, self.net
         for group in self.optimizer.param_groups:
@@ -431,6 +540,8 @@ class LeanPPO:
                     sums.setdefault("approx_kl", []).append(parts["approx_kl"])
                     stop = True
                     break
+                if critic_only:
+                    loss = s.vf_coef * torch.mean(torch.square(returns[idx] - net.value(x)))
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()  # type: ignore[no-untyped-call]
                 nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm)
@@ -452,6 +563,47 @@ class LeanPPO:
             self.logger.record(f"train/{keys.get(key, key)}", figure)
         self.timings["update_s"] += time.perf_counter() - start
         return out
+
+    def init_actor(self, weights: LearnedWeights, gate_bias: float = 0.0) -> None:
+        """Start the actor from an exported one with the same hidden layers, features and
+        observation normalisation. A control actor (2 outputs) starts a hybrid one (3): its
+        outputs become the controls, and the planner flag starts at ``gate_bias`` whatever
+        the observation (weights 0), so the gate is learned from there."""
+        linears = [m for m in self.net.actor if isinstance(m, nn.Linear)] + [self.net.action_head]
+        shapes = [tuple(w.shape) for w in weights.weights]
+        wanted = [tuple(m.weight.shape) for m in linears]
+        head_ok = shapes[-1:] and shapes[-1][1] == wanted[-1][1] and shapes[-1][0] <= wanted[-1][0]
+        if len(shapes) != len(wanted) or shapes[:-1] != wanted[:-1] or not head_ok:
+            raise ValueError(
+                f"--init-from: the actor's layers are {shapes}; this run's are {wanted} "
+                "(the same hidden layers and input, at most as many outputs)"
+            )
+        hidden = set(weights.activations[:-1])
+        if hidden != {self.s.activation}:
+            raise ValueError(
+                f"--init-from: the actor's activations are {list(weights.activations)}; this "
+                f"run uses {self.s.activation!r}"
+            )
+        if weights.features != self.s.features:
+            raise ValueError(
+                f"--init-from: the actor takes features {weights.features!r}; this run "
+                f"{self.s.features!r}"
+            )
+        if (weights.obs_mean is not None) != self.s.normalize_obs:
+            raise ValueError(
+                "--init-from: the actor's observation normalisation must match --normalize-obs"
+            )
+        with torch.no_grad():
+            for layer, w, b in zip(linears, weights.weights, weights.biases, strict=True):
+                rows = w.shape[0]
+                layer.weight[:rows] = torch.from_numpy(np.asarray(w)).to(self.device)
+                layer.bias[:rows] = torch.from_numpy(np.asarray(b)).to(self.device)
+                layer.weight[rows:] = 0.0
+                layer.bias[rows:] = float(gate_bias)
+        if weights.obs_mean is not None and weights.obs_var is not None:
+            self.obs_rms.mean = np.asarray(weights.obs_mean, dtype=np.float64).copy()
+            self.obs_rms.var = np.asarray(weights.obs_var, dtype=np.float64).copy()
+            self.obs_rms.count = 1e6  # trained statistics: a new rollout barely moves them
 
     # -------------------------------------------------------------------- export, state
     def export(self, metadata: dict[str, Any]) -> LearnedWeights:

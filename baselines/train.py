@@ -101,6 +101,7 @@ from coopsearch_env.learned import (
     LearnedWeights,
     ObsLayout,
     egocentric_features,
+    load_weights,
     save_weights,
 )
 from coopsearch_env.vector import CoopSearchVectorEnv
@@ -132,6 +133,13 @@ LEARNER_DEFAULTS: dict[str, dict[str, Any]] = {
     "sb3": {"n_epochs": 4, "batch_size": 6400, "learning_rate": 3e-4},
     "lean": {"n_epochs": 1, "batch_size": 1600, "learning_rate": 1e-3},
 }
+#: The training mixture of ``--suite``: each preset of the scenario suite at each team size,
+#: the perception noise cycling through the sigmas (preset by preset, size by size), so that
+#: every preset meets every size and more than one noise level. Reversing stays as the base
+#: config has it: the actions' meaning changes with it, and the observation does not say.
+SUITE_PRESETS = ("default", "obstacles", "cluttered", "hotspots", "moving")
+SUITE_AGENTS = (4, 6, 8, 10)
+SUITE_SIGMAS = (0.0, 2.0, 4.0)
 #: Config fields with their own option.
 RESERVED = {
     "n_agents": "--agents",
@@ -249,6 +257,35 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--num-threads", type=_positive_int, default=None, help="Rust threads")
     run.add_argument("--torch-threads", type=_positive_int, default=1)
     run.add_argument(
+        "--suite",
+        action="store_true",
+        help="lean only: train on the scenario suite's mixture (every preset at n = 4, 6, 8, "
+        "10, sigma 0, 2, 4; --num-envs sub-environments each); evaluations stay on the "
+        "config of --agents, --sigma and --config",
+    )
+    run.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        metavar="NPZ",
+        help="lean only: start the actor from an exported actor of the same layers (a "
+        "control actor starts a hybrid one: its two outputs, the planner flag's weights 0)",
+    )
+    run.add_argument(
+        "--gate-bias",
+        type=float,
+        default=0.0,
+        help="with --init-from into a hybrid actor: the planner flag's initial mean",
+    )
+    run.add_argument(
+        "--critic-warmup",
+        type=int,
+        default=0,
+        metavar="ROLLOUTS",
+        help="lean only: rollouts whose update trains the critic alone (with --init-from, "
+        "so that a random critic does not undo the actor it starts from)",
+    )
+    run.add_argument(
         "--learner",
         choices=["sb3", "lean"],
         default="sb3",
@@ -307,7 +344,26 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for name in ("gamma", "gae_lambda"):
         if getattr(args, name) > 1:
             raise TrainError(f"--{name.replace('_', '-')} must be in [0, 1]")
+    if args.critic_warmup < 0:
+        raise TrainError(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
+    if args.learner != "lean":
+        given = [o for o, v in (("--suite", args.suite), ("--init-from", args.init_from),
+                                ("--critic-warmup", args.critic_warmup)) if v]  # fmt: skip
+        if given:
+            raise TrainError(f"{', '.join(given)}: only with --learner lean")
     return learner_defaults(args)
+
+
+def suite_configs(base: CoopSearchConfig) -> list[tuple[str, CoopSearchConfig]]:
+    """The members of ``--suite``'s mixture over ``base``: ``(label, config)``."""
+    from coopsearch_env import presets
+
+    members = []
+    for k, (preset, n) in enumerate((preset, n) for preset in SUITE_PRESETS for n in SUITE_AGENTS):
+        sigma = SUITE_SIGMAS[k % len(SUITE_SIGMAS)]
+        config = base.replace(**presets()[preset], n_agents=n, sigma=sigma)
+        members.append((f"{preset} n={n} sigma={sigma:g}", config))
+    return members
 
 
 def learner_defaults(args: argparse.Namespace, learner: str | None = None) -> argparse.Namespace:
@@ -586,7 +642,8 @@ class Trainer:
         self.args = args
         self.out: Path = args.out
         self.config = config_from_args(args)
-        self.slots = args.num_envs * self.config.n_agents
+        self.members = suite_configs(self.config) if args.suite else [("", self.config)]
+        self.slots = args.num_envs * sum(c.n_agents for _, c in self.members)
         rollout = self.slots * args.n_steps
         if rollout % args.batch_size:
             raise TrainError(
@@ -1033,18 +1090,25 @@ class LeanTrainer(Trainer):
 
         torch.set_num_threads(self.args.torch_threads)
         args = self.args
+        from ppo import EnvMix
+
         settings = lean_settings(args)
-        env = CoopSearchVectorEnv(
-            args.num_envs,
-            num_threads=args.num_threads,
-            autoreset_mode="same_step",
-            copy=False,
-            config=self.config,
-        )
+        envs = [
+            CoopSearchVectorEnv(
+                args.num_envs,
+                num_threads=args.num_threads,
+                autoreset_mode="same_step",
+                copy=False,
+                config=config,
+            )
+            for _, config in self.members
+        ]
         try:
-            self.model = LeanPPO(env, settings, args.seed)
-        except ValueError as exc:
-            raise TrainError(str(exc)) from None
+            self.model = LeanPPO(EnvMix(envs), settings, args.seed)
+            if args.init_from is not None and not resume:
+                self.model.init_actor(load_weights(args.init_from), args.gate_bias)
+        except (ValueError, OSError) as exc:
+            raise TrainError(f"{exc}") from None
         if resume:
             folder, rng = self._load_run_state()
             state = torch.load(
@@ -1075,7 +1139,8 @@ class LeanTrainer(Trainer):
             rate = self.args.learning_rate
             if self.args.anneal_lr:  # SB3's linear schedule: the fraction of steps left
                 rate *= 1.0 - self.model.num_timesteps / total
-            self.model.update(rate)
+            warming = self.model.num_timesteps <= self.args.critic_warmup * rollout
+            self.model.update(rate, critic_only=warming)
 
     def export_weights(self) -> LearnedWeights:
         return self.model.export(self.metadata())

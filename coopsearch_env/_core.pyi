@@ -23,7 +23,7 @@ def default_config_json() -> str: ...
 def preset_config_json(name: str) -> str: ...
 def preset_names() -> list[str]: ...
 def validate_config_json(text: str) -> str: ...
-def bench_core(config_json: str, steps: int, seed: int) -> float: ...
+def bench_core(config_json: str, steps: int, seed: int, *, observations: bool = False) -> float: ...
 def rollout(
     config_json: str,
     policy: str,
@@ -206,7 +206,16 @@ class FeatureLayout:
     """The geometry the egocentric features of a learned policy decode observations with."""
 
     def __new__(
-        cls, width: float, height: float, nx: int, ny: int, k: int, m: int
+        cls,
+        width: float,
+        height: float,
+        nx: int,
+        ny: int,
+        k: int,
+        m: int,
+        *,
+        rays: int = 0,
+        prior: bool = False,
     ) -> FeatureLayout: ...
     @property
     def obs_dim(self) -> int: ...

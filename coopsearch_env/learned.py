@@ -59,6 +59,7 @@ __all__ = [
     "ObsLayout",
     "egocentric_features",
     "load_weights",
+    "resolve_weights",
     "save_weights",
     "shipped_path",
 ]
@@ -110,7 +111,9 @@ MAX_ABS_PARAMETER: float = float(_CONSTANTS["max_abs_parameter"])
 @dataclass(frozen=True)
 class ObsLayout:
     """What :func:`egocentric_features` needs to decode an observation: the area, the grid,
-    the neighbour slots ``k``, the targets ``m`` and the perception radius."""
+    the neighbour slots ``k``, the targets ``m``, the perception radius, and the optional
+    parts at the observation's end: ``rays`` range readings (``obs_rays``) and the prior map
+    (``obs_prior``)."""
 
     width: float
     height: float
@@ -119,13 +122,17 @@ class ObsLayout:
     k: int
     m: int
     radius: float
+    rays: int = 0
+    prior: bool = False
 
     @classmethod
     def from_config(cls, config: Any) -> ObsLayout:
         """From a ``CoopSearchConfig`` (or its ``to_dict()``)."""
 
-        def get(key: str) -> Any:
-            return config.get(key) if isinstance(config, Mapping) else getattr(config, key)
+        def get(key: str, default: Any = None) -> Any:
+            if isinstance(config, Mapping):
+                return config.get(key, default)
+            return getattr(config, key, default)
 
         radius = get("neighbor_radius")
         return cls(
@@ -136,7 +143,13 @@ class ObsLayout:
             k=int(get("obs_neighbors")),
             m=int(get("n_targets")),
             radius=float(get("sensor_radius") if radius is None else radius),
+            rays=int(get("obs_rays", 0)),
+            prior=bool(get("obs_prior", False)),
         )
+
+    def observation_config(self) -> dict[str, Any]:
+        """The config fields that give observations of this layout's optional parts."""
+        return {"obs_rays": self.rays, "obs_prior": self.prior}
 
     def __post_init__(self) -> None:
         _ = self._native  # checks the geometry (finite positive sides, cells, slots)
@@ -146,7 +159,16 @@ class ObsLayout:
 
     @cached_property
     def _native(self) -> _core.FeatureLayout:
-        return _core.FeatureLayout(self.width, self.height, self.nx, self.ny, self.k, self.m)
+        return _core.FeatureLayout(
+            self.width,
+            self.height,
+            self.nx,
+            self.ny,
+            self.k,
+            self.m,
+            rays=self.rays,
+            prior=self.prior,
+        )
 
     @property
     def obs_dim(self) -> int:
@@ -296,6 +318,11 @@ class LearnedWeights:
     @property
     def action_dim(self) -> int:
         return int(self._actor.action_dim)
+
+    def observation_config(self) -> dict[str, Any]:
+        """The config fields of the optional observation parts this actor was trained on
+        (``obs_rays``, ``obs_prior``); empty for an actor without a recorded layout."""
+        return {} if self.layout is None else self.layout.observation_config()
 
     def forward(self, obs: NDArray[Any]) -> NDArray[np.float32]:
         """Deterministic actions ``(..., action_dim)`` in ``[-1, 1]`` for finite observations
@@ -579,7 +606,8 @@ def shipped_path(name: str) -> Path:
     return WEIGHTS_DIR / f"{name}.npz"
 
 
-def _resolve(weights: str | Path | LearnedWeights) -> LearnedWeights:
+def resolve_weights(weights: str | Path | LearnedWeights) -> LearnedWeights:
+    """``weights`` as :class:`LearnedWeights`: a shipped name, an ``.npz`` path, or as it is."""
     if isinstance(weights, LearnedWeights):
         return weights
     if isinstance(weights, str) and weights in SHIPPED:
@@ -640,7 +668,7 @@ class LearnedPolicy:
         weights: str | Path | LearnedWeights = "learned",
         agents: Sequence[str] | None = None,
     ) -> None:
-        self.weights = _resolve(weights)
+        self.weights = resolve_weights(weights)
         self.name = weights if isinstance(weights, str) else None
         if hasattr(env, "single_action_space"):  # the vector env
             space = env.single_action_space
@@ -663,7 +691,8 @@ class LearnedPolicy:
             raise ValueError(
                 f"the env's observations have {obs_dim} entries, this policy was trained on "
                 f"{self.weights.obs_dim} (obs_dim = 6 + nx ny + 6 obs_neighbors + 4 n_targets "
-                "+ 1: keep grid, obs_neighbors and n_targets as in training)"
+                "+ 1 + obs_rays + nx ny if obs_prior: keep grid, obs_neighbors, n_targets, "
+                f"obs_rays and obs_prior as in training: {self.weights.observation_config()})"
             )
         self.calls_planner = self.weights.action_mode == "hybrid"
         config = getattr(getattr(env, "unwrapped", env), "config", None)

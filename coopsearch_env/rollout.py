@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coopsearch_env import _core
-from coopsearch_env.classical import LEARNED_POLICIES, policy_config
 from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.policies import LEARNED_POLICIES, POLICIES, is_learned, policy_config
 from coopsearch_env.seeding import SeedTypeError, require_seed
 
 __all__ = ["MAX_THREADS", "ROLLOUT_POLICIES", "Episode", "batched", "run_episodes"]
@@ -33,8 +33,9 @@ __all__ = ["MAX_THREADS", "ROLLOUT_POLICIES", "Episode", "batched", "run_episode
 #: The most threads a rollout takes (a vector env's bound too).
 MAX_THREADS = 1024
 
-#: Policies whose whole episodes run inside the Rust core.
-ROLLOUT_POLICIES: tuple[str, ...] = ("idc", "idc-paper", "random", "lawnmower", "greedy")
+#: Policies whose whole episodes run inside the Rust core (those of
+#: :data:`coopsearch_env.policies.POLICIES` that have a core driver).
+ROLLOUT_POLICIES: tuple[str, ...] = tuple(n for n, s in POLICIES.items() if s.rollout is not None)
 
 
 @dataclass
@@ -48,7 +49,7 @@ class Episode:
 
 def batched(policy: str) -> bool:
     """Whether :func:`run_episodes` can play ``policy`` without a Python step loop."""
-    return policy in ROLLOUT_POLICIES or policy in LEARNED_POLICIES or policy.endswith(".npz")
+    return policy in ROLLOUT_POLICIES or is_learned(policy)
 
 
 def run_episodes(
@@ -62,7 +63,7 @@ def run_episodes(
     Args:
         config: the env's config (a :class:`CoopSearchConfig` or its keywords); a policy name
             that fixes config fields (``"idc-paper"``: ``planner_variant="paper"``) must find
-            them set, as :func:`coopsearch_env.classical.make_policy` does.
+            them set, as :func:`coopsearch_env.policies.make_policy` does.
         policy: a name :func:`batched` accepts.
         seeds: the env (and policy) seed of each episode (ints in ``[0, 2**64 - 1]``, see
             :mod:`coopsearch_env.seeding`).
@@ -89,11 +90,11 @@ def run_episodes(
         raise ValueError(f"num_threads={num_threads!r} must be an int in [1, {MAX_THREADS}]")
     if not values:
         return []
-    if policy in ROLLOUT_POLICIES:
-        name = "idc" if policy.startswith("idc") else policy
+    driver = POLICIES[policy].rollout if policy in POLICIES else None
+    if driver is not None:
         sims = _core.rollout(
             config.to_core_json(),
-            name,
+            driver,
             values,
             action_mode=config.action_mode,
             num_threads=int(num_threads),
@@ -112,16 +113,22 @@ def _learned_episodes(
 ) -> list[Episode]:
     from threadpoolctl import threadpool_limits
 
-    from coopsearch_env.learned import LearnedPolicy
+    from coopsearch_env.learned import LearnedPolicy, resolve_weights
     from coopsearch_env.vector import CoopSearchVectorEnv
 
+    # The observation parts the actor was trained on: they change what the agents see, never
+    # the world, so every policy of a study still meets the same episodes.
+    actor = resolve_weights(weights)
+    observed = actor.observation_config()
+    if any(getattr(config, k) != v for k, v in observed.items()):
+        config = config.replace(**observed)
     env = CoopSearchVectorEnv(len(seeds), num_threads=num_threads, config=config, copy=False)
     # One BLAS thread: a batch of a few hundred rows gains nothing from more, and threaded
     # BLAS beside cores that other work keeps busy measured 75 times slower (63 ms against
     # 0.8 ms for 80 rows).
     with threadpool_limits(limits=1, user_api="blas"):
         try:
-            policy = LearnedPolicy(env, weights=weights)
+            policy = LearnedPolicy(env, weights=actor)
             observations, _ = env.reset(seed=seeds)
             done: dict[int, Episode] = {}
             while len(done) < len(seeds):

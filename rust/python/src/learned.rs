@@ -66,8 +66,22 @@ pub struct FeatureLayout {
 
 #[pymethods]
 impl FeatureLayout {
+    /// `rays` and `prior`: the observation ends with that many range readings
+    /// and with the prior map.
     #[new]
-    fn new(width: f64, height: f64, nx: i64, ny: i64, k: i64, m: i64) -> PyResult<Self> {
+    #[pyo3(signature = (width, height, nx, ny, k, m, *, rays=0, prior=false))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        width: f64,
+        height: f64,
+        nx: i64,
+        ny: i64,
+        k: i64,
+        m: i64,
+        rays: i64,
+        prior: bool,
+    ) -> PyResult<Self> {
+        let rays = count("rays", rays)?;
         let layout = CoreLayout::new(
             width,
             height,
@@ -76,6 +90,7 @@ impl FeatureLayout {
             count("k", k)?,
             count("m", m)?,
         )
+        .and_then(|l| l.with_tail(rays, prior))
         .map_err(to_py)?;
         Ok(FeatureLayout {
             features: Egocentric::new(layout),

@@ -11,6 +11,10 @@
 //! | `walls` | `RAY_ANGLES.len()` | distance to the area's walls along each ray over `RAY_SCALE_M`, in `[0, 1]` |
 //! | `neighbors` | `4 K` | per slot: forward and left offset (units of `R`, as observed), cosine and sine of the heading relative to the agent's; 0 for empty slots |
 //! | `targets` | `2 m` | per known target: forward and left offset over `TARGET_SCALE_M`, in `[-3, 3]`; 0 for unknown ones |
+//! | `prior_mass` | `BINS` | only when the observation ends with the `prior` part: the sum of `eta` times the prior over each bin's cells, times `BINS` (equal to `map_mass` under a flat prior) |
+//!
+//! The observation's optional `rays` part (already in the agent's frame and in
+//! `[0, 1]`) is left to the network as it is.
 //!
 //! A bin is a sector of `2 pi / SECTORS` around the heading, counted
 //! anticlockwise from straight behind, times a ring: nearer than
@@ -55,7 +59,8 @@ const MAX_SLOTS: usize = 256;
 const BLOCK_ROWS: usize = 64;
 
 /// What decoding an observation needs: the area `width x height` (metres), the
-/// grid `nx x ny`, the neighbour slots `k` and the targets `m`.
+/// grid `nx x ny`, the neighbour slots `k`, the targets `m`, and the optional
+/// parts after `time_left`: `rays` range readings and the `prior` map.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FeatureLayout {
     width: f64,
@@ -64,6 +69,8 @@ pub struct FeatureLayout {
     ny: usize,
     k: usize,
     m: usize,
+    rays: usize,
+    prior: bool,
 }
 
 impl FeatureLayout {
@@ -96,6 +103,23 @@ impl FeatureLayout {
             ny,
             k,
             m,
+            rays: 0,
+            prior: false,
+        })
+    }
+
+    /// The layout of observations that end with `rays` range readings (at most
+    /// 256) and, with `prior`, the prior map.
+    pub fn with_tail(self, rays: usize, prior: bool) -> Result<Self> {
+        if rays > MAX_SLOTS {
+            return Err(CoreError::Policy(format!(
+                "feature layout rays {rays}; allowed: 0 to {MAX_SLOTS}"
+            )));
+        }
+        Ok(FeatureLayout {
+            rays,
+            prior,
+            ..self
         })
     }
 
@@ -103,14 +127,20 @@ impl FeatureLayout {
         self.nx * self.ny
     }
 
+    /// Where the `prior` part starts (the observation's end without it).
+    fn prior_start(&self) -> usize {
+        POSE_LEN + self.cells() + NEIGHBOR_LEN * self.k + TARGET_LEN * self.m + 1 + self.rays
+    }
+
     /// Entries of the observation this layout decodes (SPEC section 7).
     pub fn obs_dim(&self) -> usize {
-        POSE_LEN + self.cells() + NEIGHBOR_LEN * self.k + TARGET_LEN * self.m + 1
+        self.prior_start() + if self.prior { self.cells() } else { 0 }
     }
 
     /// Entries of the features of one observation.
     pub fn extra_dim(&self) -> usize {
-        2 * BINS + RAY_ANGLES.len() + NEIGHBOR_FEATURES * self.k + TARGET_FEATURES * self.m
+        let prior = if self.prior { BINS } else { 0 };
+        2 * BINS + RAY_ANGLES.len() + NEIGHBOR_FEATURES * self.k + TARGET_FEATURES * self.m + prior
     }
 }
 
@@ -177,7 +207,13 @@ impl Egocentric {
         self.map_bins(px, py, c, s, eta, map);
         let (walls, rest) = rest.split_at_mut(RAY_ANGLES.len());
         self.walls(px, py, c, s, walls);
-        let (neighbors, targets) = rest.split_at_mut(NEIGHBOR_FEATURES * self.layout.k);
+        let (neighbors, rest) = rest.split_at_mut(NEIGHBOR_FEATURES * self.layout.k);
+        let (targets, prior_mass) = rest.split_at_mut(TARGET_FEATURES * self.layout.m);
+        if self.layout.prior {
+            let start = self.layout.prior_start();
+            let prior = &obs[start..start + cells];
+            self.prior_bins(px, py, c, s, eta, prior, prior_mass);
+        }
         let slots = &obs[POSE_LEN + cells..POSE_LEN + cells + NEIGHBOR_LEN * self.layout.k];
         for (slot, f) in slots
             .chunks_exact(NEIGHBOR_LEN)
@@ -202,23 +238,29 @@ impl Egocentric {
         }
     }
 
+    /// The bin of the cell centred at `(x, y)` for an agent at `(px, py)` heading `(c, s)`.
+    fn bin(&self, px: f32, py: f32, c: f32, s: f32, x: f32, y: f32) -> usize {
+        let to_sector = (SECTORS as f64 / (2.0 * std::f64::consts::PI)) as f32;
+        let (dx, dy) = (x - px, y - py);
+        // the angle from straight behind (-pi), anticlockwise, in sectors
+        let angle = libm::atan2f(dy * c - dx * s, dx * c + dy * s);
+        let position = (angle + std::f32::consts::PI) * to_sector;
+        let mut bin = (position as usize).min(SECTORS - 1);
+        let distance2 = dx * dx + dy * dy;
+        for &edge2 in &self.ring2 {
+            if distance2 > edge2 {
+                bin += SECTORS;
+            }
+        }
+        bin
+    }
+
     /// Mean and mass of `eta` per bin; sums in float64, cell by cell in the map's order.
     fn map_bins(&self, px: f32, py: f32, c: f32, s: f32, eta: &[f32], out: &mut [f32]) {
-        let to_sector = (SECTORS as f64 / (2.0 * std::f64::consts::PI)) as f32;
         let mut sums = [0.0f64; BINS];
         let mut counts = [0u32; BINS];
         for ((&x, &y), &e) in self.cell_x.iter().zip(&self.cell_y).zip(eta) {
-            let (dx, dy) = (x - px, y - py);
-            // the angle from straight behind (-pi), anticlockwise, in sectors
-            let angle = libm::atan2f(dy * c - dx * s, dx * c + dy * s);
-            let position = (angle + std::f32::consts::PI) * to_sector;
-            let mut bin = (position as usize).min(SECTORS - 1);
-            let distance2 = dx * dx + dy * dy;
-            for &edge2 in &self.ring2 {
-                if distance2 > edge2 {
-                    bin += SECTORS;
-                }
-            }
+            let bin = self.bin(px, py, c, s, x, y);
             sums[bin] += f64::from(e);
             counts[bin] += 1;
         }
@@ -227,6 +269,27 @@ impl Egocentric {
         for b in 0..BINS {
             mean[b] = (sums[b] / f64::from(counts[b].max(1))) as f32;
             mass[b] = (sums[b] * per_bin) as f32;
+        }
+    }
+
+    /// `BINS` times the sum of `eta` times the prior per bin, in float64 in the map's order.
+    #[allow(clippy::too_many_arguments)]
+    fn prior_bins(
+        &self,
+        px: f32,
+        py: f32,
+        c: f32,
+        s: f32,
+        eta: &[f32],
+        prior: &[f32],
+        out: &mut [f32],
+    ) {
+        let mut sums = [0.0f64; BINS];
+        for (((&x, &y), &e), &p) in self.cell_x.iter().zip(&self.cell_y).zip(eta).zip(prior) {
+            sums[self.bin(px, py, c, s, x, y)] += f64::from(e) * f64::from(p);
+        }
+        for (f, sum) in out.iter_mut().zip(sums) {
+            *f = (sum * BINS as f64) as f32;
         }
     }
 
@@ -317,6 +380,38 @@ mod tests {
     fn the_default_layout_has_the_documented_sizes() {
         let l = layout();
         assert_eq!((l.obs_dim(), l.extra_dim()), (269, 48 + 8 + 20 + 16));
+    }
+
+    #[test]
+    fn rays_and_the_prior_extend_the_observation_and_the_prior_adds_its_bins() {
+        let l = layout().with_tail(16, true).unwrap();
+        assert_eq!((l.obs_dim(), l.extra_dim()), (269 + 16 + 200, 92 + BINS));
+        assert!(layout().with_tail(300, false).is_err());
+        let features = Egocentric::new(l);
+        let mut obs = observation(&l, 50.0, 25.0, 0.3, 0.5);
+        let start = l.prior_start();
+        // the rays are left to the network: they change no feature
+        obs[start - 16..start].fill(0.25);
+        obs[start..].fill(1.0 / 200.0);
+        let mut flat = vec![0.0; l.extra_dim()];
+        features.row(&obs, &mut flat);
+        // a flat prior: prior_mass is map_mass
+        let (mass, prior_mass) = (&flat[BINS..2 * BINS], &flat[92..]);
+        for (a, b) in mass.iter().zip(prior_mass) {
+            assert!((a - b).abs() < 1e-6, "{mass:?} {prior_mass:?}");
+        }
+        // all the prior on the cell at (52.5, 27.5), 2.5 m ahead-left of the agent
+        obs[start..].fill(0.0);
+        obs[start + 5 * 20 + 10] = 1.0;
+        let mut peaked = vec![0.0; l.extra_dim()];
+        features.row(&obs, &mut peaked);
+        let bin = features.bin(50.0, 25.0, 0.3f32.cos(), 0.3f32.sin(), 52.5, 27.5);
+        assert!(bin < SECTORS, "the inner ring");
+        for (b, &v) in peaked[92..].iter().enumerate() {
+            let want = if b == bin { 0.5 * BINS as f32 } else { 0.0 };
+            assert_eq!(v, want, "bin {b}");
+        }
+        assert_eq!(flat[..92], peaked[..92]);
     }
 
     #[test]
