@@ -103,6 +103,8 @@ class CoopSearchConfig:
     start_poses: tuple[tuple[float, float, float], ...] = ()
     scan_substeps: int = 4
     obs_neighbors: int = 5
+    obs_rays: int = 0  # range-sensor rays: the `rays` part (0: no such part)
+    obs_ray_range: float = 40.0  # m, the range of each ray (`rays` holds distance / range)
     terminate_on_all_detected: bool = False
     pixels_per_meter: float = 4.0
     # the IDC planner (SPEC section 8; the measured reasons for these defaults: docs/planner.md)

@@ -179,6 +179,13 @@ pub struct Config {
     pub scan_substeps: usize,
     /// Neighbour slots in each observation.
     pub obs_neighbors: usize,
+    /// Range-sensor rays in each observation (the `rays` part): ray `k`
+    /// points `2 pi k / obs_rays` anticlockwise from the heading. 0 (the
+    /// default): no such part, so the default layout is unchanged.
+    pub obs_rays: usize,
+    /// Range of each ray, m: the `rays` part holds `distance / obs_ray_range`,
+    /// clipped to 1.
+    pub obs_ray_range: f64,
     /// End the episode (termination) once every target has been detected.
     pub terminate_on_all_detected: bool,
     /// Resolution of `render_rgb`.
@@ -307,6 +314,8 @@ impl Default for Config {
             start_poses: Vec::new(),
             scan_substeps: 4,
             obs_neighbors: 5,
+            obs_rays: 0,
+            obs_ray_range: 40.0,
             terminate_on_all_detected: false,
             pixels_per_meter: 4.0,
             planner_variant: PlannerVariant::Tuned,
@@ -342,6 +351,8 @@ const MAX_AGENTS: usize = 256;
 const MAX_TARGETS: usize = 256;
 const MAX_CELLS: usize = 1 << 16;
 const MAX_SUBSTEPS: usize = 32;
+/// Range-sensor rays per observation.
+const MAX_RAYS: usize = 64;
 const MAX_IMAGE_PIXELS: f64 = 16.0e6;
 /// Every range below keeps the state finite and the work of one step
 /// bounded (the table is in docs/core-api.md, "Config ranges").
@@ -599,6 +610,8 @@ impl Config {
         }
         int_in("scan_substeps", self.scan_substeps, 1, MAX_SUBSTEPS)?;
         int_in("obs_neighbors", self.obs_neighbors, 0, MAX_AGENTS)?;
+        int_in("obs_rays", self.obs_rays, 0, MAX_RAYS)?;
+        positive_at_most("obs_ray_range", self.obs_ray_range, MAX_DISTANCE)?;
         positive_at_most(
             "pixels_per_meter",
             self.pixels_per_meter,
@@ -867,6 +880,34 @@ mod tests {
         let c = Config::from_json(r#"{"n_agents": 3}"#).unwrap();
         assert_eq!(c.n_agents, 3);
         assert_eq!(c.dt, 0.5);
+    }
+
+    #[test]
+    fn range_sensor_fields_name_their_allowed_values() {
+        let c = Config::from_json(r#"{"obs_rays": 64, "obs_ray_range": 0.5}"#).unwrap();
+        assert_eq!((c.obs_rays, c.obs_ray_range), (64, 0.5));
+        let err = Config::from_json(r#"{"obs_rays": 65}"#).unwrap_err();
+        assert_eq!(
+            err,
+            CoreError::config("obs_rays", 65, "an integer in [0, 64]")
+        );
+        for range in ["0", "-1", "1e5"] {
+            let text = format!(r#"{{"obs_ray_range": {range}}}"#);
+            let err = Config::from_json(&text).unwrap_err().to_string();
+            assert!(
+                err.contains("`obs_ray_range`") && err.contains("(0, 10000]"),
+                "{err}"
+            );
+        }
+        // a config written before the fields existed loads with them off
+        let mut old: serde_json::Value =
+            serde_json::from_str(&Config::default().to_json()).unwrap();
+        let fields = old.as_object_mut().unwrap();
+        assert!(fields.remove("obs_rays").is_some() && fields.remove("obs_ray_range").is_some());
+        assert_eq!(
+            Config::from_json(&old.to_string()).unwrap(),
+            Config::default()
+        );
     }
 
     #[test]

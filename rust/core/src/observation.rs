@@ -8,14 +8,16 @@
 //! | `neighbors` | `6 K` | per slot, nearest perceived first: `present`, `dx / R`, `dy / R`, `cos theta_j`, `sin theta_j`, `v_j / v_max`; relative offsets in the world frame, clipped to `[-3, 3]`; empty slots are 0 |
 //! | `targets` | `4 m` | per target: `known` (the agent has detected it), `dx / W`, `dy / H` (to where the agent last detected it: a moving target may have moved on), strength `T_k` as the agent knows it; unknown targets are 0 |
 //! | `time_left` | 1 | `1 - step / max_steps` |
+//! | `rays` | `obs_rays` | only with `obs_rays > 0`: per ray `k`, at `theta + 2 pi k / obs_rays` (anticlockwise, `k = 0` straight ahead), `min(d, obs_ray_range) / obs_ray_range` with `d` the distance from the agent's position to the first wall or obstacle along it (exact); 0 when the position is not free |
 //! | `prior` | `nx * ny` | only with `obs_prior`: the probability of a target per cell (the prior map, summing to 1; flat `1 / (nx ny)` without hotspot clusters), row-major as `own_map` |
 //!
 //! The state is `6 n` agent poses (as `own_pose`), the global map (`nx * ny`),
 //! `4 m` targets (`x / W`, `y / H`, `ever detected`, global strength),
-//! `time_left` and, with `obs_prior`, the same `prior` part.
+//! `time_left` and, with `obs_prior`, the same `prior` part (no `rays`).
 
 use crate::config::Config;
 
+use crate::geometry::Vec2;
 use crate::sim::Simulator;
 use crate::uncertainty::EtaTable;
 
@@ -63,6 +65,9 @@ pub fn obs_layout_of(c: &Config) -> Vec<Part> {
         ("targets", TARGET_LEN * c.n_targets),
         ("time_left", 1),
     ];
+    if c.obs_rays > 0 {
+        parts.push(("rays", c.obs_rays));
+    }
     if c.obs_prior {
         parts.push(("prior", prior_len(c)));
     }
@@ -140,7 +145,7 @@ pub fn obs_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
         low.extend([0.0, -1.0, -1.0, 0.0]);
     }
     low.push(0.0);
-    low.extend(std::iter::repeat_n(0.0, prior_len(c)));
+    low.extend(std::iter::repeat_n(0.0, c.obs_rays + prior_len(c)));
     let high = low
         .iter()
         .map(|&l| if l < 0.0 { -l } else { 1.0 })
@@ -248,7 +253,32 @@ pub fn write_observation(sim: &Simulator, agent: usize, out: &mut impl Extend<f3
         }
     }
     out.extend([time_left(sim)]);
+    push_rays(sim, agent, out);
     push_prior(sim, out);
+}
+
+/// The `rays` part, with `obs_rays > 0`: the distance to the first wall or
+/// obstacle of the sim's world (with the episode's generated obstacles) along
+/// each ray, over the range.
+fn push_rays(sim: &Simulator, agent: usize, out: &mut impl Extend<f32>) {
+    let c = sim.config();
+    if c.obs_rays == 0 {
+        return;
+    }
+    let pose = sim.poses()[agent];
+    let (origin, range) = (pose.position(), c.obs_ray_range);
+    let world = sim.world();
+    if !world.is_free(origin) {
+        out.extend(std::iter::repeat_n(0.0, c.obs_rays));
+        return;
+    }
+    let rays = c.obs_rays as f64;
+    out.extend((0..c.obs_rays).map(|k| {
+        let angle = pose.theta + std::f64::consts::TAU * k as f64 / rays;
+        let (sin, cos) = angle.sin_cos();
+        let d = world.ray_distance_from_free(origin, Vec2::new(cos, sin), range);
+        ((d / range) as f32).clamp(0.0, 1.0)
+    }));
 }
 
 /// The `prior` part, with `obs_prior`.
@@ -393,6 +423,89 @@ mod tests {
         w.extend([6.0]);
         assert_eq!(w.written(), 6);
         assert_eq!(buf, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    }
+
+    /// A sim with one agent at `pose`, facing a circle of radius 10 at (50, 50).
+    fn ray_sim(rays: usize, pose: [f64; 3]) -> Simulator {
+        let config = Config {
+            n_agents: 1,
+            obs_rays: rays,
+            obs_ray_range: 40.0,
+            obstacles: vec![crate::geometry::Obstacle::circle([50.0, 50.0], 10.0)],
+            spawn: crate::config::SpawnMode::Explicit,
+            start_poses: vec![pose],
+            ..Config::default()
+        };
+        let mut sim = Simulator::new(config).unwrap();
+        sim.reset(0).unwrap();
+        sim
+    }
+
+    fn rays_of(sim: &Simulator) -> Vec<f32> {
+        let layout = obs_layout(sim);
+        let part = layout.iter().find(|p| p.name == "rays").unwrap();
+        observations(sim)[part.start..part.start + part.len].to_vec()
+    }
+
+    #[test]
+    fn rays_follow_time_left_and_turn_anticlockwise_from_the_heading() {
+        // At (10, 50) facing up: ray 0 up (the top wall 50 m off, beyond the
+        // 40 m range), ray 1 left (the wall, 10 m), ray 2 down (50 m), ray 3
+        // right (the circle's edge at x = 40, 30 m).
+        let sim = ray_sim(4, [10.0, 50.0, std::f64::consts::FRAC_PI_2]);
+        let names: Vec<_> = obs_layout(&sim).iter().map(|p| p.name).collect();
+        assert_eq!(
+            names,
+            [
+                "own_pose",
+                "own_map",
+                "neighbors",
+                "targets",
+                "time_left",
+                "rays"
+            ]
+        );
+        let want = [1.0, 0.25, 1.0, 0.75];
+        for (got, want) in rays_of(&sim).iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{:?}", rays_of(&sim));
+        }
+        assert_eq!(rays_of(&sim).len(), 4);
+        let (low, high) = obs_bounds(&sim);
+        let n = low.len();
+        assert_eq!(n, obs_dim(&sim));
+        assert_eq!(
+            (&low[n - 4..], &high[n - 4..]),
+            (&[0.0; 4][..], &[1.0; 4][..])
+        );
+        // not in the state; with a prior, rays come before it
+        assert_eq!(state_dim(&sim), state_dim(&ray_sim(0, [10.0, 50.0, 0.0])));
+        let mut c = sim.config().clone();
+        c.obs_prior = true;
+        let names: Vec<_> = obs_layout_of(&c).iter().map(|p| p.name).collect();
+        assert_eq!(&names[4..], ["time_left", "rays", "prior"]);
+    }
+
+    #[test]
+    fn eight_rays_at_45_degree_steps_see_the_circle_and_the_walls() {
+        // At (30, 50) facing right (theta = 0): ray 0 meets the circle 10 m
+        // ahead; ray 4 (behind) the left wall at 30 m; the diagonals 40 m +.
+        let sim = ray_sim(8, [30.0, 50.0, 0.0]);
+        let got = rays_of(&sim);
+        assert!((got[0] - 0.25).abs() < 1e-6, "{got:?}");
+        assert!((got[4] - 0.75).abs() < 1e-6, "{got:?}");
+        for k in [1, 2, 3, 5, 6, 7] {
+            assert_eq!(got[k], 1.0, "ray {k}: {got:?}");
+        }
+        // Turned by 90 degrees the same values move up two slots.
+        let turned = rays_of(&ray_sim(8, [30.0, 50.0, -std::f64::consts::FRAC_PI_2]));
+        assert!((turned[2] - 0.25).abs() < 1e-6 && (turned[6] - 0.75).abs() < 1e-6);
+    }
+
+    #[test]
+    fn default_observations_have_no_rays() {
+        let c = Config::default();
+        assert_eq!(c.obs_rays, 0);
+        assert!(obs_layout_of(&c).iter().all(|p| p.name != "rays"));
     }
 
     #[test]

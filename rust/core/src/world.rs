@@ -101,6 +101,12 @@ impl World {
         if !self.is_free(p) {
             return 0.0;
         }
+        self.ray_distance_from_free(p, dir, max)
+    }
+
+    /// [`World::ray_distance`] from a point known to be free (so that a fan
+    /// of rays from one point tests it once).
+    pub(crate) fn ray_distance_from_free(&self, p: Vec2, dir: Vec2, max: f64) -> f64 {
         let mut nearest = max;
         for (position, step, side) in [(p.x, dir.x, self.width), (p.y, dir.y, self.height)] {
             if step > 0.0 {
@@ -112,7 +118,8 @@ impl World {
         for (o, (c, r)) in self.obstacles.iter().zip(&self.bounds) {
             // The point of the segment [p, p + nearest dir] closest to the centre.
             let along = (c - p).dot(&dir).clamp(0.0, nearest);
-            if (p + along * dir - c).norm() > r + BOUND_SLACK {
+            let reach = r + BOUND_SLACK;
+            if (p + along * dir - c).norm_squared() > reach * reach {
                 continue;
             }
             if let Some(t) = o.ray_distance(p, dir) {
