@@ -12,6 +12,10 @@ neighbors     ``(K, 6)``      the ``K`` nearest perceived neighbours (relative, 
                               presence flag), ``K = obs_neighbors``
 targets       ``(m, 4)``      what the agent knows of each target, ``m = n_targets``
 time_left     ``(1,)``        share of the episode left
+rays          ``(R,)``        only with ``obs_rays=R > 0``: a range sensor; ray ``k`` points
+                              ``2 pi k / R`` anticlockwise from the heading (``k = 0``
+                              ahead) and holds the distance to the first wall or obstacle
+                              over ``obs_ray_range``, clipped to 1 (0 from a pose not free)
 prior         ``(ny, nx)``    only with ``obs_prior=True``: the prior map, the probability
                               of a target per cell (flat without hotspot clusters)
 ============  ==============  ==========================================================

@@ -69,6 +69,8 @@ CHECKER_CONFIGS: dict[str, dict[str, Any]] = {
     "hybrid-perceived-sigma4": {"map_sharing": "perceived", "sigma": 4.0},
     "hybrid-global": {"map_sharing": "global"},
     "hybrid-obstacles": {"preset": "obstacles"},
+    # the optional observation parts: range-sensor rays, then the prior
+    "hybrid-obstacles-rays-prior": {"preset": "obstacles", "obs_rays": 8, "obs_prior": True},
     "hybrid-planner-variants": {
         "n_agents": 5,
         "sigma": 2.0,

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 from typing import Any
 
 import numpy as np
@@ -165,3 +166,129 @@ def test_a_lone_agent_perceives_no_neighbour(make_env: Any) -> None:
     env = make_env(n_agents=1, max_steps=5)
     obs, _ = env.reset(seed=0)
     assert not env.split_observation(obs["agent_0"])["neighbors"].any()
+
+
+# --- the range-sensor part (`obs_rays`) ----------------------------------------------------
+
+
+def reference_ray(
+    x: float, y: float, angle: float, world: tuple[float, float], obstacles: Any, reach: float
+) -> float:
+    """Distance along the ray at ``angle`` from ``(x, y)`` to the first wall or obstacle, at most
+    ``reach``; written independently of the core's: circles by the chord through the closest
+    approach, rects and convex polygons by clipping the ray against each edge's half-plane."""
+    dx, dy = math.cos(angle), math.sin(angle)
+    width, height = world
+    best = reach
+    for at, step, side in ((x, dx, width), (y, dy, height)):
+        if step > 0:
+            best = min(best, (side - at) / step)
+        elif step < 0:
+            best = min(best, -at / step)
+    for o in obstacles:
+        if o["type"] == "circle":
+            (cx, cy), r = o["center"], o["radius"]
+            along = (cx - x) * dx + (cy - y) * dy
+            miss2 = (cx - x) ** 2 + (cy - y) ** 2 - along**2
+            if along > 0 and miss2 <= r * r:
+                best = min(best, along - math.sqrt(r * r - miss2))
+            continue
+        if o["type"] == "rect":
+            (x0, y0), (x1, y1) = o["min"], o["max"]
+            vertices = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+        else:
+            vertices = [tuple(v) for v in o["vertices"]]
+        # orient anticlockwise, then keep the part of the ray left of every edge
+        area = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(vertices, vertices[1:] + vertices[:1]))
+        if area < 0:
+            vertices.reverse()
+        enter, leave = 0.0, math.inf
+        for (ax, ay), (bx, by) in zip(vertices, vertices[1:] + vertices[:1]):
+            nx, ny = -(by - ay), bx - ax  # inward normal
+            inside = (x - ax) * nx + (y - ay) * ny
+            rate = dx * nx + dy * ny
+            if rate == 0:
+                if inside < 0:
+                    leave = -math.inf
+            elif rate > 0:
+                enter = max(enter, -inside / rate)
+            else:
+                leave = min(leave, -inside / rate)
+        if enter <= leave:
+            best = min(best, enter)
+    return best
+
+
+def test_rays_are_hand_computed_distances_at_a_known_pose(make_env: Any) -> None:
+    # At (30, 40) facing +x, a circle of radius 10 at (50, 40); range 100 m. Ray k at k * 45
+    # degrees anticlockwise: the circle 10 m ahead, the top wall 60 sqrt 2 / 60 m off, the left
+    # wall 30 sqrt 2 / 30 / 30 sqrt 2 m off, the bottom wall 40 / 40 sqrt 2 m off (the 45- and
+    # 315-degree rays pass the circle 10 sqrt 2 m from its centre).
+    env = make_env(
+        n_agents=1,
+        obs_rays=8,
+        obs_ray_range=100.0,
+        obstacles=[{"type": "circle", "center": [50.0, 40.0], "radius": 10.0}],
+        spawn="explicit",
+        start_poses=[[30.0, 40.0, 0.0]],
+    )
+    obs, _ = env.reset(seed=0)
+    rays = env.split_observation(obs["agent_0"])["rays"]
+    s = math.sqrt(2.0)
+    want = [10, 60 * s, 60, 30 * s, 30, 30 * s, 40, 40 * s]
+    np.testing.assert_allclose(rays, np.array(want) / 100.0, rtol=0, atol=1e-6)
+    assert env.obs_layout.names == (*PART_NAMES, "rays")
+    assert env.obs_layout["rays"].shape == (8,)
+    low, high = env.core.obs_bounds()
+    rays_slice = slice(env.obs_layout["rays"].start, env.obs_layout["rays"].stop)
+    assert (low[rays_slice] == 0).all() and (high[rays_slice] == 1).all()
+    # the range clips; the state has no such part
+    clipped = make_env(**{**env.config.to_dict(), "obs_ray_range": 40.0})
+    obs, _ = clipped.reset(seed=0)
+    np.testing.assert_allclose(
+        clipped.split_observation(obs["agent_0"])["rays"],
+        [0.25, 1, 1, 1, 0.75, 1, 1, 1],
+        rtol=0,
+        atol=1e-6,
+    )
+    assert clipped.core.state_dim == make_env(n_agents=1).core.state_dim
+
+
+@pytest.mark.parametrize("preset", ["obstacles", "cluttered"])
+def test_rays_see_every_wall_and_obstacle_from_any_pose(make_env: Any, preset: str) -> None:
+    """From the poses of random episodes (the generated obstacles of ``cluttered`` too), every
+    ray holds the reference distance over the range."""
+    reach = 30.0
+    env = make_env(preset=preset, obs_rays=8, obs_ray_range=reach, obs_prior=True, max_steps=40)
+    assert env.obs_layout.names == (*PART_NAMES, "rays", "prior")
+    rng = np.random.default_rng(5)
+    world = (env.config.width, env.config.height)
+    checked = 0
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        obstacles = env.core.obstacles()
+        while True:
+            for i, agent in enumerate(env.possible_agents):
+                x, y, theta = env.core.poses()[i]
+                rays = env.split_observation(obs[agent])["rays"]
+                want = [
+                    reference_ray(x, y, theta + 2 * math.pi * k / 8, world, obstacles, reach)
+                    for k in range(8)
+                ]
+                np.testing.assert_allclose(rays, np.array(want) / reach, rtol=0, atol=1e-5)
+                checked += 1
+            if not env.agents:
+                break
+            obs = env.step(random_actions(env, rng))[0]
+    assert checked == 3 * 41 * env.config.n_agents
+
+
+def test_the_vector_env_writes_the_same_rays(make_env: Any) -> None:
+    config = {"preset": "cluttered", "obs_rays": 16, "n_agents": 3, "max_steps": 5}
+    venv = coopsearch_env.vector_env(2, **config)
+    obs, _ = venv.reset(seed=11)
+    for i in range(2):
+        env = make_env(**config)
+        single, _ = env.reset(seed=11 + i)
+        assert np.array_equal(obs[i], np.stack([single[a] for a in env.possible_agents]))
+    venv.close()
