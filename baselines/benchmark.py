@@ -10,7 +10,8 @@ For each team size it measures
 * the PettingZoo ParallelEnv of coopsearch-env with random ``"control"`` actions (env steps/s
   and agent-steps/s, the whole Python step: validation, core step, observation, info dicts);
 * the Rust core alone (``_core.bench_core``: random controls drawn in Rust, no Python in the
-  loop, one core);
+  loop, one core), without observations and with every agent's observation written after each
+  step into one reused buffer (``observations=True``, what a vector env's step also does);
 * mpe2's ``simple_spread`` ParallelEnv (``simple_spread_v4`` from mpe2 1.2, ``simple_spread_v3``
   before) with continuous actions and the same number of agents;
 * the team step rate with every agent on the IDC planner;
@@ -349,6 +350,10 @@ def measure(
         # best of three: a single short run is at the mercy of the other core's load
         seconds = min(_core.bench_core(config, core_steps, seed) for _ in range(core_runs))
         core = core_steps / seconds
+        seconds = min(
+            _core.bench_core(config, core_steps, seed, observations=True) for _ in range(core_runs)
+        )
+        core_obs = core_steps / seconds
         mpe = time_parallel_env(make_mpe(n), slow_steps, seed)
         sb3 = time_sb3_rollout(n, num_envs, vector_steps, seed)
         vmas = time_vmas_discovery(n, num_envs, max(vector_steps // 5, 10), seed)
@@ -365,6 +370,7 @@ def measure(
                         "agent_steps_per_s": rate * n,
                         "speedup_vs_vmas": None if vmas_rate is None else rate / vmas_rate,
                         "speedup_vs_parallel_env": rate / ours,
+                        "share_of_core_obs": rate / core_obs,
                     }
                 )
         rows.append(
@@ -375,6 +381,8 @@ def measure(
                 "parallel_env_agent_steps_per_s": ours * n,
                 "core_steps_per_s": core,
                 "core_agent_steps_per_s": core * n,
+                "core_obs_steps_per_s": core_obs,
+                "core_obs_agent_steps_per_s": core_obs * n,
                 "mpe2_simple_spread_steps_per_s": mpe,
                 "speedup_vs_mpe2": ours / mpe,
                 "memory_per_env_bytes": memory,
@@ -396,13 +404,15 @@ def report(rows: list[dict[str, Any]]) -> None:
     print(f"mpe2 module: {rows[0]['mpe2_module']}")
     header = (
         f"{'n':>3} {'env steps/s':>12} {'agent-steps/s':>14} {'core agent-steps/s':>19} "
-        f"{'mpe2 steps/s':>13} {'x mpe2':>7} {'MiB/env':>8} {'mpe2 MiB/env':>13} {'state KiB':>10}"
+        f"{'core+obs agent-steps/s':>23} {'mpe2 steps/s':>13} {'x mpe2':>7} {'MiB/env':>8} "
+        f"{'mpe2 MiB/env':>13} {'state KiB':>10}"
     )
     print(header)
     for r in rows:
         print(
             f"{r['n_agents']:>3} {r['parallel_env_steps_per_s']:>12,.0f} "
             f"{r['parallel_env_agent_steps_per_s']:>14,.0f} {r['core_agent_steps_per_s']:>19,.0f} "
+            f"{r['core_obs_agent_steps_per_s']:>23,.0f} "
             f"{r['mpe2_simple_spread_steps_per_s']:>13,.0f} {r['speedup_vs_mpe2']:>7.1f} "
             f"{r['memory_per_env_bytes'] / 2**20:>8.2f} "
             f"{r['mpe2_memory_per_env_bytes'] / 2**20:>13.2f} "
@@ -417,11 +427,12 @@ def report(rows: list[dict[str, Any]]) -> None:
         )
     print(
         f"\nBatched, {rows[0]['num_envs']} sub-environments (x VMAS: env steps/s over VMAS "
-        "discovery's; x ParallelEnv: over the ParallelEnv's above):"
+        "discovery's; x ParallelEnv: over the ParallelEnv's above; of core+obs: the share of the "
+        "core's rate with observations, one environment, one thread):"
     )
     print(
         f"{'n':>3} {'case':<34} {'env steps/s':>12} {'agent-steps/s':>14} {'x VMAS':>7} "
-        f"{'x ParallelEnv':>14}"
+        f"{'x ParallelEnv':>14} {'of core+obs':>12}"
     )
     for r in rows:
         n = r["n_agents"]
@@ -432,7 +443,7 @@ def report(rows: list[dict[str, Any]]) -> None:
             print(
                 f"{n:>3} {case:<34} {v['env_steps_per_s']:>12,.0f} "
                 f"{v['agent_steps_per_s']:>14,.0f} {ratio:>7} "
-                f"{v['speedup_vs_parallel_env']:>14.1f}"
+                f"{v['speedup_vs_parallel_env']:>14.1f} {v['share_of_core_obs']:>12.0%}"
             )
         sb3 = r["sb3_agent_steps_per_s"]
         if sb3 is None:

@@ -16,6 +16,9 @@ from types import ModuleType
 
 import pytest
 
+import coopsearch_env
+from coopsearch_env import _core
+
 BASELINES = Path(__file__).resolve().parents[1] / "baselines"
 SCRIPT = BASELINES / "benchmark.py"
 sys.path.insert(0, str(BASELINES))
@@ -36,7 +39,8 @@ def test_quick_run_measures_every_case(tmp_path: Path) -> None:
     assert row["mpe2_module"] in {f"mpe2.{name}" for name in benchmark.MPE_SPREAD_MODULES}
     optional = {"sb3_agent_steps_per_s", "vmas_discovery_steps_per_s"}
     rates = [key for key in row if key.endswith("_per_s") and key not in optional]
-    assert len(rates) == 6
+    assert len(rates) == 8
+    assert row["core_obs_agent_steps_per_s"] == pytest.approx(2 * row["core_obs_steps_per_s"])
     for key in [*rates, "speedup_vs_mpe2", "core_state_bytes"]:
         assert row[key] > 0, key
     assert f"mpe2 module: {row['mpe2_module']}" in run.stdout
@@ -50,6 +54,9 @@ def test_quick_run_measures_every_case(tmp_path: Path) -> None:
         assert v["agent_steps_per_s"] == pytest.approx(2 * v["env_steps_per_s"])
         assert v["speedup_vs_parallel_env"] == pytest.approx(
             v["env_steps_per_s"] / row["parallel_env_steps_per_s"]
+        )
+        assert v["share_of_core_obs"] == pytest.approx(
+            v["env_steps_per_s"] / row["core_obs_steps_per_s"]
         )
         if vmas is None:
             assert v["speedup_vs_vmas"] is None
@@ -79,6 +86,22 @@ def test_vmas_is_skipped_with_a_reason_when_missing(monkeypatch: pytest.MonkeyPa
     note = benchmark.time_vmas_discovery(2, num_envs=4, steps=1, seed=0)
     assert isinstance(note, str)
     assert note.startswith("skipped: vmas is not installed")
+
+
+def test_bench_core_times_the_observation_writes_when_asked() -> None:
+    # 24 agents with a 1 m sensor on a 160 x 80 grid: writing the observations (307,200 map
+    # cells a step) costs about 3.4 times the step itself (measured at load 3), so a run that
+    # writes them must take clearly longer (best of three each).
+    config = coopsearch_env.CoopSearchConfig.from_kwargs(
+        n_agents=24, grid=(160, 80), sensor_radius=1.0
+    ).to_core_json()
+    plain = min(_core.bench_core(config, 200, 0) for _ in range(3))
+    written = min(_core.bench_core(config, 200, 0, observations=True) for _ in range(3))
+    assert written > 2 * plain, (plain, written)
+    with pytest.raises(TypeError):
+        _core.bench_core(config, 10, 0, True)  # type: ignore[misc]  # keyword only
+    with pytest.raises(ValueError, match="n_agents"):
+        _core.bench_core('{"n_agents": 0}', 10, 0, observations=True)
 
 
 def test_vector_env_rate_for_both_copy_modes() -> None:

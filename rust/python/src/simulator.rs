@@ -523,9 +523,19 @@ fn uncertainty<'py>(
 }
 
 /// Seconds taken by `steps` core steps with uniform random controls drawn in
-/// Rust (no Python in the loop); the episode restarts when it ends.
+/// Rust (no Python in the loop); the episode restarts when it ends. With
+/// `observations`, every agent's observation is also written after each step
+/// into one reused buffer (as the vector env writes its output rows), and
+/// the time includes those writes.
 #[pyfunction]
-pub fn bench_core(py: Python<'_>, config_json: &str, steps: usize, seed: u64) -> PyResult<f64> {
+#[pyo3(signature = (config_json, steps, seed, *, observations = false))]
+pub fn bench_core(
+    py: Python<'_>,
+    config_json: &str,
+    steps: usize,
+    seed: u64,
+    observations: bool,
+) -> PyResult<f64> {
     let config = Config::from_json(config_json).map_err(to_py)?;
     let mut sim = CoreSimulator::new(config).map_err(to_py)?;
     py.detach(move || {
@@ -533,14 +543,25 @@ pub fn bench_core(py: Python<'_>, config_json: &str, steps: usize, seed: u64) ->
         sim.reset(seed)?;
         let controls: Vec<Vec<Control>> =
             (0..steps).map(|_| sim.random_controls(&mut rng)).collect();
+        let rows = if observations {
+            sim.config().n_agents * observation::obs_dim(&sim)
+        } else {
+            0
+        };
+        let mut buffer = vec![0f32; rows];
         let start = Instant::now();
         for (k, c) in controls.iter().enumerate() {
             if sim.is_done() {
                 sim.reset(seed.wrapping_add(k as u64))?;
             }
             sim.step(c)?;
+            if observations {
+                observation::write_observations(&sim, &mut buffer);
+            }
         }
-        Ok(start.elapsed().as_secs_f64())
+        let seconds = start.elapsed().as_secs_f64();
+        std::hint::black_box(&buffer);
+        Ok(seconds)
     })
     .map_err(to_py)
 }
