@@ -48,10 +48,10 @@ each is exactly the episode of its row in ``trials.csv``); recordings already th
 Policies (default: the first seven): ``idc``, ``idc-paper``, ``random``, ``lawnmower``,
 ``greedy``, ``learned``, ``learned-hybrid``, an ``.npz`` actor, a ``module:attr`` callable
 ``(env, seed=...) -> policy`` or a ``.py`` file defining ``make_policy(env, seed)`` (see
-``coopsearch_env.classical.make_policy``). The built-in and learned policies play a chunk of
+``coopsearch_env.policies.make_policy``). The built-in and learned policies play a chunk of
 trials without a Python step loop (``coopsearch_env.rollout``); the others step the
 ParallelEnv. A policy name's env gets the config fields the name needs
-(``coopsearch_env.classical.policy_config``: ``idc-paper`` runs on
+(``coopsearch_env.policies.policy_config``: ``idc-paper`` runs on
 ``planner_variant="paper"``, ``idc`` on ``"tuned"``), so both run side by side on the same
 worlds; ``--set`` or ``--sweep`` giving such a field another value is an error. On a Ray
 cluster every node needs coopsearch_env (and any policy module) installed.
@@ -83,8 +83,8 @@ import numpy as np
 
 import coopsearch_env
 from coopsearch_env import rollout
-from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.policies import POLICIES, make_policy, policy_config
 from coopsearch_env.seeding import seed_argument
 
 BASELINES = Path(__file__).resolve().parent
@@ -94,17 +94,10 @@ if str(BASELINES) not in sys.path:  # the sibling modules, also when imported fr
 import study_results as results  # noqa: E402
 from script_options import config_overrides, require  # noqa: E402
 
-#: The study's policies unless ``--policies`` says otherwise: both IDC variants, the paper's
-#: random search, the classical references and the shipped learned policies.
-DEFAULT_POLICIES = (
-    "idc",
-    "idc-paper",
-    "random",
-    "lawnmower",
-    "greedy",
-    "learned",
-    "learned-hybrid",
-)
+#: The study's policies unless ``--policies`` says otherwise: every named policy of the package
+#: (``coopsearch_env.policies.POLICIES``): both IDC variants, the paper's random search, the
+#: classical references and the shipped learned policies.
+DEFAULT_POLICIES = tuple(POLICIES)
 #: What ``--quick`` changes (unless given explicitly).
 QUICK = {"trials": 10, "steps": 300, "out": Path("results/compare-quick")}
 #: Time-series points kept per trial at most (longer episodes are strided).
@@ -178,7 +171,7 @@ class Study:
     ) -> dict[str, Any]:
         """The env keywords of one policy on one setting: the setting's, and the fields the
         policy name needs (``idc-paper``: ``planner_variant="paper"``, see
-        ``coopsearch_env.classical.policy_config``)."""
+        ``coopsearch_env.policies.policy_config``)."""
         return {**self.config(n_agents, sigma, point), **policy_config(label)}
 
     def identity(self) -> dict[str, Any]:
@@ -289,8 +282,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--policies",
         nargs="+",
         default=list(DEFAULT_POLICIES),
-        help="idc, idc-paper, random, lawnmower, greedy, learned, learned-hybrid, an .npz "
-        "actor, module:attr or a .py file (default: all seven built-in and shipped ones)",
+        help=f"{', '.join(POLICIES)}, an .npz actor, module:attr or a .py file (default: all "
+        "the built-in and shipped ones)",
     )
     add("--agents", nargs="+", type=int, default=[6, 8, 10], help="team sizes n")
     add("--sigma", nargs="+", type=float, default=[0.0, 2.0, 4.0], help="perception noise (m)")

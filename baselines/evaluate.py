@@ -72,7 +72,7 @@ import numpy as np
 
 import coopsearch_env
 from coopsearch_env import stats
-from coopsearch_env.classical import LEARNED_POLICIES
+from coopsearch_env.policies import LEARNED_POLICIES, is_learned
 
 BASELINES = Path(__file__).resolve().parent
 if str(BASELINES) not in sys.path:  # the sibling modules, also when imported from elsewhere
@@ -328,8 +328,7 @@ def tasks(evaluation: Evaluation) -> tuple[list[compare.Task], list[tuple[Method
         study = studies[setting.preset]
         for method in evaluation.methods:
             for run, factory in enumerate(method.factories):
-                learned = factory in LEARNED_POLICIES or factory.endswith(".npz")
-                size = 50 if learned else 10  # learned episodes step side by side
+                size = 50 if is_learned(factory) else 10  # learned episodes step side by side
                 for k in range(0, len(trials), size):
                     owners.append((method, run, t))
                     out.append(
@@ -886,7 +885,7 @@ def evaluate(
         check_weights(_weights_path(f), evaluation.seeds)
         for m in evaluation.methods
         for f in m.factories
-        if f in LEARNED_POLICIES or f.endswith(".npz")
+        if is_learned(f)
     ]
     started = time.perf_counter()
     results = run(evaluation, workers)

@@ -12,9 +12,10 @@ The README's animation (IDC against random search on the same seed, about 380 Ki
         --stride 6 --fps 6 --size 280 --out docs/animations/idc_vs_random.gif
 
 Every policy runs on its own env with the same config and seed, so the panels start from the
-same world (targets, starts, noise). Policies: ``idc``, ``random``, ``lawnmower``, ``greedy``, a
-``module:attr`` callable ``(env, seed=...) -> policy`` or a ``.py`` file defining
-``make_policy(env, seed)`` (see ``coopsearch_env.classical.make_policy``).
+same world (targets, starts, noise). Policies: the names of ``coopsearch_env.policies.POLICIES``
+(``idc``, ``idc-paper``, ``random``, ``lawnmower``, ``greedy``, ``learned``, ``learned-hybrid``),
+an ``.npz`` actor, a ``module:attr`` callable ``(env, seed=...) -> policy`` or a ``.py`` file
+defining ``make_policy(env, seed)`` (see ``coopsearch_env.policies.make_policy``).
 
 A frame is drawn at step 0, every ``--stride`` steps and at the last step. Each panel shows
 the core's picture (the global uncertainty map, targets, sensor circles, agents, the branch
@@ -47,9 +48,9 @@ import numpy as np
 from script_options import config_overrides  # a sibling: this folder is on sys.path
 
 from coopsearch_env.animation import EpisodePanel, GifQuantizer, compose
-from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.parallel_env import CoopSearchParallelEnv
+from coopsearch_env.policies import POLICIES, make_policy, policy_config
 from coopsearch_env.seeding import seed_argument
 
 FORMATS = (".gif", ".mp4")
@@ -62,8 +63,6 @@ RESERVED = {
     "pixels_per_meter": "--size",
     "render_mode": "(always rgb_array)",
 }
-#: Titles of the built-in policies.
-TITLES = {"idc": "IDC", "random": "random search", "lawnmower": "lawnmower", "greedy": "greedy"}
 INSTALL_HINT = "pip install 'coopsearch-env[experiments]'"
 
 
@@ -84,17 +83,18 @@ class Recording:
 
 
 def title_of(label: str) -> str:
-    """A panel title for a policy label: the built-in's name, else the attribute or file."""
-    if label in TITLES:
-        return TITLES[label]
+    """A panel title for a policy label: a named policy's title
+    (``coopsearch_env.policies.POLICIES``), else the attribute or file."""
+    if label in POLICIES:
+        return POLICIES[label].title
     if label.endswith(".py") or Path(label).is_file():
         return Path(label).stem
     return label.rpartition(":")[2] or label
 
 
 def slug(label: str) -> str:
-    """A policy label as a file-name part."""
-    text = title_of(label) if label not in TITLES else label
+    """A policy label as a file-name part: a named policy's name, else its title."""
+    text = label if label in POLICIES else title_of(label)
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-.") or "policy"
 
 
@@ -438,8 +438,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         nargs="+",
         default=["idc"],
         metavar="POLICY",
-        help="idc, random, lawnmower, greedy, module:attr or a .py file; two or more: side "
-        "by side on the same seed (idc)",
+        help=f"{', '.join(POLICIES)}, an .npz actor, module:attr or a .py file; two or more: "
+        "side by side on the same seed (idc)",
     )
     add("--agents", type=int, default=6, help="team size n (6)")
     add("--sigma", type=float, default=0.0, help="perception noise in metres (0)")

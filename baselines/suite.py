@@ -33,7 +33,9 @@ if str(BASELINES) not in sys.path:  # the sibling modules, also when imported fr
 import compare  # noqa: E402
 import study_results as results  # noqa: E402
 
-POLICIES = ("idc", "idc-paper", "random", "lawnmower", "greedy", "learned")
+#: The suite's policies unless ``--policies`` says otherwise: the named policies of
+#: ``coopsearch_env.policies.POLICIES`` (``compare.DEFAULT_POLICIES``) but ``learned-hybrid``.
+POLICIES = tuple(p for p in compare.DEFAULT_POLICIES if p != "learned-hybrid")
 #: (trials.csv column, table heading, digits); lower is better for the first two.
 COLUMNS = (
     ("mean_uncertainty", "M'[eta]", 3),

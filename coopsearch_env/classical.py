@@ -13,47 +13,28 @@ drive is free and ends where the car can still circle clear of everything. The c
 reverse gear, and one that a wall stops while facing it stays there for the rest of the
 episode.
 
-:func:`make_policy` builds any policy of the package, or a user's, by name.
+:func:`coopsearch_env.policies.make_policy` builds them by name (``"lawnmower"``,
+``"greedy"``), as every policy of the package.
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib
-import importlib.util
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from coopsearch_env import _core
+from coopsearch_env._scripted import (
+    ControllerDriver,
+    SeedLike,
+    action_mode,
+    common_space,
+    driven_agents,
+)
 from coopsearch_env.seeding import check_policy_seed
 
-if TYPE_CHECKING:  # policies.py re-exports this module: import it lazily at run time
-    from coopsearch_env.policies import Policy
-
-__all__ = [
-    "BUILTIN_POLICIES",
-    "POLICY_CONFIG",
-    "GreedyPolicy",
-    "LawnmowerPolicy",
-    "make_policy",
-    "policy_config",
-]
-
-SeedLike = int | np.random.SeedSequence | None
-
-#: Names :func:`make_policy` knows without a module or file path.
-BUILTIN_POLICIES: tuple[str, ...] = ("random", "idc", "idc-paper", "lawnmower", "greedy")
-#: Config fields a policy name needs in its env (``compare.py`` and ``record.py`` set them):
-#: ``"idc-paper"`` is the planner action on an env with the paper's planner.
-POLICY_CONFIG: dict[str, dict[str, Any]] = {
-    "idc": {"planner_variant": "tuned"},
-    "idc-paper": {"planner_variant": "paper"},
-}
-#: The trained policies shipped with the package (``coopsearch_env.learned``).
-LEARNED_POLICIES: tuple[str, ...] = ("learned", "learned-hybrid")
+__all__ = ["GreedyPolicy", "LawnmowerPolicy"]
 
 
 class _ScriptedPolicy:
@@ -67,13 +48,6 @@ class _ScriptedPolicy:
         seed: SeedLike,
         build: Callable[[str, str], _core.ScriptedController],
     ) -> None:
-        from coopsearch_env.policies import (
-            _action_mode,
-            _common_space,
-            _ControllerDriver,
-            _driven_agents,
-        )
-
         base = getattr(env, "unwrapped", env)
         config = getattr(base, "config", None)
         if config is None or not callable(getattr(config, "to_core_json", None)):
@@ -81,12 +55,12 @@ class _ScriptedPolicy:
                 f"{type(self).__name__} needs the coopsearch ParallelEnv (an env with its `config`)"
             )
         self.config = config
-        self.agents = _driven_agents(env, agents)
+        self.agents = driven_agents(env, agents)
         owner = type(self).__name__
         # one action space for all: every agent of the env has the same
-        space = _common_space(owner, env, list(env.possible_agents))
-        controller = build(config.to_core_json(), _action_mode(owner, space))
-        self._driver = _ControllerDriver(owner, env, self.agents, space, controller)
+        space = common_space(owner, env, list(env.possible_agents))
+        controller = build(config.to_core_json(), action_mode(owner, space))
+        self._driver = ControllerDriver(owner, env, self.agents, space, controller)
         self._settings = controller.settings()
         self.seed = check_policy_seed(seed)
 
@@ -219,131 +193,3 @@ class GreedyPolicy(_ScriptedPolicy):
             )
 
         super().__init__(env, agents, seed, build)
-
-
-# ----------------------------------------------------------------------------- the factory
-_FILE_FACTORIES: dict[Path, Any] = {}
-
-
-def make_policy(name: str, env: Any, seed: int | None = None) -> Policy:
-    """Build a policy for ``env`` by name.
-
-    Args:
-        name: one of :data:`BUILTIN_POLICIES` (``"random"``, ``"idc"``, ``"idc-paper"``,
-            ``"lawnmower"``, ``"greedy"``; the two IDC names need an env made with
-            ``planner_variant="tuned"`` or ``"paper"``, see :func:`policy_config`);
-            ``"learned"`` or ``"learned-hybrid"``, the trained policies of
-            :mod:`coopsearch_env.learned` (numpy only), or the path of an actor exported by
-            ``baselines/train.py`` (``.npz``); or ``"module:attr"``, an importable
-            callable called as ``attr(env, seed=seed)`` (a policy class such as
-            ``coopsearch_env.policies:RandomSearchPolicy`` or a factory function); or the path
-            of a saved policy: a Python file (``.py``) that defines
-            ``make_policy(env, seed)`` returning an object with ``reset(seed)`` and
-            ``__call__(observations) -> actions``, for example::
-
-                # my_policy.py
-                from coopsearch_env.classical import GreedyPolicy
-
-                def make_policy(env, seed):
-                    return GreedyPolicy(env, seed=seed, horizon=8)
-
-        env: the coopsearch ParallelEnv the policy will drive (all its agents).
-        seed: the policy's seed (the random policy draws from it).
-
-    Raises:
-        ValueError: for an unknown name, or a module, attribute or file that does not give a
-            policy.
-    """
-    if not isinstance(name, str) or not name:
-        raise ValueError(_unknown(name))
-    if name in BUILTIN_POLICIES:
-        return _builtin(name, env, seed)
-    if name in LEARNED_POLICIES or name.endswith(".npz"):
-        from coopsearch_env.learned import LearnedPolicy
-
-        return LearnedPolicy(env, seed=seed, weights=name)
-    factory = _external_factory(name)
-    try:
-        policy = factory(env, seed=seed)
-    except TypeError as exc:
-        raise ValueError(f"policy {name!r} could not be built with (env, seed=...): {exc}") from exc
-    if not (callable(policy) and callable(getattr(policy, "reset", None))):
-        raise ValueError(
-            f"policy {name!r} gave {type(policy).__name__}, which has no reset(seed) and "
-            "__call__(observations)"
-        )
-    return policy  # type: ignore[no-any-return]
-
-
-def _builtin(name: str, env: Any, seed: int | None) -> Policy:
-    from coopsearch_env.policies import IdcPolicy, RandomSearchPolicy
-
-    if name == "random":
-        return RandomSearchPolicy(env, seed=seed)
-    if name in POLICY_CONFIG:
-        return IdcPolicy(env, variant=POLICY_CONFIG[name]["planner_variant"])
-    if name == "lawnmower":
-        return LawnmowerPolicy(env, seed=seed)
-    return GreedyPolicy(env, seed=seed)
-
-
-def policy_config(name: str) -> dict[str, Any]:
-    """The config fields the env of policy ``name`` must have (empty for most policies).
-
-    ``make_policy("idc-paper", env)`` needs ``env`` made with ``planner_variant="paper"``:
-    the planner runs inside the env, so its variant is part of the env's config.
-    """
-    return dict(POLICY_CONFIG.get(name, {}))
-
-
-def _external_factory(name: str) -> Any:
-    """The callable named by ``"module:attr"`` or the ``make_policy`` of a ``.py`` file."""
-    path = Path(name)
-    if name.endswith(".py") or path.is_file():
-        return _file_factory(path)
-    module_name, colon, attr = name.partition(":")
-    if not colon or not module_name or not attr:
-        raise ValueError(_unknown(name))
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ValueError(f"policy {name!r}: cannot import module {module_name!r}: {exc}") from exc
-    factory: Any = module
-    for part in attr.split("."):
-        factory = getattr(factory, part, None)
-        if factory is None:
-            raise ValueError(f"policy {name!r}: module {module_name!r} has no {attr!r}")
-    if not callable(factory):
-        raise ValueError(f"policy {name!r}: {attr!r} is not callable")
-    return factory
-
-
-def _file_factory(path: Path) -> Any:
-    resolved = path.resolve()
-    if resolved in _FILE_FACTORIES:
-        return _FILE_FACTORIES[resolved]
-    if not resolved.is_file():
-        raise ValueError(f"policy file {str(path)!r} does not exist")
-    digest = hashlib.sha1(str(resolved).encode()).hexdigest()[:12]
-    spec = importlib.util.spec_from_file_location(f"_coopsearch_policy_{digest}", resolved)
-    if spec is None or spec.loader is None:
-        raise ValueError(f"policy file {str(path)!r} is not a Python module")
-    module = importlib.util.module_from_spec(spec)
-    try:
-        spec.loader.exec_module(module)
-    except Exception as exc:
-        raise ValueError(f"policy file {str(path)!r} failed to load: {exc!r}") from exc
-    factory = getattr(module, "make_policy", None)
-    if not callable(factory):
-        raise ValueError(f"policy file {str(path)!r} defines no make_policy(env, seed)")
-    _FILE_FACTORIES[resolved] = factory
-    return factory
-
-
-def _unknown(name: object) -> str:
-    return (
-        f"unknown policy {name!r}; allowed: {', '.join(BUILTIN_POLICIES + LEARNED_POLICIES)}, "
-        "the path of an .npz actor exported by baselines/train.py, a 'module:attr' "
-        "path of a callable (env, seed=...) -> policy, or a .py file defining "
-        "make_policy(env, seed)"
-    )

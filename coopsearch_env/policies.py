@@ -1,33 +1,56 @@
-"""Scripted policies sharing one small protocol.
+"""The package's policies, one small protocol, and the registry of their names.
 
 A policy maps the observations of the agents it controls to their actions, in the env's action
 space, whatever the ``action_mode``; it is reset (and reseeded) at the start of each episode.
+This module has the IDC planner policy and the random search; the lawnmower and the greedy
+policy live in :mod:`coopsearch_env.classical` and the trained ones in
+:mod:`coopsearch_env.learned`. :data:`POLICIES` names every one of them, with what the
+scripts need to know about it, and :func:`make_policy` builds any of them, or a user's, by
+name.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any, Protocol, runtime_checkable
+import hashlib
+import importlib
+import importlib.util
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from gymnasium import spaces
-from numpy.typing import NDArray
 
 from coopsearch_env import _core
+from coopsearch_env._scripted import (
+    ControllerDriver,
+    EnvLike,
+    SeedLike,
+    action_mode,
+    common_space,
+    driven_agents,
+    seed_bits,
+)
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
+from coopsearch_env.classical import GreedyPolicy, LawnmowerPolicy
+from coopsearch_env.learned import LearnedPolicy
 from coopsearch_env.seeding import check_policy_seed
 
 __all__ = [
     "BUILTIN_POLICIES",
+    "LEARNED_POLICIES",
+    "POLICIES",
     "GreedyPolicy",
     "IdcPolicy",
     "LawnmowerPolicy",
     "Policy",
+    "PolicySpec",
     "RandomSearchPolicy",
+    "is_learned",
     "make_policy",
+    "policy_config",
 ]
-
-SeedLike = int | np.random.SeedSequence | None
 
 
 @runtime_checkable
@@ -39,21 +62,6 @@ class Policy(Protocol):
 
     def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
         """Actions for the agents in ``observations`` (one per key)."""
-
-
-class _EnvLike(Protocol):
-    possible_agents: list[str]
-
-    def action_space(self, agent: str) -> spaces.Space[Any]: ...
-
-
-def _driven_agents(env: _EnvLike, agents: Sequence[str] | None) -> list[str]:
-    """The agents a policy drives: ``agents``, checked against the env, or all of them."""
-    names = list(env.possible_agents if agents is None else agents)
-    unknown = [a for a in names if a not in env.possible_agents]
-    if unknown:
-        raise ValueError(f"unknown agents {unknown}; agents are {', '.join(env.possible_agents)}")
-    return names
 
 
 class IdcPolicy:
@@ -73,7 +81,7 @@ class IdcPolicy:
 
     def __init__(
         self,
-        env: _EnvLike,
+        env: EnvLike,
         *,
         agents: Sequence[str] | None = None,
         variant: str | None = None,
@@ -85,9 +93,9 @@ class IdcPolicy:
                 raise ValueError(
                     f"this IDC policy is the {variant!r} planner, but the env's planner_variant "
                     f"is {has!r}; make the env with planner_variant={variant!r} "
-                    "(coopsearch_env.classical.policy_config gives the fields)"
+                    "(coopsearch_env.policies.policy_config gives the fields)"
                 )
-        self.agents = names = _driven_agents(env, agents)
+        self.agents = names = driven_agents(env, agents)
         self._actions: dict[str, Any] = {}
         for agent in names:
             space = env.action_space(agent)
@@ -161,7 +169,7 @@ class RandomSearchPolicy:
 
     def __init__(
         self,
-        env: _EnvLike,
+        env: EnvLike,
         *,
         agents: Sequence[str] | None = None,
         hold_steps: tuple[int, int] = (2, 20),
@@ -192,9 +200,9 @@ class RandomSearchPolicy:
         ):
             raise ValueError(f"lookahead={lookahead!r} must be None or a finite number >= 0")
         self.hold_steps = (int(low), int(high))
-        self.agents = _driven_agents(env, agents)
-        space = _common_space(type(self).__name__, env, self.agents)
-        mode = _action_mode(type(self).__name__, space)
+        self.agents = driven_agents(env, agents)
+        space = common_space(type(self).__name__, env, self.agents)
+        mode = action_mode(type(self).__name__, space)
         config_json = None
         if collision_aware:
             unwrapped = getattr(env, "unwrapped", env)
@@ -218,130 +226,209 @@ class RandomSearchPolicy:
             int(attempts),
             None if lookahead is None else float(lookahead),
             choices,
-            _seed_bits(seed),
+            seed_bits(seed),
         )
-        self._driver = _ControllerDriver(type(self).__name__, env, self.agents, space, controller)
+        self._driver = ControllerDriver(type(self).__name__, env, self.agents, space, controller)
 
     def reset(self, seed: SeedLike = None) -> None:
-        self._driver.controller.reset(None if seed is None else _seed_bits(seed))
+        self._driver.controller.reset(None if seed is None else seed_bits(seed))
 
     def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
         return self._driver(observations)
 
 
-def _seed_bits(seed: SeedLike) -> int:
-    """A policy seed as the 64-bit seed of the core's streams (an int is taken as it is)."""
-    seed = check_policy_seed(seed)
-    if seed is None:
-        seed = np.random.SeedSequence()
-    if isinstance(seed, np.random.SeedSequence):
-        low, high = seed.generate_state(2, dtype=np.uint32)
-        return int(low) | (int(high) << 32)
-    return seed
+# ----------------------------------------------------------------------------- the registry
+@dataclass(frozen=True)
+class PolicySpec:
+    """One named policy of the package: how to build it, and what scripts need to know.
+
+    Attributes:
+        name: its name for :func:`make_policy` and the scripts' ``--policies``.
+        kind: ``"planner"`` (every agent on the env's IDC planner), ``"scripted"`` (a
+            controller of the core) or ``"learned"`` (trained weights shipped with the
+            package, :mod:`coopsearch_env.learned`).
+        title: its name in the panels of ``baselines/record.py``.
+        build: ``build(env, seed)``, the policy for ``env``.
+        config: the config fields its env must have (:func:`policy_config`).
+        rollout: the core's name for it in whole-episode rollouts (``_core.rollout``), or
+            ``None`` when the core has no driver for it.
+    """
+
+    name: str
+    kind: Literal["planner", "scripted", "learned"]
+    title: str
+    build: Callable[[Any, int | None], Policy]
+    config: dict[str, Any] = field(default_factory=dict)
+    rollout: str | None = None
 
 
-def _common_space(owner: str, env: _EnvLike, agents: Sequence[str]) -> spaces.Space[Any]:
-    """The one action space of the driven agents."""
-    first = env.action_space(agents[0] if agents else env.possible_agents[0])
-    if any(env.action_space(a) != first for a in agents):
-        raise ValueError(f"{owner} needs one action space for all its agents")
-    return first
+def _idc(name: str, title: str, variant: str) -> PolicySpec:
+    def build(env: Any, seed: int | None) -> Policy:
+        return IdcPolicy(env, variant=variant)
+
+    return PolicySpec(name, "planner", title, build, {"planner_variant": variant}, "idc")
 
 
-def _action_mode(owner: str, space: spaces.Space[Any]) -> str:
-    """The action mode of ``space``: ``"hybrid"``, ``"control"`` or ``"discrete"``."""
-    if isinstance(space, spaces.Discrete):
-        return "discrete"
-    if isinstance(space, spaces.Box) and space.shape in ((2,), (3,)):
-        if not (np.isfinite(space.low).all() and np.isfinite(space.high).all()):
-            raise ValueError(f"action space {space} has infinite bounds; {owner} needs finite ones")
-        return "hybrid" if space.shape == (3,) else "control"
-    raise ValueError(
-        f"action space {space} is not one of the env's: Box(-1, 1, (3,)) (hybrid), "
-        f"Box(-1, 1, (2,)) (control) or Discrete (discrete); {owner} supports those"
+def _learned(name: str) -> PolicySpec:
+    def build(env: Any, seed: int | None) -> Policy:
+        return LearnedPolicy(env, seed=seed, weights=name)
+
+    return PolicySpec(name, "learned", name, build)
+
+
+#: Every named policy, in the order the studies show them (``baselines/compare.py`` runs them
+#: all by default). ``"idc-paper"`` is the planner action on an env with the paper's planner.
+POLICIES: dict[str, PolicySpec] = {
+    spec.name: spec
+    for spec in (
+        _idc("idc", "IDC", "tuned"),
+        _idc("idc-paper", "idc-paper", "paper"),
+        PolicySpec(
+            "random",
+            "scripted",
+            "random search",
+            lambda env, seed: RandomSearchPolicy(env, seed=seed),
+            rollout="random",
+        ),
+        PolicySpec(
+            "lawnmower",
+            "scripted",
+            "lawnmower",
+            lambda env, seed: LawnmowerPolicy(env, seed=seed),
+            rollout="lawnmower",
+        ),
+        PolicySpec(
+            "greedy",
+            "scripted",
+            "greedy",
+            lambda env, seed: GreedyPolicy(env, seed=seed),
+            rollout="greedy",
+        ),
+        _learned("learned"),
+        _learned("learned-hybrid"),
     )
+}
+#: The names that need no weight file: the planner and scripted policies.
+BUILTIN_POLICIES: tuple[str, ...] = tuple(n for n, s in POLICIES.items() if s.kind != "learned")
+#: The trained policies shipped with the package (``coopsearch_env.learned``).
+LEARNED_POLICIES: tuple[str, ...] = tuple(n for n, s in POLICIES.items() if s.kind == "learned")
 
 
-class _ControllerDriver:
-    """Drives a core ``ScriptedController`` for some agents of an env: their observations in,
-    actions of their action space out (Box actions mapped from ``[-1, 1]`` onto the space's
-    bounds, discrete ones shifted by the space's ``start``)."""
+def policy_config(name: str) -> dict[str, Any]:
+    """The config fields the env of policy ``name`` must have (empty for most policies).
 
-    def __init__(
-        self,
-        owner: str,
-        env: _EnvLike,
-        agents: Sequence[str],
-        space: spaces.Space[Any],
-        controller: _core.ScriptedController,
-    ) -> None:
-        self.owner = owner
-        self.controller = controller
-        # The collision checks follow the episode's obstacles (generated per episode in the
-        # cluttered scenario), read from the env's core at every call.
-        self._obstacles_env = getattr(env, "unwrapped", env)
-        # The greedy controller weights its gain by the episode's prior map (the hotspots
-        # scenario), which every agent knows: it is read from the env at every call.
-        self._env = getattr(env, "unwrapped", env)
-        self._uses_prior = controller.kind == "greedy"
-        self._agents = list(agents)
-        self._index = {a: env.possible_agents.index(a) for a in agents}
-        self._obs_dim = controller.obs_dim
-        self._start = int(space.start) if isinstance(space, spaces.Discrete) else 0
-        self._dtype = space.dtype
-        self._bounds: tuple[NDArray[Any], NDArray[Any]] | None = None
-        if isinstance(space, spaces.Box):
-            low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-            if not ((low == -1.0).all() and (high == 1.0).all()):
-                self._bounds = (low, high)
-
-    def __call__(self, observations: Mapping[str, Any]) -> dict[str, Any]:
-        names = list(observations)
-        if not names:
-            return {}
-        for agent in names:
-            if agent not in self._index:
-                raise ValueError(
-                    f"{self.owner} does not drive {agent!r}; it drives {', '.join(self._agents)}"
-                )
-        index = np.array([self._index[a] for a in names], dtype=np.int64)
-        core = getattr(self._obstacles_env, "core", None)
-        if core is not None and hasattr(core, "obstacles_json"):
-            self.controller.set_obstacles(core.obstacles_json())
-        if self._uses_prior:
-            core = getattr(self._env, "core", None)
-            prior = core.prior() if core is not None and core.has_prior() else None
-            self.controller.set_prior(prior)
-        rows = None
-        if self._obs_dim:
-            rows = np.empty((len(names), self._obs_dim), dtype=np.float32)
-            for k, agent in enumerate(names):
-                try:
-                    row = np.asarray(observations[agent], dtype=np.float32)
-                    problem = f"got shape {row.shape}"
-                except (ValueError, TypeError) as exc:
-                    row, problem = rows[:0], str(exc)
-                if row.shape != (self._obs_dim,):
-                    raise ValueError(
-                        f"{self.owner} needs the observation of {agent!r} as an array of "
-                        f"{self._obs_dim} numbers; {problem}"
-                    )
-                rows[k] = row
-        actions = self.controller.actions(index, rows)
-        if actions.ndim == 1:  # discrete indices
-            return {a: self._start + int(k) for a, k in zip(names, actions, strict=True)}
-        if self._bounds is not None:
-            low, high = self._bounds
-            actions = low + (actions + 1.0) * 0.5 * (high - low)
-        if actions.dtype != self._dtype:
-            actions = actions.astype(self._dtype)
-        return dict(zip(names, actions, strict=True))
+    ``make_policy("idc-paper", env)`` needs ``env`` made with ``planner_variant="paper"``:
+    the planner runs inside the env, so its variant is part of the env's config.
+    """
+    spec = POLICIES.get(name)
+    return dict(spec.config) if spec is not None else {}
 
 
-# The classical references live in their own module; they are part of this one's interface.
-from coopsearch_env.classical import (  # noqa: E402
-    BUILTIN_POLICIES,
-    GreedyPolicy,
-    LawnmowerPolicy,
-    make_policy,
-)
+def is_learned(name: str) -> bool:
+    """Whether ``name`` is a trained policy: a shipped one or the path of an ``.npz`` actor."""
+    return name in LEARNED_POLICIES or name.endswith(".npz")
+
+
+_FILE_FACTORIES: dict[Path, Any] = {}
+
+
+def make_policy(name: str, env: Any, seed: int | None = None) -> Policy:
+    """Build a policy for ``env`` by name.
+
+    Args:
+        name: one of :data:`POLICIES` (``"idc"``, ``"idc-paper"``, ``"random"``,
+            ``"lawnmower"``, ``"greedy"``; the two IDC names need an env made with
+            ``planner_variant="tuned"`` or ``"paper"``, see :func:`policy_config`;
+            ``"learned"`` or ``"learned-hybrid"``, the trained policies of
+            :mod:`coopsearch_env.learned`, numpy only), or the path of an actor exported by
+            ``baselines/train.py`` (``.npz``); or ``"module:attr"``, an importable
+            callable called as ``attr(env, seed=seed)`` (a policy class such as
+            ``coopsearch_env.policies:RandomSearchPolicy`` or a factory function); or the path
+            of a saved policy: a Python file (``.py``) that defines
+            ``make_policy(env, seed)`` returning an object with ``reset(seed)`` and
+            ``__call__(observations) -> actions``, for example::
+
+                # my_policy.py
+                from coopsearch_env.classical import GreedyPolicy
+
+                def make_policy(env, seed):
+                    return GreedyPolicy(env, seed=seed, horizon=8)
+
+        env: the coopsearch ParallelEnv the policy will drive (all its agents).
+        seed: the policy's seed (the random policy draws from it).
+
+    Raises:
+        ValueError: for an unknown name, or a module, attribute or file that does not give a
+            policy.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(_unknown(name))
+    spec = POLICIES.get(name)
+    if spec is not None:
+        return spec.build(env, seed)
+    if is_learned(name):
+        return LearnedPolicy(env, seed=seed, weights=name)
+    factory = _external_factory(name)
+    try:
+        policy = factory(env, seed=seed)
+    except TypeError as exc:
+        raise ValueError(f"policy {name!r} could not be built with (env, seed=...): {exc}") from exc
+    if not (callable(policy) and callable(getattr(policy, "reset", None))):
+        raise ValueError(
+            f"policy {name!r} gave {type(policy).__name__}, which has no reset(seed) and "
+            "__call__(observations)"
+        )
+    return policy  # type: ignore[no-any-return]
+
+
+def _external_factory(name: str) -> Any:
+    """The callable named by ``"module:attr"`` or the ``make_policy`` of a ``.py`` file."""
+    path = Path(name)
+    if name.endswith(".py") or path.is_file():
+        return _file_factory(path)
+    module_name, colon, attr = name.partition(":")
+    if not colon or not module_name or not attr:
+        raise ValueError(_unknown(name))
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"policy {name!r}: cannot import module {module_name!r}: {exc}") from exc
+    factory: Any = module
+    for part in attr.split("."):
+        factory = getattr(factory, part, None)
+        if factory is None:
+            raise ValueError(f"policy {name!r}: module {module_name!r} has no {attr!r}")
+    if not callable(factory):
+        raise ValueError(f"policy {name!r}: {attr!r} is not callable")
+    return factory
+
+
+def _file_factory(path: Path) -> Any:
+    resolved = path.resolve()
+    if resolved in _FILE_FACTORIES:
+        return _FILE_FACTORIES[resolved]
+    if not resolved.is_file():
+        raise ValueError(f"policy file {str(path)!r} does not exist")
+    digest = hashlib.sha1(str(resolved).encode()).hexdigest()[:12]
+    spec = importlib.util.spec_from_file_location(f"_coopsearch_policy_{digest}", resolved)
+    if spec is None or spec.loader is None:
+        raise ValueError(f"policy file {str(path)!r} is not a Python module")
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:
+        raise ValueError(f"policy file {str(path)!r} failed to load: {exc!r}") from exc
+    factory = getattr(module, "make_policy", None)
+    if not callable(factory):
+        raise ValueError(f"policy file {str(path)!r} defines no make_policy(env, seed)")
+    _FILE_FACTORIES[resolved] = factory
+    return factory
+
+
+def _unknown(name: object) -> str:
+    return (
+        f"unknown policy {name!r}; allowed: {', '.join(POLICIES)}, "
+        "the path of an .npz actor exported by baselines/train.py, a 'module:attr' "
+        "path of a callable (env, seed=...) -> policy, or a .py file defining "
+        "make_policy(env, seed)"
+    )

@@ -12,14 +12,18 @@ import numpy as np
 import pytest
 
 from coopsearch_env.actions import PLANNER_ACTION
-from coopsearch_env.classical import (
+from coopsearch_env.classical import GreedyPolicy, LawnmowerPolicy
+from coopsearch_env.policies import (
     BUILTIN_POLICIES,
-    GreedyPolicy,
-    LawnmowerPolicy,
+    LEARNED_POLICIES,
+    POLICIES,
+    IdcPolicy,
+    Policy,
+    RandomSearchPolicy,
+    is_learned,
     make_policy,
     policy_config,
 )
-from coopsearch_env.policies import IdcPolicy, Policy, RandomSearchPolicy
 
 CLASSICAL = [LawnmowerPolicy, GreedyPolicy]
 
@@ -171,6 +175,48 @@ def test_make_policy_builds_every_builtin(make_env: Any) -> None:
         assert isinstance(make_policy(name, env, seed=1), kind)
 
 
+def test_the_registry_is_the_one_list_of_policy_names(make_env: Any) -> None:
+    """Every name the package, the rollout and the scripts know comes from ``POLICIES``: each
+    builds through ``make_policy`` on the env its config fields give, and the views of it
+    (``BUILTIN_POLICIES``, ``LEARNED_POLICIES``, ``ROLLOUT_POLICIES``) follow its entries."""
+    from coopsearch_env import rollout
+    from coopsearch_env.learned import LearnedPolicy, shipped_path
+
+    assert set(POLICIES) == {*BUILTIN_POLICIES, *LEARNED_POLICIES}
+    assert rollout.ROLLOUT_POLICIES == BUILTIN_POLICIES  # each has a core driver
+    for name, spec in POLICIES.items():
+        assert spec.name == name and spec.kind in ("planner", "scripted", "learned")
+        assert policy_config(name) == spec.config and policy_config(name) is not spec.config
+        assert is_learned(name) == (spec.kind == "learned") == (name in LEARNED_POLICIES)
+        assert rollout.batched(name)
+        if spec.kind == "learned" and not shipped_path(name).is_file():
+            continue
+        env = make_env(n_agents=3, **spec.config)
+        policy = make_policy(name, env, seed=1)
+        kind = {"planner": IdcPolicy, "learned": LearnedPolicy}.get(spec.kind)
+        assert isinstance(policy, kind or (RandomSearchPolicy, LawnmowerPolicy, GreedyPolicy))
+    # the two IDC names share the core's driver, on the planner variant their config names
+    assert POLICIES["idc"].rollout == POLICIES["idc-paper"].rollout == "idc"
+    assert is_learned("some/actor.npz") and not is_learned("idc")
+
+
+def test_the_scripted_policies_do_not_import_the_registry() -> None:
+    """``classical.py`` and ``_scripted.py`` sit below ``policies.py``: nothing in them, at the
+    top or inside a function, imports it (the circle that made ``classical.py`` import
+    ``policies.py`` inside functions)."""
+    import ast
+
+    import coopsearch_env
+
+    folder = Path(coopsearch_env.__file__).parent
+    for name in ("classical.py", "_scripted.py"):
+        tree = ast.parse((folder / name).read_text())
+        imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)} | {
+            a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names
+        }
+        assert "coopsearch_env.policies" not in imported, name
+
+
 def test_make_policy_unknown_name_lists_the_allowed_ones(make_env: Any) -> None:
     env = make_env(n_agents=3)
     for bad in ("lawnmover", "", "idc random"):
@@ -188,7 +234,7 @@ def test_make_policy_dotted_path(make_env: Any) -> None:
     policy = make_policy("coopsearch_env.classical:GreedyPolicy", env, seed=2)
     assert isinstance(policy, GreedyPolicy)
     with pytest.raises(ValueError, match="not callable"):
-        make_policy("coopsearch_env.classical:BUILTIN_POLICIES", env, seed=2)
+        make_policy("coopsearch_env.policies:BUILTIN_POLICIES", env, seed=2)
 
 
 def test_make_policy_from_a_saved_policy_file(make_env: Any, tmp_path: Path) -> None:

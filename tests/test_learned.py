@@ -20,7 +20,6 @@ import pytest
 import coopsearch_env
 from coopsearch_env import learned
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
-from coopsearch_env.classical import make_policy
 from coopsearch_env.learned import (
     LearnedPolicy,
     LearnedWeights,
@@ -30,6 +29,7 @@ from coopsearch_env.learned import (
     load_weights,
     save_weights,
 )
+from coopsearch_env.policies import make_policy
 from coopsearch_env.vector import vector_env
 
 OBS_DIM = 269  # the default config's
@@ -360,7 +360,7 @@ def test_loads_and_runs_where_importing_torch_fails(tmp_path: Path) -> None:
         sys.meta_path.insert(0, NoTorch())
         import coopsearch_env, coopsearch_env.learned, coopsearch_env.policies
         import coopsearch_env.vector, coopsearch_env.classical
-        from coopsearch_env.classical import make_policy
+        from coopsearch_env.policies import make_policy
         from coopsearch_env.learned import LearnedPolicy
 
         env = coopsearch_env.parallel_env(action_mode="discrete", max_steps=10)

@@ -172,7 +172,7 @@ def test_idc_beats_random_search(sigma: float) -> None:
 
 
 def test_idc_paper_runs_the_papers_planner_and_the_name_must_match_the_env() -> None:
-    from coopsearch_env.classical import make_policy, policy_config
+    from coopsearch_env.policies import make_policy, policy_config
 
     tuned = coopsearch_env.parallel_env(n_agents=4, max_steps=40)
     paper = coopsearch_env.parallel_env(n_agents=4, max_steps=40, **policy_config("idc-paper"))

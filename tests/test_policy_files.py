@@ -23,8 +23,8 @@ import pytest
 
 import coopsearch_env
 from coopsearch_env import learned
-from coopsearch_env.classical import make_policy
 from coopsearch_env.learned import LearnedPolicy, LearnedWeights, ObsLayout, load_weights
+from coopsearch_env.policies import make_policy
 
 OBS_DIM = 269
 

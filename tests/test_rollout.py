@@ -10,8 +10,8 @@ import pytest
 
 import coopsearch_env
 from coopsearch_env import _core
-from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.policies import make_policy, policy_config
 from coopsearch_env.rollout import ROLLOUT_POLICIES, batched, run_episodes
 
 SEEDS = [3, 1_000_017]

@@ -18,8 +18,8 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 import coopsearch_env
 from coopsearch_env import coopsearch_v0
-from coopsearch_env.classical import make_policy, policy_config
 from coopsearch_env.config import CoopSearchConfig
+from coopsearch_env.policies import make_policy, policy_config
 from coopsearch_env.rollout import run_episodes
 from coopsearch_env.vector import vector_env
 

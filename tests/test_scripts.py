@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 import coopsearch_env
-from coopsearch_env.classical import BUILTIN_POLICIES, LEARNED_POLICIES, make_policy
+from coopsearch_env.policies import BUILTIN_POLICIES, LEARNED_POLICIES, make_policy
 
 BASELINES = Path(__file__).resolve().parents[1] / "baselines"
 if str(BASELINES) not in sys.path:

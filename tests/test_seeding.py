@@ -15,9 +15,8 @@ import pytest
 
 import coopsearch_env
 from coopsearch_env import rollout, vector_env
-from coopsearch_env.classical import make_policy
 from coopsearch_env.gym_env import CoopSearchEnv
-from coopsearch_env.policies import RandomSearchPolicy
+from coopsearch_env.policies import RandomSearchPolicy, make_policy
 from coopsearch_env.seeding import (
     MAX_SEED,
     SeedError,
