@@ -85,12 +85,12 @@ import coopsearch_env
 from coopsearch_env import rollout
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.policies import POLICIES, make_policy, policy_config
-from coopsearch_env.seeding import seed_argument
 
 BASELINES = Path(__file__).resolve().parent
 if str(BASELINES) not in sys.path:  # the sibling modules, also when imported from elsewhere
     sys.path.insert(0, str(BASELINES))
 
+import script_options as options  # noqa: E402
 import study_results as results  # noqa: E402
 from script_options import config_overrides, require  # noqa: E402
 
@@ -266,41 +266,22 @@ def _episodes(
 
 
 # ------------------------------------------------------------------------------- the CLI
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise StudyError(message)
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = _Parser(
-        prog="compare.py",
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = options.script_parser("compare.py", __doc__, StudyError)
     add = parser.add_argument
     add(
         "--policies",
         nargs="+",
         default=list(DEFAULT_POLICIES),
-        help=f"{', '.join(POLICIES)}, an .npz actor, module:attr or a .py file (default: all "
-        "the built-in and shipped ones)",
+        help=options.policy_help(" (default: all the built-in and shipped ones)"),
     )
-    add("--agents", nargs="+", type=int, default=[6, 8, 10], help="team sizes n")
-    add("--sigma", nargs="+", type=float, default=[0.0, 2.0, 4.0], help="perception noise (m)")
-    add("--trials", type=int, default=None, help="trials per policy and setting (500)")
-    add("--steps", type=int, default=None, help="steps per episode (400)")
-    add(
-        "--seed",
-        type=seed_argument,
-        default=0,
-        help="base seed of the study, an int in [0, 2**64 - 1]",
-    )
-    add(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config override, the value parsed as JSON when it parses (repeatable)",
+    options.add_agents(parser, [6, 8, 10])
+    options.add_sigmas(parser, [0.0, 2.0, 4.0])
+    options.add_trials(parser, None, "trials per policy and setting (500)")
+    options.add_steps(parser)
+    options.add_seed(parser, 0, "base seed of the study, an int in [0, 2**64 - 1]")
+    options.add_overrides(
+        parser, "config override, the value parsed as JSON when it parses (repeatable)"
     )
     add(
         "--sweep",
@@ -311,8 +292,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--set (repeatable: every combination); adds sensitivity figures",
     )
     add("--preset", default="default", help="scenario preset (default, obstacles)")
-    add("--out", type=Path, default=None, help="output folder (results/compare)")
-    add("--workers", type=int, default=os.cpu_count() or 1, help="parallel workers (all cores)")
+    options.add_out(parser, None, "output folder (results/compare)")
+    options.add_workers(parser, os.cpu_count() or 1, "parallel workers (all cores)")
     add("--backend", choices=["local", "ray"], default="local")
     add("--ray-address", default=None, help="Ray cluster to join (default: a local Ray)")
     add("--quick", action="store_true", help="10 trials of 300 steps of the whole study")
@@ -326,17 +307,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "<out>/recordings (0)",
     )
     args = parser.parse_args(argv)
-    quick = QUICK if args.quick else {}
-    for name, default in (("trials", 500), ("steps", 400), ("out", Path("results/compare"))):
-        if getattr(args, name) is None:
-            setattr(args, name, quick.get(name, default))
+    defaults = {"trials": 500, "steps": 400, "out": Path("results/compare")}
+    options.fill_defaults(args, defaults, QUICK if args.quick else {})
     return args
 
 
 def study_from_args(args: argparse.Namespace) -> Study:
-    for name in ("trials", "steps", "workers"):
-        if getattr(args, name) < 1:
-            raise StudyError(f"--{name} must be at least 1, got {getattr(args, name)}")
+    options.require_at_least_one(args, ("trials", "steps", "workers"), StudyError)
     if args.seed < 0:
         raise StudyError(f"--seed must be >= 0, got {args.seed}")
     if args.record < 0:
@@ -613,11 +590,11 @@ def run_ray(
             for name in ("compare.py", "study_results.py", "script_options.py"):
                 shutil.copy(BASELINES / name, code.name)
             runtime_env = {"working_dir": code.name, "env_vars": {"RAYON_NUM_THREADS": "1"}}
-            options: dict[str, Any] = {"runtime_env": runtime_env, "log_to_driver": False}
+            settings: dict[str, Any] = {"runtime_env": runtime_env, "log_to_driver": False}
             if address:
-                ray.init(address=address, **options)
+                ray.init(address=address, **settings)
             else:
-                ray.init(num_cpus=workers, include_dashboard=False, **options)
+                ray.init(num_cpus=workers, include_dashboard=False, **settings)
         remote = ray.remote(num_cpus=1, max_retries=0)(run_chunk)
         pending = [remote.remote(task) for task in tasks]
         try:
@@ -674,18 +651,13 @@ def run_study(
         f"{study.steps} steps: {total} to run on {where}, {planned - total} already done",
         flush=True,
     )
-    try:
-        from tqdm import tqdm
-    except ImportError:  # the bar is a nicety: run without it
-        tqdm = _NoBar
-
     started = time.perf_counter()
     main_thread = threading.current_thread() is threading.main_thread()
     if main_thread:
         previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill` saves like Ctrl-C
     chunks = run_local(tasks, workers) if backend == "local" else run_ray(tasks, workers, address)
     try:
-        with tqdm(total=total, unit="trial", disable=None, dynamic_ncols=True) as bar:
+        with options.progress_bar(total, "trial") as bar:
             for chunk in chunks:
                 store.add_chunk(chunk)  # series first: a row in the CSV means "finished"
                 for item in chunk:
@@ -711,7 +683,7 @@ def run_study(
         print(f"ran {total} trials in {time.perf_counter() - started:.1f} s", flush=True)
     if recorder is not None:
         try:
-            record_trials(study, record, recorder, tqdm)
+            record_trials(study, record, recorder, progress=True)
         except KeyboardInterrupt:
             print("interrupted: finished recordings are kept", file=sys.stderr)
             return 130
@@ -741,10 +713,10 @@ def recording_path(
     return study.out / "recordings" / name
 
 
-def record_trials(study: Study, k: int, recorder: Any, bar: Any = None) -> list[Path]:
+def record_trials(study: Study, k: int, recorder: Any, progress: bool = False) -> list[Path]:
     """Record the first ``k`` trials of each policy and setting (the seeds of the study, so
-    each GIF is the episode of its row); files already there are kept. Returns the paths
-    written."""
+    each GIF is the episode of its row); files already there are kept, and ``progress``
+    shows a bar. Returns the paths written."""
     jobs = [
         (label, n, sigma, trial, point)
         for trial in range(min(k, study.trials))
@@ -753,8 +725,7 @@ def record_trials(study: Study, k: int, recorder: Any, bar: Any = None) -> list[
     ]
     todo = [job for job in jobs if not recording_path(study, *job).exists()]
     written = []
-    bar = bar or _NoBar
-    with bar(total=len(todo), unit="gif", disable=None, dynamic_ncols=True) as progress:
+    with options.progress_bar(len(todo), "gif", enabled=progress) as bar:
         for label, n, sigma, trial, point in todo:
             path = recording_path(study, label, n, sigma, trial, point)
             try:
@@ -769,7 +740,7 @@ def record_trials(study: Study, k: int, recorder: Any, bar: Any = None) -> list[
             except recorder.RecordError as exc:
                 raise StudyError(f"--record {path.name}: {exc}") from None
             written.append(path)
-            progress.update(1)
+            bar.update(1)
     if jobs:
         print(
             f"recorded {len(written)} trials into {study.out / 'recordings'}"
@@ -777,22 +748,6 @@ def record_trials(study: Study, k: int, recorder: Any, bar: Any = None) -> list[
             flush=True,
         )
     return written
-
-
-class _NoBar:
-    """Stands in for ``tqdm`` when it is not installed."""
-
-    def __init__(self, **_: Any) -> None:
-        pass
-
-    def __enter__(self) -> _NoBar:
-        return self
-
-    def __exit__(self, *_: Any) -> None:
-        pass
-
-    def update(self, _: int) -> None:
-        pass
 
 
 def _count(items: Sequence[Any], one: str, many: str | None = None) -> str:
@@ -861,8 +816,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         study = study_from_args(args)
         return run_study(study, args.workers, args.backend, args.ray_address, args.record)
     except StudyError as exc:
-        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
-        return 2
+        return options.report_error(exc)
     except KeyboardInterrupt:  # the summary and figures, or a second Ctrl-C while saving
         print(INTERRUPTED, file=sys.stderr)
         return 130

@@ -79,6 +79,7 @@ if str(BASELINES) not in sys.path:  # the sibling modules, also when imported fr
     sys.path.insert(0, str(BASELINES))
 
 import compare  # noqa: E402
+import script_options as options  # noqa: E402
 import study_results  # noqa: E402
 from script_options import config_overrides  # noqa: E402
 
@@ -784,17 +785,8 @@ def curves_main(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------- the CLI
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise EvaluateError(message)
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = _Parser(
-        prog="evaluate.py",
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = options.script_parser("evaluate.py", __doc__, EvaluateError)
     add = parser.add_argument
     add("--policies", nargs="+", default=None, help=f"(default: {' '.join(DEFAULT_POLICIES)})")
     add(
@@ -806,20 +798,19 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "(repeatable; NAME may be learned or learned-hybrid, replacing the shipped file)",
     )
     add("--preset", nargs="+", default=["default"], help="scenario presets")
-    add("--agents", nargs="+", type=int, default=[6, 8, 10], help="team sizes n")
-    add("--sigma", nargs="+", type=float, default=[0.0], help="perception noise (m)")
-    add("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
-    add("--episodes", type=int, default=None, help="evaluation episodes per setting (100)")
-    add("--steps", type=int, default=None, help="steps per episode (400)")
+    options.add_agents(parser, [6, 8, 10])
+    options.add_sigmas(parser, [0.0])
+    options.add_overrides(parser, "config override")
+    options.add_trials(parser, None, "evaluation episodes per setting (100)", option="--episodes")
+    options.add_steps(parser)
     add("--metric", choices=sorted(LOWER_IS_BETTER), default="mean_uncertainty")
     add("--reps", type=int, default=stats.DEFAULT_REPS, help="bootstrap resamples")
-    add("--out", type=Path, default=None, help="output folder (results/evaluate)")
-    add("--workers", type=int, default=None, help="worker processes (all cores)")
+    options.add_out(parser, None, "output folder (results/evaluate)")
+    options.add_workers(parser, None, "worker processes (all cores)")
     add("--quick", action="store_true", help="4 episodes of 60 steps, one worker (CI)")
     add("--curves", nargs="+", type=Path, default=None, metavar="RUN", help="learning curves")
     add("--reference", action="append", default=[], metavar="NAME=VALUE", help="for --curves")
     args = parser.parse_args(argv)
-    quick = QUICK if args.quick else {}
     defaults = {
         "episodes": 100,
         "steps": 400,
@@ -828,12 +819,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     }
     if args.curves is not None:
         defaults["out"] = Path("results/evaluate-curves")
-    for name, default in defaults.items():
-        if getattr(args, name) is None:
-            setattr(args, name, quick.get(name, default))
-    for name in ("episodes", "steps", "reps", "workers"):
-        if getattr(args, name) < 1:
-            raise EvaluateError(f"--{name} must be at least 1, got {getattr(args, name)}")
+    options.fill_defaults(args, defaults, QUICK if args.quick else {})
+    options.require_at_least_one(args, ("episodes", "steps", "reps", "workers"), EvaluateError)
     return args
 
 
@@ -917,8 +904,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         evaluate(evaluation, args.workers, args.out, argv)
         return 0
     except EvaluateError as exc:
-        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
-        return 2
+        return options.report_error(exc)
 
 
 if __name__ == "__main__":

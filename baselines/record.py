@@ -45,13 +45,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from script_options import config_overrides  # a sibling: this folder is on sys.path
+import script_options as options  # a sibling: this folder is on sys.path
+from script_options import config_overrides
 
 from coopsearch_env.animation import EpisodePanel, GifQuantizer, compose
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.parallel_env import CoopSearchParallelEnv
 from coopsearch_env.policies import POLICIES, make_policy, policy_config
-from coopsearch_env.seeding import seed_argument
 
 FORMATS = (".gif", ".mp4")
 #: Config fields that have their own option here.
@@ -208,7 +208,7 @@ class SideBySide:
     def frames(self, stride: int = 2, progress: bool = True) -> Iterator[np.ndarray]:
         """A frame at step 0, every ``stride`` steps and at the last step."""
         yield self.frame()
-        bar = _progress(self.config.max_steps, progress)
+        bar = options.progress_bar(self.config.max_steps, "step", enabled=progress, leave=False)
         try:
             step = 0
             while any(run.env.agents for run in self.runs):
@@ -232,24 +232,6 @@ class SideBySide:
 def frame_count(steps: int, stride: int) -> int:
     """Frames of an episode of ``steps`` steps: step 0, every ``stride``-th, the last."""
     return steps // stride + 1 + (steps % stride != 0)
-
-
-def _progress(total: int, enabled: bool) -> Any:
-    try:
-        from tqdm import tqdm
-    except ImportError:  # the bar is a nicety
-        enabled = False
-    if not enabled:
-        return _NoBar()
-    return tqdm(total=total, unit="step", disable=None, dynamic_ncols=True, leave=False)
-
-
-class _NoBar:
-    def update(self, _: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 # ------------------------------------------------------------------------------- writers
@@ -420,17 +402,9 @@ def _abort(writers: Sequence[Any]) -> None:
 
 
 # ------------------------------------------------------------------------------- the CLI
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise RecordError(message)
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = _Parser(
-        prog="record.py",
-        description=__doc__.splitlines()[0],
-        epilog=__doc__.split("\n\n", 2)[2],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = options.script_parser(
+        "record.py", __doc__, RecordError, epilog=__doc__.split("\n\n", 2)[2]
     )
     add = parser.add_argument
     add(
@@ -438,28 +412,25 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         nargs="+",
         default=["idc"],
         metavar="POLICY",
-        help=f"{', '.join(POLICIES)}, an .npz actor, module:attr or a .py file; two or more: "
-        "side by side on the same seed (idc)",
+        help=options.policy_help("; two or more: side by side on the same seed (idc)"),
     )
     add("--agents", type=int, default=6, help="team size n (6)")
     add("--sigma", type=float, default=0.0, help="perception noise in metres (0)")
-    add("--seed", type=seed_argument, default=0, help="episode (and policy) seed (0)")
-    add("--steps", type=int, default=None, help="steps of the episode (the config's, 400)")
+    options.add_seed(parser, 0, "episode (and policy) seed (0)")
+    options.add_steps(parser, "steps of the episode (the config's, 400)")
     add("--stride", type=int, default=2, help="a frame every STRIDE steps (2)")
     add("--size", type=int, default=600, help="width of one map in pixels (600)")
     add("--fps", type=float, default=10.0, help="frames per second of the animation (10)")
     add("--levels", type=int, default=8, help="shades of eta in a GIF, 2-64 (8; an MP4 has all)")
     add("--own-map", default=None, metavar="AGENT", help="also show this agent's own map U_i")
     add("--candidates", action="store_true", help="also draw every candidate branch")
-    add(
-        "--config",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="env config field, the value parsed as JSON when it parses (repeatable), e.g. "
+    options.add_overrides(
+        parser,
+        "env config field, the value parsed as JSON when it parses (repeatable), e.g. "
         "--config preset=obstacles --config tau=5",
+        option="--config",
     )
-    add("--out", type=Path, default=None, help="NAME.gif, NAME.mp4 or NAME (both)")
+    options.add_out(parser, None, "NAME.gif, NAME.mp4 or NAME (both)")
     add("--quiet", action="store_true", help="no progress bar, no summary line")
     return parser.parse_args(argv)
 
@@ -468,8 +439,7 @@ def config_from_args(args: argparse.Namespace) -> dict[str, Any]:
     config = config_overrides(args.config, "--config", RESERVED, RecordError)
     config.update(n_agents=args.agents, sigma=args.sigma)
     if args.steps is not None:
-        if args.steps < 1:
-            raise RecordError(f"--steps must be at least 1, got {args.steps}")
+        options.require_at_least_one(args, ("steps",), RecordError)
         config["max_steps"] = args.steps
     return config
 
@@ -498,8 +468,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=not args.quiet,
         )
     except RecordError as exc:
-        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
-        return 2
+        return options.report_error(exc)
     if not args.quiet:
         scores = ", ".join(
             f"{title_of(p)} M'[eta] {m['mean_uncertainty']:.3f}, "

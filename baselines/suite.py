@@ -24,13 +24,13 @@ from typing import Any
 
 from coopsearch_env import _core
 from coopsearch_env.config import CoopSearchConfig
-from coopsearch_env.seeding import seed_argument
 
 BASELINES = Path(__file__).resolve().parent
 if str(BASELINES) not in sys.path:  # the sibling modules, also when imported from elsewhere
     sys.path.insert(0, str(BASELINES))
 
 import compare  # noqa: E402
+import script_options as options  # noqa: E402
 import study_results as results  # noqa: E402
 
 #: The suite's policies unless ``--policies`` says otherwise: the named policies of
@@ -52,13 +52,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add = parser.add_argument
     add("--presets", nargs="+", default=list(_core.preset_names()), help="(all of them)")
-    add("--agents", nargs="+", type=int, default=[6, 10], help="team sizes n (6 10)")
-    add("--trials", type=int, default=100, help="trials per policy and setting (100)")
-    add("--steps", type=int, default=None, help="steps per episode (the presets', 400)")
+    options.add_agents(parser, [6, 10], "team sizes n (6 10)")
+    options.add_trials(parser, 100, "trials per policy and setting (100)")
+    options.add_steps(parser, "steps per episode (the presets', 400)")
     add("--policies", nargs="+", default=list(POLICIES))
-    add("--seed", type=seed_argument, default=31337, help="base seed (31337, held out)")
-    add("--workers", type=int, default=2)
-    add("--out", type=Path, default=Path("results/suite"))
+    options.add_seed(parser, 31337, "base seed (31337, held out)")
+    options.add_workers(parser, 2)
+    options.add_out(parser, Path("results/suite"))
     add("--quick", action="store_true", help="2 trials of 60 steps, n = 4 (seconds)")
     args = parser.parse_args(argv)
     unknown = [p for p in args.presets if p not in _core.preset_names()]

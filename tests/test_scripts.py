@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 import coopsearch_env
-from coopsearch_env.policies import BUILTIN_POLICIES, LEARNED_POLICIES, make_policy
+from coopsearch_env.policies import BUILTIN_POLICIES, LEARNED_POLICIES, POLICIES, make_policy
 
 BASELINES = Path(__file__).resolve().parents[1] / "baselines"
 if str(BASELINES) not in sys.path:
@@ -30,6 +30,61 @@ def test_the_unknown_policy_error_lists_every_accepted_form() -> None:
     for form in (".npz actor exported by baselines/train.py", "'module:attr'", ".py file"):
         assert form in message, form
     env.close()
+
+
+def test_the_scripts_take_their_policy_names_from_the_registry() -> None:
+    """compare.py runs every registered policy by default, suite.py all but learned-hybrid,
+    record.py titles each by its registry entry, and both --policies helps name every one."""
+    compare, record, suite = script("compare"), script("record"), script("suite")
+    assert compare.parse_args([]).policies == list(POLICIES)
+    assert suite.parse_args([]).policies == [p for p in POLICIES if p != "learned-hybrid"]
+    for name, spec in POLICIES.items():
+        assert record.title_of(name) == spec.title and record.slug(name) == name
+    for parser_of in (compare.parse_args, record.parse_args):
+        with pytest.raises(SystemExit):
+            parser_of(["--help"])
+    for module in (compare, record):
+        text = module.options.policy_help()
+        assert all(name in text for name in POLICIES) and ".npz actor" in text
+
+
+# ------------------------------------------------------------------------------ the options
+def test_script_options_raise_the_scripts_error_with_the_option_named(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    options = script("script_options")
+
+    class Bad(Exception):
+        pass
+
+    parser = options.script_parser("x.py", "The first line.\n\nMore.", Bad)
+    options.add_agents(parser, [6])
+    options.add_seed(parser, 0, "seed")
+    options.add_trials(parser, None, "trials")
+    options.add_workers(parser, None)
+    assert parser.description == "The first line."
+    with pytest.raises(Bad, match="--agents: invalid int value: 'many'"):
+        parser.parse_args(["--agents", "many"])
+    with pytest.raises(Bad, match="--seed"):
+        parser.parse_args(["--seed", "-1"])
+    args = parser.parse_args(["--trials", "3"])
+    options.fill_defaults(args, {"trials": 500, "workers": 4}, {"workers": 1})
+    assert (args.trials, args.workers, args.agents, args.seed) == (3, 1, [6], 0)
+    args.workers = 0
+    with pytest.raises(Bad, match=r"^--workers must be at least 1, got 0$"):
+        options.require_at_least_one(args, ("trials", "workers"), Bad)
+    assert options.report_error(Bad("two\n  lines")) == 2
+    assert capsys.readouterr().err == "error: two lines\n"
+
+
+def test_the_progress_bar_is_left_out_without_tqdm(monkeypatch: pytest.MonkeyPatch) -> None:
+    options = script("script_options")
+    assert isinstance(options.progress_bar(3, "trial", enabled=False), options.NoBar)
+    hide(monkeypatch, "tqdm")
+    with options.progress_bar(3, "trial") as bar:
+        assert isinstance(bar, options.NoBar)
+        bar.update(1)
+    bar.close()
 
 
 # ------------------------------------------------------------------------------ dependencies
