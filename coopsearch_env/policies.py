@@ -11,6 +11,7 @@ name.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import importlib.util
@@ -34,7 +35,7 @@ from coopsearch_env._scripted import (
 )
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
 from coopsearch_env.classical import GreedyPolicy, LawnmowerPolicy
-from coopsearch_env.learned import LearnedPolicy
+from coopsearch_env.learned import LearnedPolicy, resolve_weights
 from coopsearch_env.seeding import check_policy_seed
 
 __all__ = [
@@ -318,10 +319,18 @@ def policy_config(name: str) -> dict[str, Any]:
     """The config fields the env of policy ``name`` must have (empty for most policies).
 
     ``make_policy("idc-paper", env)`` needs ``env`` made with ``planner_variant="paper"``:
-    the planner runs inside the env, so its variant is part of the env's config.
+    the planner runs inside the env, so its variant is part of the env's config. A learned
+    policy (a shipped name or an ``.npz`` path) needs the optional observation parts it was
+    trained on (``obs_rays``, ``obs_prior``): they change what the agents see, never the
+    world, so every policy of a study still meets the same episodes. Weights that are not
+    installed give no fields here (building the policy says what is missing).
     """
     spec = POLICIES.get(name)
-    return dict(spec.config) if spec is not None else {}
+    fields = dict(spec.config) if spec is not None else {}
+    if is_learned(name):
+        with contextlib.suppress(OSError, ValueError):
+            fields.update(resolve_weights(name).observation_config())
+    return fields
 
 
 def is_learned(name: str) -> bool:

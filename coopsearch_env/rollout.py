@@ -116,12 +116,7 @@ def _learned_episodes(
     from coopsearch_env.learned import LearnedPolicy, resolve_weights
     from coopsearch_env.vector import CoopSearchVectorEnv
 
-    # The observation parts the actor was trained on: they change what the agents see, never
-    # the world, so every policy of a study still meets the same episodes.
     actor = resolve_weights(weights)
-    observed = actor.observation_config()
-    if any(getattr(config, k) != v for k, v in observed.items()):
-        config = config.replace(**observed)
     env = CoopSearchVectorEnv(len(seeds), num_threads=num_threads, config=config, copy=False)
     # One BLAS thread: a batch of a few hundred rows gains nothing from more, and threaded
     # BLAS beside cores that other work keeps busy measured 75 times slower (63 ms against
