@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from coopsearch_env import _core
+
 if TYPE_CHECKING:
     from PIL import ImageDraw, ImageFont
 
@@ -44,23 +46,28 @@ INSTALL_HINT = "pip install coopsearch-env[experiments]"
 
 Rgb = tuple[int, int, int]
 
-# The core's colours (rust/core/src/render.rs): eta = 0 is SCANNED, eta = 1 UNCERTAIN.
-SCANNED: Rgb = (34, 60, 110)
-UNCERTAIN: Rgb = (236, 232, 214)
-TARGET_FRESH: Rgb = (255, 196, 0)
-TARGET_STRONG: Rgb = (214, 24, 40)
-GUESS: Rgb = (150, 150, 150)
-OBSTACLE: Rgb = (70, 70, 74)
-AGENT_PALETTE: tuple[Rgb, ...] = (
-    (230, 85, 13),
-    (49, 163, 84),
-    (117, 107, 177),
-    (214, 39, 140),
-    (23, 190, 207),
-    (188, 189, 34),
-    (140, 86, 75),
-    (31, 119, 180),
+# The core's colours and sizes, read from the core (rust/core/src/render.rs), which draws
+# with them: eta = 0 is SCANNED, eta = 1 UNCERTAIN; agent i has AGENT_PALETTE[i % 8].
+_CORE_PALETTE = _core.render_palette()
+
+
+def _core_rgb(name: str) -> Rgb:
+    r, g, b = _CORE_PALETTE[name]
+    return (int(r), int(g), int(b))
+
+
+SCANNED: Rgb = _core_rgb("scanned")
+UNCERTAIN: Rgb = _core_rgb("uncertain")
+TARGET_FRESH: Rgb = _core_rgb("target_fresh")
+TARGET_STRONG: Rgb = _core_rgb("target_strong")
+GUESS: Rgb = _core_rgb("guess")
+OBSTACLE: Rgb = _core_rgb("obstacle")
+AGENT_PALETTE: tuple[Rgb, ...] = tuple(
+    (int(r), int(g), int(b)) for r, g, b in _CORE_PALETTE["agents"]
 )
+#: Metres: the core's agent body radius and heading marker length.
+AGENT_RADIUS: float = float(_CORE_PALETTE["agent_radius"])
+HEADING_LENGTH: float = float(_CORE_PALETTE["heading_length"])
 # This module's own colours.
 BACKGROUND: Rgb = (28, 28, 32)
 TEXT: Rgb = (240, 240, 240)
@@ -75,20 +82,15 @@ COLLISION_HOLD_STEPS = 12
 COLLISION_RING = 4.0
 COLLISION_CROSS = 1.6
 AGENT_RING = 3.5
-AGENT_RADIUS = 2.0  # as the core draws it
-HEADING_LENGTH = 4.5
-
-
-def _lerp_rounded(a: Rgb, b: Rgb, s: NDArray[np.float64]) -> NDArray[np.uint8]:
-    """The core's colour interpolation, rounding halves away from zero as Rust does."""
-    s = np.clip(s, 0.0, 1.0)[..., None]
-    lo, hi = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    return np.floor(lo + (hi - lo) * s + 0.5).astype(np.uint8)
 
 
 def eta_colours(eta: NDArray[np.floating[Any]] | float) -> NDArray[np.uint8]:
-    """The colour the core paints a cell of uncertainty ``eta`` with: shape ``(..., 3)``."""
-    return _lerp_rounded(SCANNED, UNCERTAIN, np.asarray(eta, dtype=np.float64))
+    """The colour the core paints a cell of uncertainty ``eta`` with: shape ``(..., 3)``.
+
+    The core computes it (``_core.eta_colours``): ``eta`` clamped to ``[0, 1]``, the ramp
+    from ``SCANNED`` to ``UNCERTAIN``, each channel rounded. NaN raises ``ValueError``.
+    """
+    return _core.eta_colours(np.asarray(eta, dtype=np.float64))
 
 
 def map_image(
@@ -134,7 +136,7 @@ def gif_palette(eta_levels: int = 8) -> list[Rgb]:
     if not 2 <= eta_levels <= 64:
         raise ValueError(f"eta_levels must be in [2, 64], got {eta_levels}")
     colours: list[Rgb] = [_rgb(eta_colours(s)) for s in np.linspace(0.0, 1.0, eta_levels)]
-    colours += [_rgb(_lerp_rounded(TARGET_FRESH, TARGET_STRONG, s)) for s in np.linspace(0, 1, 4)]
+    colours += [_rgb(c) for c in _core.target_colours(np.linspace(0.0, 1.0, 4))]
     colours += list(AGENT_PALETTE)
     colours += [BACKGROUND, TEXT, MUTED, WHITE, GUESS, AGENT_CONTACT, WALL_HIT, OBSTACLE]
     # anti-aliased text on the dark strips

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import coopsearch_env
-from coopsearch_env import animation
+from coopsearch_env import _core, animation
 from coopsearch_env.policies import make_policy
 
 Image = pytest.importorskip("PIL.Image")
@@ -107,6 +107,39 @@ def test_map_image_paints_the_cells_as_the_core_does() -> None:
     assert np.all(flipped == frame, axis=-1).mean() < same - 0.05
     assert animation.eta_colours(0.0).tolist() == list(animation.SCANNED)
     assert animation.eta_colours(1.0).tolist() == list(animation.UNCERTAIN)
+
+
+def test_the_palette_and_the_ramps_are_the_cores() -> None:
+    """animation.py reads the core's colours and sizes and lets the core compute the ramps:
+    the agent discs the core draws have AGENT_RADIUS, the ramps round as the core does, and
+    NaN is refused rather than painted black."""
+    palette = _core.render_palette()
+    assert tuple(palette["agents"]) == animation.AGENT_PALETTE and len(palette["agents"]) == 8
+    assert (palette["scanned"], palette["uncertain"]) == (animation.SCANNED, animation.UNCERTAIN)
+    poses = [[40.0, 50.0, 0.0], [110.0, 50.0, 1.0]]
+    env = coopsearch_env.parallel_env(
+        n_agents=2, n_targets=0, spawn="explicit", start_poses=poses, render_mode="rgb_array"
+    )
+    env.reset(seed=0)
+    frame = env.render()
+    r = animation.AGENT_RADIUS * env.config.pixels_per_meter
+    for i in range(2):
+        disc = np.all(frame == animation.AGENT_PALETTE[i], axis=-1).sum()
+        # the heading marker covers one pixel per pixel of radius
+        assert np.pi * r * r - 2 * r <= disc <= np.pi * r * r + 2 * r, (disc, r)
+    eta = np.array([[0.0, 0.3, 0.5], [-1.0, 2.0, np.inf]])
+    colours = animation.eta_colours(eta)
+    assert colours.shape == (2, 3, 3) and colours.dtype == np.uint8
+    # 34 + 202 * 0.3 = 94.6 rounds up; the middle is exact; outside [0, 1] is clamped
+    assert colours[0].tolist() == [list(animation.SCANNED), [95, 112, 141], [135, 146, 162]]
+    assert colours[1].tolist() == [list(animation.SCANNED), *[list(animation.UNCERTAIN)] * 2]
+    assert animation.eta_colours(0.5).shape == (3,)
+    strength = _core.target_colours(np.array([0.0, 1.0]))
+    assert strength.tolist() == [list(animation.TARGET_FRESH), list(animation.TARGET_STRONG)]
+    with pytest.raises(ValueError, match=r"eta must be numbers .*\[0, 1\].*NaN at flat index 4"):
+        animation.eta_colours(np.array([0.0, 0.1, 0.2, 0.3, np.nan]))
+    with pytest.raises(ValueError, match="strength must be numbers"):
+        _core.target_colours(np.array([np.nan]))
 
 
 def test_gif_palette_keeps_every_map_pixel_on_an_eta_shade() -> None:

@@ -10,23 +10,31 @@ use crate::grid::Grid;
 use crate::sim::Simulator;
 use crate::uncertainty::eta;
 
-type Rgb = [u8; 3];
+/// A colour: red, green, blue.
+pub type Rgb = [u8; 3];
 
-const SCANNED: Rgb = [34, 60, 110];
-const UNCERTAIN: Rgb = [236, 232, 214];
-const OBSTACLE: Rgb = [70, 70, 74];
-const SENSOR: Rgb = [255, 255, 255];
-const HEADING: Rgb = [250, 250, 250];
-const TARGET_FRESH: Rgb = [255, 196, 0];
-const TARGET_STRONG: Rgb = [214, 24, 40];
-const GUESS: Rgb = [150, 150, 150];
+/// A cell of uncertainty `eta = 0` (just scanned).
+pub const SCANNED: Rgb = [34, 60, 110];
+/// A cell of uncertainty `eta = 1` (never scanned, or long ago).
+pub const UNCERTAIN: Rgb = [236, 232, 214];
+pub const OBSTACLE: Rgb = [70, 70, 74];
+/// The sensor circles.
+pub const SENSOR: Rgb = [255, 255, 255];
+/// The agents' heading markers.
+pub const HEADING: Rgb = [250, 250, 250];
+/// A target of strength 0 (just seen) ...
+pub const TARGET_FRESH: Rgb = [255, 196, 0];
+/// ... and of strength 1.
+pub const TARGET_STRONG: Rgb = [214, 24, 40];
+/// The guessed branches of the neighbours of an agent on the planner.
+pub const GUESS: Rgb = [150, 150, 150];
 /// The prior map's tint (`render_prior`): the likeliest cell gets `PRIOR_MIX` of it.
-const PRIOR: Rgb = [150, 40, 170];
-const PRIOR_MIX: f64 = 0.65;
+pub const PRIOR: Rgb = [150, 40, 170];
+pub const PRIOR_MIX: f64 = 0.65;
 /// The tracks of moving targets.
-const TRACK: Rgb = [255, 140, 0];
-/// Agent colours, cycled.
-const PALETTE: [Rgb; 8] = [
+pub const TRACK: Rgb = [255, 140, 0];
+/// Agent colours: agent `i` has `PALETTE[i % 8]` (its body and its chosen plan).
+pub const PALETTE: [Rgb; 8] = [
     [230, 85, 13],
     [49, 163, 84],
     [117, 107, 177],
@@ -37,14 +45,29 @@ const PALETTE: [Rgb; 8] = [
     [31, 119, 180],
 ];
 
-/// Metres of the agent body and heading marker, and the target marker.
-const AGENT_RADIUS: f64 = 2.0;
-const HEADING_LENGTH: f64 = 4.5;
-const TARGET_HALF_SIZE: f64 = 1.5;
+/// Metres: the radius of an agent's body, the length of its heading marker
+/// (from its centre) and half the side of a target's square.
+pub const AGENT_RADIUS: f64 = 2.0;
+pub const HEADING_LENGTH: f64 = 4.5;
+pub const TARGET_HALF_SIZE: f64 = 1.5;
 
+/// The colour `s` of the way from `a` to `b`: `s` is clamped to `[0, 1]` and
+/// each channel rounded to the nearest integer, halves away from zero.
 fn lerp(a: Rgb, b: Rgb, s: f64) -> Rgb {
     let s = s.clamp(0.0, 1.0);
     std::array::from_fn(|k| (a[k] as f64 + (b[k] as f64 - a[k] as f64) * s).round() as u8)
+}
+
+/// The colour of a map cell of uncertainty `eta` (without the prior's tint):
+/// from `SCANNED` at 0 to `UNCERTAIN` at 1, `eta` clamped to `[0, 1]`.
+pub fn eta_colour(eta: f64) -> Rgb {
+    lerp(SCANNED, UNCERTAIN, eta)
+}
+
+/// The colour of a target of strength `strength`: from `TARGET_FRESH` at 0 to
+/// `TARGET_STRONG` at 1, `strength` clamped to `[0, 1]`.
+pub fn target_colour(strength: f64) -> Rgb {
+    lerp(TARGET_FRESH, TARGET_STRONG, strength)
 }
 
 /// A picture of the area, `ppm` pixels per metre, row 0 at the top (y = height).
@@ -244,7 +267,7 @@ pub fn render(sim: &Simulator) -> Canvas {
     let top = prior.iter().copied().fold(0.0, f64::max);
     let tint = c.render_prior && top > 0.0 && prior.len() == grid.len();
     canvas.fill_cells(grid, |cell| {
-        let base = lerp(SCANNED, UNCERTAIN, eta(t, map.last_scan[cell], c.tau));
+        let base = eta_colour(eta(t, map.last_scan[cell], c.tau));
         if tint {
             lerp(base, PRIOR, PRIOR_MIX * prior[cell] / top)
         } else {
@@ -264,7 +287,7 @@ pub fn render(sim: &Simulator) -> Canvas {
         }
     }
     for (k, target) in sim.targets().iter().enumerate() {
-        let color = lerp(TARGET_FRESH, TARGET_STRONG, sim.target_strength(k));
+        let color = target_colour(sim.target_strength(k));
         let h = Vec2::new(TARGET_HALF_SIZE, TARGET_HALF_SIZE);
         canvas.fill_where(target - h, target + h, color, |_| true);
     }
@@ -317,6 +340,21 @@ mod tests {
         if far {
             assert_eq!(&canvas.pixels[..3], &UNCERTAIN);
         }
+    }
+
+    #[test]
+    fn ramp_colours_are_clamped_and_rounded() {
+        assert_eq!(eta_colour(0.0), SCANNED);
+        assert_eq!(eta_colour(1.0), UNCERTAIN);
+        assert_eq!(eta_colour(-3.0), SCANNED);
+        assert_eq!(eta_colour(f64::INFINITY), UNCERTAIN);
+        // Halfway: 34 + 202 / 2, 60 + 172 / 2, 110 + 104 / 2.
+        assert_eq!(eta_colour(0.5), [135, 146, 162]);
+        // Rounded, not truncated: 34 + 202 * 0.3 = 94.6.
+        assert_eq!(eta_colour(0.3)[0], 95);
+        assert_eq!(target_colour(0.0), TARGET_FRESH);
+        assert_eq!(target_colour(1.0), TARGET_STRONG);
+        assert_eq!(target_colour(2.0), TARGET_STRONG);
     }
 
     #[test]

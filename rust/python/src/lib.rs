@@ -5,6 +5,7 @@
 mod controllers;
 mod error;
 mod learned;
+mod render;
 mod rollout;
 mod simulator;
 mod vector;
@@ -49,6 +50,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rollout, m)?)?;
     m.add_function(wrap_pyfunction!(learned::learned_constants, m)?)?;
+    m.add_function(wrap_pyfunction!(render::render_palette, m)?)?;
+    m.add_function(wrap_pyfunction!(render::eta_colours, m)?)?;
+    m.add_function(wrap_pyfunction!(render::target_colours, m)?)?;
     m.add_class::<simulator::Simulator>()?;
     m.add_class::<vector::VectorSimulator>()?;
     m.add_class::<controllers::ScriptedController>()?;
