@@ -20,11 +20,9 @@ from coopsearch_env.actions import ActionCodec, make_codec
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.observation import ObservationLayout
 from coopsearch_env.rendering import HumanRenderer
-from coopsearch_env.seeding import check_seed
+from coopsearch_env.seeding import next_seed
 
 __all__ = ["BUSY_MESSAGE", "CoopSearchParallelEnv", "FlatInfos"]
-
-_MAX_SEED = 2**64  # seeds drawn for reset(seed=None) lie in [0, 2**64)
 
 #: What ``step`` returns: observations, rewards, terminations, truncations, infos per agent.
 StepResult = tuple[
@@ -64,17 +62,6 @@ def _episode_metrics(metrics: Mapping[str, float]) -> dict[str, float | None]:
     every equality-based checker (PettingZoo's seed tests, Gymnasium's ``data_equivalence``).
     """
     return {k: (None if v != v else v) for k, v in metrics.items()}
-
-
-def next_seed(seed: object, rng: np.random.Generator | None) -> tuple[int, np.random.Generator]:
-    """The core seed of a reset with ``seed`` (``None``: drawn from ``rng``, the generator of
-    the previous reset, or from fresh entropy), and the generator of the next unseeded reset."""
-    value = check_seed(seed)
-    if value is None:
-        rng = rng if rng is not None else np.random.default_rng()
-        return int(rng.integers(0, _MAX_SEED, dtype=np.uint64)), rng
-    # seed=None resets after this one continue reproducibly from this seed
-    return value, np.random.default_rng(value)
 
 
 class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type: ignore[misc]

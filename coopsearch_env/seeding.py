@@ -9,6 +9,13 @@ expected. The parallel env's and the vector env's ``reset``, the policies, the r
 study runner's ``--seed`` all check with :func:`check_seed` (or :func:`require_seed` where a
 seed must be given).
 
+The module also holds the two rules that turn a ``reset`` argument into core seeds:
+:func:`next_seed` (the parallel env, and so the Gymnasium env: ``None`` draws a seed from the
+generator of the previous reset) and :func:`vector_seeds` (the vector env: one seed ``s`` gives
+sub-environment ``i`` the seed ``s + i``, wrapping below ``2**64``, or a list gives one seed
+each). Later episodes of a vector sub-environment are seeded by the core
+(``_core.VectorSimulator.episode_seed``).
+
 A seed of the wrong type raises :class:`SeedTypeError` (a ``TypeError`` that is also a
 ``ValueError``); an integer outside the range raises :class:`SeedError` (a ``ValueError``).
 """
@@ -19,6 +26,7 @@ import argparse
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = [
     "MAX_SEED",
@@ -27,8 +35,10 @@ __all__ = [
     "SeedTypeError",
     "check_policy_seed",
     "check_seed",
+    "next_seed",
     "require_seed",
     "seed_argument",
+    "vector_seeds",
 ]
 
 #: The largest seed: the core's seed is an unsigned 64-bit integer.
@@ -86,6 +96,52 @@ def _checked(seed: object, name: str, rule: str) -> int:
     if not 0 <= number <= MAX_SEED:
         raise SeedError(f"{name}={number} is outside [0, 2**64 - 1]; {rule}")
     return number
+
+
+def next_seed(seed: object, rng: np.random.Generator | None) -> tuple[int, np.random.Generator]:
+    """The core seed of a reset with ``seed``, and the generator of the next unseeded reset.
+
+    ``seed`` is checked with :func:`check_seed`. ``None`` draws a seed in ``[0, 2**64 - 1]``
+    from ``rng`` (the generator this function returned for the previous reset) or, on the
+    first reset, from fresh entropy; that generator is returned again. A given seed returns a
+    generator seeded with it, so the unseeded resets after it are reproducible.
+    """
+    value = check_seed(seed)
+    if value is None:
+        rng = rng if rng is not None else np.random.default_rng()
+        return int(rng.integers(0, MAX_SEED + 1, dtype=np.uint64)), rng
+    return value, np.random.default_rng(value)
+
+
+def vector_seeds(
+    seed: object, count: int, rng: np.random.Generator | None
+) -> tuple[NDArray[np.uint64], np.random.Generator]:
+    """The first seeds of ``count`` sub-environments reset with ``seed``, and the generator
+    of the next unseeded reset.
+
+    ``seed`` is ``None`` or one seed (base seed ``b`` from :func:`next_seed`; sub-environment
+    ``i`` gets ``(b + i) mod 2**64``), or a list, tuple or 1-d array of ``count`` seeds, each
+    checked with :func:`require_seed` as ``seed[i]`` (the generator is then seeded with all of
+    them). Anything else raises :class:`SeedTypeError`; a list of another length,
+    :class:`SeedError`.
+    """
+    listed = isinstance(seed, (list, tuple)) or (isinstance(seed, np.ndarray) and seed.ndim == 1)
+    if not listed:
+        try:
+            base, rng = next_seed(seed, rng)
+        except SeedTypeError as exc:
+            raise SeedTypeError(
+                f"{exc}; or a list or 1-d integer array of {count} seeds, one per sub-environment"
+            ) from None
+        seeds = [(base + i) % (MAX_SEED + 1) for i in range(count)]
+        return np.array(seeds, dtype=np.uint64), rng
+    values = list(seed)  # type: ignore[call-overload]
+    if len(values) != count:
+        raise SeedError(
+            f"seed lists need {count} seeds (one per sub-environment), got {len(values)}"
+        )
+    seeds = [require_seed(v, f"seed[{i}]") for i, v in enumerate(values)]
+    return np.array(seeds, dtype=np.uint64), np.random.default_rng(seeds)
 
 
 def seed_argument(text: str) -> int:

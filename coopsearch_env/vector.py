@@ -43,8 +43,7 @@ from numpy.typing import NDArray
 
 from coopsearch_env import _core
 from coopsearch_env.config import CoopSearchConfig
-from coopsearch_env.parallel_env import next_seed
-from coopsearch_env.seeding import MAX_SEED, SeedError, SeedTypeError, require_seed
+from coopsearch_env.seeding import vector_seeds
 
 if TYPE_CHECKING:
     from coopsearch_env.integrations.sb3 import CoopSearchSB3VecEnv
@@ -291,29 +290,10 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         return obs, self._infos(buffers, reset=True)
 
     def _seeds(self, seed: object) -> NDArray[np.uint64]:
-        e = self.num_envs
-        listed = isinstance(seed, (list, tuple)) or (
-            isinstance(seed, np.ndarray) and seed.ndim == 1
-        )
-        if not listed:
-            # one seed (or None): the ParallelEnv's rule for sub-environment 0, the others
-            # follow it; str, bytes and anything else that is not a seed is refused here
-            try:
-                base, seed_rng = next_seed(seed, self._seed_rng)
-            except SeedTypeError as exc:
-                raise SeedTypeError(
-                    f"{exc}; or a list or 1-d integer array of {e} seeds, one per sub-environment"
-                ) from None
-            self._seed_rng = seed_rng
-            return _consecutive(base, e)
-        values = list(seed)  # type: ignore[call-overload]
-        if len(values) != e:
-            raise SeedError(
-                f"seed lists need {e} seeds (one per sub-environment), got {len(values)}"
-            )
-        seeds = [require_seed(v, f"seed[{i}]") for i, v in enumerate(values)]
-        self._seed_rng = np.random.default_rng(seeds)
-        return np.array(seeds, dtype=np.uint64)
+        # the rule (and its messages) is seeding.vector_seeds'; a refused seed leaves the
+        # generator of the next unseeded reset as it was
+        seeds, self._seed_rng = vector_seeds(seed, self.num_envs, self._seed_rng)
+        return seeds
 
     # ------------------------------------------------------------------------------ step
     def step(
@@ -465,11 +445,6 @@ def _check_int(name: str, value: object, low: int, high: int) -> None:
     ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
     if not ok or not low <= int(value) <= high:  # type: ignore[call-overload]
         raise ValueError(f"{name}={value!r} must be an int in [{low}, {high}]")
-
-
-def _consecutive(base: int, count: int) -> NDArray[np.uint64]:
-    """``base + i`` for every sub-environment, wrapping below 2**64."""
-    return np.array([(base + i) % (MAX_SEED + 1) for i in range(count)], dtype=np.uint64)
 
 
 def _python_bytes_per_env(

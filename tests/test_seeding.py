@@ -23,8 +23,10 @@ from coopsearch_env.seeding import (
     SeedTypeError,
     check_policy_seed,
     check_seed,
+    next_seed,
     require_seed,
     seed_argument,
+    vector_seeds,
 )
 
 BASELINES = Path(__file__).resolve().parents[1] / "baselines"
@@ -209,3 +211,55 @@ def test_a_refused_policy_reset_keeps_the_policy_seed() -> None:
         with pytest.raises(SeedError):
             policy.reset(-5)
         assert policy.seed == 3  # type: ignore[attr-defined]
+
+
+# ------------------------------------------------------------- seeds of the resets themselves
+def test_the_envs_turn_reset_seeds_into_core_seeds_by_one_rule() -> None:
+    """The parallel env and the vector env take their core seeds from seeding.next_seed and
+    seeding.vector_seeds: after reset(seed=s), unseeded resets draw the same seeds in both."""
+    env = coopsearch_env.parallel_env(**SMALL)
+    venv = vector_env(3, **SMALL)
+    env.reset(seed=11)
+    venv.reset(seed=11)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        env.reset()
+        venv.reset()
+        drawn, rng = next_seed(None, rng)
+        assert env.last_seed == drawn
+        first = venv.first_seeds
+        assert first is not None
+        assert first.tolist() == [(drawn + i) % 2**64 for i in range(3)]
+
+
+def test_vector_seeds_wrap_below_2_64_and_take_one_seed_each_from_a_list() -> None:
+    seeds, _ = vector_seeds(MAX_SEED - 1, 4, None)
+    assert seeds.dtype == np.uint64 and seeds.tolist() == [MAX_SEED - 1, MAX_SEED, 0, 1]
+    seeds, rng = vector_seeds((np.uint64(MAX_SEED), 0, np.array(4)), 3, None)
+    assert seeds.tolist() == [MAX_SEED, 0, 4]
+    assert next_seed(None, rng)[0] == next_seed(None, np.random.default_rng([MAX_SEED, 0, 4]))[0]
+    with pytest.raises(SeedError, match=r"seed\[1\]=-1 is outside \[0, 2\*\*64 - 1\]"):
+        vector_seeds([3, -1], 2, None)
+    with pytest.raises(SeedError, match=r"seed lists need 2 seeds .*, got 3"):
+        vector_seeds([1, 2, 3], 2, None)
+    with pytest.raises(SeedTypeError, match="or a list or 1-d integer array of 2 seeds"):
+        vector_seeds(2.5, 2, None)
+
+
+def test_a_refused_reset_seed_keeps_the_next_unseeded_seed() -> None:
+    """A refused seed changes neither env's generator of unseeded resets."""
+    for bad in (-1, 2.5, [1, 2, 3]):
+        env = coopsearch_env.parallel_env(**SMALL)
+        venv = vector_env(2, **SMALL)
+        env.reset(seed=4)
+        venv.reset(seed=4)
+        with pytest.raises(SeedError):
+            env.reset(seed=bad)
+        with pytest.raises(SeedError):
+            venv.reset(seed=bad)
+        env.reset()
+        venv.reset()
+        drawn = next_seed(None, np.random.default_rng(4))[0]
+        assert env.last_seed == drawn
+        first = venv.first_seeds
+        assert first is not None and int(first[0]) == drawn
