@@ -1,5 +1,7 @@
 //! The uncertainty grid (the paper's cells Xi_ij) and which cells a sensor sees.
 
+use std::ops::Range;
+
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::Vec2;
@@ -46,8 +48,10 @@ impl Grid {
         iy * self.nx + ix
     }
 
-    /// Calls `visit` with every cell whose centre is within `radius` of `p`.
-    pub fn for_cells_within(&self, p: Vec2, radius: f64, mut visit: impl FnMut(usize)) {
+    /// The columns and rows `(x0, x1, y0, y1)` (inclusive) of the cells whose
+    /// centres may lie within `radius` of `p`: those within `radius` along each axis.
+    #[inline]
+    fn box_within(&self, p: Vec2, radius: f64) -> (i64, i64, i64, i64) {
         let range = |centre: f64, size: f64, count: usize| {
             // Centres are at (i + 0.5) * size; keep those in [centre - r, centre + r].
             let lo = ceil_whole((centre - radius) / size - 0.5).max(0.0);
@@ -56,6 +60,56 @@ impl Grid {
         };
         let (x0, x1) = range(p.x, self.cell_w, self.nx);
         let (y0, y1) = range(p.y, self.cell_h, self.ny);
+        (x0, x1, y0, y1)
+    }
+
+    /// The cells of [`Grid::for_cells_within`], in the same order, as runs of
+    /// one row: `visit(start..end)` for each row that has any, bottom row first.
+    ///
+    /// A row's cells within the disc are one run: along a row `dx` (computed
+    /// as `for_cells_within` does) never decreases as the column grows, so
+    /// `dx * dx` falls, then rises, and the test `dx * dx + dy * dy <= r^2`
+    /// holds on one interval of columns. The run's ends are found by testing
+    /// inward from the ends of the disc's box, so only the cells outside the
+    /// disc and the two end cells are tested (a test against the cell-by-cell
+    /// walk over grids, centres and radii checks the same cells come out).
+    pub fn for_rows_within(&self, p: Vec2, radius: f64, mut visit: impl FnMut(Range<usize>)) {
+        let (x0, x1, y0, y1) = self.box_within(p, radius);
+        if x0 > x1 {
+            return;
+        }
+        let r2 = radius * radius;
+        let (first, last) = (x0 as f64, x1 as f64);
+        for iy in y0..=y1 {
+            let dy = (iy as f64 + 0.5) * self.cell_h - p.y;
+            let dy2 = dy * dy;
+            // Columns as whole f64 (`ix as f64` exactly) beside their index.
+            let inside = |ix: f64| {
+                let dx = (ix + 0.5) * self.cell_w - p.x;
+                dx * dx + dy2 <= r2
+            };
+            let (mut lo, mut lo_index) = (first, x0 as usize);
+            while !inside(lo) {
+                if lo == last {
+                    break;
+                }
+                (lo, lo_index) = (lo + 1.0, lo_index + 1);
+            }
+            if !inside(lo) {
+                continue; // the whole row is outside
+            }
+            let (mut hi, mut hi_index) = (last, x1 as usize);
+            while hi > lo && !inside(hi) {
+                (hi, hi_index) = (hi - 1.0, hi_index - 1);
+            }
+            let row = iy as usize * self.nx;
+            visit(row + lo_index..row + hi_index + 1);
+        }
+    }
+
+    /// Calls `visit` with every cell whose centre is within `radius` of `p`.
+    pub fn for_cells_within(&self, p: Vec2, radius: f64, mut visit: impl FnMut(usize)) {
+        let (x0, x1, y0, y1) = self.box_within(p, radius);
         let r2 = radius * radius;
         for iy in y0..=y1 {
             let dy = (iy as f64 + 0.5) * self.cell_h - p.y;
@@ -183,6 +237,59 @@ mod tests {
                 .collect();
             assert_eq!(cells_within(&g, p, r), brute, "at {p:?} r {r}");
         }
+    }
+
+    #[test]
+    fn rows_within_are_the_cells_within_in_order() {
+        // Grids with square, wide and tall cells; centres on cell centres,
+        // edges and corners, off the area, random; radii from below half a
+        // cell to past the area, and the exact distances of centres (ties).
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut uniform = |lo: f64, hi: f64| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            lo + (hi - lo) * ((x >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        let grids = [
+            Grid::new(150.0, 100.0, 20, 10),
+            Grid::new(160.0, 80.0, 160, 80),
+            Grid::new(100.0, 100.0, 7, 3),
+            Grid::new(30.0, 200.0, 3, 41),
+            Grid::new(1.0, 1.0, 1, 1),
+        ];
+        let mut checked = 0;
+        for g in &grids {
+            let (w, h) = (g.cell_w * g.nx as f64, g.cell_h * g.ny as f64);
+            let mut points = vec![
+                Vec2::new(0.0, 0.0),
+                Vec2::new(w, h),
+                Vec2::new(g.cell_w, g.cell_h),
+                Vec2::new(0.5 * g.cell_w, 0.5 * g.cell_h),
+                Vec2::new(-3.0, 0.5 * h),
+                Vec2::new(w + 3.0, -2.0),
+            ];
+            let mut radii = vec![0.0, 0.1, 0.5 * g.cell_w, g.cell_w, 6.25, 20.0, 55.0, 1e4];
+            for _ in 0..300 {
+                points.push(Vec2::new(uniform(-5.0, w + 5.0), uniform(-5.0, h + 5.0)));
+                radii.push(uniform(0.0, 0.6 * w.max(h)));
+            }
+            for (k, &p) in points.iter().enumerate() {
+                // the distance to some centre, exactly as a radius
+                let c = g.centre(k * 7919 % g.len());
+                radii.push((c - p).norm());
+                for &r in &radii {
+                    let mut rows = Vec::new();
+                    g.for_rows_within(p, r, |run| rows.extend(run));
+                    let mut cells = Vec::new();
+                    g.for_cells_within(p, r, |c| cells.push(c));
+                    assert_eq!(rows, cells, "{p:?} r {r}");
+                    checked += cells.len();
+                }
+                radii.pop();
+            }
+        }
+        assert!(checked > 1_000_000, "{checked}");
     }
 
     #[test]

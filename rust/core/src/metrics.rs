@@ -161,6 +161,70 @@ impl Metrics {
         eta_sum
     }
 
+    /// The bookkeeping of the scans at sensing instant `until` (time `t`),
+    /// given as runs of cells `(agent, start, end)` in scan order (agent by
+    /// agent, each agent's cells in cell order), with the global last-scan
+    /// times `last`, the number of agents scanning each cell at this instant
+    /// `scanners` and each cell's share of its `eta`, `shares` (all indexed by
+    /// cell). In scan order: a cell not yet scanned at `t` is integrated to
+    /// `until` and marked scanned, at `t` in `last` too, and its share set to
+    /// its `eta` just before the scan over `scanners * total`; each scanned
+    /// cell's share (set now or by an earlier scanner at this instant) is
+    /// added to its agent's `removed`. `scanners` is left all zero. The same
+    /// arithmetic as [`Metrics::integrate_cell`] and [`Metrics::mark_scanned`]
+    /// cell by cell, without an index check per cell.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn scan_runs(
+        &mut self,
+        runs: &[(usize, usize, usize)],
+        until: u64,
+        t: f64,
+        total: f64,
+        last: &mut [f64],
+        scanners: &mut [u32],
+        shares: &mut [f64],
+        removed: &mut [f64],
+    ) {
+        let (instant, tau) = (self.instant, self.tau);
+        let n = self.eta_integral.len();
+        let (i1, i2) = (&mut self.eta_integral[..n], &mut self.eta_sq_integral[..n]);
+        let (from, decay) = (&mut self.integrated_until[..n], &mut self.decay_until[..n]);
+        let ever = &mut self.ever_scanned[..n];
+        let (last, scanners, shares) = (&mut last[..n], &mut scanners[..n], &mut shares[..n]);
+        for &(agent, start, end) in runs {
+            assert!(start <= end && end <= n, "a scan run outside the grid");
+            let mut sum = removed[agent];
+            for c in start..end {
+                let scanned_by = std::mem::take(&mut scanners[c]);
+                if last[c] < t {
+                    let mut e1 = decay[c];
+                    if until > from[c] {
+                        let gap = until - from[c];
+                        let factor = match self.gap_decay.get(gap as usize) {
+                            Some(&f) => f,
+                            None => (-(gap as f64) * instant / tau).exp(),
+                        };
+                        let e0 = decay[c];
+                        e1 = e0 * factor;
+                        // `gap as i64` first: a shorter conversion, the same value
+                        // (gaps are far below 2^53 instants).
+                        let span = gap as i64 as f64 * instant;
+                        let (a, b) = eta_integrals_from_decays(span, e0, e1, tau);
+                        i1[c] += a;
+                        i2[c] += b;
+                        from[c] = until;
+                    }
+                    shares[c] = (1.0 - e1) / (scanned_by as f64 * total);
+                    ever[c] = true;
+                    decay[c] = 1.0;
+                    last[c] = t;
+                }
+                sum += shares[c];
+            }
+            removed[agent] = sum;
+        }
+    }
+
     /// Records a scan of `cell` at the time it was last integrated to.
     pub fn mark_scanned(&mut self, cell: usize) {
         self.ever_scanned[cell] = true;
@@ -376,6 +440,73 @@ mod tests {
         let mean = int1 / 3.0;
         assert!((m.cell_means()[0] - mean).abs() < 1e-14);
         assert!((m.cell_variances()[0] - (int2 / 3.0 - mean * mean)).abs() < 1e-14);
+    }
+
+    #[test]
+    fn scan_runs_match_the_cell_by_cell_bookkeeping() {
+        // 3 agents scanning overlapping runs of a 12-cell grid at instants
+        // 1..40 (4 a step), with step ends integrating every cell, long gaps
+        // (past the decay table) and cells never scanned: every integral,
+        // decay, share and reward bit for bit as the cell-by-cell path.
+        let (cells, instant, substeps, tau) = (12, 0.125, 4, 3.0);
+        let mut fast = Metrics::new(cells, 3, 0, instant, substeps, tau);
+        let mut slow = fast.clone();
+        let (mut last_f, mut last_s) = (vec![NEVER; cells], vec![NEVER; cells]);
+        let (mut scanners, mut shares_f, mut shares_s) =
+            (vec![0u32; cells], vec![0.0; cells], vec![0.0; cells]);
+        let (mut removed_f, mut removed_s) = (vec![0.0; 3], vec![0.0; 3]);
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = |n: usize| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x % n as u64) as usize
+        };
+        for until in (1..40u64).chain([57, 58, 90]) {
+            let t = until as f64 * instant;
+            let mut runs = Vec::new();
+            for agent in 0..3 {
+                for _ in 0..next(3) {
+                    let start = next(cells);
+                    runs.push((agent, start, (start + next(5)).min(cells)));
+                }
+            }
+            for &(_, a, b) in &runs {
+                (a..b).for_each(|c| scanners[c] += 1);
+            }
+            // the cell-by-cell reference (the scan before runs)
+            for &(agent, a, b) in &runs {
+                for c in a..b {
+                    if last_s[c] < t {
+                        let eta = 1.0 - slow.integrate_cell(c, until);
+                        shares_s[c] = eta / (scanners[c] as f64 * cells as f64);
+                        slow.mark_scanned(c);
+                        last_s[c] = t;
+                    }
+                    removed_s[agent] += shares_s[c];
+                }
+            }
+            fast.scan_runs(
+                &runs,
+                until,
+                t,
+                cells as f64,
+                &mut last_f,
+                &mut scanners,
+                &mut shares_f,
+                &mut removed_f,
+            );
+            assert!(scanners.iter().all(|&n| n == 0));
+            assert_eq!(fast, slow, "instant {until}");
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&last_f), bits(&last_s));
+            assert_eq!(bits(&shares_f), bits(&shares_s));
+            assert_eq!(bits(&removed_f), bits(&removed_s));
+            if until % substeps as u64 == 0 && until < 40 {
+                let (a, b) = (fast.integrate_all(until), slow.integrate_all(until));
+                assert_eq!(a.to_bits(), b.to_bits());
+            }
+        }
     }
 
     #[test]

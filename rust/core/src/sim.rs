@@ -90,8 +90,9 @@ struct ActivePlan {
 /// Reused buffers of the step (not part of the state).
 #[derive(Debug, Clone, Default)]
 struct Scratch {
-    /// `(cell, agent)` scans of the current instant.
-    scans: Vec<(usize, usize)>,
+    /// `(agent, first cell, end cell)`: the scans of the current instant, one
+    /// run of a row of cells at a time, agent by agent.
+    scan_runs: Vec<(usize, usize, usize)>,
     scanners_of_cell: Vec<u32>,
     removed_of_cell: Vec<f64>,
     /// `(target, agent)` detections of the current instant.
@@ -531,34 +532,32 @@ impl Simulator {
         let radius = self.config.sensor_radius;
         let t = self.instant_time(instant);
         let cells = self.grid.len() as f64;
-        let mut scans = std::mem::take(&mut self.scratch.scans);
-        scans.clear();
+        let mut runs = std::mem::take(&mut self.scratch.scan_runs);
+        runs.clear();
+        let scanners = &mut self.scratch.scanners_of_cell;
         for (i, &p) in positions.iter().enumerate() {
-            let scanners = &mut self.scratch.scanners_of_cell;
-            self.grid.for_cells_within(p, radius, |c| {
-                scans.push((c, i));
-                scanners[c] += 1;
+            let mut own_map = self.agent_maps.get_mut(i);
+            self.grid.for_rows_within(p, radius, |run| {
+                scanners[run.clone()].iter_mut().for_each(|n| *n += 1);
+                if let Some(map) = own_map.as_mut() {
+                    map.last_scan[run.clone()].fill(t);
+                }
+                runs.push((i, run.start, run.end));
             });
         }
-        for &(c, i) in &scans {
-            let last = self.global.last_scan[c];
-            if last < t {
-                // First scanner of this cell at this instant: its share of eta.
-                let eta_before = 1.0 - self.metrics.integrate_cell(c, instant);
-                let scanners = self.scratch.scanners_of_cell[c] as f64;
-                self.scratch.removed_of_cell[c] = eta_before / (scanners * cells);
-                self.metrics.mark_scanned(c);
-                self.global.mark(c, t);
-            }
-            removed[i] += self.scratch.removed_of_cell[c];
-            if let Some(map) = self.agent_maps.get_mut(i) {
-                map.mark(c, t);
-            }
-        }
-        for &(c, _) in &scans {
-            self.scratch.scanners_of_cell[c] = 0;
-        }
-        self.scratch.scans = scans;
+        // The first scanner of a cell at this instant takes its eta, shared
+        // among its scanners; each scanner earns its share.
+        self.metrics.scan_runs(
+            &runs,
+            instant,
+            t,
+            cells,
+            &mut self.global.last_scan,
+            &mut self.scratch.scanners_of_cell,
+            &mut self.scratch.removed_of_cell,
+            removed,
+        );
+        self.scratch.scan_runs = runs;
     }
 
     /// Detects targets at instant `t`, sharing each one's strength among its detectors.
@@ -669,7 +668,9 @@ impl Simulator {
         for (map, seen) in self.agent_maps.iter_mut().zip(&self.perceived) {
             for neighbour in seen {
                 self.grid
-                    .for_cells_within(neighbour.pose.position(), radius, |c| map.mark(c, t));
+                    .for_rows_within(neighbour.pose.position(), radius, |run| {
+                        map.last_scan[run].fill(t)
+                    });
             }
         }
     }
