@@ -6,6 +6,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "BUSY_MESSAGE",
+    "VECTOR_BUSY_MESSAGE",
     "Simulator",
     "VectorSimulator",
     "__version__",
@@ -18,6 +20,10 @@ __all__ = [
 ]
 
 __version__: str
+#: The RuntimeError message of a call meeting another thread's call on a Simulator ...
+BUSY_MESSAGE: str
+#: ... and on a VectorSimulator.
+VECTOR_BUSY_MESSAGE: str
 
 def default_config_json() -> str: ...
 def preset_config_json(name: str) -> str: ...

@@ -67,8 +67,11 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
         self._learner_codec = make_codec(
             cfg.action_mode, 1, cfg.v_min, cfg.v_max, cfg.phi_max, cfg.clip_actions
         )
-        # its own guard: the teammates' policy and observations must not move for a call that
-        # the inner environment then refuses
+        # its own guard, over the state the inner environment's lock cannot see: the
+        # teammates' policy (its random stream), their last observations (_team_obs) and
+        # Gymnasium's np_random; a step checks the learner's action, advances the teammates'
+        # policy and steps the inner environment, and none of it may happen for a step that
+        # another thread's call would then make the inner environment refuse
         self._exclusive = _Exclusive()
 
     @property

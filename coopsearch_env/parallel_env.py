@@ -33,14 +33,31 @@ StepResult = tuple[
     dict[str, dict[str, Any]],
 ]
 
-#: What a call made while another thread is inside the same environment raises.
-BUSY_MESSAGE = "this environment is being stepped by another thread; use one environment per thread"
+#: What a call made while another thread is inside the same environment raises: the core's
+#: message (``_core.Simulator`` refuses such a call with it too).
+BUSY_MESSAGE: str = _core.BUSY_MESSAGE
 
 
 class _Exclusive:
     """One thread at a time inside an environment's calls; a call from another thread is
-    refused at once (never queued, never mixed: the codec's buffer and the core are shared).
-    Reentrant, so that a call may make another (``step`` renders in ``"human"`` mode)."""
+    refused at once with :data:`BUSY_MESSAGE` (never queued, never mixed). Reentrant, so that
+    a call may make another (``step`` renders in ``"human"`` mode).
+
+    The core's own lock (the binding's ``try_lock``) covers one core call at a time. This one
+    covers what lies between and around them, which the core cannot see:
+
+    - the Python state of the environment: ``agents`` (filled by ``reset``, emptied by the
+      ``step`` that ends the episode), ``_started``, ``_seed_rng`` and ``_last_seed``
+      (``reset``) and ``_renderer`` (the ``"human"`` window: ``render``, ``close``);
+    - calls that make several core calls that must see one state: ``reset`` (reset, then
+      observations), ``step`` (the action check and step, then observations, the end flags,
+      the metrics and in ``"human"`` mode the frame), ``last_plans`` (one call per agent) and
+      pickling (the Python state with the core's bytes).
+
+    ``state``, ``prior``, ``obstacles`` and ``render`` take it too, so that the rule is one:
+    while a thread is inside any call, every other call is refused (``tests/test_threads.py``).
+    ``gym_env.CoopSearchEnv`` has one of its own for its own state.
+    """
 
     __slots__ = ("_lock",)
 

@@ -75,7 +75,8 @@ INFO_TERMS: tuple[str, ...] = (
 #: Per-agent step events in ``infos``: integer counts, and ``used_planner`` (bool).
 INFO_EVENTS: tuple[str, ...] = ("agent_collisions", "obstacle_collisions", "detected_targets")
 
-_BUSY = "this vector environment is being stepped by another thread; use one environment per thread"
+#: The core's message (``_core.VectorSimulator`` refuses a call meeting another with it too).
+_BUSY: str = _core.VECTOR_BUSY_MESSAGE
 
 #: The keys ``reset(options=...)`` reads.
 RESET_OPTIONS: tuple[str, ...] = ("reset_mask",)
@@ -378,6 +379,16 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
     # ------------------------------------------------------------------------------ helpers
     @contextmanager
     def _exclusive(self, call: str) -> Iterator[None]:
+        """One thread at a time inside ``reset``, ``step`` and ``state``; another thread's call
+        is refused at once with the core's message (a closed env refuses every call first).
+
+        The core's lock covers one core call; this one covers the Python state around it: the
+        reused output buffers (``_reused``: the core writes them, then ``_infos`` reads them
+        after the core's lock is released; another step would overwrite them in between),
+        ``_last_obs`` (a masked reset copies it), ``_seed_rng`` and ``_first_seeds``
+        (``reset``), and the ``is_reset`` check before a masked reset. ``state`` takes it too,
+        so that while one call runs every other is refused.
+        """
         if self.closed:
             raise RuntimeError(
                 f"{call} called on a closed vector environment; make a new one with vector_env()"

@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 
 import coopsearch_env
+from coopsearch_env import _core
+from coopsearch_env import vector as vector_module
 from coopsearch_env.parallel_env import BUSY_MESSAGE
 
 BUSY = re.escape(BUSY_MESSAGE)
@@ -41,6 +43,15 @@ class HeldCore:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._sim, name)
+
+
+def test_the_envs_refuse_with_the_cores_words() -> None:
+    """A call is refused by the env's own lock or by the core's ``try_lock``, depending on
+    where the other thread is; either way the words are the core's, defined once."""
+    assert BUSY_MESSAGE == _core.BUSY_MESSAGE
+    assert "being stepped by another thread" in BUSY_MESSAGE
+    assert vector_module._BUSY == _core.VECTOR_BUSY_MESSAGE
+    assert _core.VECTOR_BUSY_MESSAGE.startswith("this vector environment is being stepped")
 
 
 def run_in_thread(call: Callable[[], Any]) -> tuple[threading.Thread, list[Any]]:

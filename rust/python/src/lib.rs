@@ -43,6 +43,10 @@ fn validate_config_json(text: &str) -> PyResult<String> {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // What a call that meets another thread's call on the same object raises:
+    // the Python environments refuse with the same words for their own calls.
+    m.add("BUSY_MESSAGE", simulator::BUSY)?;
+    m.add("VECTOR_BUSY_MESSAGE", vector::BUSY)?;
     m.add_function(wrap_pyfunction!(default_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(preset_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(preset_names, m)?)?;
