@@ -71,6 +71,9 @@ class PPOSettings:
     normalize_obs: bool = False
     normalize_reward: bool = True
     features: str = "none"
+    #: Hybrid only: subtracted from the learner's reward of every agent-step whose planner
+    #: flag is set (the env's reward, which never depends on it, is what the logs show).
+    plan_cost: float = 0.0
 
 
 # ------------------------------------------------------------------------------ statistics
@@ -462,13 +465,16 @@ class LeanPPO:
             raw = step.rewards.astype(np.float64)
             done = step.terminated | step.truncated
             self._obs = self._inputs(step.obs, update=True)
+            learned = raw
+            if s.plan_cost and self.action_dim == 3:
+                learned = raw - s.plan_cost * (self._act[:, 2] > 0.0)
             if s.normalize_reward:
-                self.discounted = self.discounted * s.gamma + raw
+                self.discounted = self.discounted * s.gamma + learned
                 self.ret_rms.update(self.discounted)
-                scaled = np.clip(raw / np.sqrt(self.ret_rms.var + 1e-8), -10.0, 10.0)
+                scaled = np.clip(learned / np.sqrt(self.ret_rms.var + 1e-8), -10.0, 10.0)
                 self.discounted[done] = 0.0
             else:
-                scaled = raw
+                scaled = learned
             reward = torch.from_numpy(scaled.astype(np.float32)).to(self.device)
             self._returns += raw
             if len(step.cut_slots):  # bootstrap from the last observation, as SB3 does
@@ -569,6 +575,11 @@ class LeanPPO:
         observation normalisation. A control actor (2 outputs) starts a hybrid one (3): its
         outputs become the controls, and the planner flag starts at ``gate_bias`` whatever
         the observation (weights 0), so the gate is learned from there."""
+        if weights.features != self.s.features:
+            raise ValueError(
+                f"--init-from: the actor takes features {weights.features!r}; this run "
+                f"{self.s.features!r}"
+            )
         linears = [m for m in self.net.actor if isinstance(m, nn.Linear)] + [self.net.action_head]
         shapes = [tuple(w.shape) for w in weights.weights]
         wanted = [tuple(m.weight.shape) for m in linears]
@@ -583,11 +594,6 @@ class LeanPPO:
             raise ValueError(
                 f"--init-from: the actor's activations are {list(weights.activations)}; this "
                 f"run uses {self.s.activation!r}"
-            )
-        if weights.features != self.s.features:
-            raise ValueError(
-                f"--init-from: the actor takes features {weights.features!r}; this run "
-                f"{self.s.features!r}"
             )
         if (weights.obs_mean is not None) != self.s.normalize_obs:
             raise ValueError(

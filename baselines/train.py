@@ -278,6 +278,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --init-from into a hybrid actor: the planner flag's initial mean",
     )
     run.add_argument(
+        "--plan-cost",
+        type=float,
+        default=0.0,
+        help="lean, hybrid only: a cost the learner pays per agent-step that asks for the "
+        "planner (a shaping term of ours, not the env's reward, which never depends on it; "
+        "0: the env's reward alone)",
+    )
+    run.add_argument(
         "--critic-warmup",
         type=int,
         default=0,
@@ -346,9 +354,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
             raise TrainError(f"--{name.replace('_', '-')} must be in [0, 1]")
     if args.critic_warmup < 0:
         raise TrainError(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
+    if not (math.isfinite(args.plan_cost) and args.plan_cost >= 0):
+        raise TrainError(f"--plan-cost must be finite and >= 0, got {args.plan_cost}")
     if args.learner != "lean":
         given = [o for o, v in (("--suite", args.suite), ("--init-from", args.init_from),
-                                ("--critic-warmup", args.critic_warmup)) if v]  # fmt: skip
+                                ("--critic-warmup", args.critic_warmup),
+                                ("--plan-cost", args.plan_cost)) if v]  # fmt: skip
         if given:
             raise TrainError(f"{', '.join(given)}: only with --learner lean")
     return learner_defaults(args)

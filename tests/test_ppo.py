@@ -170,6 +170,79 @@ def test_the_exported_actor_is_the_networks_mean_action() -> None:
     np.testing.assert_allclose(weights.forward(raw), expected, atol=1e-5)
 
 
+def _moded_learner(seed: int, mode: str, **settings: object) -> ppo.LeanPPO:
+    env = CoopSearchVectorEnv(
+        3, num_threads=1, autoreset_mode="same_step", copy=False, action_mode=mode,
+        **TINY_CONFIG,
+    )  # fmt: skip
+    defaults = {"n_steps": 30, "batch_size": 60, "net": (16, 16), "normalize_reward": False}
+    return ppo.LeanPPO(env, ppo.PPOSettings(**{**defaults, **settings}), seed, device="cpu")
+
+
+def _hybrid_learner(seed: int, **settings: object) -> ppo.LeanPPO:
+    return _moded_learner(seed, "hybrid", **settings)
+
+
+def test_the_plan_cost_is_paid_by_the_learner_for_each_planned_step_only() -> None:
+    buffers = []
+    for cost in (0.0, 0.25):
+        learner = _hybrid_learner(5, plan_cost=cost)
+        learner.reset(seed=100)
+        learner.collect()
+        planned = (learner.buf_actions[..., 2].clamp(-1, 1) > 0).float()
+        buffers.append((learner.buf_rewards.clone(), planned))
+    (free, planned), (paid, planned_again) = buffers
+    assert torch.equal(planned, planned_again)  # the same actions: the cost changes no step
+    assert 0 < float(planned.mean()) < 1
+    torch.testing.assert_close(paid, free - 0.25 * planned, rtol=0, atol=1e-6)
+
+
+def test_a_control_actor_starts_a_hybrid_one_with_its_controls_and_a_set_gate() -> None:
+    control = _moded_learner(3, "control")
+    control.reset(seed=100)
+    control.collect()
+    control.update()
+    weights = control.export({})
+    hybrid = _hybrid_learner(4)
+    hybrid.init_actor(weights, gate_bias=-0.5)
+    raw = np.random.default_rng(1).uniform(0, 1, (40, hybrid.obs_dim)).astype(np.float32)
+    raw[:, 2], raw[:, 3] = np.cos(raw[:, 4] * 6), np.sin(raw[:, 4] * 6)
+    with torch.no_grad():
+        mean = hybrid.net.mean(hybrid._inputs(raw, update=False)).numpy()
+    np.testing.assert_allclose(mean[:, :2], weights.forward(raw), atol=1e-5)
+    np.testing.assert_array_equal(mean[:, 2], -0.5)
+    # other layers or features are refused by name
+    other = _hybrid_learner(4, net=(16, 8))
+    with pytest.raises(ValueError, match="layers"):
+        other.init_actor(weights)
+    with pytest.raises(ValueError, match="features"):
+        _hybrid_learner(4, features="egocentric").init_actor(weights)
+
+
+def test_a_mix_of_envs_steps_each_with_its_own_rows_and_seeds() -> None:
+    def env(n: int, count: int) -> CoopSearchVectorEnv:
+        config = {**TINY_CONFIG, "n_agents": n, "action_mode": "control"}
+        return CoopSearchVectorEnv(count, autoreset_mode="same_step", copy=False, **config)
+
+    mix = ppo.EnvMix([env(2, 2), env(3, 1)])
+    assert (mix.slots, mix.num_envs, list(mix.slot_starts)) == (7, 3, [0, 4, 7])
+    alone = [env(2, 2), env(3, 1)]
+    obs = mix.reset(seed=40)
+    expected = np.concatenate(
+        [alone[0].reset(seed=40)[0].reshape(4, -1), alone[1].reset(seed=42)[0].reshape(3, -1)]
+    )
+    np.testing.assert_array_equal(obs, expected)
+    actions = np.random.default_rng(0).uniform(-1, 1, (7, 2)).astype(np.float32)
+    step = mix.step(actions)
+    first = alone[0].step(actions[:4].reshape(2, 2, 2))
+    second = alone[1].step(actions[4:].reshape(1, 3, 2))
+    np.testing.assert_array_equal(step.obs[4:], second[0].reshape(3, -1))
+    np.testing.assert_array_equal(step.rewards, np.concatenate([first[1], second[1]], axis=None))
+    mix.close()
+    with pytest.raises(ValueError, match="one network needs one layout"):
+        ppo.EnvMix([env(2, 1), CoopSearchVectorEnv(1, autoreset_mode="same_step", copy=False)])
+
+
 def test_bad_envs_are_refused_by_name() -> None:
     env = CoopSearchVectorEnv(2, autoreset_mode="next_step", copy=False, **TINY_CONFIG)
     with pytest.raises(ValueError, match="same_step"):
