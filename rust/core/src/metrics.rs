@@ -11,6 +11,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::uncertainty::{eta_integrals_from_decays, NEVER};
 
+/// `gap as f64 * instant`: the length of a gap of `gap` instants. Converted
+/// through `i64`, one instruction instead of the unsigned conversion's six:
+/// the same value for every gap below 2^63 instants (and gaps are far below
+/// 2^53, where the conversion is exact either way).
+#[inline]
+fn gap_length(gap: u64, instant: f64) -> f64 {
+    debug_assert!(gap < 1 << 63);
+    gap as i64 as f64 * instant
+}
+
 /// Per-cell integrals of `eta` and `eta^2`, plus the other episode counters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
@@ -121,7 +131,8 @@ impl Metrics {
             None => (-(gap as f64) * self.instant / self.tau).exp(),
         };
         let (e0, e1) = (self.decay_until[cell], self.decay_until[cell] * factor);
-        let (a, b) = eta_integrals_from_decays(gap as f64 * self.instant, e0, e1, self.tau);
+        let span = gap_length(gap as u64, self.instant);
+        let (a, b) = eta_integrals_from_decays(span, e0, e1, self.tau);
         self.eta_integral[cell] += a;
         self.eta_sq_integral[cell] += b;
         self.integrated_until[cell] = until;
@@ -150,7 +161,8 @@ impl Metrics {
                     None => (-(gap as f64) * instant / tau).exp(),
                 };
                 let (e0, e1) = (*decay, *decay * factor);
-                let (a, b) = eta_integrals_from_decays(gap as f64 * instant, e0, e1, tau);
+                let span = gap_length(gap as u64, instant);
+                let (a, b) = eta_integrals_from_decays(span, e0, e1, tau);
                 *i1 += a;
                 *i2 += b;
                 *from = until;
@@ -206,9 +218,7 @@ impl Metrics {
                         };
                         let e0 = decay[c];
                         e1 = e0 * factor;
-                        // `gap as i64` first: a shorter conversion, the same value
-                        // (gaps are far below 2^53 instants).
-                        let span = gap as i64 as f64 * instant;
+                        let span = gap_length(gap, instant);
                         let (a, b) = eta_integrals_from_decays(span, e0, e1, tau);
                         i1[c] += a;
                         i2[c] += b;

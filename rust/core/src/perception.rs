@@ -38,6 +38,22 @@ pub fn perceive<R: Rng>(
     noise: Noise,
     rng: &mut R,
 ) -> Vec<Vec<Perceived>> {
+    let mut out = Vec::new();
+    perceive_into(poses, speeds, radius, noise, rng, &mut out);
+    out
+}
+
+/// [`perceive`] into `out`, reusing its lists (one per agent, resized to the
+/// number of agents) instead of allocating new ones: the same lists, from the
+/// same draws.
+pub fn perceive_into<R: Rng>(
+    poses: &[Pose],
+    speeds: &[f64],
+    radius: f64,
+    noise: Noise,
+    rng: &mut R,
+    out: &mut Vec<Vec<Perceived>>,
+) {
     let mut draw = |sd: f64| -> f64 {
         if sd > 0.0 {
             sd * rng.sample::<f64, _>(StandardNormal)
@@ -45,36 +61,32 @@ pub fn perceive<R: Rng>(
             0.0
         }
     };
-    poses
-        .iter()
-        .enumerate()
-        .map(|(i, me)| {
-            let mut seen: Vec<Perceived> = Vec::new();
-            for (j, other) in poses.iter().enumerate() {
-                if i == j || (other.position() - me.position()).norm() > radius {
-                    continue;
-                }
-                let x = other.x + draw(noise.position);
-                let y = other.y + draw(noise.position);
-                let theta = wrap_angle(other.theta + draw(noise.heading));
-                let speed = speeds[j] + draw(noise.speed);
-                let pose = Pose { x, y, theta };
-                let distance = (pose.position() - me.position()).norm();
-                seen.push(Perceived {
-                    agent: j,
-                    pose,
-                    speed,
-                    distance,
-                });
+    out.resize_with(poses.len(), Vec::new);
+    for ((i, me), seen) in poses.iter().enumerate().zip(out.iter_mut()) {
+        seen.clear();
+        for (j, other) in poses.iter().enumerate() {
+            if i == j || (other.position() - me.position()).norm() > radius {
+                continue;
             }
-            seen.sort_by(|a, b| {
-                a.distance
-                    .total_cmp(&b.distance)
-                    .then(a.agent.cmp(&b.agent))
+            let x = other.x + draw(noise.position);
+            let y = other.y + draw(noise.position);
+            let theta = wrap_angle(other.theta + draw(noise.heading));
+            let speed = speeds[j] + draw(noise.speed);
+            let pose = Pose { x, y, theta };
+            let distance = (pose.position() - me.position()).norm();
+            seen.push(Perceived {
+                agent: j,
+                pose,
+                speed,
+                distance,
             });
-            seen
-        })
-        .collect()
+        }
+        seen.sort_by(|a, b| {
+            a.distance
+                .total_cmp(&b.distance)
+                .then(a.agent.cmp(&b.agent))
+        });
+    }
 }
 
 #[cfg(test)]
@@ -106,6 +118,41 @@ mod tests {
         assert_eq!(agents, vec![2, 1]);
         assert_eq!(seen[0][0].pose, poses[2]);
         assert_eq!(seen[3].iter().map(|p| p.agent).collect::<Vec<_>>(), vec![1]);
+    }
+
+    #[test]
+    fn reused_lists_hold_what_fresh_ones_would() {
+        // Noisy draws over a cluster, into lists left from a larger team (stale
+        // neighbours, one list too many) and then from a smaller one.
+        let poses: Vec<Pose> = (0..7)
+            .map(|k| Pose::new(10.0 + 3.0 * k as f64, 20.0 + (k % 3) as f64, 0.4 * k as f64))
+            .collect();
+        let speeds: Vec<f64> = (0..7).map(|k| 0.5 * k as f64).collect();
+        let noise = Noise {
+            position: 2.0,
+            heading: 0.3,
+            speed: 0.4,
+        };
+        let mut reused = Vec::new();
+        for n in [7, 5, 7, 2] {
+            let fresh = perceive(
+                &poses[..n],
+                &speeds[..n],
+                12.0,
+                noise,
+                &mut stream(n as u64, Stream::Perception),
+            );
+            let mut rng = stream(n as u64, Stream::Perception);
+            perceive_into(
+                &poses[..n],
+                &speeds[..n],
+                12.0,
+                noise,
+                &mut rng,
+                &mut reused,
+            );
+            assert_eq!(reused, fresh, "{n} agents");
+        }
     }
 
     #[test]

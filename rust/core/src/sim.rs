@@ -17,7 +17,7 @@ use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
 use crate::grid::Grid;
 use crate::metrics::Metrics;
-use crate::perception::{perceive, Noise, Perceived};
+use crate::perception::{perceive_into, Noise, Perceived};
 use crate::planner::{self, Plan, PlanInput, PlannerSettings};
 use crate::prior::{cluster_centres, clustered_targets, prior_map};
 use crate::rng::{stream, stream_at, Stream};
@@ -649,12 +649,13 @@ impl Simulator {
             speed: cfg.sigma_speed,
         };
         let radius = cfg.perception_radius();
-        self.perceived = perceive(
+        perceive_into(
             &self.poses,
             &speeds,
             radius,
             noise,
             &mut self.perception_rng,
+            &mut self.perceived,
         );
     }
 
