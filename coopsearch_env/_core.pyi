@@ -12,6 +12,7 @@ __all__ = [
     "VectorSimulator",
     "__version__",
     "bench_core",
+    "control_primitives",
     "default_config_json",
     "preset_config_json",
     "preset_names",
@@ -29,6 +30,7 @@ def default_config_json() -> str: ...
 def preset_config_json(name: str) -> str: ...
 def preset_names() -> list[str]: ...
 def validate_config_json(text: str) -> str: ...
+def control_primitives() -> list[tuple[float, float]]: ...
 def bench_core(config_json: str, steps: int, seed: int, *, observations: bool = False) -> float: ...
 def rollout(
     config_json: str,
@@ -66,8 +68,15 @@ class Simulator:
     def obs_bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]: ...
     def state_bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]: ...
     def reset(self, seed: int) -> None: ...
+    @property
+    def action_space_spec(self) -> tuple[str, int]: ...
+    @property
+    def action_expected(self) -> str: ...
+    def check_actions(
+        self, actions: NDArray[np.float32] | NDArray[np.float64] | NDArray[np.int64]
+    ) -> None: ...
     def step(
-        self, controls: NDArray[np.float64], use_planner: NDArray[np.bool_] | None = None
+        self, actions: NDArray[np.float32] | NDArray[np.float64] | NDArray[np.int64]
     ) -> tuple[
         NDArray[np.float64],
         NDArray[np.float64],
@@ -107,8 +116,6 @@ class VectorSimulator:
         cls,
         config_json: str,
         num_envs: int,
-        action_mode: str,
-        clip_actions: bool,
         autoreset_mode: str,
         num_threads: int | None = None,
         extra_bytes_per_env: int = 0,

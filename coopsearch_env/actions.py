@@ -1,162 +1,117 @@
-"""Action spaces and their translation to the core's physical controls ``(v, phi)``.
+"""One step's per-agent actions stacked into the array that the core decodes.
 
-One codec per ``action_mode``. A codec validates the stacked per-agent actions (vectorised on
-the hot path, with a per-agent diagnosis only when something is wrong), writes the controls
-into a reused ``(n, 2)`` float64 buffer and says which agents asked for the IDC planner.
-
-The discrete primitives live in :data:`CONTROL_PRIMITIVES`, the single table of them; the
-planner action comes right after them (index ``len(CONTROL_PRIMITIVES)``).
+The core owns the action rule (``rust/core/src/action.rs``): the spaces, the scaling to
+physical controls, clipping, the range and NaN checks, the discrete primitives and every message
+about a value. This module only turns the values of an action dict (numpy arrays, lists, Python
+numbers) into one array of a dtype the core reads, and names the agent whose value has the wrong
+shape or type. A value of the right shape and type that the core refuses (NaN, out of range) is
+refused by the core, with a message that names the agent as well.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Final
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-__all__ = [
-    "CONTROL_PRIMITIVES",
-    "PLANNER_ACTION",
-    "ActionCodec",
-    "ControlCodec",
-    "DiscreteCodec",
-    "HybridCodec",
-    "make_codec",
-    "primitive_controls",
-]
+from coopsearch_env import _core
+
+__all__ = ["CONTROL_PRIMITIVES", "PLANNER_ACTION", "ActionStacker", "action_space"]
 
 #: The fixed control primitives of ``action_mode="discrete"``, as
-#: ``(speed / v_max, steering / phi_max)``. Index 0 is "stop" (the slowest allowed speed,
-#: straight); then two speeds times five steering angles. Speeds are clipped into
-#: ``[v_min, v_max]``.
-CONTROL_PRIMITIVES: Final[tuple[tuple[float, float], ...]] = (
-    (0.0, 0.0),
-    *((speed, steer) for speed in (0.5, 1.0) for steer in (-1.0, -0.5, 0.0, 0.5, 1.0)),
+#: ``(speed / v_max, steering / phi_max)``, read from the core. Index 0 is "stop" (the slowest
+#: allowed speed, straight); then two speeds times five steering angles. Speeds are clipped
+#: into ``[v_min, v_max]``.
+CONTROL_PRIMITIVES: Final[tuple[tuple[float, float], ...]] = tuple(
+    (float(speed), float(steer)) for speed, steer in _core.control_primitives()
 )
-
 
 #: The ``"discrete"`` action meaning "use the IDC planner".
 PLANNER_ACTION: Final[int] = len(CONTROL_PRIMITIVES)
 
-#: What a codec returns: the ``(n, 2)`` controls and, when some agents may use the planner,
-#: the ``(n,)`` bool mask of those that do (their controls are ignored).
-Decoded = tuple[NDArray[np.float64], NDArray[np.bool_] | None]
+#: The core's check of a stacked array (``Simulator.check_actions``): raises the ValueError
+#: that ``step`` would raise, naming the first bad agent.
+Check = Callable[[NDArray[Any]], None]
+
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
 
 
-def primitive_controls(v_min: float, v_max: float, phi_max: float) -> NDArray[np.float64]:
-    """The physical controls ``(v, phi)`` of every primitive, shape ``(K, 2)``."""
-    table = np.array(CONTROL_PRIMITIVES, dtype=np.float64)
-    out = np.empty_like(table)
-    out[:, 0] = np.clip(table[:, 0] * v_max, v_min, v_max)
-    out[:, 1] = np.clip(table[:, 1] * phi_max, -phi_max, phi_max)
-    return out
+def action_space(spec: tuple[str, int]) -> spaces.Space[Any]:
+    """One agent's space from the core's ``action_space_spec``: ``("box", width)`` is
+    ``Box(-1, 1, (width,), float32)``, ``("discrete", n)`` is ``Discrete(n)``."""
+    kind, size = spec
+    if kind == "discrete":
+        return spaces.Discrete(size)
+    return spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
 
 
-class ActionCodec:
-    """Turns the per-agent actions of one step into the core's ``(n, 2)`` controls."""
+class ActionStacker:
+    """Stacks the actions of ``n`` agents, in agent order, into the array the core decodes:
+    float32 or float64 ``(n, width)`` in the continuous modes, int64 ``(n,)`` in discrete mode.
 
-    space: spaces.Space[Any]
+    ``spec`` and ``expected`` are the core's (``Simulator.action_space_spec`` and
+    ``action_expected``): the space, and the text of the allowed values that ends each error.
+    """
+
+    def __init__(self, n: int, spec: tuple[str, int], expected: str) -> None:
+        self.n = n
+        self.spec = spec
+        self.discrete = spec[0] == "discrete"
+        self.width = spec[1]
+        self.expected = expected
 
     def make_space(self) -> spaces.Space[Any]:
         """A new space object (one per agent, so that each can be seeded on its own)."""
-        raise NotImplementedError
+        return action_space(self.spec)
 
-    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
-        """Validate ``values`` (one per agent, in ``agents`` order); return the controls and
-        the planner mask.
+    def stack(self, agents: Sequence[str], values: list[Any], check: Check) -> NDArray[Any]:
+        """``values`` (one per agent, in ``agents`` order) as one array.
 
-        Raises ``ValueError`` naming the agent, the problem and the allowed values; never
-        changes any state on failure except the scratch buffer.
+        A value of the wrong shape or type raises a ValueError naming its agent, unless the
+        core (``check``) refuses the value of an earlier agent first: the first bad agent is
+        named, whatever is wrong with it.
         """
-        raise NotImplementedError
-
-
-class ControlCodec(ActionCodec):
-    """``Box(-1, 1, (2,), float32)``: ``a[0]`` to speed, ``a[1]`` to steering, linearly."""
-
-    #: Entries per action.
-    width = 2
-    #: What an action holds, for error messages.
-    expected = "expected 2 real numbers in [-1, 1] (a float32/float64 array of shape (2,))"
-
-    def __init__(
-        self, n: int, v_min: float, v_max: float, phi_max: float, clip: bool = False
-    ) -> None:
-        self.n = n
-        self.clip = clip
-        self._lo = np.array([v_min, -phi_max], dtype=np.float64)
-        self._hi = np.array([v_max, phi_max], dtype=np.float64)
-        # v = v_min + (a0 + 1) / 2 * (v_max - v_min) = mid + a0 * half ; phi = a1 * phi_max
-        self._scale = np.array([(v_max - v_min) / 2.0, phi_max], dtype=np.float64)
-        self._offset = np.array([(v_max + v_min) / 2.0, 0.0], dtype=np.float64)
-        self._buf = np.zeros((n, 2), dtype=np.float64)
-        self.space = self.make_space()
-
-    def make_space(self) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(self.width,), dtype=np.float32)
-
-    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
-        arr = self._checked(agents, values)
-        return self._scaled(arr), None
-
-    def _checked(self, agents: Sequence[str], values: list[Any]) -> NDArray[Any]:
-        """The stacked ``(n, width)`` actions as floats, or a ValueError naming the first bad
-        one."""
+        if self.discrete:
+            return self._indices(agents, values, check)
         try:
             arr = np.asarray(values)
         except (ValueError, TypeError):
-            return self._one_by_one(agents, values)
+            return self._one_by_one(agents, values, check)
         if arr.shape != (self.n, self.width) or arr.dtype.kind not in "fiu":
-            return self._one_by_one(agents, values)
-        for v in values:
-            if type(v) is not np.ndarray or v.dtype.kind != "f":
-                # stacking promotes bool arrays and hides bools in python sequences: look closer
-                self._check_python_items(agents, values)
-                break
-        if arr.dtype.kind != "f":
-            # integers range-checked as integers overflow (abs(int64 min) < 0): compare floats
+            return self._one_by_one(agents, values, check)
+        for value in values:
+            if type(value) is not np.ndarray or value.dtype.kind != "f":
+                # stacking promotes bool arrays and hides bools in Python sequences
+                return self._one_by_one(agents, values, check)
+        if arr.dtype != np.float32 and arr.dtype != np.float64:
             arr = arr.astype(np.float64)
-        worst = np.abs(arr).max()
-        if not worst <= 1.0 and not (self.clip and np.isfinite(worst)):
-            return self._one_by_one(agents, values)
         return arr
 
-    def _scaled(self, arr: NDArray[Any]) -> NDArray[np.float64]:
-        """Physical controls of the first two entries of each action."""
-        buf = self._buf
-        np.multiply(arr[:, :2], self._scale, out=buf)
-        np.add(buf, self._offset, out=buf)
-        # exact bounds (also absorbs one-ulp rounding and, with clip=True, out-of-range input)
-        np.minimum(buf, self._hi, out=buf)
-        np.maximum(buf, self._lo, out=buf)
-        return buf
+    def check_one(self, index: int, agent: str, value: Any, check: Check) -> None:
+        """Refuse ``value`` as agent ``index``'s action as :meth:`stack` would (the other
+        agents' rows are taken as valid)."""
+        row = self._index(agent, value) if self.discrete else self._row(agent, value)
+        self._check_rows([*([None] * index), row], check)
 
-    def _check_python_items(self, agents: Sequence[str], values: list[Any]) -> None:
+    # ----------------------------------------------------------------------- continuous
+    def _one_by_one(
+        self, agents: Sequence[str], values: list[Any], check: Check
+    ) -> NDArray[np.float64]:
+        """The slow path: convert every action on its own and stack them as float64 (mixed
+        types that do not stack are fine)."""
+        rows: list[Any] = []
         for agent, value in zip(agents, values, strict=True):
-            if isinstance(value, np.ndarray):
-                if value.dtype.kind not in "fiu":
-                    self._one(agent, value)  # raises, naming the agent
-                continue
-            for item in value:
-                if isinstance(item, (bool, np.bool_)) or not isinstance(
-                    item, (int, float, np.integer, np.floating)
-                ):
-                    raise ValueError(
-                        f"action of {agent!r} holds {item!r} ({type(item).__name__}); "
-                        f"{self.expected} or a list of floats"
-                    )
+            try:
+                rows.append(self._row(agent, value))
+            except ValueError:
+                self._check_rows(rows, check)  # an earlier agent's bad value comes first
+                raise
+        return np.stack(rows)
 
-    def _one_by_one(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.float64]:
-        """The slow path: check every action on its own (raising a ValueError that names the
-        first bad one) and stack them as float64 (mixed types that do not stack are fine)."""
-        return np.stack(
-            [self._one(agent, value) for agent, value in zip(agents, values, strict=True)]
-        )
-
-    def _one(self, agent: str, value: Any) -> NDArray[np.float64]:
+    def _row(self, agent: str, value: Any) -> NDArray[np.float64]:
         """One agent's action as float64, or a ValueError naming the agent and the problem."""
         expected = self.expected
         if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
@@ -170,134 +125,93 @@ class ControlCodec(ActionCodec):
         python_sequence = not isinstance(value, np.ndarray)
         if given.dtype.kind == "O" and python_sequence and given.shape == (self.width,):
             # real numbers only (no bools, None, ...); ints beyond int64/uint64 stack as objects
-            self._check_python_items([agent], [value])
+            self._check_items(agent, value)
             try:
-                a = np.asarray(value, dtype=np.float64)
+                return np.asarray(value, dtype=np.float64)
             except OverflowError:
                 raise ValueError(
                     f"action of {agent!r} holds a number too large for a float: {value!r}; "
                     f"{expected}"
                 ) from None
-        else:
-            if given.dtype.kind not in "fiu":
+        if given.dtype.kind not in "fiu":
+            raise ValueError(f"action of {agent!r} has dtype {given.dtype} ({value!r}); {expected}")
+        if given.shape != (self.width,):
+            raise ValueError(f"action of {agent!r} has shape {given.shape}; {expected}")
+        if python_sequence:
+            self._check_items(agent, value)
+        return given.astype(np.float64)
+
+    def _check_items(self, agent: str, value: Any) -> None:
+        for item in value:
+            if isinstance(item, (bool, np.bool_)) or not isinstance(
+                item, (int, float, np.integer, np.floating)
+            ):
                 raise ValueError(
-                    f"action of {agent!r} has dtype {given.dtype} ({value!r}); {expected}"
+                    f"action of {agent!r} holds {item!r} ({type(item).__name__}); "
+                    f"{self.expected} or a list of floats"
                 )
-            if given.shape != (self.width,):
-                raise ValueError(f"action of {agent!r} has shape {given.shape}; {expected}")
-            if python_sequence:
-                self._check_python_items([agent], [value])
-            a = given.astype(np.float64)  # range checks on integers overflow (abs(int64 min))
-        if not np.isfinite(a).all():
-            raise ValueError(
-                f"action of {agent!r} is not finite: {a.tolist()}; NaN and inf are never "
-                f"allowed; {expected}"
-            )
-        if not self.clip and np.abs(a).max() > 1.0:
-            raise ValueError(
-                f"action of {agent!r} is out of range: {given.tolist()}; {expected} "
-                "(or pass clip_actions=True to clip)"
-            )
-        return a
 
-
-class HybridCodec(ControlCodec):
-    """``Box(-1, 1, (3,), float32)``: ``a[0]``, ``a[1]`` as in ``"control"``; ``a[2] > 0``
-    means "use the IDC planner" (then ``a[0]`` and ``a[1]`` are ignored, but must still lie
-    in the space)."""
-
-    width = 3
-    expected = (
-        "expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): "
-        "speed, steering, and > 0 to use the IDC planner"
-    )
-
-    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
-        arr = self._checked(agents, values)
-        return self._scaled(arr), arr[:, 2] > 0
-
-
-class DiscreteCodec(ActionCodec):
-    """``Discrete(K + 1)``: an index into :data:`CONTROL_PRIMITIVES`, or
-    :data:`PLANNER_ACTION` (the last index) for the IDC planner.
-
-    An index out of range is refused even with ``clip=True``: clipping is for ``Box`` actions,
-    and a clipped index would be another action (any index past the end, the planner).
-    """
-
-    def __init__(
-        self, n: int, v_min: float, v_max: float, phi_max: float, clip: bool = False
-    ) -> None:
-        self.n = n
-        self.clip = clip
-        # the planner row's control is never used: the core plans for that agent
-        self.table = np.vstack([primitive_controls(v_min, v_max, phi_max), np.zeros((1, 2))])
-        self.k = len(self.table)
-        self._buf = np.zeros((n, 2), dtype=np.float64)
-        self.space = self.make_space()
-
-    def make_space(self) -> spaces.Discrete:
-        return spaces.Discrete(self.k)
-
-    def to_controls(self, agents: Sequence[str], values: list[Any]) -> Decoded:
-        idx = self._indices(agents, values)
-        np.take(self.table, idx, axis=0, out=self._buf)
-        return self._buf, idx == PLANNER_ACTION
-
-    def _indices(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.integer[Any]]:
-        """The ``(n,)`` indices; vectorised unless some action is bad or the actions do not
-        stack into one integer array (say Python ints with a ``np.uint64``, which numpy stacks
-        as floats)."""
+    # ------------------------------------------------------------------------- discrete
+    def _indices(self, agents: Sequence[str], values: list[Any], check: Check) -> NDArray[np.int64]:
+        """The ``(n,)`` indices; vectorised unless some value is not a plain integer or the
+        values do not stack into one integer array (say Python ints with a ``np.uint64``,
+        which numpy may stack as floats)."""
         for value in values:
             kind = type(value)
             if kind is bool or kind is np.bool_:
-                return self._one_by_one(agents, values)
+                return self._indices_one_by_one(agents, values, check)
         try:
             idx = np.asarray(values)
-        except (ValueError, TypeError):
-            return self._one_by_one(agents, values)
+        except (ValueError, TypeError, OverflowError):
+            return self._indices_one_by_one(agents, values, check)
         if idx.shape != (self.n,) or idx.dtype.kind not in "iu":
-            return self._one_by_one(agents, values)
-        if idx.min() < 0 or idx.max() >= self.k:  # compared as integers: no overflow
-            return self._one_by_one(agents, values)
+            return self._indices_one_by_one(agents, values, check)
+        if idx.dtype != np.int64:
+            if idx.dtype == np.uint64 and idx.max() > _INT64_MAX:
+                return self._indices_one_by_one(agents, values, check)
+            idx = idx.astype(np.int64)
         return idx
 
-    def _one_by_one(self, agents: Sequence[str], values: list[Any]) -> NDArray[np.intp]:
-        """Check every action on its own, raising a ValueError that names the first bad one."""
-        expected = (
-            f"expected an integer in [0, {self.k - 1}] (Python int or numpy integer; "
-            f"{PLANNER_ACTION} = use the IDC planner)"
-        )
-        out = []
+    def _indices_one_by_one(
+        self, agents: Sequence[str], values: list[Any], check: Check
+    ) -> NDArray[np.int64]:
+        rows: list[Any] = []
         for agent, value in zip(agents, values, strict=True):
-            if isinstance(value, (bool, np.bool_)):
-                raise ValueError(f"action of {agent!r} is the bool {bool(value)}; {expected}")
-            if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu":
-                value = value.item()
-            if not isinstance(value, (int, np.integer)):
-                raise ValueError(
-                    f"action of {agent!r} is {value!r} ({type(value).__name__}); {expected}"
-                )
-            index = int(value)
-            if not 0 <= index < self.k:
-                raise ValueError(
-                    f"action of {agent!r} is out of range: {index}; {expected} "
-                    "(clip_actions does not apply to discrete actions)"
-                )
-            out.append(index)
-        return np.array(out, dtype=np.intp)
+            try:
+                rows.append(self._index(agent, value))
+            except ValueError:
+                self._check_rows(rows, check)
+                raise
+        return np.array(rows, dtype=np.int64)
 
+    def _index(self, agent: str, value: Any) -> int:
+        """One agent's index as an int64 value, or a ValueError naming the agent."""
+        if isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"action of {agent!r} is the bool {bool(value)}; {self.expected}")
+        if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu":
+            value = value.item()
+        if not isinstance(value, (int, np.integer)):
+            raise ValueError(
+                f"action of {agent!r} is {value!r} ({type(value).__name__}); {self.expected}"
+            )
+        index = int(value)
+        if not _INT64_MIN <= index <= _INT64_MAX:
+            # too large for the core's int64, so out of its range as well
+            raise ValueError(
+                f"action of {agent!r} is out of range: {index}; {self.expected} "
+                "(clip_actions does not apply to discrete actions)"
+            )
+        return index
 
-def make_codec(
-    mode: str, n: int, v_min: float, v_max: float, phi_max: float, clip: bool
-) -> ActionCodec:
-    """The codec of ``action_mode`` ``mode``."""
-    if mode == "hybrid":
-        return HybridCodec(n, v_min, v_max, phi_max, clip)
-    if mode == "control":
-        return ControlCodec(n, v_min, v_max, phi_max, clip)
-    if mode == "discrete":
-        return DiscreteCodec(n, v_min, v_max, phi_max, clip)
-    raise ValueError(
-        f"action_mode={mode!r} is not supported; allowed values: 'hybrid', 'control', 'discrete'"
-    )
+    # --------------------------------------------------------------------------- shared
+    def _check_rows(self, rows: list[Any], check: Check) -> None:
+        """Let the core check ``rows`` (the first agents' converted values; ``None``: any
+        valid value), the other agents' rows taken as valid."""
+        if self.discrete:
+            full: NDArray[Any] = np.zeros(self.n, dtype=np.int64)
+        else:
+            full = np.zeros((self.n, self.width), dtype=np.float64)
+        for i, row in enumerate(rows):
+            if row is not None:
+                full[i] = row
+        check(full)

@@ -43,7 +43,7 @@ TargetMotion = Literal["static", "random_walk", "waypoints"]
 RenderMode = Literal["rgb_array", "human"]
 
 #: Action modes: "hybrid" (controls plus "use the IDC planner"), "control", "discrete".
-ACTION_MODES: tuple[str, ...] = ("hybrid", "control", "discrete")
+ACTION_MODES: tuple[str, ...] = typing.get_args(ActionMode)
 #: Render modes; ``None`` (no rendering) is allowed as well.
 RENDER_MODES: tuple[str, ...] = ("rgb_array", "human")
 
@@ -133,12 +133,13 @@ class CoopSearchConfig:
     target_motion: TargetMotion = "static"
     target_speed: float = 1.0  # m/s
     target_turn: float = 0.5  # largest heading change per step of a random walk, rad
+    # the agents' actions, decoded by the core (SPEC section 7)
+    action_mode: ActionMode = "hybrid"
+    clip_actions: bool = False  # clip out-of-range Box actions instead of refusing them
 
     # --- Python-only fields --------------------------------------------------------------------
-    action_mode: ActionMode = "hybrid"
     render_mode: RenderMode | None = None
     preset: str = "default"
-    clip_actions: bool = False
 
     # not a config value: the normalised JSON handed to the core, cached at construction
     _core_json: str = field(default="", init=False, repr=False, compare=False)
@@ -232,7 +233,7 @@ class CoopSearchConfig:
 # ----------------------------------------------------------------------------------------------
 _ALL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(CoopSearchConfig) if f.init)
 #: Python-only fields (never sent to the core).
-PYTHON_ONLY_FIELDS: tuple[str, ...] = ("action_mode", "render_mode", "preset", "clip_actions")
+PYTHON_ONLY_FIELDS: tuple[str, ...] = ("render_mode", "preset")
 #: Fields of the Rust ``Config``, in declaration order.
 RUST_FIELDS: tuple[str, ...] = tuple(n for n in _ALL_FIELDS if n not in PYTHON_ONLY_FIELDS)
 
@@ -286,13 +287,6 @@ def _check_preset(preset: object) -> None:
 
 
 def _check_python_values(values: Mapping[str, Any]) -> None:
-    if "action_mode" in values:
-        mode = values["action_mode"]
-        if not isinstance(mode, str) or mode not in ACTION_MODES:
-            raise ValueError(
-                f"action_mode={mode!r} is not supported; allowed values: "
-                + ", ".join(repr(m) for m in ACTION_MODES)
-            )
     if "render_mode" in values:
         mode = values["render_mode"]
         if mode is not None and (not isinstance(mode, str) or mode not in RENDER_MODES):
@@ -302,10 +296,6 @@ def _check_python_values(values: Mapping[str, Any]) -> None:
             )
     if "preset" in values:
         _check_preset(values["preset"])
-    if "clip_actions" in values:
-        clip = values["clip_actions"]
-        if not isinstance(clip, (bool, np.bool_)):
-            raise ValueError(f"clip_actions={clip!r} must be a bool; allowed values: True, False")
 
 
 def _explain(error: ValueError, values: Mapping[str, Any]) -> str:
@@ -380,6 +370,7 @@ _LITERALS: dict[str, tuple[str, ...]] = {
     "PlannerSampling": typing.get_args(PlannerSampling),
     "NeighborGuess": typing.get_args(NeighborGuess),
     "TargetMotion": typing.get_args(TargetMotion),
+    "ActionMode": typing.get_args(ActionMode),
 }
 #: Each Rust field's kind, from its annotation.
 _KINDS: dict[str, str] = {

@@ -8,7 +8,6 @@ import gymnasium
 import numpy as np
 from numpy.typing import NDArray
 
-from coopsearch_env.actions import make_codec
 from coopsearch_env.parallel_env import CoopSearchParallelEnv, _Exclusive
 from coopsearch_env.policies import IdcPolicy, Policy, RandomSearchPolicy
 from coopsearch_env.seeding import check_seed
@@ -63,10 +62,6 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
             else RandomSearchPolicy(self._env, agents=self.teammates)
         )
         self._team_obs: dict[str, NDArray[np.float32]] = {}
-        cfg = self._env.config
-        self._learner_codec = make_codec(
-            cfg.action_mode, 1, cfg.v_min, cfg.v_max, cfg.phi_max, cfg.clip_actions
-        )
         # its own guard, over the state the inner environment's lock cannot see: the
         # teammates' policy (its random stream), their last observations (_team_obs) and
         # Gymnasium's np_random; a step checks the learner's action, advances the teammates'
@@ -106,9 +101,9 @@ class CoopSearchEnv(gymnasium.Env[NDArray[Any], Any]):
         env = self._env
         if not env.agents:
             env.step({})  # raises the RuntimeError for "before reset" / "after the end"
-        # check the learner's action before the teammates' policy advances its random stream,
-        # so that a rejected step leaves everything as it was
-        self._learner_codec.to_controls([LEARNER], [action])
+        # the core checks the learner's action before the teammates' policy advances its
+        # random stream, so that a rejected step leaves everything as it was
+        env._check_action(LEARNER, action)
         actions = self._policy(self._team_obs)
         actions[LEARNER] = action
         observations, rewards, terminations, truncations, infos = env.step(actions)

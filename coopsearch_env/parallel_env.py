@@ -16,7 +16,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from coopsearch_env import _core
-from coopsearch_env.actions import ActionCodec, make_codec
+from coopsearch_env.actions import ActionStacker
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.observation import ObservationLayout
 from coopsearch_env.rendering import HumanRenderer
@@ -119,9 +119,10 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
     scored against the guessed branches of the neighbours it perceives), replanned every
     ``replan_every`` steps; it has exactly the dynamics, sensing and reward of any other agent.
 
-    Actions are validated before the core is touched: NaN/inf are always rejected, out-of-range
-    values are rejected unless ``clip_actions=True`` (then clipped; a discrete index out of
-    range is always rejected: clipping is for ``Box`` actions).
+    The core decodes the actions and refuses a bad one before anything moves, naming the agent
+    and the allowed values: NaN/inf are always rejected, out-of-range values are rejected unless
+    ``clip_actions=True`` (then clipped; a discrete index out of range is always rejected:
+    clipping is for ``Box`` actions).
 
     ## Observation Space
 
@@ -244,15 +245,14 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         n = int(sim.n_agents)
         self.possible_agents: list[str] = [f"agent_{i}" for i in range(n)]
         self._agent_set = frozenset(self.possible_agents)
-        self._codec: ActionCodec = make_codec(
-            cfg.action_mode, n, cfg.v_min, cfg.v_max, cfg.phi_max, cfg.clip_actions
-        )
+        # the core decodes the actions; the stacker only makes one array of the dict's values
+        self._actions = ActionStacker(n, sim.action_space_spec, sim.action_expected)
         low, high = sim.obs_bounds()
         self.observation_spaces = {
             a: spaces.Box(np.asarray(low), np.asarray(high), dtype=np.float32)
             for a in self.possible_agents
         }
-        self.action_spaces = {a: self._codec.make_space() for a in self.possible_agents}
+        self.action_spaces = {a: self._actions.make_space() for a in self.possible_agents}
         s_low, s_high = sim.state_bounds()
         self.state_space = spaces.Box(np.asarray(s_low), np.asarray(s_high), dtype=np.float32)
         self.obs_layout = ObservationLayout.from_core(sim.obs_layout(), cfg.grid)
@@ -331,10 +331,9 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
             )
         if actions.keys() != self._agent_set:
             self._raise_bad_keys(actions)
-        controls, use_planner = self._codec.to_controls(agents, [actions[a] for a in agents])
-        rewards, terms, agent_hits, obstacle_hits, detections, planned = self._sim.step(
-            controls, use_planner
-        )
+        sim = self._sim
+        stacked = self._actions.stack(agents, [actions[a] for a in agents], sim.check_actions)
+        rewards, terms, agent_hits, obstacle_hits, detections, planned = sim.step(stacked)
 
         observations = dict(zip(agents, self._sim.observations(), strict=True))
         reward_dict = dict(zip(agents, rewards.tolist(), strict=True))
@@ -363,7 +362,6 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
                 strict=True,
             )
         }
-        sim = self._sim
         terminated = sim.is_terminated
         truncated = sim.is_truncated
         if terminated or truncated:
@@ -376,6 +374,11 @@ class CoopSearchParallelEnv(ParallelEnv[str, NDArray[np.float32], Any]):  # type
         if self.render_mode == "human":
             self._render()
         return observations, reward_dict, terminations, truncations, infos
+
+    def _check_action(self, agent: str, value: Any) -> None:
+        """Refuse ``value`` as ``agent``'s action as ``step`` would, without stepping."""
+        index = self.possible_agents.index(agent)
+        self._actions.check_one(index, agent, value, self._sim.check_actions)
 
     def _raise_bad_keys(self, actions: Mapping[Any, Any]) -> None:
         missing = [a for a in self.agents if a not in actions]

@@ -199,8 +199,6 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self._sim = _core.VectorSimulator(
             config.to_core_json(),
             self.num_envs,
-            config.action_mode,
-            config.clip_actions,
             mode,
             None if num_threads is None else int(num_threads),
             extra_bytes_per_env=python_bytes,

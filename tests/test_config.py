@@ -223,7 +223,7 @@ def test_unknown_obstacle_type_is_rejected() -> None:
         ("action_mode", None, "'hybrid', 'control', 'discrete'"),
         ("render_mode", "ansi", "'rgb_array', 'human'"),
         ("preset", "moon", "'default', 'obstacles'"),
-        ("clip_actions", "yes", "True, False"),
+        ("clip_actions", "yes", "True or False"),  # a core field, checked as every bool is
     ],
 )
 def test_invalid_python_values_name_field_and_allowed(

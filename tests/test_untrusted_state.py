@@ -78,6 +78,13 @@ def core() -> Any:
     return env.core
 
 
+def _on_the_planner(sim: Any) -> np.ndarray:
+    """Every agent's normalised action "use the IDC planner" (hybrid mode: a[2] > 0)."""
+    actions = np.zeros((sim.n_agents, 3), dtype=np.float32)
+    actions[:, 2] = 1.0
+    return actions
+
+
 def _refused(data: bytes, match: str) -> None:
     with pytest.raises(ValueError, match="corrupt serialised state") as info:
         _core.Simulator.from_bytes(data)
@@ -89,9 +96,8 @@ def test_untampered_bytes_load_and_continue_identically(core: Any) -> None:
     copy = _core.Simulator.from_bytes(data)
     assert copy.to_bytes() == data
     clone = pickle.loads(pickle.dumps(core))
-    controls, plan = np.zeros((4, 2)), np.ones(4, dtype=bool)
     for sim in (core, clone):
-        sim.step(controls, plan)
+        sim.step(_on_the_planner(sim))
     assert clone.to_bytes() == core.to_bytes()
 
 
@@ -166,7 +172,7 @@ def test_random_byte_flips_are_refused_or_load_a_sane_state(core: Any) -> None:
             assert np.all(np.isfinite(obs)) and np.all(obs >= low) and np.all(obs <= high)
             assert sim.render_rgb().ndim == 3
             try:
-                sim.step(np.zeros((sim.n_agents, 2)), np.ones(sim.n_agents, dtype=bool))
+                sim.step(_on_the_planner(sim))
             except RuntimeError:  # the episode has ended
                 break
 
@@ -179,14 +185,14 @@ def test_two_threads_on_one_simulator_get_a_clear_error() -> None:
     config = json.dumps({"n_agents": 6, "planner_nodes": 60, "max_steps": 200})
     sim = _core.Simulator(config)
     sim.reset(11)
-    controls, plan = np.zeros((6, 2)), np.ones(6, dtype=bool)
+    plan = _on_the_planner(sim)
     steps = [0, 0]
     unexpected: list[BaseException] = []
     start = threading.Barrier(2)
 
     def work(me: int) -> None:
         calls = [
-            ("step", lambda: sim.step(controls, plan)),
+            ("step", lambda: sim.step(plan)),
             ("poses", sim.poses),
             ("observations", sim.observations),
         ]
@@ -215,5 +221,5 @@ def test_two_threads_on_one_simulator_get_a_clear_error() -> None:
     alone = _core.Simulator(config)
     alone.reset(11)
     for _ in range(sum(steps)):
-        alone.step(controls, plan)
+        alone.step(plan)
     assert alone.to_bytes() == sim.to_bytes()

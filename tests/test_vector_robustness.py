@@ -148,11 +148,11 @@ def test_an_array_another_thread_writes_is_refused_not_a_panic() -> None:
     sim.reset(0)
     env = coopsearch_env.parallel_env(n_agents=6)
     controller = RandomSearchPolicy(env, seed=0)._driver.controller
-    seen: dict[str, set[str]] = {"controls": set(), "observations": set()}
+    seen: dict[str, set[str]] = {"actions": set(), "observations": set()}
 
     def probe(big: Any, args: list[Any]) -> None:
         for name, call in (
-            ("controls", lambda: sim.step(args[12][:6, :2])),  # the episode buffer, float64
+            ("actions", lambda: sim.step(args[12][:6, :3])),  # the episode buffer, float64
             ("observations", lambda: controller.actions(np.arange(6), args[0][0])),
         ):
             try:
@@ -222,7 +222,7 @@ for num_envs in (1 << 20, 65536):
     except MemoryError as exc:
         out[str(num_envs)] = "MemoryError: " + str(exc)
 try:
-    _core.VectorSimulator(_core.default_config_json(), 1 << 20, "hybrid", False, "next_step")
+    _core.VectorSimulator(_core.default_config_json(), 1 << 20, "next_step")
     out["core"] = "built"
 except MemoryError as exc:
     out["core"] = "MemoryError: " + str(exc)

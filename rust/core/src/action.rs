@@ -1,50 +1,36 @@
 //! The agents' normalised actions (SPEC section 7) and their translation to
-//! physical controls `(v, phi)` or "use the IDC planner".
+//! physical controls `(v, phi)` or "use the IDC planner". The one decoder of
+//! every path: the ParallelEnv and the Gymnasium env (through
+//! [`Simulator::step_normalised`](crate::sim::Simulator::step_normalised)),
+//! the vector env ([`crate::vector::VectorSim`]), and the errors they raise.
 //!
 //! `"control"`: `a[0]` in `[-1, 1]` maps linearly to `[v_min, v_max]`, `a[1]` to
 //! `[-phi_max, phi_max]`; `"hybrid"` adds `a[2] > 0`: follow the planner;
 //! `"discrete"`: an index into [`CONTROL_PRIMITIVES`], or the planner after them.
-//! The arithmetic is that of the Python codecs (`coopsearch_env.actions`), rounding
-//! included, so that the vector env and the ParallelEnv drive identical controls.
 
+pub use crate::config::ActionMode;
+use crate::config::Config;
 use crate::dynamics::Control;
-use crate::sim::AgentAction;
+use crate::error::{CoreError, Result};
 
-/// How an agent's action is read.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ActionMode {
-    Hybrid,
-    Control,
-    Discrete,
+/// What an agent does in a step: drive a control, or follow the IDC planner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AgentAction {
+    Control(Control),
+    Planner,
 }
 
-impl ActionMode {
-    pub const NAMES: [&'static str; 3] = ["hybrid", "control", "discrete"];
-
-    pub fn parse(name: &str) -> Option<Self> {
-        match name {
-            "hybrid" => Some(ActionMode::Hybrid),
-            "control" => Some(ActionMode::Control),
-            "discrete" => Some(ActionMode::Discrete),
-            _ => None,
-        }
-    }
-
-    /// Numbers per action: 3, 2, or 1 (the index).
-    pub fn width(self) -> usize {
-        match self {
-            ActionMode::Hybrid => 3,
-            ActionMode::Control => 2,
-            ActionMode::Discrete => 1,
-        }
-    }
+/// One batch of normalised actions, one row per agent: `rows * width` real
+/// numbers in the continuous modes, `rows` indices in discrete mode.
+#[derive(Debug, Clone, Copy)]
+pub enum Actions<'a> {
+    Continuous(&'a [f64]),
+    Discrete(&'a [i64]),
 }
 
 /// The discrete control primitives as `(speed / v_max, steering / phi_max)`:
-/// stop, then two speeds times five steering angles. Mirrors
-/// `coopsearch_env.actions.CONTROL_PRIMITIVES`: `tests/test_vector.py` checks, in
-/// discrete mode, that the vector env (this table) and the ParallelEnv (that one)
-/// drive bit-identical episodes.
+/// stop, then two speeds times five steering angles (speeds clipped into
+/// `[v_min, v_max]`).
 pub const CONTROL_PRIMITIVES: [(f64, f64); 11] = [
     (0.0, 0.0),
     (0.5, -1.0),
@@ -74,18 +60,33 @@ pub struct ActionDecoder {
     hi: [f64; 2],
     scale: [f64; 2],
     offset: [f64; 2],
-    primitives: Vec<Control>,
+    primitives: [Control; CONTROL_PRIMITIVES.len()],
+}
+
+impl Default for ActionDecoder {
+    /// The decoder of the default config.
+    fn default() -> Self {
+        ActionDecoder::of(&Config::default())
+    }
 }
 
 impl ActionDecoder {
+    /// The decoder of `config`'s `action_mode`, `clip_actions` and control ranges.
+    pub fn of(config: &Config) -> Self {
+        ActionDecoder::new(
+            config.action_mode,
+            config.clip_actions,
+            config.v_min,
+            config.v_max,
+            config.phi_max,
+        )
+    }
+
     pub fn new(mode: ActionMode, clip: bool, v_min: f64, v_max: f64, phi_max: f64) -> Self {
-        let primitives = CONTROL_PRIMITIVES
-            .iter()
-            .map(|&(speed, steer)| Control {
-                v: (speed * v_max).clamp(v_min, v_max),
-                phi: (steer * phi_max).clamp(-phi_max, phi_max),
-            })
-            .collect();
+        let primitives = CONTROL_PRIMITIVES.map(|(speed, steer)| Control {
+            v: (speed * v_max).clamp(v_min, v_max),
+            phi: (steer * phi_max).clamp(-phi_max, phi_max),
+        });
         ActionDecoder {
             mode,
             clip,
@@ -103,24 +104,95 @@ impl ActionDecoder {
         self.primitives.len() + 1
     }
 
-    /// What the allowed values are, for error messages.
+    /// One agent's action space: `("box", width)` for `width` real numbers in
+    /// `[-1, 1]`, or `("discrete", n)` for an index in `[0, n - 1]`, the last
+    /// meaning "use the IDC planner".
+    pub fn space_spec(&self) -> (&'static str, usize) {
+        match self.mode {
+            ActionMode::Discrete => ("discrete", self.n_discrete()),
+            mode => ("box", mode.width()),
+        }
+    }
+
+    /// What the allowed values of one agent's action are, for error messages
+    /// (the Python adapters' conversion errors end with the same text).
     pub fn expected(&self) -> String {
         match self.mode {
-            ActionMode::Control => "expected 2 real numbers in [-1, 1]".into(),
-            ActionMode::Hybrid => {
-                "expected 3 real numbers in [-1, 1]: speed, steering, and > 0 to use the IDC planner"
-                    .into()
+            ActionMode::Control => {
+                "expected 2 real numbers in [-1, 1] (a float32/float64 array of shape (2,))".into()
             }
+            ActionMode::Hybrid => "expected 3 real numbers in [-1, 1] (a float32/float64 array \
+                                   of shape (3,)): speed, steering, and > 0 to use the IDC planner"
+                .into(),
             ActionMode::Discrete => format!(
-                "expected an integer in [0, {}] ({PLANNER_ACTION} = use the IDC planner)",
+                "expected an integer in [0, {}] (Python int or numpy integer; {PLANNER_ACTION} = \
+                 use the IDC planner)",
                 self.n_discrete() - 1
             ),
         }
     }
 
+    /// Every row of `actions` decoded, `rows` of them, or the error of the
+    /// first bad one: `bad(row, why)`, where `why` says what is wrong and what
+    /// is allowed (`"is out of range: ...; expected ..."`). `lead` names and
+    /// sizes the array's dimensions before the action's own (`[("n_agents",
+    /// 6)]`), for the error of an array of the wrong size.
+    pub fn decode_all(
+        &self,
+        actions: Actions<'_>,
+        lead: &[(&str, usize)],
+        bad: impl Fn(usize, String) -> CoreError,
+    ) -> Result<Vec<AgentAction>> {
+        let rows: usize = lead.iter().map(|&(_, size)| size).product();
+        let width = self.mode.width();
+        match (actions, self.mode) {
+            (Actions::Discrete(values), ActionMode::Discrete) => {
+                self.check_len(values.len(), rows, lead)?;
+                values
+                    .iter()
+                    .enumerate()
+                    .map(|(row, &a)| self.decode_discrete(a).map_err(|w| bad(row, w)))
+                    .collect()
+            }
+            (Actions::Continuous(values), ActionMode::Control | ActionMode::Hybrid) => {
+                self.check_len(values.len(), rows * width, lead)?;
+                values
+                    .chunks(width)
+                    .enumerate()
+                    .map(|(row, a)| self.decode_continuous(a).map_err(|w| bad(row, w)))
+                    .collect()
+            }
+            (Actions::Discrete(_), _) => Err(CoreError::InvalidAction(format!(
+                "integer actions given, but the action mode is continuous; {}",
+                self.expected()
+            ))),
+            (Actions::Continuous(_), _) => Err(CoreError::InvalidAction(format!(
+                "real-valued actions given, but the action mode is discrete; {}",
+                self.expected()
+            ))),
+        }
+    }
+
+    fn check_len(&self, got: usize, want: usize, lead: &[(&str, usize)]) -> Result<()> {
+        if got == want {
+            return Ok(());
+        }
+        let mut names: Vec<String> = lead.iter().map(|(name, _)| name.to_string()).collect();
+        let mut sizes: Vec<String> = lead.iter().map(|(_, size)| size.to_string()).collect();
+        if self.mode != ActionMode::Discrete {
+            names.push("width".into());
+            sizes.push(self.mode.width().to_string());
+        }
+        Err(CoreError::InvalidAction(format!(
+            "expected {want} action entries, shape ({}) = ({}), got {got}",
+            names.join(", "),
+            sizes.join(", ")
+        )))
+    }
+
     /// A continuous action (`mode.width()` numbers). The error says what is wrong
     /// and what is allowed, without naming the agent (the caller does).
-    pub fn decode_continuous(&self, a: &[f64]) -> Result<AgentAction, String> {
+    pub fn decode_continuous(&self, a: &[f64]) -> std::result::Result<AgentAction, String> {
         debug_assert_ne!(self.mode, ActionMode::Discrete);
         if a.len() != self.mode.width() {
             return Err(format!("has {} numbers; {}", a.len(), self.expected()));
@@ -154,7 +226,7 @@ impl ActionDecoder {
     /// A discrete action: an index in range, in every mode (`clip_actions`
     /// is for continuous actions; clipping an index would pick a different
     /// action, such as the planner for any index past the end).
-    pub fn decode_discrete(&self, index: i64) -> Result<AgentAction, String> {
+    pub fn decode_discrete(&self, index: i64) -> std::result::Result<AgentAction, String> {
         let top = self.n_discrete() as i64 - 1;
         if !(0..=top).contains(&index) {
             return Err(format!(

@@ -27,6 +27,49 @@ pub enum RewardMode {
     Team,
 }
 
+/// How an agent's normalised action is read (SPEC section 7; decoded by
+/// [`crate::action::ActionDecoder`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionMode {
+    /// Speed, steering, and `> 0` to follow the IDC planner.
+    Hybrid,
+    /// Speed and steering.
+    Control,
+    /// An index into the control primitives, or the planner after them.
+    Discrete,
+}
+
+impl ActionMode {
+    pub const NAMES: [&'static str; 3] = ["hybrid", "control", "discrete"];
+
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "hybrid" => Some(ActionMode::Hybrid),
+            "control" => Some(ActionMode::Control),
+            "discrete" => Some(ActionMode::Discrete),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ActionMode::Hybrid => "hybrid",
+            ActionMode::Control => "control",
+            ActionMode::Discrete => "discrete",
+        }
+    }
+
+    /// Numbers per action: 3, 2, or 1 (the index).
+    pub fn width(self) -> usize {
+        match self {
+            ActionMode::Hybrid => 3,
+            ActionMode::Control => 2,
+            ActionMode::Discrete => 1,
+        }
+    }
+}
+
 /// How start poses are chosen (SPEC section 2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -272,6 +315,12 @@ pub struct Config {
     pub target_speed: f64,
     /// Largest heading change per step of a random walk, rad.
     pub target_turn: f64,
+    // --- the agents' actions (SPEC section 7) ---
+    /// How an agent's normalised action is read.
+    pub action_mode: ActionMode,
+    /// Clip out-of-range (finite) continuous actions into `[-1, 1]` instead of
+    /// refusing them. A discrete index out of range is refused either way.
+    pub clip_actions: bool,
 }
 
 impl Default for Config {
@@ -340,6 +389,8 @@ impl Default for Config {
             target_motion: TargetMotion::Static,
             target_speed: 1.0,
             target_turn: 0.5,
+            action_mode: ActionMode::Hybrid,
+            clip_actions: false,
         }
     }
 }

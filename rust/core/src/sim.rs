@@ -11,6 +11,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub use crate::action::AgentAction;
+use crate::action::{ActionDecoder, Actions};
 use crate::config::{Config, MapSharing, RewardMode};
 use crate::dynamics::{Arc, Control, Pose};
 use crate::error::{CoreError, Result};
@@ -70,13 +72,6 @@ pub struct StepOutcome {
     pub detections: Vec<(usize, usize)>,
     /// Whether each agent's control came from the IDC planner.
     pub used_planner: Vec<bool>,
-}
-
-/// What an agent does in a step: drive a control, or follow the IDC planner.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum AgentAction {
-    Control(Control),
-    Planner,
 }
 
 /// The plan an agent on the planner is following.
@@ -158,6 +153,9 @@ pub struct Simulator {
     /// Target strength by whole instants (`tau_target`).
     #[serde(skip)]
     target_table: EtaTable,
+    /// Reads the agents' normalised actions (derived from the config, not stored).
+    #[serde(skip)]
+    decoder: ActionDecoder,
 }
 
 impl Simulator {
@@ -199,6 +197,7 @@ impl Simulator {
             scratch: Scratch::default(),
             eta_table: EtaTable::default(),
             target_table: EtaTable::default(),
+            decoder: ActionDecoder::of(&config),
             config,
         };
         sim.reset(0)?;
@@ -320,6 +319,30 @@ impl Simulator {
         }
         out.used_planner = used_planner;
         Ok(out)
+    }
+
+    /// Advances every agent by `dt` with its normalised action (one row per
+    /// agent, read as `action_mode` and `clip_actions` say). The error of a
+    /// bad action names the agent (`action of 'agent_3' is out of range:
+    /// ...`) and the allowed values; a rejected call changes nothing.
+    pub fn step_normalised(&mut self, actions: Actions<'_>) -> Result<StepOutcome> {
+        self.check_can_step()?;
+        let decoded = self.decode(actions)?;
+        self.step_actions(&decoded)
+    }
+
+    /// Every agent's normalised action decoded (what
+    /// [`Simulator::step_normalised`] drives), or the error of the first bad one.
+    pub fn decode(&self, actions: Actions<'_>) -> Result<Vec<AgentAction>> {
+        let lead = [("n_agents", self.config.n_agents)];
+        self.decoder.decode_all(actions, &lead, |i, why| {
+            CoreError::InvalidAction(format!("action of 'agent_{i}' {why}"))
+        })
+    }
+
+    /// The decoder of this config's actions.
+    pub fn decoder(&self) -> &ActionDecoder {
+        &self.decoder
     }
 
     /// Fills in the controls of agents on the planner, planning (in parallel,
@@ -869,6 +892,7 @@ impl Simulator {
         sim.world = World::new(c.width, c.height, obstacles);
         (sim.eta_table, sim.target_table) =
             EtaTable::pair(c.dt / c.scan_substeps as f64, c.tau, c.tau_target);
+        sim.decoder = ActionDecoder::of(c);
         sim.check_state().map_err(CoreError::Serialization)?;
         let c = &sim.config;
         sim.prior = prior_map(c, &sim.world, &sim.grid, &sim.hotspots);

@@ -10,11 +10,12 @@
 
 use rayon::prelude::*;
 
-use crate::action::{ActionDecoder, ActionMode};
+pub use crate::action::Actions;
+use crate::action::{ActionDecoder, ActionMode, AgentAction};
 use crate::config::Config;
 use crate::error::{CoreError, Result};
 use crate::observation::{obs_dim, state_dim, write_observations, write_state, SliceWriter};
-use crate::sim::{AgentAction, Simulator};
+use crate::sim::Simulator;
 
 /// What happens to a sub-environment whose episode ended (Gymnasium 1.x's modes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,14 +54,6 @@ pub fn episode_seed(first: u64, episode: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
-}
-
-/// One batch of actions: `num_envs * n_agents * width` numbers in the
-/// continuous modes, `num_envs * n_agents` indices in discrete mode.
-#[derive(Debug, Clone, Copy)]
-pub enum Actions<'a> {
-    Continuous(&'a [f64]),
-    Discrete(&'a [i64]),
 }
 
 /// Caller-owned output buffers of one step, flat, sub-environment major.
@@ -115,8 +108,8 @@ struct Slot<'a> {
 
 /// `num_envs` simulators of one config and their episode bookkeeping.
 pub struct VectorSim {
+    /// Never empty; the first one's decoder reads every action.
     envs: Vec<Simulator>,
-    decoder: ActionDecoder,
     autoreset: Autoreset,
     /// The seed of each sub-environment's first episode since the last `reset`.
     first_seeds: Vec<u64>,
@@ -137,12 +130,11 @@ impl VectorSim {
     /// caller will allocate per sub-environment beside the core (its buffers):
     /// it counts in the memory check. Asking for more memory than is available
     /// ([`available_memory`]) is [`CoreError::OutOfMemory`], before anything
-    /// is allocated.
+    /// is allocated. Actions are read as `config.action_mode` and
+    /// `config.clip_actions` say, by the simulators' own decoder.
     pub fn new(
         config: Config,
         num_envs: usize,
-        mode: ActionMode,
-        clip_actions: bool,
         autoreset: Autoreset,
         num_threads: Option<usize>,
         extra_bytes_per_env: usize,
@@ -156,7 +148,7 @@ impl VectorSim {
             }
         }
         let template = Simulator::new(config)?;
-        let core_bytes = core_bytes_per_env(&template, mode);
+        let core_bytes = core_bytes_per_env(&template);
         check_memory(
             num_envs,
             core_bytes,
@@ -165,7 +157,6 @@ impl VectorSim {
         )?;
         let envs = filled(num_envs, &template)?;
         let c = template.config();
-        let decoder = ActionDecoder::new(mode, clip_actions, c.v_min, c.v_max, c.phi_max);
         let (n_agents, obs_dim, state_dim) = (c.n_agents, obs_dim(&template), state_dim(&template));
         let metric_names = template
             .metrics()
@@ -179,7 +170,6 @@ impl VectorSim {
             .map_err(|e| CoreError::State(format!("cannot start the thread pool: {e}")))?;
         Ok(VectorSim {
             envs,
-            decoder,
             autoreset,
             first_seeds: filled(num_envs, &0)?,
             episodes: filled(num_envs, &0)?,
@@ -217,8 +207,9 @@ impl VectorSim {
         self.autoreset
     }
 
+    /// The decoder of every sub-environment's actions (they share one config).
     pub fn decoder(&self) -> &ActionDecoder {
-        &self.decoder
+        self.envs[0].decoder()
     }
 
     /// Names of the episode metrics, in the order of `StepBuffers::episode`.
@@ -391,53 +382,15 @@ impl VectorSim {
 
     /// Every action decoded, or an error naming the first bad one.
     fn decode(&self, actions: Actions<'_>) -> Result<Vec<AgentAction>> {
-        let (e, n) = (self.envs.len(), self.n_agents);
-        let width = self.decoder.mode.width();
-        let name = |row: usize| format!("sub-environment {}, agent_{}", row / n, row % n);
-        let bad = |row: usize, why: String| {
-            CoreError::InvalidAction(format!("{}: action {why}", name(row)))
-        };
-        match (actions, self.decoder.mode) {
-            (Actions::Discrete(values), ActionMode::Discrete) => {
-                self.check_action_len(values.len(), e * n, "(num_envs, n_agents)")?;
-                values
-                    .iter()
-                    .enumerate()
-                    .map(|(row, &a)| self.decoder.decode_discrete(a).map_err(|w| bad(row, w)))
-                    .collect()
-            }
-            (Actions::Continuous(values), ActionMode::Control | ActionMode::Hybrid) => {
-                self.check_action_len(values.len(), e * n * width, "(num_envs, n_agents, width)")?;
-                values
-                    .chunks(width)
-                    .enumerate()
-                    .map(|(row, a)| self.decoder.decode_continuous(a).map_err(|w| bad(row, w)))
-                    .collect()
-            }
-            (Actions::Discrete(_), _) => Err(CoreError::InvalidAction(format!(
-                "integer actions given, but the action mode is continuous; {}",
-                self.decoder.expected()
-            ))),
-            (Actions::Continuous(_), _) => Err(CoreError::InvalidAction(format!(
-                "real-valued actions given, but the action mode is discrete; {}",
-                self.decoder.expected()
-            ))),
-        }
-    }
-
-    fn check_action_len(&self, got: usize, want: usize, shape: &str) -> Result<()> {
-        if got == want {
-            return Ok(());
-        }
-        Err(CoreError::InvalidAction(format!(
-            "expected {want} action entries, shape {shape} = ({}, {}{}), got {got}",
-            self.envs.len(),
-            self.n_agents,
-            match self.decoder.mode {
-                ActionMode::Discrete => String::new(),
-                mode => format!(", {}", mode.width()),
-            }
-        )))
+        let n = self.n_agents;
+        let lead = [("num_envs", self.envs.len()), ("n_agents", n)];
+        self.decoder().decode_all(actions, &lead, |row, why| {
+            CoreError::InvalidAction(format!(
+                "sub-environment {}, agent_{}: action {why}",
+                row / n,
+                row % n
+            ))
+        })
     }
 
     fn check_started(&self, what: &str) -> Result<()> {
@@ -471,9 +424,9 @@ impl VectorSim {
 /// allocated before), the estimate lies within 0.96 to 1.16 times it at the
 /// defaults, a 40x20 grid and 12 agents, hybrid and control (62 KiB measured
 /// at the defaults, 70 KiB estimated).
-pub fn core_bytes_per_env(template: &Simulator, mode: ActionMode) -> usize {
+pub fn core_bytes_per_env(template: &Simulator) -> usize {
     let c = template.config();
-    let planner = match mode {
+    let planner = match c.action_mode {
         ActionMode::Control => 0,
         ActionMode::Hybrid | ActionMode::Discrete => {
             c.n_agents * (330 * c.planner_branches + 50 * c.planner_nodes + 2400)
@@ -734,9 +687,12 @@ mod tests {
     #[test]
     fn the_estimate_grows_with_the_grid_the_agents_and_the_planner() {
         let at = |f: &dyn Fn(&mut Config), mode| {
-            let mut c = Config::default();
+            let mut c = Config {
+                action_mode: mode,
+                ..Config::default()
+            };
             f(&mut c);
-            core_bytes_per_env(&Simulator::new(c).unwrap(), mode)
+            core_bytes_per_env(&Simulator::new(c).unwrap())
         };
         let base = at(&|_| {}, ActionMode::Hybrid);
         assert!((50 << 10..100 << 10).contains(&base), "{base}");

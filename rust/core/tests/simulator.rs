@@ -428,18 +428,12 @@ fn impossible_spawn_is_a_config_error() {
 
 #[test]
 fn sub_environments_share_one_eta_table() {
-    use coopsearch_core::action::ActionMode;
     use coopsearch_core::vector::{Autoreset, VectorSim};
-    let venv = VectorSim::new(
-        Config::default(),
-        3,
-        ActionMode::Hybrid,
-        true,
-        Autoreset::NextStep,
-        Some(1),
-        0,
-    )
-    .unwrap();
+    let config = Config {
+        clip_actions: true,
+        ..Config::default()
+    };
+    let venv = VectorSim::new(config, 3, Autoreset::NextStep, Some(1), 0).unwrap();
     let first = venv.env(0).unwrap().eta_table();
     for i in 1..3 {
         assert!(venv.env(i).unwrap().eta_table().shares_entries_with(first));

@@ -29,7 +29,11 @@ fn vector(
     autoreset: Autoreset,
     threads: usize,
 ) -> VectorSim {
-    VectorSim::new(c.clone(), e, mode, false, autoreset, Some(threads), 0).unwrap()
+    let c = Config {
+        action_mode: mode,
+        ..c.clone()
+    };
+    VectorSim::new(c, e, autoreset, Some(threads), 0).unwrap()
 }
 
 /// Owned output buffers of one step (the caller's side of [`StepBuffers`]).
@@ -208,6 +212,11 @@ fn reset(v: &mut VectorSim, out: &mut Out) {
     v.reset(&seeds(v.num_envs()), &mut out.obs).unwrap();
 }
 
+/// A simulator of `v`'s config (its action mode included) reset with `seed`.
+fn fresh_like(v: &VectorSim, seed: u64) -> Simulator {
+    fresh(v.env(0).unwrap().config(), seed)
+}
+
 fn fresh(c: &Config, seed: u64) -> Simulator {
     let mut sim = Simulator::new(c.clone()).unwrap();
     sim.reset(seed).unwrap();
@@ -245,7 +254,7 @@ fn sub_environment_i_is_the_simulator_seeded_s_plus_i_given_the_same_actions() {
         let mut v = vector(&c, e, mode, Autoreset::Disabled, 2);
         let mut out = Out::new(&v);
         reset(&mut v, &mut out);
-        let mut sims: Vec<Simulator> = seeds(e).into_iter().map(|s| fresh(&c, s)).collect();
+        let mut sims: Vec<Simulator> = seeds(e).into_iter().map(|s| fresh_like(&v, s)).collect();
         let n = c.n_agents;
         for (i, sim) in sims.iter().enumerate() {
             assert_eq!(out.obs_row(&v, i), observations(sim), "{mode:?} reset {i}");
@@ -366,7 +375,7 @@ fn next_step_autoreset_returns_the_last_observation_then_resets_in_the_next_step
     let ignored = Batch::of(&mut script, &v, 99);
     v.step(ignored.actions(), out.buffers()).unwrap();
     for i in 0..e {
-        let next = fresh(&c, episode_seed(SEED + i as u64, 1));
+        let next = fresh_like(&v, episode_seed(SEED + i as u64, 1));
         assert_eq!(v.env(i).unwrap().to_bytes(), next.to_bytes(), "{i}");
         assert_eq!(out.obs_row(&v, i), observations(&next));
         assert!(out.was_reset[i] && !out.finished[i]);
@@ -383,7 +392,7 @@ fn next_step_autoreset_returns_the_last_observation_then_resets_in_the_next_step
     let decoded = batch.decoded(&v);
     let n = c.n_agents;
     for i in 0..e {
-        let mut next = fresh(&c, episode_seed(SEED + i as u64, 1));
+        let mut next = fresh_like(&v, episode_seed(SEED + i as u64, 1));
         next.step_actions(&decoded[i * n..(i + 1) * n]).unwrap();
         assert_eq!(v.env(i).unwrap().to_bytes(), next.to_bytes(), "{i}");
         assert!(!out.was_reset[i]);
@@ -398,7 +407,7 @@ fn same_step_autoreset_moves_the_last_observation_to_final_obs_and_starts_at_onc
     let mut v = vector(&c, e, ActionMode::Hybrid, Autoreset::SameStep, 2);
     let mut out = Out::new(&v);
     reset(&mut v, &mut out);
-    let mut sims: Vec<Simulator> = seeds(e).into_iter().map(|s| fresh(&c, s)).collect();
+    let mut sims: Vec<Simulator> = seeds(e).into_iter().map(|s| fresh_like(&v, s)).collect();
     let mut script = Script { state: 13 };
     for step in 0..c.max_steps {
         let batch = Batch::of(&mut script, &v, step);
@@ -413,7 +422,7 @@ fn same_step_autoreset_moves_the_last_observation_to_final_obs_and_starts_at_onc
     }
     let k = v.metric_names().len();
     for (i, sim) in sims.iter().enumerate() {
-        let next = fresh(&c, episode_seed(SEED + i as u64, 1));
+        let next = fresh_like(&v, episode_seed(SEED + i as u64, 1));
         assert!(out.finished[i] && !out.was_reset[i]);
         assert!(out.truncated[i * n..(i + 1) * n].iter().all(|&t| t));
         assert_eq!(out.final_obs_row(&v, i), observations(sim), "{i}");
@@ -448,7 +457,7 @@ fn disabled_autoreset_refuses_an_ended_sub_environment_until_reset_envs() {
     // reset_envs resets the masked rows only, into their next episode
     let mut obs = vec![-3.0f32; out.obs.len()];
     v.reset_envs(&[true, false, false], &mut obs).unwrap();
-    let next = fresh(&c, episode_seed(SEED, 1));
+    let next = fresh_like(&v, episode_seed(SEED, 1));
     assert_eq!(v.env(0).unwrap().to_bytes(), next.to_bytes());
     assert_eq!(obs[..c.n_agents * v.obs_dim()], observations(&next)[..]);
     assert!(obs[c.n_agents * v.obs_dim()..].iter().all(|&x| x == -3.0));
@@ -519,7 +528,7 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
                     Actions::Continuous(&nan),
                     &mut out,
                     &format!(
-                        "invalid action: sub-environment 2, agent_1: action is not finite: {}; NaN and inf are never allowed; expected 3 real numbers in [-1, 1]: speed, steering, and > 0 to use the IDC planner",
+                        "invalid action: sub-environment 2, agent_1: action is not finite: {}; NaN and inf are never allowed; expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): speed, steering, and > 0 to use the IDC planner",
                         at(2 * n + 1)
                     ),
                 );
@@ -529,7 +538,7 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
                     Actions::Continuous(&far),
                     &mut out,
                     &format!(
-                        "invalid action: sub-environment 1, agent_0: action is out of range: {:?}; expected 3 real numbers in [-1, 1]: speed, steering, and > 0 to use the IDC planner (or pass clip_actions=True to clip)",
+                        "invalid action: sub-environment 1, agent_0: action is out of range: {:?}; expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): speed, steering, and > 0 to use the IDC planner (or pass clip_actions=True to clip)",
                         &far[3 * n..3 * n + 3]
                     ),
                 );
@@ -541,7 +550,7 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
                 refuse(
                     Actions::Discrete(&[0; 9]),
                     &mut out,
-                    "invalid action: integer actions given, but the action mode is continuous; expected 3 real numbers in [-1, 1]: speed, steering, and > 0 to use the IDC planner",
+                    "invalid action: integer actions given, but the action mode is continuous; expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): speed, steering, and > 0 to use the IDC planner",
                 );
                 let mut short = out.clone();
                 short.rewards.pop();
@@ -559,13 +568,13 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
                     refuse(
                         Actions::Discrete(&wrong),
                         &mut out,
-                        &format!("invalid action: sub-environment 1, agent_2: action is out of range: {bad}; expected an integer in [0, 11] (11 = use the IDC planner) (clip_actions does not apply to discrete actions)"),
+                        &format!("invalid action: sub-environment 1, agent_2: action is out of range: {bad}; expected an integer in [0, 11] (Python int or numpy integer; 11 = use the IDC planner) (clip_actions does not apply to discrete actions)"),
                     );
                 }
                 refuse(
                     Actions::Continuous(&[0.0; 9]),
                     &mut out,
-                    "invalid action: real-valued actions given, but the action mode is discrete; expected an integer in [0, 11] (11 = use the IDC planner)",
+                    "invalid action: real-valued actions given, but the action mode is discrete; expected an integer in [0, 11] (Python int or numpy integer; 11 = use the IDC planner)",
                 );
             }
             ActionMode::Control => unreachable!(),

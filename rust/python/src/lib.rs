@@ -40,6 +40,13 @@ fn validate_config_json(text: &str) -> PyResult<String> {
     Config::from_json(text).map(|c| c.to_json()).map_err(to_py)
 }
 
+/// The discrete control primitives as `(speed / v_max, steering / phi_max)`;
+/// the discrete action after the last one means "use the IDC planner".
+#[pyfunction]
+fn control_primitives() -> Vec<(f64, f64)> {
+    coopsearch_core::action::CONTROL_PRIMITIVES.to_vec()
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -51,6 +58,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(preset_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(preset_names, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(control_primitives, m)?)?;
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rollout, m)?)?;
     m.add_function(wrap_pyfunction!(learned::learned_constants, m)?)?;

@@ -1,17 +1,15 @@
-//! `Simulator`: one episode of the core, stepped with a `(n, 2)` array of
-//! physical controls.
+//! `Simulator`: one episode of the core, stepped with an array of the agents'
+//! normalised actions (the core decodes them).
 
 use std::sync::{Mutex, MutexGuard, TryLockError};
 use std::time::Instant;
 
-use numpy::{
-    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
-    PyUntypedArrayMethods,
-};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
+use coopsearch_core::action::{ActionDecoder, ActionMode, Actions};
 use coopsearch_core::observation::{self, Part};
 use coopsearch_core::rng::{stream, Stream};
 use coopsearch_core::sim::AgentAction;
@@ -141,6 +139,28 @@ impl Simulator {
         Ok(observation::state_dim(&*self.lock()?))
     }
 
+    /// Checks `actions` as `step` would (same errors) without stepping.
+    fn check_actions(&self, actions: &Bound<'_, PyAny>) -> PyResult<()> {
+        let guard = self.lock()?;
+        let values = ActionValues::read(actions, guard.config().n_agents, guard.decoder())?;
+        guard.decode(values.as_actions()).map_err(to_py)?;
+        Ok(())
+    }
+
+    /// One agent's action space: `("box", width)` for `width` real numbers in
+    /// `[-1, 1]` (the continuous modes), or `("discrete", n)` for an index in
+    /// `[0, n - 1]`, the last meaning "use the IDC planner".
+    #[getter]
+    fn action_space_spec(&self) -> PyResult<(&'static str, usize)> {
+        Ok(self.lock()?.decoder().space_spec())
+    }
+
+    /// What one agent's action may be, the text that ends every error about one.
+    #[getter]
+    fn action_expected(&self) -> PyResult<String> {
+        Ok(self.lock()?.decoder().expected())
+    }
+
     #[getter]
     fn step_count(&self) -> PyResult<usize> {
         Ok(self.lock()?.step_count())
@@ -193,76 +213,25 @@ impl Simulator {
         self.lock()?.reset(seed).map_err(to_py)
     }
 
-    /// Steps every agent with `controls`, a float64 `(n, 2)` array of `(v, phi)`;
-    /// agents whose entry of the optional bool `(n,)` array `use_planner` is true
-    /// follow the IDC planner instead (their controls are ignored). Returns
-    /// `(rewards, terms, agent_collisions, obstacle_collisions, detections, used_planner)`.
-    /// The interpreter lock is released while agents plan.
-    #[pyo3(signature = (controls, use_planner=None))]
-    fn step<'py>(
-        &self,
-        py: Python<'py>,
-        controls: &Bound<'py, PyAny>,
-        use_planner: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<StepResult<'py>> {
+    /// Steps every agent with its normalised action: `actions` is a float32 or
+    /// float64 `(n, width)` array in the continuous modes, an int64 `(n,)`
+    /// array in discrete mode (`action_space_spec` says which), read by the
+    /// core's decoder as `action_mode` and `clip_actions` say. A bad action is
+    /// a `ValueError` naming the agent and the allowed values, and changes
+    /// nothing. Returns `(rewards, terms, agent_collisions,
+    /// obstacle_collisions, detections, used_planner)`. The interpreter lock
+    /// is released while agents plan.
+    fn step<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<StepResult<'py>> {
         let mut guard = self.lock()?;
         let n = guard.config().n_agents;
-        let array: PyReadonlyArray2<f64> = controls
-            .cast::<PyArray2<f64>>()
-            .map_err(|_| {
-                PyValueError::new_err(format!(
-                    "controls must be a float64 numpy array of shape ({n}, 2) holding (v, phi) per agent"
-                ))
-            })?
-            .try_readonly()
-            .map_err(|e| borrow_refused("controls", e))?;
-        if array.shape() != [n, 2] {
-            return Err(PyValueError::new_err(format!(
-                "controls must have shape ({n}, 2), got {:?}",
-                array.shape()
-            )));
-        }
-        let planner_mask: Vec<bool> = match use_planner {
-            None => vec![false; n],
-            Some(mask) => {
-                let mask: PyReadonlyArray1<bool> = mask
-                    .cast::<PyArray1<bool>>()
-                    .map_err(|_| {
-                        PyValueError::new_err(format!(
-                            "use_planner must be a bool numpy array of shape ({n},)"
-                        ))
-                    })?
-                    .try_readonly()
-                    .map_err(|e| borrow_refused("use_planner", e))?;
-                if mask.shape() != [n] {
-                    return Err(PyValueError::new_err(format!(
-                        "use_planner must have shape ({n},), got {:?}",
-                        mask.shape()
-                    )));
-                }
-                mask.as_array().to_vec()
-            }
-        };
-        let view = array.as_array();
-        let mut actions = Vec::with_capacity(n);
-        for (i, row) in view.rows().into_iter().enumerate() {
-            if planner_mask[i] {
-                actions.push(AgentAction::Planner);
-                continue;
-            }
-            let (v, phi) = (row[0], row[1]);
-            if !(v.is_finite() && phi.is_finite()) {
-                return Err(PyValueError::new_err(format!(
-                    "controls of agent {i} must be finite numbers, got (v = {v}, phi = {phi})"
-                )));
-            }
-            actions.push(AgentAction::Control(Control { v, phi }));
-        }
+        let values = ActionValues::read(actions, n, guard.decoder())?;
+        let decoded = guard.decode(values.as_actions()).map_err(to_py)?;
+        let plans = decoded.iter().any(|a| matches!(a, AgentAction::Planner));
         let inner: &mut CoreSimulator = &mut guard;
-        let out = if planner_mask.iter().any(|&p| p) {
-            py.detach(|| inner.step_actions(&actions))
+        let out = if plans {
+            py.detach(|| inner.step_actions(&decoded))
         } else {
-            inner.step_actions(&actions)
+            inner.step_actions(&decoded)
         }
         .map_err(to_py)?;
         drop(guard);
@@ -490,6 +459,69 @@ impl Simulator {
             )));
         }
         uncertainty(py, &sim, sim.agent_map(agent))
+    }
+}
+
+/// One step's actions copied out of their numpy array.
+enum ActionValues {
+    Continuous(Vec<f64>),
+    Discrete(Vec<i64>),
+}
+
+impl ActionValues {
+    /// `array` as the actions of `n` agents: float32 or float64 `(n, width)`,
+    /// or int64 `(n,)`; which of them the mode takes, the decoder checks.
+    fn read(array: &Bound<'_, PyAny>, n: usize, decoder: &ActionDecoder) -> PyResult<Self> {
+        let width = decoder.mode.width();
+        let shape_error = |got: &[usize]| {
+            PyValueError::new_err(format!(
+                "actions must have shape {}, one row per agent, got {got:?}; {}",
+                match decoder.mode {
+                    ActionMode::Discrete => format!("({n},)"),
+                    _ => format!("({n}, {width})"),
+                },
+                decoder.expected()
+            ))
+        };
+        if let Ok(a) = array.cast::<PyArray2<f32>>() {
+            let a = a.try_readonly().map_err(|e| borrow_refused("actions", e))?;
+            if a.shape() != [n, width] {
+                return Err(shape_error(a.shape()));
+            }
+            return Ok(ActionValues::Continuous(
+                a.as_array().iter().map(|&x| f64::from(x)).collect(),
+            ));
+        }
+        if let Ok(a) = array.cast::<PyArray2<f64>>() {
+            let a = a.try_readonly().map_err(|e| borrow_refused("actions", e))?;
+            if a.shape() != [n, width] {
+                return Err(shape_error(a.shape()));
+            }
+            return Ok(ActionValues::Continuous(
+                a.as_array().iter().copied().collect(),
+            ));
+        }
+        if let Ok(a) = array.cast::<PyArray1<i64>>() {
+            let a = a.try_readonly().map_err(|e| borrow_refused("actions", e))?;
+            if a.shape() != [n] {
+                return Err(shape_error(a.shape()));
+            }
+            return Ok(ActionValues::Discrete(
+                a.as_array().iter().copied().collect(),
+            ));
+        }
+        Err(PyValueError::new_err(format!(
+            "actions must be a float32 or float64 numpy array of shape (n_agents, width) in the \
+             continuous modes, or an int64 array of shape (n_agents,) in discrete mode; {}",
+            decoder.expected()
+        )))
+    }
+
+    fn as_actions(&self) -> Actions<'_> {
+        match self {
+            ActionValues::Continuous(v) => Actions::Continuous(v),
+            ActionValues::Discrete(v) => Actions::Discrete(v),
+        }
     }
 }
 

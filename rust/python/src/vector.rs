@@ -16,7 +16,6 @@ use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
-use coopsearch_core::action::ActionMode;
 use coopsearch_core::vector::{episode_seed, Actions, Autoreset, StepBuffers, VectorSim};
 use coopsearch_core::Config;
 
@@ -147,31 +146,23 @@ fn slice<'a, T: Element>(array: &'a PyReadonlyArrayDyn<'_, T>, name: &str) -> Py
 
 #[pymethods]
 impl VectorSimulator {
-    /// `action_mode`: `"hybrid"`, `"control"` or `"discrete"`; `autoreset_mode`:
-    /// `"next_step"`, `"same_step"` or `"disabled"`; `num_threads=None`: all cores.
+    /// Actions are read as the config's `action_mode` and `clip_actions` say;
+    /// `autoreset_mode`: `"next_step"`, `"same_step"` or `"disabled"`;
+    /// `num_threads=None`: all cores.
     /// `extra_bytes_per_env`: memory the caller will allocate per sub-environment
     /// (its buffers), counted with the core's own when checking, before anything
     /// is allocated, that `num_envs` sub-environments fit in the available memory
     /// (`MemoryError` if not).
     #[new]
-    #[pyo3(signature = (config_json, num_envs, action_mode, clip_actions, autoreset_mode, num_threads=None, extra_bytes_per_env=0))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (config_json, num_envs, autoreset_mode, num_threads=None, extra_bytes_per_env=0))]
     fn new(
         py: Python<'_>,
         config_json: &str,
         num_envs: usize,
-        action_mode: &str,
-        clip_actions: bool,
         autoreset_mode: &str,
         num_threads: Option<usize>,
         extra_bytes_per_env: usize,
     ) -> PyResult<Self> {
-        let mode = ActionMode::parse(action_mode).ok_or_else(|| {
-            PyValueError::new_err(format!(
-                "action_mode={action_mode:?} is not supported; allowed values: {}",
-                ActionMode::NAMES.join(", ")
-            ))
-        })?;
         let autoreset = Autoreset::parse(autoreset_mode).ok_or_else(|| {
             PyValueError::new_err(format!(
                 "autoreset_mode={autoreset_mode:?} is not supported; allowed values: {}",
@@ -184,8 +175,6 @@ impl VectorSimulator {
                 VectorSim::new(
                     config,
                     num_envs,
-                    mode,
-                    clip_actions,
                     autoreset,
                     num_threads,
                     extra_bytes_per_env,
@@ -199,10 +188,7 @@ impl VectorSimulator {
             state_dim: inner.state_dim(),
             num_threads: inner.num_threads(),
             metric_names: inner.metric_names().iter().map(|s| s.to_string()).collect(),
-            action_space_spec: match inner.decoder().mode {
-                ActionMode::Discrete => ("discrete", inner.decoder().n_discrete()),
-                mode => ("box", mode.width()),
-            },
+            action_space_spec: inner.decoder().space_spec(),
             inner: Mutex::new(inner),
         })
     }
