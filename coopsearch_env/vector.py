@@ -188,16 +188,18 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self.copy = bool(copy)
         self.autoreset_mode = AUTORESET_MODES[mode]
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        template = _core.Simulator(config.to_core_json())
+        core_json = config.to_core_json()
+        n_agents, obs_dim, state_dim, (kind, size) = _core.VectorSimulator.sizes(core_json)
         # checked with the core's own memory against what is available, before either allocates
         python_bytes = _python_bytes_per_env(
-            config,
-            obs_dim=len(template.obs_bounds()[0]),
-            state_dim=len(template.state_bounds()[0]),
+            n_agents,
+            obs_dim,
+            state_dim,
+            width=1 if kind == "discrete" else size,
             same_step=self.autoreset_mode == AutoresetMode.SAME_STEP,
         )
         self._sim = _core.VectorSimulator(
-            config.to_core_json(),
+            core_json,
             self.num_envs,
             mode,
             None if num_threads is None else int(num_threads),
@@ -208,12 +210,11 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self.obs_dim = int(self._sim.obs_dim)
         self.state_dim = int(self._sim.state_dim)
         self.metric_names: list[str] = list(self._sim.metric_names)
-        low, high = template.obs_bounds()
+        low, high = self._sim.obs_bounds()
         self.single_observation_space = spaces.Box(
             np.asarray(low), np.asarray(high), dtype=np.float32
         )
         # the space the core's decoder reads (a Box of -1..1 numbers, or a Discrete index)
-        kind, size = self._sim.action_space_spec
         self.single_action_space: spaces.Space[Any] = (
             spaces.Discrete(size)
             if kind == "discrete"
@@ -225,7 +226,7 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self.action_space = batch_space(
             batch_space(self.single_action_space, self.n_agents), self.num_envs
         )
-        s_low, s_high = template.state_bounds()
+        s_low, s_high = self._sim.state_bounds()
         self.single_state_space = spaces.Box(
             np.asarray(s_low), np.asarray(s_high), dtype=np.float32
         )
@@ -456,9 +457,7 @@ def _check_int(name: str, value: object, low: int, high: int) -> None:
         raise ValueError(f"{name}={value!r} must be an int in [{low}, {high}]")
 
 
-def _python_bytes_per_env(
-    config: CoopSearchConfig, obs_dim: int, state_dim: int, same_step: bool
-) -> int:
+def _python_bytes_per_env(n: int, obs_dim: int, state_dim: int, width: int, same_step: bool) -> int:
     """Memory this class allocates per sub-environment, estimated in bytes.
 
     The batched spaces (a ``Box`` keeps float32 ``low`` and ``high`` and two bool masks: 10
@@ -467,8 +466,6 @@ def _python_bytes_per_env(
     ``final_obs``), the float64 copy of the actions and ``state()``'s array. Measured at the
     defaults: about 30 KiB per sub-environment beside the core's 62 KiB.
     """
-    n = config.n_agents
-    width = 1 if config.action_mode == "discrete" else (3 if config.action_mode == "hybrid" else 2)
     obs = n * obs_dim
     per_agent = 4 + 1 + 1 + 16 + 4 + 4 + 4 + 1  # rewards .. used_planner, as in _Buffers
     metrics = 8 * 16  # the episode row (its column count is well below 16)

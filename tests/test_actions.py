@@ -41,12 +41,29 @@ def test_every_env_takes_its_action_space_from_the_core(mode: str) -> None:
     venv = coopsearch_env.vector_env(2, action_mode=mode, **SMALL)
     kind, size = par.core.action_space_spec
     assert (kind, size) == venv.core.action_space_spec
+    assert (kind, size) == _core.VectorSimulator.sizes(par.config.to_core_json())[3]
     for space in (par.action_space("agent_2"), gym.action_space, venv.single_action_space):
         if kind == "discrete":
             assert space.n == size == PLANNER_ACTION + 1
         else:
             assert space.shape == (size,) and space.dtype == np.float32
             assert (space.low == -1).all() and (space.high == 1).all()
+
+
+def test_the_vector_env_learns_its_sizes_and_bounds_from_the_core() -> None:
+    cfg = CoopSearchConfig.from_kwargs(obs_rays=4, obs_prior=True, **SMALL)
+    venv = coopsearch_env.vector_env(2, config=cfg)
+    sim = _core.Simulator(cfg.to_core_json())
+    assert _core.VectorSimulator.sizes(cfg.to_core_json())[:3] == (
+        3,
+        sim.obs_dim,
+        sim.state_dim,
+    )
+    for got, want in zip(venv.core.obs_bounds(), sim.obs_bounds(), strict=True):
+        assert np.array_equal(got, want)
+    for got, want in zip(venv.core.state_bounds(), sim.state_bounds(), strict=True):
+        assert np.array_equal(got, want)
+    assert np.array_equal(venv.single_observation_space.low, sim.obs_bounds()[0])
 
 
 @pytest.mark.parametrize(

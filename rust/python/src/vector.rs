@@ -16,6 +16,8 @@ use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
+use coopsearch_core::action::ActionDecoder;
+use coopsearch_core::observation;
 use coopsearch_core::vector::{episode_seed, Actions, Autoreset, StepBuffers, VectorSim};
 use coopsearch_core::Config;
 
@@ -38,6 +40,9 @@ pub struct VectorSimulator {
     /// One agent's action space as the core's decoder reads it.
     action_space_spec: (&'static str, usize),
 }
+
+/// `(low, high)` float32 arrays.
+type Bounds<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>);
 
 /// The error of a call that meets another thread's call on the same vector simulator.
 pub const BUSY: &str =
@@ -377,6 +382,37 @@ impl VectorSimulator {
             .map(|i| inner.episode_index(i).unwrap_or(0))
             .collect();
         Ok(PyArray1::from_vec(py, counts))
+    }
+
+    /// `(n_agents, obs_dim, state_dim, action_space_spec)` of a vector
+    /// simulator of `config_json`, without building one (the caller sizes its
+    /// buffers, and the memory check, from them).
+    #[staticmethod]
+    fn sizes(config_json: &str) -> PyResult<(usize, usize, usize, (&'static str, usize))> {
+        let c = Config::from_json(config_json).map_err(to_py)?;
+        let state_dim = observation::state_layout_of(&c)
+            .last()
+            .map_or(0, |p| p.start + p.len);
+        Ok((
+            c.n_agents,
+            observation::obs_dim_of(&c),
+            state_dim,
+            ActionDecoder::of(&c).space_spec(),
+        ))
+    }
+
+    /// `(low, high)` of one agent's observation, float32 (every sub-environment's).
+    fn obs_bounds<'py>(&self, py: Python<'py>) -> PyResult<Bounds<'py>> {
+        let inner = self.lock()?;
+        let (low, high) = observation::obs_bounds(self.env(&inner, 0)?);
+        Ok((PyArray1::from_vec(py, low), PyArray1::from_vec(py, high)))
+    }
+
+    /// `(low, high)` of one sub-environment's state, float32.
+    fn state_bounds<'py>(&self, py: Python<'py>) -> PyResult<Bounds<'py>> {
+        let inner = self.lock()?;
+        let (low, high) = observation::state_bounds(self.env(&inner, 0)?);
+        Ok((PyArray1::from_vec(py, low), PyArray1::from_vec(py, high)))
     }
 
     /// The seed of episode `episode` of a sub-environment first seeded `first`.
