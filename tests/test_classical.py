@@ -186,12 +186,16 @@ def test_the_registry_is_the_one_list_of_policy_names(make_env: Any) -> None:
     assert rollout.ROLLOUT_POLICIES == BUILTIN_POLICIES  # each has a core driver
     for name, spec in POLICIES.items():
         assert spec.name == name and spec.kind in ("planner", "scripted", "learned")
-        assert policy_config(name) == spec.config and policy_config(name) is not spec.config
+        # a learned policy adds the observation parts its weights were trained on
+        assert spec.config.items() <= policy_config(name).items()
+        assert policy_config(name) is not spec.config
+        if spec.kind != "learned":
+            assert policy_config(name) == spec.config
         assert is_learned(name) == (spec.kind == "learned") == (name in LEARNED_POLICIES)
         assert rollout.batched(name)
         if spec.kind == "learned" and not shipped_path(name).is_file():
             continue
-        env = make_env(n_agents=3, **spec.config)
+        env = make_env(n_agents=3, **policy_config(name))
         policy = make_policy(name, env, seed=1)
         kind = {"planner": IdcPolicy, "learned": LearnedPolicy}.get(spec.kind)
         assert isinstance(policy, kind or (RandomSearchPolicy, LawnmowerPolicy, GreedyPolicy))

@@ -29,7 +29,7 @@ from coopsearch_env.learned import (
     load_weights,
     save_weights,
 )
-from coopsearch_env.policies import make_policy
+from coopsearch_env.policies import make_policy, policy_config
 from coopsearch_env.vector import vector_env
 
 OBS_DIM = 269  # the default config's
@@ -334,7 +334,7 @@ def test_the_shipped_policies_if_installed(make_env: Any, name: str) -> None:
     assert weights.action_mode == learned.SHIPPED[name]
     for key in ("command", "config", "total_steps", "wall_time_s", "versions"):
         assert key in weights.metadata
-    env = make_env(action_mode="hybrid", max_steps=20)
+    env = make_env(action_mode="hybrid", max_steps=20, **policy_config(name))
     policy = make_policy(name, env, seed=0)
     obs, _ = env.reset(seed=0)
     while env.agents:
@@ -360,7 +360,7 @@ def test_loads_and_runs_where_importing_torch_fails(tmp_path: Path) -> None:
         sys.meta_path.insert(0, NoTorch())
         import coopsearch_env, coopsearch_env.learned, coopsearch_env.policies
         import coopsearch_env.vector, coopsearch_env.classical
-        from coopsearch_env.policies import make_policy
+        from coopsearch_env.policies import make_policy, policy_config
         from coopsearch_env.learned import LearnedPolicy
 
         env = coopsearch_env.parallel_env(action_mode="discrete", max_steps=10)
@@ -370,7 +370,10 @@ def test_loads_and_runs_where_importing_torch_fails(tmp_path: Path) -> None:
             obs = env.step(policy(obs))[0]
         for name in ("learned", "learned-hybrid"):
             if coopsearch_env.learned.shipped_path(name).is_file():
-                make_policy(name, env, seed=0)(obs)
+                seen = coopsearch_env.parallel_env(
+                    action_mode="discrete", max_steps=10, **policy_config(name)
+                )
+                make_policy(name, seen, seed=0)(seen.reset(seed=0)[0])
             else:  # not shipped: the clear error, not an ImportError
                 try:
                     make_policy(name, env, seed=0)

@@ -62,9 +62,10 @@ def network(
     )
 
 
-def env_observations(steps: int = 3, seed: int = 0) -> np.ndarray:
-    """Observations of a vector env stepped with random actions: 8 envs x 6 agents a step."""
-    venv = vector_env(8, n_agents=6, action_mode="control")
+def env_observations(steps: int = 3, seed: int = 0, **observed: Any) -> np.ndarray:
+    """Observations of a vector env stepped with random actions: 8 envs x 6 agents a step
+    (``observed``: the optional observation parts an actor needs)."""
+    venv = vector_env(8, n_agents=6, action_mode="control", **observed)
     venv.action_space.seed(seed)
     obs, _ = venv.reset(seed=seed)
     rows = [obs.reshape(-1, obs.shape[-1])]
@@ -75,10 +76,10 @@ def env_observations(steps: int = 3, seed: int = 0) -> np.ndarray:
     return np.concatenate(rows).astype(np.float32)
 
 
-def sampled_observations(count: int, seed: int) -> np.ndarray:
+def sampled_observations(count: int, seed: int, **observed: Any) -> np.ndarray:
     """Observations anywhere in the observation space, headings as unit vectors."""
     rng = np.random.default_rng(seed)
-    env = coopsearch_env.parallel_env()
+    env = coopsearch_env.parallel_env(**observed)
     space = env.observation_space(env.possible_agents[0])
     space.seed(seed)
     obs = np.stack([space.sample() for _ in range(count)]).astype(np.float32)
@@ -105,7 +106,8 @@ ACTORS = actors()
 @pytest.mark.parametrize("name", list(ACTORS))
 def test_each_row_acts_the_same_in_any_batch(name: str) -> None:
     weights = ACTORS[name]
-    obs = np.concatenate([env_observations(), sampled_observations(60, seed=2)])
+    seen = weights.observation_config()
+    obs = np.concatenate([env_observations(**seen), sampled_observations(60, seed=2, **seen)])
     alone = np.stack([weights.forward(row) for row in obs])  # one row at a time
     assert alone.shape == (len(obs), weights.action_dim)
     assert (np.abs(alone) < 1).any(), "every output saturated: the test would see little"
@@ -220,9 +222,14 @@ def reference_features(obs: np.ndarray, layout: ObsLayout) -> tuple[np.ndarray, 
     tdx, tdy = tg[..., 1] * layout.width, tg[..., 2] * layout.height
     targets = np.stack([tdx * c + tdy * s, tdy * c - tdx * s], -1) / learned.TARGET_SCALE_M
     targets = np.clip(targets, -3, 3) * tg[..., :1]
-    features = np.concatenate(
-        [mean, mass, walls, neighbours.reshape(b, -1), targets.reshape(b, -1)], axis=1
-    )
+    parts = [mean, mass, walls, neighbours.reshape(b, -1), targets.reshape(b, -1)]
+    if layout.prior:  # the prior map ends the observation (after the rays)
+        prior = x[:, x.shape[1] - cells :]
+        weighted = np.zeros((b, bins))
+        for row in range(b):
+            np.add.at(weighted[row], index[row], eta[row] * prior[row])
+        parts.append(weighted * bins)
+    features = np.concatenate(parts, axis=1)
     edge = np.minimum(
         np.abs(position - np.round(position)).min(axis=1),
         np.min([np.abs(distance - e).min(axis=1) for e in learned.RINGS_M], axis=0),
@@ -288,7 +295,8 @@ def reference_forward(weights: LearnedWeights, obs: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("name", list(ACTORS))
 def test_the_forward_pass_matches_a_float64_reference(name: str) -> None:
     weights = ACTORS[name]
-    obs = np.concatenate([env_observations(), sampled_observations(100, seed=7)])
+    seen = weights.observation_config()
+    obs = np.concatenate([env_observations(**seen), sampled_observations(100, seed=7, **seen)])
     if weights.layout is not None and weights.features == "egocentric":
         obs = unambiguous(obs, weights.layout)
     got = weights.forward(obs)
