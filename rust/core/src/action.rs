@@ -197,17 +197,22 @@ impl ActionDecoder {
         if a.len() != self.mode.width() {
             return Err(format!("has {} numbers; {}", a.len(), self.expected()));
         }
-        if !a.iter().all(|x| x.is_finite()) {
+        if let Some(k) = a.iter().position(|x| !x.is_finite()) {
             return Err(format!(
-                "is not finite: {a:?}; NaN and inf are never allowed; {}",
+                "is not finite: {a:?} (action[{k}] is {}); NaN and inf are never allowed; {}",
+                a[k],
                 self.expected()
             ));
         }
-        if !self.clip && a.iter().any(|x| x.abs() > 1.0) {
-            return Err(format!(
-                "is out of range: {a:?}; {} (or pass clip_actions=True to clip)",
-                self.expected()
-            ));
+        if !self.clip {
+            if let Some(k) = a.iter().position(|x| x.abs() > 1.0) {
+                return Err(format!(
+                    "is out of range: {a:?} (action[{k}] = {} is outside [-1, 1]); {} (or \
+                     pass clip_actions=True to clip)",
+                    a[k],
+                    self.expected()
+                ));
+            }
         }
         if self.mode == ActionMode::Hybrid && a[2] > 0.0 {
             return Ok(AgentAction::Planner);

@@ -93,8 +93,16 @@ fn bad_actions_name_the_agent_and_the_allowed_values_and_change_nothing() {
     let mut wide = [0.0; 12];
     wide[2 * 3 + 2] = 1.5;
     for (rows, agent, problem) in [
-        (nan, "agent_3", "is not finite"),
-        (wide, "agent_2", "is out of range"),
+        (
+            nan,
+            "agent_3",
+            "is not finite: [0.0, NaN, 0.0] (action[1] is NaN)",
+        ),
+        (
+            wide,
+            "agent_2",
+            "is out of range: [0.0, 0.0, 1.5] (action[2] = 1.5 is outside [-1, 1])",
+        ),
     ] {
         let err = sim
             .step_normalised(Actions::Continuous(&rows))

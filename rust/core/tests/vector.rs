@@ -528,7 +528,7 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
                     Actions::Continuous(&nan),
                     &mut out,
                     &format!(
-                        "invalid action: sub-environment 2, agent_1: action is not finite: {}; NaN and inf are never allowed; expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): speed, steering, and > 0 to use the IDC planner",
+                        "invalid action: sub-environment 2, agent_1: action is not finite: {} (action[1] is NaN); NaN and inf are never allowed; expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): speed, steering, and > 0 to use the IDC planner",
                         at(2 * n + 1)
                     ),
                 );
@@ -538,7 +538,7 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
                     Actions::Continuous(&far),
                     &mut out,
                     &format!(
-                        "invalid action: sub-environment 1, agent_0: action is out of range: {:?}; expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): speed, steering, and > 0 to use the IDC planner (or pass clip_actions=True to clip)",
+                        "invalid action: sub-environment 1, agent_0: action is out of range: {:?} (action[0] = 1.5 is outside [-1, 1]); expected 3 real numbers in [-1, 1] (a float32/float64 array of shape (3,)): speed, steering, and > 0 to use the IDC planner (or pass clip_actions=True to clip)",
                         &far[3 * n..3 * n + 3]
                     ),
                 );
