@@ -26,7 +26,7 @@ use crate::rng::{stream, stream_at, Stream};
 use crate::spawn::{start_poses, target_positions};
 use crate::targets::Motion;
 use crate::uncertainty::{EtaTable, ScanMap, NEVER};
-use crate::world::World;
+use crate::world::{Drive, World};
 
 mod snapshot;
 
@@ -96,6 +96,12 @@ struct Scratch {
     detected_this_step: Vec<bool>,
     /// Agent positions at every sensing instant of the step.
     samples: Vec<Vec2>,
+    /// Each agent's arc and drive of the step.
+    arcs: Vec<Arc>,
+    drives: Vec<Drive>,
+    /// Each agent's uncertainty removed and target strength earned in the step.
+    removed: Vec<f64>,
+    strength: Vec<f64>,
 }
 
 /// The whole state of an episode.
@@ -404,24 +410,28 @@ impl Simulator {
     fn advance(&mut self, controls: Vec<Control>) -> Result<StepOutcome> {
         let cfg = &self.config;
         let (n, k, dt, wheelbase) = (cfg.n_agents, cfg.scan_substeps, cfg.dt, cfg.wheelbase);
-        let arcs: Vec<Arc> = (0..n)
-            .map(|i| Arc::new(self.poses[i], controls[i], wheelbase))
-            .collect();
-        let drives: Vec<_> = arcs
-            .iter()
-            .map(|arc| self.world.drive_arc(arc, dt))
-            .collect();
+        // The step's own lists are the scratch's, reused from step to step.
+        let mut arcs = std::mem::take(&mut self.scratch.arcs);
+        arcs.clear();
+        arcs.extend((0..n).map(|i| Arc::new(self.poses[i], controls[i], wheelbase)));
+        let mut drives = std::mem::take(&mut self.scratch.drives);
+        drives.clear();
+        drives.extend(arcs.iter().map(|arc| self.world.drive_arc(arc, dt)));
         self.prepare_scratch();
         let mut out = StepOutcome {
-            rewards: vec![0.0; n],
+            rewards: Vec::new(), // set by assign_rewards
             terms: vec![RewardTerms::default(); n],
             agent_collisions: vec![0; n],
             obstacle_collisions: vec![0; n],
             detections: Vec::new(),
-            used_planner: vec![false; n],
+            used_planner: Vec::new(), // set by the caller
         };
-        let mut removed = vec![0.0; n];
-        let mut strength = vec![0.0; n];
+        let mut removed = std::mem::take(&mut self.scratch.removed);
+        removed.clear();
+        removed.resize(n, 0.0);
+        let mut strength = std::mem::take(&mut self.scratch.strength);
+        strength.clear();
+        strength.resize(n, 0.0);
         // samples[s * n + i]: agent i at instant s + 1 of this step; a blocked
         // agent waits at its stop point.
         let mut samples = std::mem::take(&mut self.scratch.samples);
@@ -473,6 +483,8 @@ impl Simulator {
         self.update_perception();
         self.share_perceived_footprints(t1);
         self.assign_rewards(&removed, &strength, &mut out);
+        let s = &mut self.scratch;
+        (s.arcs, s.drives, s.removed, s.strength) = (arcs, drives, removed, strength);
         Ok(out)
     }
 
