@@ -7,6 +7,10 @@ use serde::{Deserialize, Serialize};
 use crate::error::{CoreError, Result};
 use crate::geometry::Obstacle;
 
+mod schema;
+
+pub use schema::{allowed, schema, schema_json, Allowed, FieldSchema, FieldType, FIELDS};
+
 /// What an agent's own map `U_i` learns from (SPEC section 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -401,6 +405,10 @@ pub const PRESET_NAMES: &[&str] = &["default", "obstacles", "cluttered", "hotspo
 const MAX_AGENTS: usize = 256;
 const MAX_TARGETS: usize = 256;
 const MAX_CELLS: usize = 1 << 16;
+/// Cells along one side of the grid.
+const MAX_GRID_SIDE: usize = 4096;
+/// Steering limit, rad (excluded: the car must not turn on the spot).
+const MAX_STEERING: f64 = 1.5;
 const MAX_SUBSTEPS: usize = 32;
 /// Range-sensor rays per observation.
 const MAX_RAYS: usize = 64;
@@ -563,15 +571,15 @@ impl Config {
 
     /// Checks every field; the first problem found is returned.
     pub fn validate(&self) -> Result<()> {
-        int_in("n_agents", self.n_agents, 1, MAX_AGENTS)?;
-        int_in("n_targets", self.n_targets, 0, MAX_TARGETS)?;
-        float_in("width", self.width, AREA_SIDE.0, AREA_SIDE.1)?;
-        float_in("height", self.height, AREA_SIDE.0, AREA_SIDE.1)?;
-        for (name, count) in [
+        int_in("n_agents", self.n_agents)?;
+        int_in("n_targets", self.n_targets)?;
+        float_in("width", self.width)?;
+        float_in("height", self.height)?;
+        for (label, count) in [
             ("grid[0] (nx)", self.grid[0]),
             ("grid[1] (ny)", self.grid[1]),
         ] {
-            int_in(name, count, 1, 4096)?;
+            int_as("grid", label, count)?;
         }
         if self.grid[0]
             .checked_mul(self.grid[1])
@@ -583,9 +591,9 @@ impl Config {
                 format!("nx * ny <= {MAX_CELLS}"),
             ));
         }
-        float_in("dt", self.dt, DT.0, DT.1)?;
-        int_in("max_steps", self.max_steps, 1, MAX_STEPS)?;
-        positive_at_most("v_max", self.v_max, MAX_SPEED)?;
+        float_in("dt", self.dt)?;
+        int_in("max_steps", self.max_steps)?;
+        float_in("v_max", self.v_max)?;
         // Below 0 the car reverses (at most as fast as it drives forward).
         if !(self.v_min.is_finite() && self.v_min >= -self.v_max && self.v_min <= self.v_max) {
             return Err(CoreError::config(
@@ -594,36 +602,19 @@ impl Config {
                 format!("[-v_max, v_max] = [{}, {}]", -self.v_max, self.v_max),
             ));
         }
-        if !(self.phi_max.is_finite() && self.phi_max >= 0.0 && self.phi_max < 1.5) {
-            return Err(CoreError::config(
-                "phi_max",
-                Num(self.phi_max),
-                "[0, 1.5) rad",
-            ));
-        }
-        float_in("wheelbase", self.wheelbase, WHEELBASE.0, WHEELBASE.1)?;
-        positive_at_most("sensor_radius", self.sensor_radius, MAX_RADIUS)?;
+        float_in("phi_max", self.phi_max)?;
+        float_in("wheelbase", self.wheelbase)?;
+        float_in("sensor_radius", self.sensor_radius)?;
         if let Some(radius) = self.neighbor_radius {
-            float_in("neighbor_radius", radius, 0.0, MAX_RADIUS)?;
+            float_in("neighbor_radius", radius)?;
         }
-        float_in("sigma", self.sigma, 0.0, MAX_SIGMA)?;
-        float_in("sigma_heading", self.sigma_heading, 0.0, MAX_SIGMA_HEADING)?;
-        float_in("sigma_speed", self.sigma_speed, 0.0, MAX_SIGMA_SPEED)?;
-        float_in(
-            "collision_distance",
-            self.collision_distance,
-            0.0,
-            MAX_DISTANCE,
-        )?;
-        float_in("tau", self.tau, TAU.0, TAU.1)?;
-        float_in("tau_target", self.tau_target, TAU.0, TAU.1)?;
-        if !(0.0..=1.0).contains(&self.detection_probability) {
-            return Err(CoreError::config(
-                "detection_probability",
-                Num(self.detection_probability),
-                "[0, 1]",
-            ));
-        }
+        float_in("sigma", self.sigma)?;
+        float_in("sigma_heading", self.sigma_heading)?;
+        float_in("sigma_speed", self.sigma_speed)?;
+        float_in("collision_distance", self.collision_distance)?;
+        float_in("tau", self.tau)?;
+        float_in("tau_target", self.tau_target)?;
+        float_in("detection_probability", self.detection_probability)?;
         for (name, weight) in [
             ("reward_uncertainty", self.reward_uncertainty),
             ("reward_target", self.reward_target),
@@ -633,10 +624,10 @@ impl Config {
                 self.penalty_obstacle_collision,
             ),
         ] {
-            float_in(name, weight, -MAX_WEIGHT, MAX_WEIGHT)?;
+            float_in(name, weight)?;
         }
         self.validate_obstacles()?;
-        float_in("spawn_spacing", self.spawn_spacing, 0.0, MAX_DISTANCE)?;
+        float_in("spawn_spacing", self.spawn_spacing)?;
         if self.spawn == SpawnMode::Explicit {
             if self.start_poses.len() != self.n_agents {
                 return Err(CoreError::config(
@@ -659,15 +650,11 @@ impl Config {
                 }
             }
         }
-        int_in("scan_substeps", self.scan_substeps, 1, MAX_SUBSTEPS)?;
-        int_in("obs_neighbors", self.obs_neighbors, 0, MAX_AGENTS)?;
-        int_in("obs_rays", self.obs_rays, 0, MAX_RAYS)?;
-        positive_at_most("obs_ray_range", self.obs_ray_range, MAX_DISTANCE)?;
-        positive_at_most(
-            "pixels_per_meter",
-            self.pixels_per_meter,
-            MAX_PIXELS_PER_METER,
-        )?;
+        int_in("scan_substeps", self.scan_substeps)?;
+        int_in("obs_neighbors", self.obs_neighbors)?;
+        int_in("obs_rays", self.obs_rays)?;
+        float_in("obs_ray_range", self.obs_ray_range)?;
+        float_in("pixels_per_meter", self.pixels_per_meter)?;
         let pixels = self.width * self.height * self.pixels_per_meter * self.pixels_per_meter;
         if pixels > MAX_IMAGE_PIXELS {
             return Err(CoreError::config(
@@ -686,16 +673,11 @@ impl Config {
 
     /// The fields of the `hotspots` and `moving` scenarios.
     fn validate_scenario(&self) -> Result<()> {
-        int_in(
-            "hotspot_clusters",
-            self.hotspot_clusters,
-            0,
-            MAX_HOTSPOT_CLUSTERS,
-        )?;
-        positive_at_most("hotspot_spread", self.hotspot_spread, MAX_DISTANCE)?;
-        float_in("hotspot_weight", self.hotspot_weight, 0.0, 1.0)?;
-        float_in("target_speed", self.target_speed, 0.0, MAX_SPEED)?;
-        float_in("target_turn", self.target_turn, 0.0, std::f64::consts::PI)?;
+        int_in("hotspot_clusters", self.hotspot_clusters)?;
+        float_in("hotspot_spread", self.hotspot_spread)?;
+        float_in("hotspot_weight", self.hotspot_weight)?;
+        float_in("target_speed", self.target_speed)?;
+        float_in("target_turn", self.target_turn)?;
         Ok(())
     }
 
@@ -722,10 +704,10 @@ impl Config {
             return Err(CoreError::config(
                 "clutter_size",
                 format!("[{}, {}]", Num(s_low), Num(s_high)),
-                format!("[min, max] m with 0 < min <= max <= {MAX_DISTANCE}"),
+                allowed_text("clutter_size"),
             ));
         }
-        float_in("clutter_gap", self.clutter_gap, 0.0, MAX_DISTANCE)?;
+        float_in("clutter_gap", self.clutter_gap)?;
         let shapes = self.clutter_shapes;
         if !(shapes
             .iter()
@@ -740,16 +722,14 @@ impl Config {
                     Num(shapes[1]),
                     Num(shapes[2])
                 ),
-                format!(
-                    "[circles, rectangles, polygons] weights in [0, {MAX_WEIGHT:e}], not all 0"
-                ),
+                allowed_text("clutter_shapes"),
             ));
         }
         if !crate::layout::VERSIONS.contains(&self.clutter_version) {
             return Err(CoreError::config(
                 "clutter_version",
                 self.clutter_version,
-                format!("one of {:?}", crate::layout::VERSIONS),
+                allowed_text("clutter_version"),
             ));
         }
         if !crate::layout::is_generated(self) {
@@ -813,25 +793,15 @@ impl Config {
     }
 
     fn validate_planner(&self) -> Result<()> {
-        int_in("planner_nodes", self.planner_nodes, 1, MAX_PLANNER_NODES)?;
-        int_in(
-            "planner_branches",
-            self.planner_branches,
-            1,
-            MAX_PLANNER_BRANCHES,
-        )?;
-        int_in(
-            "planner_control_samples",
-            self.planner_control_samples,
-            1,
-            MAX_PLANNER_CONTROL_SAMPLES,
-        )?;
+        int_in("planner_nodes", self.planner_nodes)?;
+        int_in("planner_branches", self.planner_branches)?;
+        int_in("planner_control_samples", self.planner_control_samples)?;
         let [low, high] = self.planner_duration_steps;
         if !(1..=high).contains(&low) || high > MAX_PLANNER_DURATION_STEPS {
             return Err(CoreError::config(
                 "planner_duration_steps",
                 format!("{:?}", self.planner_duration_steps),
-                format!("[min, max] steps with 1 <= min <= max <= {MAX_PLANNER_DURATION_STEPS}"),
+                allowed_text("planner_duration_steps"),
             ));
         }
         for (name, weight) in [
@@ -843,10 +813,10 @@ impl Config {
             ),
             ("planner_weight_separation", self.planner_weight_separation),
         ] {
-            float_in(name, weight, 0.0, MAX_WEIGHT)?;
+            float_in(name, weight)?;
         }
-        int_in("replan_every", self.replan_every, 1, MAX_REPLAN_EVERY)?;
-        int_in("guess_nodes", self.guess_nodes, 0, MAX_GUESS_NODES)?;
+        int_in("replan_every", self.replan_every)?;
+        int_in("guess_nodes", self.guess_nodes)?;
         if self.planner_variant == PlannerVariant::Paper
             && self.planner_cost == PlannerCost::Uncertainty
         {
@@ -861,15 +831,38 @@ impl Config {
     }
 }
 
-fn int_in(field: &str, value: usize, low: usize, high: usize) -> Result<()> {
-    if value < low || value > high {
-        return Err(CoreError::config(
-            field,
-            value,
-            format!("an integer in [{low}, {high}]"),
-        ));
+/// `value` within the integer range that the schema gives field `name`.
+fn int_in(name: &str, value: usize) -> Result<()> {
+    int_as(name, name, value)
+}
+
+/// As [`int_in`], the error naming `label` (a part of the field, `grid[0] (nx)`).
+fn int_as(name: &str, label: &str, value: usize) -> Result<()> {
+    match schema::allowed(name) {
+        Some(Allowed::Int { low, high }) if (low..=high).contains(&value) => Ok(()),
+        Some(range) => Err(CoreError::config(label, value, range.text())),
+        None => Err(unrecorded(name)),
     }
-    Ok(())
+}
+
+/// `value` within the number range that the schema gives field `name`.
+fn float_in(name: &str, value: f64) -> Result<()> {
+    match schema::allowed(name) {
+        Some(range) if range.holds(value) => Ok(()),
+        Some(range) => Err(CoreError::config(name, Num(value), range.text())),
+        None => Err(unrecorded(name)),
+    }
+}
+
+/// The schema's text of what field `name` accepts.
+fn allowed_text(name: &str) -> String {
+    schema::allowed(name).map_or_else(String::new, |range| range.text())
+}
+
+/// A check of a name that the schema does not know (a defect of this file,
+/// which the schema's tests catch).
+fn unrecorded(name: &str) -> CoreError {
+    CoreError::config(name, "a value", "a range recorded in config::schema")
 }
 
 /// A number as Rust's `{:?}` writes it: `1e300`, not 301 digits.
@@ -879,30 +872,6 @@ impl std::fmt::Display for Num {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{:?}", self.0)
     }
-}
-
-/// `value` in `[low, high]`, finite.
-fn float_in(field: &str, value: f64, low: f64, high: f64) -> Result<()> {
-    if !(value.is_finite() && value >= low && value <= high) {
-        return Err(CoreError::config(
-            field,
-            Num(value),
-            format!("a finite number in [{low}, {high}]"),
-        ));
-    }
-    Ok(())
-}
-
-/// `value` in `(0, high]`, finite.
-fn positive_at_most(field: &str, value: f64, high: f64) -> Result<()> {
-    if !(value.is_finite() && value > 0.0 && value <= high) {
-        return Err(CoreError::config(
-            field,
-            Num(value),
-            format!("a finite number in (0, {high}]"),
-        ));
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -40,6 +40,14 @@ fn validate_config_json(text: &str) -> PyResult<String> {
     Config::from_json(text).map(|c| c.to_json()).map_err(to_py)
 }
 
+/// The config's schema, as a JSON list: for every field (in declaration
+/// order) its `name`, `type`, `default`, `allowed` (the text the core's errors
+/// use) and, where the range is one, `int`, `float` with `open`, or `choice`.
+#[pyfunction]
+fn config_schema_json() -> String {
+    coopsearch_core::config::schema_json()
+}
+
 /// The discrete control primitives as `(speed / v_max, steering / phi_max)`;
 /// the discrete action after the last one means "use the IDC planner".
 #[pyfunction]
@@ -58,6 +66,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(preset_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(preset_names, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(config_schema_json, m)?)?;
     m.add_function(wrap_pyfunction!(control_primitives, m)?)?;
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rollout, m)?)?;
