@@ -207,6 +207,7 @@ EXTRA_COLUMNS = (
     ("agent_collisions", "agent collisions"),
     ("obstacle_collisions", "wall hits"),
     ("planner_share", "planner share"),
+    ("mean_time_to_first_detection", "first detection (s)"),
 )
 #: The references of the probability of improvement.
 REFERENCES = ("idc", "lawnmower")
