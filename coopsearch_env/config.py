@@ -1,8 +1,10 @@
 """The environment's configuration: one frozen dataclass mirroring the Rust ``Config``.
 
-The Rust core owns the validation of its own fields (``_core.validate_config_json``); this module
-checks the Python-only fields, rejects unknown names before anything reaches Rust, applies
-presets, and keeps the values the core normalised.
+The Rust core owns its fields: their defaults and allowed values come from its schema
+(``_core.config_schema_json``) and their validation from ``_core.validate_config_json``. This
+module checks the types of the values (so that an error names the field and what it takes
+before any JSON is written), checks the Python-only fields, rejects unknown names before
+anything reaches Rust, applies presets, and keeps the values the core normalised.
 """
 
 from __future__ import annotations
@@ -14,7 +16,6 @@ import json
 import math
 import numbers
 import re
-import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -31,6 +32,24 @@ __all__ = [
     "CoopSearchConfig",
 ]
 
+#: The core's schema of its config: name -> ``name``, ``type``, ``default``, ``allowed`` (the
+#: text of its errors) and the range as data (``int``, ``float`` with ``open``, or ``choice``).
+_SCHEMA: dict[str, dict[str, Any]] = {
+    entry["name"]: entry for entry in json.loads(_core.config_schema_json())
+}
+
+
+def _frozen(value: Any) -> Any:
+    """JSON lists as tuples (the dataclass's types)."""
+    return tuple(_frozen(v) for v in value) if isinstance(value, list) else value
+
+
+#: The core's default of every Rust field, as the dataclass holds it.
+_DEFAULTS: dict[str, Any] = {name: _frozen(entry["default"]) for name, entry in _SCHEMA.items()}
+
+
+# The choices of each enum field, written out for type checkers; tests check them against the
+# schema's, which is what values are checked against.
 MapSharing = Literal["none", "perceived", "global"]
 RewardMode = Literal["individual", "team"]
 Spawn = Literal["random", "edge", "explicit"]
@@ -43,7 +62,7 @@ TargetMotion = Literal["static", "random_walk", "waypoints"]
 RenderMode = Literal["rgb_array", "human"]
 
 #: Action modes: "hybrid" (controls plus "use the IDC planner"), "control", "discrete".
-ACTION_MODES: tuple[str, ...] = typing.get_args(ActionMode)
+ACTION_MODES: tuple[str, ...] = tuple(_SCHEMA["action_mode"]["choice"])
 #: Render modes; ``None`` (no rendering) is allowed as well.
 RENDER_MODES: tuple[str, ...] = ("rgb_array", "human")
 
@@ -55,7 +74,7 @@ ALIASES: dict[str, str] = {"max_cycles": "max_steps"}
 
 @dataclass(frozen=True)
 class CoopSearchConfig:
-    """Every setting of the environment. Defaults are those of the Rust core (SPEC.md).
+    """Every setting of the environment. Defaults are those of the Rust core's schema (SPEC.md).
 
     Build it with :meth:`from_kwargs` (which applies ``preset`` and validates every field in
     the Rust core); the plain constructor validates too but takes the fields as given, so
@@ -64,78 +83,91 @@ class CoopSearchConfig:
     Geometry is in metres, time in seconds, angles in radians.
     """
 
-    # --- fields of the Rust ``Config`` (same names, same defaults) ---------------------------
-    n_agents: int = 6
-    n_targets: int = 8
-    width: float = 150.0
-    height: float = 100.0
-    grid: tuple[int, int] = (20, 10)  # (nx, ny)
-    dt: float = 0.5
-    max_steps: int = 400
-    v_min: float = 0.0
-    v_max: float = 5.0
-    phi_max: float = 0.6
-    wheelbase: float = 2.5
-    sensor_radius: float = 20.0
-    neighbor_radius: float | None = None  # None: equal to sensor_radius
-    sigma: float = 0.0
-    sigma_heading: float = 0.0
-    sigma_speed: float = 0.0
-    collision_distance: float = 2.0
-    tau: float = 10.0
-    tau_target: float = 10.0
-    detection_probability: float = 1.0
-    map_sharing: MapSharing = "none"
-    reward_mode: RewardMode = "individual"
-    reward_uncertainty: float = 1.0
-    reward_target: float = 1.0
-    penalty_agent_collision: float = 0.1
-    penalty_obstacle_collision: float = 0.1
-    obstacles: tuple[dict[str, Any], ...] = ()
+    # --- fields of the Rust ``Config`` (same names; the defaults are the core's) -------------
+    n_agents: int = _DEFAULTS["n_agents"]
+    n_targets: int = _DEFAULTS["n_targets"]
+    width: float = _DEFAULTS["width"]
+    height: float = _DEFAULTS["height"]
+    grid: tuple[int, int] = _DEFAULTS["grid"]  # (nx, ny)
+    dt: float = _DEFAULTS["dt"]
+    max_steps: int = _DEFAULTS["max_steps"]
+    v_min: float = _DEFAULTS["v_min"]
+    v_max: float = _DEFAULTS["v_max"]
+    phi_max: float = _DEFAULTS["phi_max"]
+    wheelbase: float = _DEFAULTS["wheelbase"]
+    sensor_radius: float = _DEFAULTS["sensor_radius"]
+    neighbor_radius: float | None = _DEFAULTS["neighbor_radius"]  # None: equal to sensor_radius
+    sigma: float = _DEFAULTS["sigma"]
+    sigma_heading: float = _DEFAULTS["sigma_heading"]
+    sigma_speed: float = _DEFAULTS["sigma_speed"]
+    collision_distance: float = _DEFAULTS["collision_distance"]
+    tau: float = _DEFAULTS["tau"]
+    tau_target: float = _DEFAULTS["tau_target"]
+    detection_probability: float = _DEFAULTS["detection_probability"]
+    map_sharing: MapSharing = _DEFAULTS["map_sharing"]
+    reward_mode: RewardMode = _DEFAULTS["reward_mode"]
+    reward_uncertainty: float = _DEFAULTS["reward_uncertainty"]
+    reward_target: float = _DEFAULTS["reward_target"]
+    penalty_agent_collision: float = _DEFAULTS["penalty_agent_collision"]
+    penalty_obstacle_collision: float = _DEFAULTS["penalty_obstacle_collision"]
+    obstacles: tuple[dict[str, Any], ...] = _DEFAULTS["obstacles"]
     # `cluttered`: obstacles generated per episode besides `obstacles` (README "Scenario suite")
-    clutter_count: tuple[int, int] = (0, 0)  # [min, max] generated per episode; (0, 0): none
-    clutter_size: tuple[float, float] = (4.0, 14.0)  # [min, max] m: diameter or longer side
-    clutter_gap: float = 8.0  # m kept from each other, the walls and edge/explicit starts
-    clutter_shapes: tuple[float, float, float] = (1.0, 1.0, 1.0)  # circle, rect, polygon weights
-    clutter_version: int = 1  # the generator's version: a version's layouts never change
-    spawn: Spawn = "random"
-    spawn_spacing: float = 5.0
-    start_poses: tuple[tuple[float, float, float], ...] = ()
-    scan_substeps: int = 4
-    obs_neighbors: int = 5
-    obs_rays: int = 0  # range-sensor rays: the `rays` part (0: no such part)
-    obs_ray_range: float = 40.0  # m, the range of each ray (`rays` holds distance / range)
-    terminate_on_all_detected: bool = False
-    pixels_per_meter: float = 4.0
+    # [min, max] generated per episode; (0, 0): none
+    clutter_count: tuple[int, int] = _DEFAULTS["clutter_count"]
+    # [min, max] m: diameter or longer side
+    clutter_size: tuple[float, float] = _DEFAULTS["clutter_size"]
+    # m kept from each other, the walls and edge/explicit starts
+    clutter_gap: float = _DEFAULTS["clutter_gap"]
+    # circle, rect, polygon weights
+    clutter_shapes: tuple[float, float, float] = _DEFAULTS["clutter_shapes"]
+    # the generator's version: a version's layouts never change
+    clutter_version: int = _DEFAULTS["clutter_version"]
+    spawn: Spawn = _DEFAULTS["spawn"]
+    spawn_spacing: float = _DEFAULTS["spawn_spacing"]
+    start_poses: tuple[tuple[float, float, float], ...] = _DEFAULTS["start_poses"]
+    scan_substeps: int = _DEFAULTS["scan_substeps"]
+    obs_neighbors: int = _DEFAULTS["obs_neighbors"]
+    obs_rays: int = _DEFAULTS["obs_rays"]  # range-sensor rays: the `rays` part (0: no such part)
+    # m, the range of each ray (`rays` holds distance / range)
+    obs_ray_range: float = _DEFAULTS["obs_ray_range"]
+    terminate_on_all_detected: bool = _DEFAULTS["terminate_on_all_detected"]
+    pixels_per_meter: float = _DEFAULTS["pixels_per_meter"]
     # the IDC planner (SPEC section 8; the measured reasons for these defaults: docs/planner.md)
-    planner_variant: PlannerVariant = "tuned"  # "paper": the literal algorithm, no tuning
-    planner_nodes: int = 20  # l: RRT nodes per decision
-    planner_branches: int = 6  # d: candidate root-to-leaf branches
-    planner_control_samples: int = 1  # controls tried per RRT extension
-    planner_duration_steps: tuple[int, int] = (2, 4)  # env steps an RRT edge holds its control
-    planner_cost: PlannerCost = "frechet"
-    planner_weight_frechet: float = 1.0
-    planner_weight_hull: float = 1.0
-    planner_weight_uncertainty: float = 10.0
-    planner_weight_separation: float = 10.0  # same-step distance to guesses; 0 = the paper's
-    planner_sampling: PlannerSampling = "importance"
-    replan_every: int = 2  # env steps a plan is followed before replanning
-    neighbor_guess: NeighborGuess = "rrt"
-    guess_nodes: int = 4  # nodes of each guessed neighbour branch
+    # "paper": the literal algorithm, no tuning
+    planner_variant: PlannerVariant = _DEFAULTS["planner_variant"]
+    planner_nodes: int = _DEFAULTS["planner_nodes"]  # l: RRT nodes per decision
+    planner_branches: int = _DEFAULTS["planner_branches"]  # d: candidate root-to-leaf branches
+    # controls tried per RRT extension
+    planner_control_samples: int = _DEFAULTS["planner_control_samples"]
+    # env steps an RRT edge holds its control
+    planner_duration_steps: tuple[int, int] = _DEFAULTS["planner_duration_steps"]
+    planner_cost: PlannerCost = _DEFAULTS["planner_cost"]
+    planner_weight_frechet: float = _DEFAULTS["planner_weight_frechet"]
+    planner_weight_hull: float = _DEFAULTS["planner_weight_hull"]
+    planner_weight_uncertainty: float = _DEFAULTS["planner_weight_uncertainty"]
+    # same-step distance to guesses; 0 = the paper's
+    planner_weight_separation: float = _DEFAULTS["planner_weight_separation"]
+    planner_sampling: PlannerSampling = _DEFAULTS["planner_sampling"]
+    replan_every: int = _DEFAULTS["replan_every"]  # env steps a plan is followed before replanning
+    neighbor_guess: NeighborGuess = _DEFAULTS["neighbor_guess"]
+    guess_nodes: int = _DEFAULTS["guess_nodes"]  # nodes of each guessed neighbour branch
     # the scenario suite (SPEC section 11; README "Scenario suite")
     # `hotspots`: targets from seeded clusters, and a prior map every agent knows
-    hotspot_clusters: int = 0  # 0: uniform targets, flat prior
-    hotspot_spread: float = 8.0  # standard deviation of each cluster, m
-    hotspot_weight: float = 1.0  # share of the targets drawn from the clusters
-    obs_prior: bool = False  # observations and state end with the `prior` part
-    render_prior: bool = False  # render() tints the cells by the prior
+    hotspot_clusters: int = _DEFAULTS["hotspot_clusters"]  # 0: uniform targets, flat prior
+    hotspot_spread: float = _DEFAULTS["hotspot_spread"]  # standard deviation of each cluster, m
+    # share of the targets drawn from the clusters
+    hotspot_weight: float = _DEFAULTS["hotspot_weight"]
+    obs_prior: bool = _DEFAULTS["obs_prior"]  # observations and state end with the `prior` part
+    render_prior: bool = _DEFAULTS["render_prior"]  # render() tints the cells by the prior
     # `moving`: targets that move and bounce off walls and obstacles
-    target_motion: TargetMotion = "static"
-    target_speed: float = 1.0  # m/s
-    target_turn: float = 0.5  # largest heading change per step of a random walk, rad
+    target_motion: TargetMotion = _DEFAULTS["target_motion"]
+    target_speed: float = _DEFAULTS["target_speed"]  # m/s
+    # largest heading change per step of a random walk, rad
+    target_turn: float = _DEFAULTS["target_turn"]
     # the agents' actions, decoded by the core (SPEC section 7)
-    action_mode: ActionMode = "hybrid"
-    clip_actions: bool = False  # clip out-of-range Box actions instead of refusing them
+    action_mode: ActionMode = _DEFAULTS["action_mode"]
+    # clip out-of-range Box actions instead of refusing them
+    clip_actions: bool = _DEFAULTS["clip_actions"]
 
     # --- Python-only fields --------------------------------------------------------------------
     render_mode: RenderMode | None = None
@@ -237,8 +269,8 @@ PYTHON_ONLY_FIELDS: tuple[str, ...] = ("render_mode", "preset")
 #: Fields of the Rust ``Config``, in declaration order.
 RUST_FIELDS: tuple[str, ...] = tuple(n for n in _ALL_FIELDS if n not in PYTHON_ONLY_FIELDS)
 
-_RUST_DEFAULTS: dict[str, Any] = json.loads(_core.default_config_json())
-_TUPLE_FIELDS = {"grid", "planner_duration_steps", "clutter_count"}
+_RUST_DEFAULTS: dict[str, Any] = {name: entry["default"] for name, entry in _SCHEMA.items()}
+_TUPLE_FIELDS = {name for name, entry in _SCHEMA.items() if entry["type"] == "int pair"}
 _FLOAT_TUPLE_KINDS = {"tuple[float, float]": 2, "tuple[float, float, float]": 3}
 _FLOAT_FIELDS = {
     f.name
@@ -359,18 +391,12 @@ def _from_json(name: str, value: Any) -> Any:
 # ---------------------------------------------------------------------------------- field types
 # Every value is checked against its field's type here, before any JSON is written: the core's
 # parser would report a wrong type without the allowed values (or the JSON encoder without the
-# field). Ranges stay the core's: ``_core_allowed`` asks it for the text of a field's range.
+# field). Ranges stay the core's: its schema gives the text of what each field takes, and its
+# validation refuses a value out of range.
 
-_LITERALS: dict[str, tuple[str, ...]] = {
-    "MapSharing": typing.get_args(MapSharing),
-    "RewardMode": typing.get_args(RewardMode),
-    "Spawn": typing.get_args(Spawn),
-    "PlannerCost": typing.get_args(PlannerCost),
-    "PlannerVariant": typing.get_args(PlannerVariant),
-    "PlannerSampling": typing.get_args(PlannerSampling),
-    "NeighborGuess": typing.get_args(NeighborGuess),
-    "TargetMotion": typing.get_args(TargetMotion),
-    "ActionMode": typing.get_args(ActionMode),
+#: The names each enum field takes (the core's schema).
+_CHOICES: dict[str, tuple[str, ...]] = {
+    name: tuple(entry["choice"]) for name, entry in _SCHEMA.items() if entry["type"] == "choice"
 }
 #: Each Rust field's kind, from its annotation.
 _KINDS: dict[str, str] = {
@@ -381,6 +407,18 @@ _PAIR_NAMES = {
     "planner_duration_steps": "[min, max]",
     "clutter_count": "[min, max]",
 }
+#: The Literal types of the enum fields, whose names tests check against the schema's.
+_LITERAL_TYPES = (
+    "MapSharing",
+    "RewardMode",
+    "Spawn",
+    "PlannerCost",
+    "PlannerVariant",
+    "PlannerSampling",
+    "NeighborGuess",
+    "TargetMotion",
+    "ActionMode",
+)
 _OBSTACLE_FORMS = (
     '{"type": "circle", "center": [x, y], "radius": r}, '
     '{"type": "rect", "min": [x, y], "max": [x, y]} or '
@@ -390,7 +428,6 @@ _U64_MAX = 2**64 - 1
 _PARSE_ERROR_RE = re.compile(
     r"invalid config: field `(([a-z_]+)[^`]*)`: (.*?)(?: at line \d+ column \d+)?$", re.S
 )
-_ALLOWED_RE = re.compile(r"invalid config field `([^`]*)`: got .*?, allowed (.*)$", re.S)
 
 
 class _Invalid(Exception):
@@ -407,7 +444,7 @@ def _check_field(name: str, value: Any, label: str | None = None) -> Any:
     """One field's value as plain JSON-ready Python data (ints, floats, lists, dicts)."""
     kind = _KINDS[name]
     try:
-        return _convert(kind, value)
+        return _convert(name, kind, value)
     except _Invalid as exc:
         detail = f" ({exc})" if str(exc) else ""  # e.g. "(length 1)", "(not finite)"
         raise ValueError(
@@ -416,7 +453,7 @@ def _check_field(name: str, value: Any, label: str | None = None) -> Any:
         ) from None
 
 
-def _convert(kind: str, value: Any) -> Any:
+def _convert(name: str, kind: str, value: Any) -> Any:
     if isinstance(value, np.ndarray) and value.ndim == 0:
         value = value.item()
     if kind == "int":
@@ -429,8 +466,8 @@ def _convert(kind: str, value: Any) -> Any:
         if not isinstance(value, (bool, np.bool_)):
             raise _Invalid
         return bool(value)
-    if kind in _LITERALS:
-        if not isinstance(value, str) or value not in _LITERALS[kind]:
+    if name in _CHOICES:
+        if not isinstance(value, str) or value not in _CHOICES[name]:
             raise _Invalid
         return value
     if kind == "tuple[int, int]":
@@ -521,9 +558,10 @@ def _shown(value: Any) -> str:
 
 @functools.cache
 def _allowed(name: str, kind: str) -> str:
-    """What field ``name`` takes: its type and, when the core has one, its range."""
-    if kind in _LITERALS:
-        return "one of " + ", ".join(repr(v) for v in _LITERALS[kind])
+    """What field ``name`` takes: its type and the core's text of its range."""
+    core = _SCHEMA[name]["allowed"]
+    if name in _CHOICES:
+        return "one of " + ", ".join(repr(v) for v in _CHOICES[name])
     if kind == "bool":
         return "True or False"
     if kind.startswith("tuple[tuple[float"):
@@ -531,37 +569,12 @@ def _allowed(name: str, kind: str) -> str:
     if kind.startswith("tuple[dict"):
         return f"a list of obstacle dicts: {_OBSTACLE_FORMS}"
     if kind == "int":
-        return _with_range("an integer", _core_allowed(name, (_U64_MAX,)))
+        return core if core.startswith(("a ", "an ")) else f"an integer: {core}"
     if kind == "tuple[int, int]":
         base = f"a pair of integers {_PAIR_NAMES.get(name, '')}".rstrip()
-        return _with_range(base, _core_allowed(name, ([_U64_MAX, _U64_MAX],)))
+        # an integer range of a pair holds for each of the two (grid)
+        return f"{base}, each {core}" if "int" in _SCHEMA[name] else f"{base}: {core}"
     if kind in _FLOAT_TUPLE_KINDS:
-        count = _FLOAT_TUPLE_KINDS[kind]
-        base = f"a list of {count} finite real numbers"
-        return _with_range(base, _core_allowed(name, ([-1e300] * count,)))
-    text = _with_range("a finite real number", _core_allowed(name, (-1e300, 1e300)))
+        return f"a list of {_FLOAT_TUPLE_KINDS[kind]} finite real numbers: {core}"
+    text = core if core.startswith(("a ", "an ")) else f"a finite real number: {core}"
     return f"{text}, or None" if kind == "float | None" else text
-
-
-def _core_allowed(name: str, probes: tuple[Any, ...]) -> tuple[str, str] | None:
-    """The core's text of the allowed range of ``name`` (and the part of the field it names),
-    found by validating values of the right type that lie beyond any sensible range."""
-    for probe in probes:
-        try:
-            _core.validate_config_json(json.dumps({name: probe}))
-        except ValueError as exc:
-            match = _ALLOWED_RE.match(str(exc))
-            if match and match.group(1).split("[")[0].split(" ")[0] == name:
-                return match.group(1), match.group(2).strip()
-    return None
-
-
-def _with_range(base: str, found: tuple[str, str] | None) -> str:
-    if found is None:
-        return base
-    part, text = found
-    if part.startswith(f"{part.split('[')[0]}["):  # one element of a pair, e.g. grid[0] (nx)
-        return f"{base}, each {text}"
-    if text.startswith(("a ", "an ")):
-        return text
-    return f"{base}: {text}"

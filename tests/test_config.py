@@ -4,11 +4,14 @@ import dataclasses
 import json
 import pickle
 import re
+import typing
+from typing import Any
 
 import numpy as np
 import pytest
 
 import coopsearch_env
+import coopsearch_env.config as config_module
 from coopsearch_env import CoopSearchConfig, _core
 from coopsearch_env.config import ACTION_MODES, PYTHON_ONLY_FIELDS, RUST_FIELDS
 
@@ -44,6 +47,52 @@ def test_dataclass_defaults_mirror_the_rust_defaults() -> None:
         value = getattr(plain, name)
         as_json = json.loads(json.dumps(value))  # tuples -> lists, like the core's JSON
         assert as_json == rust[name], f"default of {name}: Python {value!r}, Rust {rust[name]!r}"
+
+
+def schema() -> list[dict[str, Any]]:
+    entries: list[dict[str, Any]] = json.loads(_core.config_schema_json())
+    return entries
+
+
+def test_the_rust_fields_are_the_schemas_in_order_with_its_defaults_and_types() -> None:
+    entries = schema()
+    assert tuple(e["name"] for e in entries) == RUST_FIELDS
+    annotations = {f.name: str(f.type) for f in dataclasses.fields(CoopSearchConfig)}
+    types = {
+        "int": {"int"},
+        "float": {"float"},
+        "float or null": {"float | None"},
+        "bool": {"bool"},
+        "int pair": {"tuple[int, int]"},
+        "float list": {"tuple[float, float]", "tuple[float, float, float]"},
+        "poses": {"tuple[tuple[float, float, float], ...]"},
+        "obstacles": {"tuple[dict[str, Any], ...]"},
+    }
+    for entry in entries:
+        name = str(entry["name"])
+        default = dataclasses.fields(CoopSearchConfig)[RUST_FIELDS.index(name)].default
+        assert json.loads(json.dumps(default)) == entry["default"], name
+        if entry["type"] == "choice":
+            literal = getattr(config_module, annotations[name])  # MapSharing, ActionMode, ...
+            assert typing.get_args(literal) == tuple(entry["choice"]), name
+        else:
+            assert annotations[name] in types[str(entry["type"])], name
+    assert tuple(schema()[RUST_FIELDS.index("action_mode")]["choice"]) == ACTION_MODES
+
+
+def test_a_type_error_gives_the_schemas_allowed_values() -> None:
+    """Each wrong-type message ends with the core's text of the field's range (or choices)."""
+    for entry in schema():
+        name, text = str(entry["name"]), str(entry["allowed"])
+        if entry["type"] in ("bool", "poses", "obstacles"):
+            continue
+        with pytest.raises(ValueError, match=rf"invalid config field `{name}`") as info:
+            CoopSearchConfig.from_kwargs(**{name: object()})
+        allowed = str(info.value).split(", allowed ", 1)[1]
+        if entry["type"] == "choice":
+            assert allowed == "one of " + ", ".join(repr(c) for c in entry["choice"]), name
+        else:
+            assert allowed.removesuffix(", or None").endswith(text), (name, allowed)
 
 
 def test_declared_defaults_equal_the_normalised_core_config() -> None:
