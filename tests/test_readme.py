@@ -1,7 +1,8 @@
 """The README's figures that the code can check, and the install it describes.
 
 Checked here: the default ``obs_dim`` and the observation parts, the configuration table's
-defaults (and its integer ranges and choices) against ``CoopSearchConfig()``, the action table's
+defaults (and its integer ranges and choices) against ``CoopSearchConfig()`` and its defaults,
+ranges and choices against the core's schema, the action table's
 spaces, the usage example (it runs, prints the figure the README states, and prints it again in
 a second run), the Gymnasium id it documents (in a fresh interpreter that never imported the
 package), that ``.ci/run`` runs the README's test command, and that every dependency in
@@ -14,6 +15,8 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import json
+import math
 import re
 import subprocess
 import sys
@@ -26,7 +29,7 @@ from gymnasium import spaces
 from packaging.requirements import Requirement
 
 import coopsearch_env
-from coopsearch_env import CoopSearchConfig
+from coopsearch_env import CoopSearchConfig, _core
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 README = (REPO_ROOT / "README.md").read_text(encoding="utf-8")
@@ -165,6 +168,59 @@ def test_config_table_ranges_and_choices_hold() -> None:
                 CoopSearchConfig.from_kwargs(**{name: "no-such-choice"})
             checked += 1
     assert checked >= 5  # the table still writes ranges and choices in these forms
+
+
+#: An interval as the table writes it: ``[1, 10000]``, ``(0, 100]``, ``[0, 1.5)``, ``[0, pi]``.
+INTERVAL = re.compile(r"([\[(])(-?[\d.e]+|pi), (-?[\d.e]+|pi)([\])])")
+
+
+def table_number(text: str) -> float:
+    return math.pi if text == "pi" else float(text)
+
+
+def test_config_table_is_the_cores_schema() -> None:
+    """Each field's default, and each integer range, number range and list of choices the
+    table writes, is the core's schema's (``_core.config_schema_json``)."""
+    schema = {entry["name"]: entry for entry in json.loads(_core.config_schema_json())}
+    rows = table(section("Configuration"), "field")
+    ranges = 0
+    for row in rows:
+        names = [n for n in re.findall(r"`(\w+)`", row["field"]) if n in schema]
+        allowed = row["unit / allowed"]
+        defaults = dict(config_rows_of(row))
+        for name in names:
+            expected = schema[name]["default"]
+            assert json.loads(json.dumps(defaults[name])) == expected, f"{name}: default"
+        numeric = [n for n in names if "int" in schema[n] or "float" in schema[n]]
+        spans = [(int(a), int(b)) for a, b in re.findall(r"(?<![\w-])(\d+)-(\d+)", allowed)]
+        intervals = INTERVAL.findall(allowed)
+        written = spans or intervals
+        if not numeric:
+            continue
+        assert len(written) in (1, len(numeric)), f"{names}: ranges {written} in {allowed!r}"
+        for name, found in zip(numeric, written * len(numeric) if len(written) == 1 else written):
+            entry = schema[name]
+            if "int" in entry:
+                assert found == tuple(entry["int"]), f"{name}: README {found}, core {entry['int']}"
+            else:
+                opening, low, high, closing = found
+                shown = ([table_number(low), table_number(high)], [opening == "(", closing == ")"])
+                assert shown == (entry["float"], entry["open"]), f"{name}: README {found}"
+            ranges += 1
+    for row in rows:
+        names = [n for n in re.findall(r"`(\w+)`", row["field"]) if n in schema]
+        if len(names) == 1 and "choice" in schema[names[0]]:
+            written = re.findall(r"`(\w+)`", row["unit / allowed"])
+            assert written == schema[names[0]]["choice"], names[0]
+            ranges += 1
+    assert ranges >= 50, ranges  # nearly every field is checked
+
+
+def config_rows_of(row: dict[str, str]) -> list[tuple[str, Any]]:
+    """``(field, default)`` for the fields of one row of the configuration table."""
+    names = re.findall(r"`(\w+)`", row["field"])
+    default = parse_default(row["default"])
+    return list(zip(names, list(default) if len(names) > 1 else [default]))
 
 
 # --- actions -------------------------------------------------------------------------------
