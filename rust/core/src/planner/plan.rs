@@ -195,13 +195,7 @@ pub fn plan<R: Rng + ?Sized>(
     let cfg = input.config;
     let (grid, world) = (input.grid, input.world);
     let car = Car::from_config(cfg);
-    let mut eta: Vec<f64> = (0..grid.len())
-        .map(|c| {
-            input.map.last_scan.get(c).map_or(1.0, |&last| {
-                crate::uncertainty::eta(input.time, last, cfg.tau)
-            })
-        })
-        .collect();
+    let mut eta = agent_etas(input.map, grid.len(), input.time, cfg.tau);
     if let Some(prior) = input.prior {
         // With a prior, each cell's uncertainty counts in proportion to the
         // probability of a target in it (relative to a flat prior): the
@@ -349,6 +343,88 @@ pub fn plan<R: Rng + ?Sized>(
     }
 }
 
+/// Entries of the per-thread memo of `eta` by gap (a power of two).
+const ETA_MEMO: usize = 1024;
+
+/// `eta` by the gap `t - last` since a cell's last scan, for one `tau`:
+/// `eta(t, last, tau)` depends on `t` and `last` only through that gap, and
+/// the gaps of a map on the instant grid are few and recur from decision to
+/// decision, so most of a decision's `exp` calls are lookups. Direct-mapped:
+/// a slot holds the gap's bits and the value the formula gives for exactly
+/// that gap, so a hit is bit for bit what the formula would return.
+struct EtaMemo {
+    tau_bits: u64,
+    keys: [u64; ETA_MEMO],
+    values: [f64; ETA_MEMO],
+}
+
+impl EtaMemo {
+    /// The formula, as `uncertainty::eta` computes it (`gap - 0.0 == gap`
+    /// for every float, so the subtraction inside changes no bit).
+    #[inline]
+    fn formula(gap: f64, tau: f64) -> f64 {
+        crate::uncertainty::eta(gap, 0.0, tau)
+    }
+
+    /// Every slot holds the never-scanned gap (`+inf`) and its value.
+    fn reset(&mut self, tau: f64) {
+        self.tau_bits = tau.to_bits();
+        self.keys.fill(f64::INFINITY.to_bits());
+        self.values.fill(Self::formula(f64::INFINITY, tau));
+    }
+
+    #[inline]
+    fn slot(bits: u64) -> usize {
+        (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - ETA_MEMO.trailing_zeros())) as usize
+    }
+
+    #[inline]
+    fn eta(&mut self, gap: f64, tau: f64) -> f64 {
+        let bits = gap.to_bits();
+        let slot = Self::slot(bits);
+        if self.keys[slot] != bits {
+            self.keys[slot] = bits;
+            self.values[slot] = Self::formula(gap, tau);
+        }
+        self.values[slot]
+    }
+}
+
+thread_local! {
+    static ETA_BY_GAP: std::cell::RefCell<Option<Box<EtaMemo>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// The agent's `eta` at `time` for each of `cells` cells of `map` (1 for a
+/// cell the map lacks): exactly `uncertainty::eta(time, last, tau)` per cell,
+/// read from the thread's memo where the same gap was seen before.
+fn agent_etas(map: &ScanMap, cells: usize, time: f64, tau: f64) -> Vec<f64> {
+    ETA_BY_GAP.with(|memo| {
+        let mut memo = memo.borrow_mut();
+        let memo = memo.get_or_insert_with(|| {
+            let mut fresh = Box::new(EtaMemo {
+                tau_bits: 0,
+                keys: [0; ETA_MEMO],
+                values: [0.0; ETA_MEMO],
+            });
+            fresh.reset(tau);
+            fresh
+        });
+        if memo.tau_bits != tau.to_bits() {
+            memo.reset(tau);
+        }
+        let known = map.last_scan.len().min(cells);
+        let mut eta = Vec::with_capacity(cells);
+        eta.extend(
+            map.last_scan[..known]
+                .iter()
+                .map(|&last| memo.eta(time - last, tau)),
+        );
+        eta.resize(cells, 1.0);
+        eta
+    })
+}
+
 /// The smallest distance between the two trajectories at the same step
 /// (over the steps both cover).
 pub fn closest_approach(a: &[Vec2], b: &[Vec2]) -> f64 {
@@ -400,29 +476,46 @@ fn random_leaves<R: Rng + ?Sized>(tree: &Tree, d: usize, rng: &mut R) -> Vec<usi
 fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> Vec<usize> {
     let nodes = tree.nodes();
     let counts = tree.child_counts();
-    // Gain per step of the branch (uncertainty removed per unit time).
-    let rate = |k: usize| gains[k] / nodes[k].depth.max(1) as f64;
+    // Gain per step of the branch (uncertainty removed per unit time), each
+    // computed once rather than at every comparison of the sorts.
+    let rates: Vec<f64> = gains
+        .iter()
+        .zip(nodes)
+        .map(|(g, n)| g / n.depth.max(1) as f64)
+        .collect();
     let rank = |a: &usize, b: &usize| {
-        rate(*b)
-            .total_cmp(&rate(*a))
+        rates[*b]
+            .total_cmp(&rates[*a])
             .then(nodes[*b].depth.cmp(&nodes[*a].depth))
             .then(a.cmp(b))
     };
     let (mut leaves, mut inner): (Vec<usize>, Vec<usize>) =
         (1..tree.len()).partition(|&k| counts[k] == 0);
     leaves.sort_unstable_by(rank);
-    inner.sort_unstable_by(rank);
     // Best first: live leaves, live inner nodes, then the dead ends in the same
-    // order; liveness is checked lazily, only until d live nodes are found.
+    // order; liveness is checked lazily, only until d live nodes are found
+    // (and the inner nodes are ranked only when the leaves fall short).
     let (mut picks, mut dead) = (Vec::with_capacity(d), Vec::new());
-    for k in leaves.into_iter().chain(inner) {
-        if picks.len() == d {
-            break;
-        }
+    let mut consider = |k: usize, picks: &mut Vec<usize>| {
         if rrt.is_live(nodes[k].pose) {
             picks.push(k);
         } else {
             dead.push(k);
+        }
+    };
+    for &k in &leaves {
+        if picks.len() == d {
+            break;
+        }
+        consider(k, &mut picks);
+    }
+    if picks.len() < d {
+        inner.sort_unstable_by(rank);
+        for &k in &inner {
+            if picks.len() == d {
+                break;
+            }
+            consider(k, &mut picks);
         }
     }
     if picks.is_empty() {
@@ -484,5 +577,33 @@ fn fallback(input: &PlanInput<'_>, car: &Car, nodes_expanded: usize) -> Plan {
         guesses: Vec::new(),
         evaluations: 0,
         nodes_expanded,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::uncertainty::NEVER;
+
+    #[test]
+    fn memoised_etas_are_the_formula_bit_for_bit() {
+        // Gaps on and off the instant grid, never scanned, negative, NaN,
+        // more distinct gaps than the memo has slots (so slots are reused),
+        // a map shorter than the grid, and tau changing between calls.
+        let mut lasts: Vec<f64> = (0..3000).map(|k| k as f64 * 0.125).collect();
+        lasts.extend([NEVER, 400.0, 375.3, f64::NAN, -0.0, 1e300]);
+        let map = ScanMap { last_scan: lasts };
+        for (time, tau) in [(400.0, 20.0), (400.0, 7.5), (375.25, 20.0), (400.0, 20.0)] {
+            for _ in 0..2 {
+                let got = agent_etas(&map, map.last_scan.len() + 5, time, tau);
+                for (c, g) in got.iter().enumerate() {
+                    let want = map
+                        .last_scan
+                        .get(c)
+                        .map_or(1.0, |&last| crate::uncertainty::eta(time, last, tau));
+                    assert_eq!(g.to_bits(), want.to_bits(), "cell {c}, t {time}, tau {tau}");
+                }
+            }
+        }
     }
 }
