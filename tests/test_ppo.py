@@ -305,3 +305,28 @@ def test_each_learner_has_its_own_ppo_defaults_unless_given() -> None:
     given = train.parse_args(["--learner", "lean", "--n-epochs", "3", "--batch-size", "800"])
     assert (given.n_epochs, given.batch_size, given.learning_rate) == (3, 800, 1e-3)
     assert train.learner_defaults(given, "sb3").n_epochs == 3
+
+
+def test_the_suite_mixture_holds_every_preset_at_every_team_size() -> None:
+    import train
+
+    from coopsearch_env import presets
+    from coopsearch_env.config import CoopSearchConfig
+
+    base = CoopSearchConfig.from_kwargs(obs_rays=4, obs_prior=True, action_mode="control")
+    members = train.suite_configs(base)
+    assert len(members) == len(train.SUITE_PRESETS) * len(train.SUITE_AGENTS) == 20
+    seen = {(label.split()[0], c.n_agents) for label, c in members}
+    assert seen == {(p, n) for p in train.SUITE_PRESETS for n in train.SUITE_AGENTS}
+    for label, config in members:
+        preset = label.split()[0]
+        for key, value in presets()[preset].items():
+            assert (
+                config.to_dict()[key] == CoopSearchConfig.from_kwargs(**{key: value}).to_dict()[key]
+            )
+        # the base's observation parts and mode reach every member: one layout for one network
+        assert (config.obs_rays, config.obs_prior, config.action_mode) == (4, True, "control")
+    for preset in train.SUITE_PRESETS:  # each preset meets more than one noise level
+        assert len({c.sigma for label, c in members if label.startswith(preset + " ")}) > 1
+    with pytest.raises(train.TrainError, match="only with --learner lean"):
+        train.parse_args(["--learner", "sb3", "--suite"])
