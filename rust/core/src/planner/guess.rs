@@ -7,7 +7,7 @@ use rand::Rng;
 use crate::dynamics::{Control, Pose};
 use crate::world::World;
 
-use super::rrt::{Car, Growth, Rrt};
+use super::rrt::{Car, Growth, Rrt, Tree};
 use super::sampling::Sampler;
 
 /// The Guess Neighbour Strategy: a single-branch RRT (`Flag = 1`) of up to
@@ -21,7 +21,21 @@ pub fn rrt_guess<R: Rng + ?Sized>(
     nodes: usize,
     rng: &mut R,
 ) -> (Vec<Pose>, usize) {
-    let tree = rrt.build(sampler, from, nodes, Growth::Branch, rng);
+    rrt_guess_in(rrt, sampler, from, nodes, rng, &mut Tree::new(from))
+}
+
+/// [`rrt_guess`] grown in `tree` (reset to `from` first), so that one
+/// allocation serves every guess.
+pub fn rrt_guess_in<R: Rng + ?Sized>(
+    rrt: &mut Rrt<'_>,
+    sampler: &Sampler,
+    from: Pose,
+    nodes: usize,
+    rng: &mut R,
+    tree: &mut Tree,
+) -> (Vec<Pose>, usize) {
+    tree.reset(from);
+    rrt.grow(tree, sampler, nodes, Growth::Branch, rng);
     let (states, _) = tree.branch(tree.len() - 1);
     (states, tree.len() - 1)
 }

@@ -16,7 +16,7 @@ use crate::world::World;
 
 use super::frechet::discrete_frechet_below;
 use super::gain::branch_gains;
-use super::guess::{constant_velocity_guess, rrt_guess};
+use super::guess::{constant_velocity_guess, rrt_guess_in};
 use super::hull::{convex_hull_into, polygon_area};
 use super::rrt::{Car, Growth, Rrt, RrtSettings, Tree};
 use super::sampling::Sampler;
@@ -195,7 +195,11 @@ pub fn plan<R: Rng + ?Sized>(
     let cfg = input.config;
     let (grid, world) = (input.grid, input.world);
     let car = Car::from_config(cfg);
-    let mut eta = agent_etas(input.map, grid.len(), input.time, cfg.tau);
+    // The decision's own buffers, reused from the thread's last decision
+    // (returned below; a fallback plan simply leaves them to be made afresh).
+    let mut scratch = SCRATCH.with(|s| std::mem::take(&mut *s.borrow_mut()));
+    let mut eta = std::mem::take(&mut scratch.eta);
+    agent_etas_into(input.map, grid.len(), input.time, cfg.tau, &mut eta);
     if let Some(prior) = input.prior {
         // With a prior, each cell's uncertainty counts in proportion to the
         // probability of a target in it (relative to a flat prior): the
@@ -205,7 +209,14 @@ pub fn plan<R: Rng + ?Sized>(
             *e *= p * cells;
         }
     }
-    let sampler = Sampler::new(grid, cfg.width, cfg.height, &eta, settings.sampling);
+    let sampler = Sampler::new_in(
+        grid,
+        cfg.width,
+        cfg.height,
+        &eta,
+        settings.sampling,
+        std::mem::take(&mut scratch.cumulative),
+    );
     let mut rrt = Rrt::new(
         world,
         car,
@@ -216,7 +227,13 @@ pub fn plan<R: Rng + ?Sized>(
         },
     );
     let paper = settings.variant == PlannerVariant::Paper;
-    let mut tree = Tree::new(input.pose);
+    let mut tree = match scratch.tree.take() {
+        Some(mut tree) => {
+            tree.reset(input.pose);
+            tree
+        }
+        None => Tree::new(input.pose),
+    };
     if !paper {
         rrt.add_extremes(&mut tree);
     }
@@ -242,10 +259,13 @@ pub fn plan<R: Rng + ?Sized>(
         settings.guess_nodes
     };
     let mut guesses = Vec::with_capacity(input.perceived.len());
+    let mut guess_tree = scratch.guess_tree.take();
     for seen in input.perceived {
         guesses.push(match settings.neighbor_guess {
             NeighborGuess::Rrt => {
-                let (states, grown) = rrt_guess(&mut rrt, &sampler, seen.pose, guess_nodes, rng);
+                let guess_tree = guess_tree.get_or_insert_with(|| Tree::new(seen.pose));
+                let (states, grown) =
+                    rrt_guess_in(&mut rrt, &sampler, seen.pose, guess_nodes, rng, guess_tree);
                 nodes_expanded += grown;
                 states
             }
@@ -330,6 +350,11 @@ pub fn plan<R: Rng + ?Sized>(
     }
     let best = argmax(&scores);
     let (chosen, controls) = branches[best].clone();
+    scratch.eta = eta;
+    scratch.cumulative = sampler.into_buffer();
+    scratch.tree = Some(tree);
+    scratch.guess_tree = guess_tree;
+    SCRATCH.with(|s| *s.borrow_mut() = scratch);
     Plan {
         controls,
         chosen,
@@ -395,10 +420,35 @@ thread_local! {
         const { std::cell::RefCell::new(None) };
 }
 
+/// A decision's buffers, kept per thread between decisions so that their
+/// allocations (a few KiB, past the allocator's fast path) are made once:
+/// the `eta` of every cell, the sampler's cumulative weights, the agent's
+/// tree and the tree of the guesses. Nothing in them carries over: each is
+/// cleared or overwritten before it is read.
+#[derive(Default)]
+struct Scratch {
+    eta: Vec<f64>,
+    cumulative: Vec<f64>,
+    tree: Option<Tree>,
+    guess_tree: Option<Tree>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 /// The agent's `eta` at `time` for each of `cells` cells of `map` (1 for a
 /// cell the map lacks): exactly `uncertainty::eta(time, last, tau)` per cell,
 /// read from the thread's memo where the same gap was seen before.
+#[cfg(test)]
 fn agent_etas(map: &ScanMap, cells: usize, time: f64, tau: f64) -> Vec<f64> {
+    let mut eta = Vec::new();
+    agent_etas_into(map, cells, time, tau, &mut eta);
+    eta
+}
+
+/// [`agent_etas`] written into `eta` (its old contents dropped).
+fn agent_etas_into(map: &ScanMap, cells: usize, time: f64, tau: f64, eta: &mut Vec<f64>) {
     ETA_BY_GAP.with(|memo| {
         let mut memo = memo.borrow_mut();
         let memo = memo.get_or_insert_with(|| {
@@ -414,14 +464,13 @@ fn agent_etas(map: &ScanMap, cells: usize, time: f64, tau: f64) -> Vec<f64> {
             memo.reset(tau);
         }
         let known = map.last_scan.len().min(cells);
-        let mut eta = Vec::with_capacity(cells);
+        eta.clear();
         eta.extend(
             map.last_scan[..known]
                 .iter()
                 .map(|&last| memo.eta(time - last, tau)),
         );
         eta.resize(cells, 1.0);
-        eta
     })
 }
 
@@ -584,6 +633,68 @@ fn fallback(input: &PlanInput<'_>, car: &Car, nodes_expanded: usize) -> Plan {
 mod tests {
     use super::*;
     use crate::uncertainty::NEVER;
+
+    /// The plans of agent `agent` at step 30 of `config`'s seed-3 episode.
+    fn plan_at_step_30(config: &Config, agent: usize) -> Plan {
+        let mut sim = Simulator::new(config.clone()).unwrap();
+        sim.reset(3).unwrap();
+        let controls = vec![Control { v: 3.0, phi: 0.2 }; config.n_agents];
+        for _ in 0..30 {
+            sim.step(&controls).unwrap();
+        }
+        let input = PlanInput::from_sim(&sim, agent).unwrap();
+        let settings = PlannerSettings::from_config(config);
+        let mut rng = crate::rng::stream_at(9, crate::rng::Stream::Planner as u64);
+        plan(&input, &settings, &mut rng)
+    }
+
+    #[test]
+    fn a_threads_reused_buffers_change_no_plan() {
+        // Each plan made on a fresh thread equals the same plan made after
+        // other decisions on one thread (bigger and smaller grids, obstacles,
+        // neighbours, another tau), whose buffers it then reuses.
+        let small = Config {
+            grid: [6, 4],
+            n_agents: 3,
+            tau: 7.0,
+            ..Config::default()
+        };
+        let big = Config {
+            grid: [40, 30],
+            n_agents: 10,
+            ..Config::preset("obstacles").unwrap()
+        };
+        let near = Config {
+            neighbor_radius: Some(200.0),
+            ..Config::default()
+        };
+        let cases = [(Config::default(), 0), (small, 1), (big, 2), (near, 4)];
+        let fresh: Vec<Plan> = cases
+            .iter()
+            .map(|(c, a)| {
+                let (c, a) = (c.clone(), *a);
+                std::thread::spawn(move || plan_at_step_30(&c, a))
+                    .join()
+                    .unwrap()
+            })
+            .collect();
+        let reused = std::thread::spawn(move || {
+            cases
+                .iter()
+                .rev()
+                .chain(cases.iter())
+                .map(|(c, a)| plan_at_step_30(c, *a))
+                .collect::<Vec<_>>()
+        })
+        .join()
+        .unwrap();
+        let n = fresh.len();
+        for k in 0..n {
+            assert_eq!(reused[n + k], fresh[k], "case {k}");
+            assert_eq!(reused[n - 1 - k], fresh[k], "case {k}");
+        }
+        assert!(fresh.iter().any(|p| !p.guesses.is_empty()));
+    }
 
     #[test]
     fn memoised_etas_are_the_formula_bit_for_bit() {

@@ -182,6 +182,23 @@ impl Tree {
         }
     }
 
+    /// Makes `self` the tree of `root` alone, as [`Tree::new`] would, keeping
+    /// its allocations (a planner reuses one tree from decision to decision).
+    pub fn reset(&mut self, root: Pose) {
+        self.nodes.clear();
+        self.states.clear();
+        self.sin_cos.clear();
+        self.nodes.push(Node {
+            pose: root,
+            parent: 0,
+            control: Control::default(),
+            steps: 0,
+            depth: 0,
+            first_state: 0,
+        });
+        self.sin_cos.push(root.theta.sin_cos());
+    }
+
     /// Every node, root first, each after its parent.
     pub fn nodes(&self) -> &[Node] {
         &self.nodes

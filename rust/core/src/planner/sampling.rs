@@ -42,34 +42,53 @@ impl Sampler {
         weights: &[f64],
         mode: PlannerSampling,
     ) -> Sampler {
+        Sampler::new_in(grid, width, height, weights, mode, Vec::new())
+    }
+
+    /// [`Sampler::new`] with its cumulative weights written into `buffer`
+    /// (whatever it held is dropped; its room is kept), so that a caller
+    /// drawing many samplers can reuse one allocation: see
+    /// [`Sampler::into_buffer`].
+    pub fn new_in(
+        grid: &Grid,
+        width: f64,
+        height: f64,
+        weights: &[f64],
+        mode: PlannerSampling,
+        mut buffer: Vec<f64>,
+    ) -> Sampler {
+        buffer.clear();
         let mut sampler = Sampler {
             grid: *grid,
             width,
             height,
-            cumulative: Vec::new(),
+            cumulative: buffer,
             last_positive: 0,
         };
         if mode == PlannerSampling::Uniform || weights.len() != grid.len() {
             return sampler;
         }
         let (mut total, mut last_positive) = (0.0, 0);
-        let cumulative: Vec<f64> = weights
-            .iter()
-            .enumerate()
-            .map(|(c, &w)| {
+        sampler
+            .cumulative
+            .extend(weights.iter().enumerate().map(|(c, &w)| {
                 // Adding 0.0 leaves the (never negative zero) total as it
                 // is, so skipped weights need no branch.
                 let counted = w > 0.0 && w < f64::INFINITY;
                 total += if counted { w } else { 0.0 };
                 last_positive = if counted { c } else { last_positive };
                 total
-            })
-            .collect();
+            }));
         sampler.last_positive = last_positive;
-        if total.is_finite() && total > 0.0 {
-            sampler.cumulative = cumulative;
+        if !(total.is_finite() && total > 0.0) {
+            sampler.cumulative.clear();
         }
         sampler
+    }
+
+    /// The cumulative weights' allocation, for the next [`Sampler::new_in`].
+    pub fn into_buffer(self) -> Vec<f64> {
+        self.cumulative
     }
 
     /// True when draws are uniform over the area (asked for, or fallen back to).
@@ -166,6 +185,29 @@ mod tests {
             })
             .sum();
         assert!(chi2 > 10.0 * CHI2_7_999, "{chi2}");
+    }
+
+    #[test]
+    fn a_reused_buffer_draws_as_a_fresh_sampler() {
+        let grid = Grid::new(40.0, 20.0, 4, 2);
+        let good = [0.1, 0.9, 0.3, 0.6, 1.0, 0.2, 0.75, 0.45];
+        let bad = [f64::NAN, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut buffer = vec![7.0; 50];
+        for (weights, mode) in [
+            (&good, PlannerSampling::Importance),
+            (&bad, PlannerSampling::Importance),
+            (&good, PlannerSampling::Uniform),
+            (&good, PlannerSampling::Importance),
+        ] {
+            let fresh = Sampler::new(&grid, 40.0, 20.0, weights, mode);
+            let reused = Sampler::new_in(&grid, 40.0, 20.0, weights, mode, buffer);
+            assert_eq!(reused.is_uniform(), fresh.is_uniform());
+            let (mut a, mut b) = (stream_at(4, 0), stream_at(4, 0));
+            for _ in 0..100 {
+                assert_eq!(reused.sample(&mut a), fresh.sample(&mut b));
+            }
+            buffer = reused.into_buffer();
+        }
     }
 
     #[test]
