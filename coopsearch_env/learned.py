@@ -74,12 +74,15 @@ SHIPPED: dict[str, str] = {"learned": "control", "learned-hybrid": "hybrid"}
 #: (recorded inside each file, ``metadata["command"]``), with ``--features none`` spelled out
 #: (it was the default then) and an export.
 TRAIN_COMMANDS: dict[str, str] = {
-    "learned": "python baselines/train.py --action-mode control --features none "
-    "--total-steps 6000000 --eval-every 1000000 --eval-episodes 16 --out results/train/control "
-    "--export coopsearch_env/weights/learned.npz",
-    "learned-hybrid": "python baselines/train.py --action-mode hybrid --features none "
-    "--total-steps 6000000 --eval-every 1000000 --eval-episodes 16 --out results/train/hybrid "
-    "--export coopsearch_env/weights/learned-hybrid.npz",
+    "learned": "python baselines/train.py --learner lean --suite --action-mode control "
+    "--num-envs 4 --total-steps 8000000 --eval-every 1000000 --eval-episodes 32 "
+    "--features egocentric --config obs_rays=16 --config obs_prior=true --seed 1 "
+    "--out results/train/learned --export coopsearch_env/weights/learned.npz",
+    "learned-hybrid": "python baselines/train.py --learner lean --suite --action-mode hybrid "
+    "--init-from baselines/runs/learned/seed3.npz --critic-warmup 2 --plan-cost 0.002 "
+    "--num-envs 4 --total-steps 1600000 --eval-every 400000 --eval-episodes 16 "
+    "--features egocentric --config obs_rays=16 --config obs_prior=true --seed 3 "
+    "--out results/train/learned-hybrid --export coopsearch_env/weights/learned-hybrid.npz",
 }
 
 # the core's constants (their one source): feature bins and scales, activations, limits
