@@ -270,6 +270,15 @@ def _idc(name: str, title: str, variant: str) -> PolicySpec:
     return PolicySpec(name, "planner", title, build, {"planner_variant": variant}, "idc")
 
 
+def _scripted(name: str, title: str, policy: Callable[..., Policy]) -> PolicySpec:
+    """A controller of the core, which also drives it in whole-episode rollouts."""
+
+    def build(env: Any, seed: int | None) -> Policy:
+        return policy(env, seed=seed)
+
+    return PolicySpec(name, "scripted", title, build, rollout=name)
+
+
 def _learned(name: str) -> PolicySpec:
     def build(env: Any, seed: int | None) -> Policy:
         return LearnedPolicy(env, seed=seed, weights=name)
@@ -284,27 +293,9 @@ POLICIES: dict[str, PolicySpec] = {
     for spec in (
         _idc("idc", "IDC", "tuned"),
         _idc("idc-paper", "idc-paper", "paper"),
-        PolicySpec(
-            "random",
-            "scripted",
-            "random search",
-            lambda env, seed: RandomSearchPolicy(env, seed=seed),
-            rollout="random",
-        ),
-        PolicySpec(
-            "lawnmower",
-            "scripted",
-            "lawnmower",
-            lambda env, seed: LawnmowerPolicy(env, seed=seed),
-            rollout="lawnmower",
-        ),
-        PolicySpec(
-            "greedy",
-            "scripted",
-            "greedy",
-            lambda env, seed: GreedyPolicy(env, seed=seed),
-            rollout="greedy",
-        ),
+        _scripted("random", "random search", RandomSearchPolicy),
+        _scripted("lawnmower", "lawnmower", LawnmowerPolicy),
+        _scripted("greedy", "greedy", GreedyPolicy),
         _learned("learned"),
         _learned("learned-hybrid"),
     )

@@ -224,23 +224,17 @@ impl World {
 mod tests {
     use super::*;
 
+    /// The circles, rectangle and polygons of the `obstacles` preset.
+    fn preset_obstacles() -> Vec<Obstacle> {
+        crate::config::Config::preset("obstacles").unwrap().obstacles
+    }
+
     #[test]
     fn bounding_circles_skip_only_obstacles_that_cannot_matter() {
         // The skipped exact tests change no answer: the clearance and the free
         // test are those of every obstacle checked, bit for bit, near and far
         // from circles, a rectangle and polygons, on their boundaries and inside.
-        let obstacles = vec![
-            Obstacle::circle([40.0, 65.0], 8.0),
-            Obstacle::circle([110.0, 30.0], 10.0),
-            Obstacle::rect([70.0, 45.0], [85.0, 80.0]),
-            Obstacle::polygon(vec![[20.0, 15.0], [45.0, 20.0], [30.0, 35.0]]),
-            Obstacle::polygon(vec![
-                [115.0, 70.0],
-                [130.0, 65.0],
-                [138.0, 80.0],
-                [122.0, 88.0],
-            ]),
-        ];
+        let obstacles = preset_obstacles();
         let w = World::new(150.0, 100.0, obstacles.clone());
         let mut points = vec![
             Vec2::new(48.0, 65.0),
@@ -330,18 +324,7 @@ mod tests {
     fn bounding_circles_skip_no_obstacle_a_ray_meets() {
         // Every skipped exact test changes no answer: the ray distance is that
         // of all walls and obstacles, bit for bit, from points in and around them.
-        let obstacles = vec![
-            Obstacle::circle([40.0, 65.0], 8.0),
-            Obstacle::circle([110.0, 30.0], 10.0),
-            Obstacle::rect([70.0, 45.0], [85.0, 80.0]),
-            Obstacle::polygon(vec![[20.0, 15.0], [45.0, 20.0], [30.0, 35.0]]),
-            Obstacle::polygon(vec![
-                [115.0, 70.0],
-                [130.0, 65.0],
-                [138.0, 80.0],
-                [122.0, 88.0],
-            ]),
-        ];
+        let obstacles = preset_obstacles();
         let w = World::new(150.0, 100.0, obstacles.clone());
         for i in 0..=75 {
             for j in 0..=50 {

@@ -164,22 +164,13 @@ const RESERVED_STATES: usize = 128;
 impl Tree {
     /// A tree of the root alone.
     pub fn new(root: Pose) -> Tree {
-        let mut nodes = Vec::with_capacity(RESERVED_NODES);
-        nodes.push(Node {
-            pose: root,
-            parent: 0,
-            control: Control::default(),
-            steps: 0,
-            depth: 0,
-            first_state: 0,
-        });
-        let mut sin_cos = Vec::with_capacity(RESERVED_NODES);
-        sin_cos.push(root.theta.sin_cos());
-        Tree {
-            nodes,
+        let mut tree = Tree {
+            nodes: Vec::with_capacity(RESERVED_NODES),
             states: Vec::with_capacity(RESERVED_STATES),
-            sin_cos,
-        }
+            sin_cos: Vec::with_capacity(RESERVED_NODES),
+        };
+        tree.reset(root);
+        tree
     }
 
     /// Makes `self` the tree of `root` alone, as [`Tree::new`] would, keeping
