@@ -226,7 +226,9 @@ mod tests {
 
     /// The circles, rectangle and polygons of the `obstacles` preset.
     fn preset_obstacles() -> Vec<Obstacle> {
-        crate::config::Config::preset("obstacles").unwrap().obstacles
+        crate::config::Config::preset("obstacles")
+            .unwrap()
+            .obstacles
     }
 
     #[test]
