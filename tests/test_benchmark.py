@@ -170,3 +170,24 @@ def test_script_reports_a_failure_in_one_line(tmp_path: Path) -> None:
     assert run.stderr.strip().startswith("benchmark.py: mpe2 ")
     assert "simple_spread_v4, simple_spread_v3" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def test_scaling_runs_briefly_and_writes_every_case(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [sys.executable, str(BASELINES / "scaling.py"), "--quick", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = json.loads((tmp_path / "scaling.json").read_text())
+    assert [(r["axis"], r["n_agents"], r["grid"]) for r in rows] == [
+        ("n", 3, [20, 10]),
+        ("n", 6, [20, 10]),
+        ("grid", 6, [20, 10]),
+        ("grid", 6, [40, 20]),
+    ]
+    for row in rows:
+        assert all(row[k] > 0 for k in ("core_obs", "vector_env", "planner"))
+    assert "| n | 3 |" in done.stdout

@@ -309,7 +309,11 @@ def test_ci_runs_the_readme_test_command() -> None:
     assert command[0].startswith("pip install")
     for part in command[1:]:
         assert part in ci, f"{part!r} of the README's test command is not a line of .ci/run"
-    for script in ("baselines/benchmark.py --quick", "baselines/compare.py --quick"):
+    for script in (
+        "baselines/benchmark.py --quick",
+        "baselines/scaling.py --quick",
+        "baselines/compare.py --quick",
+    ):
         assert any(script in line for line in ci), f".ci/run does not run {script}"
 
 
