@@ -204,16 +204,15 @@ impl Egocentric {
         let (c, s) = (obs[2], obs[3]);
         let eta = &obs[POSE_LEN..POSE_LEN + cells];
         let (map, rest) = out.split_at_mut(2 * BINS);
-        self.map_bins(px, py, c, s, eta, map);
         let (walls, rest) = rest.split_at_mut(RAY_ANGLES.len());
-        self.walls(px, py, c, s, walls);
         let (neighbors, rest) = rest.split_at_mut(NEIGHBOR_FEATURES * self.layout.k);
         let (targets, prior_mass) = rest.split_at_mut(TARGET_FEATURES * self.layout.m);
-        if self.layout.prior {
+        let prior = self.layout.prior.then(|| {
             let start = self.layout.prior_start();
-            let prior = &obs[start..start + cells];
-            self.prior_bins(px, py, c, s, eta, prior, prior_mass);
-        }
+            &obs[start..start + cells]
+        });
+        self.map_bins(px, py, c, s, eta, prior, map, prior_mass);
+        self.walls(px, py, c, s, walls);
         let slots = &obs[POSE_LEN + cells..POSE_LEN + cells + NEIGHBOR_LEN * self.layout.k];
         for (slot, f) in slots
             .chunks_exact(NEIGHBOR_LEN)
@@ -255,14 +254,31 @@ impl Egocentric {
         bin
     }
 
-    /// Mean and mass of `eta` per bin; sums in float64, cell by cell in the map's order.
-    fn map_bins(&self, px: f32, py: f32, c: f32, s: f32, eta: &[f32], out: &mut [f32]) {
+    /// Mean and mass of `eta` per bin into `out`, and with a `prior` `BINS` times the sum of
+    /// `eta` times the prior per bin into `prior_out`; each cell binned once (its `atan2` is
+    /// most of the cost), the sums in float64, cell by cell in the map's order.
+    #[allow(clippy::too_many_arguments)]
+    fn map_bins(
+        &self,
+        px: f32,
+        py: f32,
+        c: f32,
+        s: f32,
+        eta: &[f32],
+        prior: Option<&[f32]>,
+        out: &mut [f32],
+        prior_out: &mut [f32],
+    ) {
         let mut sums = [0.0f64; BINS];
         let mut counts = [0u32; BINS];
-        for ((&x, &y), &e) in self.cell_x.iter().zip(&self.cell_y).zip(eta) {
+        let mut weighted = [0.0f64; BINS];
+        for (k, ((&x, &y), &e)) in self.cell_x.iter().zip(&self.cell_y).zip(eta).enumerate() {
             let bin = self.bin(px, py, c, s, x, y);
             sums[bin] += f64::from(e);
             counts[bin] += 1;
+            if let Some(p) = prior {
+                weighted[bin] += f64::from(e) * f64::from(p[k]);
+            }
         }
         let per_bin = BINS as f64 / self.layout.cells() as f64;
         let (mean, mass) = out.split_at_mut(BINS);
@@ -270,26 +286,10 @@ impl Egocentric {
             mean[b] = (sums[b] / f64::from(counts[b].max(1))) as f32;
             mass[b] = (sums[b] * per_bin) as f32;
         }
-    }
-
-    /// `BINS` times the sum of `eta` times the prior per bin, in float64 in the map's order.
-    #[allow(clippy::too_many_arguments)]
-    fn prior_bins(
-        &self,
-        px: f32,
-        py: f32,
-        c: f32,
-        s: f32,
-        eta: &[f32],
-        prior: &[f32],
-        out: &mut [f32],
-    ) {
-        let mut sums = [0.0f64; BINS];
-        for (((&x, &y), &e), &p) in self.cell_x.iter().zip(&self.cell_y).zip(eta).zip(prior) {
-            sums[self.bin(px, py, c, s, x, y)] += f64::from(e) * f64::from(p);
-        }
-        for (f, sum) in out.iter_mut().zip(sums) {
-            *f = (sum * BINS as f64) as f32;
+        if prior.is_some() {
+            for (f, sum) in prior_out.iter_mut().zip(weighted) {
+                *f = (sum * BINS as f64) as f32;
+            }
         }
     }
 
