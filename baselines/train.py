@@ -1,4 +1,4 @@
-"""Parameter-sharing PPO on the vector environment; exports the actor for numpy inference.
+r"""Parameter-sharing PPO on the vector environment; exports the actor for numpy inference.
 
 Usage::
 
@@ -46,20 +46,30 @@ evaluation with the lowest ``M'[eta]``), ``learning_curves.png``, ``summary.json
 (``--export-which final``: ``policy.npz``) to PATH at the end, e.g. into
 ``coopsearch_env/weights/`` for the shipped ``learned`` / ``learned-hybrid`` policies.
 
-Each shipped policy (``coopsearch_env/weights/``) records the command that made it in its
-file. To train them with the egocentric features (recommended)::
+Across the scenario suite (lean learner only): ``--suite`` trains on a mixture of every preset
+at n = 4, 6, 8 and 10 with sigma cycling 0, 2, 4 (``SUITE_PRESETS`` and kin, ``--num-envs``
+sub-environments each; the evaluations stay on the config of ``--agents``, ``--sigma`` and
+``--config``). ``--init-from NPZ`` starts the actor from an exported one (a control actor starts
+a hybrid one: its controls copied, the planner flag's weights 0 and its bias ``--gate-bias``),
+``--critic-warmup N`` trains the critic alone for the first N rollouts, and ``--plan-cost C``
+makes the learner (not the environment) pay C per agent-step that asks for the planner.
 
-    python baselines/train.py --action-mode control --features egocentric \
-        --total-steps 20000000 --out results/train/learned \
-        --export coopsearch_env/weights/learned.npz
-    python baselines/train.py --action-mode hybrid --features egocentric \
-        --total-steps 10000000 --out results/train/learned-hybrid \
-        --export coopsearch_env/weights/learned-hybrid.npz
+Each shipped policy (``coopsearch_env/weights/``) records the command that made it in its
+file, and ``coopsearch_env.learned.TRAIN_COMMANDS`` gives both: they were trained across the
+suite with the range sensor and the prior in the observation, five seeds each
+(``baselines/runs/``; docs/training.md, "Training across the suite")::
+
+    python baselines/train.py --learner lean --suite --action-mode control --num-envs 4 \
+        --total-steps 8000000 --eval-every 1000000 --eval-episodes 32 --features egocentric \
+        --config obs_rays=16 --config obs_prior=true --seed 1 --out results/train/learned
+    python baselines/train.py --learner lean --suite --action-mode hybrid \
+        --init-from baselines/runs/learned/seed3.npz --critic-warmup 2 --plan-cost 0.002 \
+        --num-envs 4 --total-steps 1600000 --eval-every 400000 --eval-episodes 16 \
+        --features egocentric --config obs_rays=16 --config obs_prior=true --seed 3 \
+        --out results/train/learned-hybrid
 
 (on the raw observation, ``--features none``, PPO learns far slower here: held-out M'[eta]
-0.50 against 0.38 after 1.5 M agent-steps). The files shipped now were trained with
-``--features none``, the default then, so the command each records (and the README's) reads
-as ``--features none`` today.
+0.50 against 0.38 after 1.5 M agent-steps on the default world).
 
 Needs the ``[train]`` extra (``pip install "coopsearch-env[train]"``: torch,
 stable-baselines3 and matplotlib for the figure, imported before anything runs; tqdm for the
