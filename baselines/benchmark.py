@@ -151,9 +151,10 @@ def time_parallel_env(env: Any, steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def time_planner_team(n: int, steps: int, seed: int) -> float:
-    """Env steps per second with every agent on the IDC planner (``"hybrid"``, a[2] = 1)."""
-    env = coopsearch_env.parallel_env(n_agents=n, max_steps=EPISODE_STEPS)
+def time_planner_team(n: int, steps: int, seed: int, **config: Any) -> float:
+    """Env steps per second with every agent on the IDC planner (``"hybrid"``, a[2] = 1);
+    ``config``: other env fields (``max_steps`` defaults to ``EPISODE_STEPS``)."""
+    env = coopsearch_env.parallel_env(n_agents=n, **{"max_steps": EPISODE_STEPS, **config})
     plan = dict.fromkeys(env.possible_agents, np.array([0.0, 0.0, 1.0], dtype=np.float32))
     env.reset(seed=seed)
     start = time.perf_counter()

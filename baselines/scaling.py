@@ -27,11 +27,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 BASELINES = Path(__file__).resolve().parent
 if str(BASELINES) not in sys.path:
@@ -93,15 +90,9 @@ def vector_rate(config: dict[str, Any], num_envs: int, steps: int, seed: int) ->
 
 def planner_rate(config: dict[str, Any], steps: int, seed: int) -> float:
     """Agent-steps per second of the ParallelEnv with every agent on the IDC planner."""
-    env = coopsearch_env.parallel_env(**config)
-    plan = dict.fromkeys(env.possible_agents, np.array([0.0, 0.0, 1.0], dtype=np.float32))
-    env.reset(seed=seed)
-    start = time.perf_counter()
-    for _ in range(steps):
-        if not env.agents:
-            env.reset()
-        env.step(plan)
-    return steps * config["n_agents"] / (time.perf_counter() - start)
+    fields = {k: v for k, v in config.items() if k != "n_agents"}
+    n = config["n_agents"]
+    return n * benchmark.time_planner_team(n, steps, seed, **fields)
 
 
 def measure(args: argparse.Namespace) -> list[dict[str, Any]]:
