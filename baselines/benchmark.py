@@ -182,17 +182,17 @@ def _time_steps(step: Callable[[Any], object], plan: Sequence[Any], steps: int) 
 
 
 def time_vector_env(
-    n: int, num_envs: int, steps: int, seed: int, num_threads: int, copy: bool
+    n: int, num_envs: int, steps: int, seed: int, num_threads: int, copy: bool, **config: Any
 ) -> float:
     """Env steps per second (sub-environment steps) of ``vector_env`` under pre-drawn random
-    controls."""
+    controls; ``config``: other env fields (``max_steps`` defaults to ``EPISODE_STEPS``)."""
     env = coopsearch_env.vector_env(
         num_envs,
         num_threads=num_threads,
         copy=copy,
         n_agents=n,
-        max_steps=EPISODE_STEPS,
         action_mode="control",
+        **{"max_steps": EPISODE_STEPS, **config},
     )
     space = env.single_action_space
     plan = _action_pool(space.low, space.high, (num_envs, n, *space.shape), seed)

@@ -261,7 +261,6 @@ class EnvMix:
                     f"{env.config.action_mode!r} is not one of 'control', 'hybrid'"
                 )
         first = self.envs[0]
-        self.config = first.config
         self.layout = ObsLayout.from_config(first.config)
         self.obs_dim = first.obs_dim
         shape = first.single_action_space.shape
@@ -530,12 +529,12 @@ class LeanPPO:
             for first in range(0, size, s.batch_size):
                 idx = order[first : first + s.batch_size]
                 x = torch.index_select(obs, 0, idx, out=x_buffer[: len(idx)])  # no allocation
-                mean = net.mean(x)
+                mean, values = net.mean(x), net.value(x)
                 loss, parts = ppo_loss(
                     net.log_prob(actions[idx], mean),
                     old_log_prob[idx],
                     advantages[idx],
-                    net.value(x),
+                    values,
                     returns[idx],
                     net.entropy(),
                     s.clip_range,
@@ -547,7 +546,7 @@ class LeanPPO:
                     stop = True
                     break
                 if critic_only:
-                    loss = s.vf_coef * torch.mean(torch.square(returns[idx] - net.value(x)))
+                    loss = s.vf_coef * torch.mean(torch.square(returns[idx] - values))
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()  # type: ignore[no-untyped-call]
                 nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm)

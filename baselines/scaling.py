@@ -75,17 +75,9 @@ def core_rate(config: dict[str, Any], steps: int, seed: int, runs: int) -> float
 
 def vector_rate(config: dict[str, Any], num_envs: int, steps: int, seed: int) -> float:
     """Agent-steps per second of the vector env, one thread, ``copy=False``."""
-    env = coopsearch_env.vector_env(
-        num_envs, num_threads=1, copy=False, action_mode="control", **config
-    )
-    space = env.single_action_space
-    plan = benchmark._action_pool(
-        space.low, space.high, (num_envs, config["n_agents"], *space.shape), seed
-    )
-    env.reset(seed=seed)
-    seconds = benchmark._time_steps(env.step, plan, steps)
-    env.close()
-    return steps * num_envs * config["n_agents"] / seconds
+    fields = {k: v for k, v in config.items() if k != "n_agents"}
+    n = config["n_agents"]
+    return n * benchmark.time_vector_env(n, num_envs, steps, seed, 1, False, **fields)
 
 
 def planner_rate(config: dict[str, Any], steps: int, seed: int) -> float:
