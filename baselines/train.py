@@ -1107,12 +1107,10 @@ class LeanTrainer(Trainer):
     def setup(self, resume: bool) -> None:
         require(LEAN_NEEDS, TrainError)
         import torch
-        from ppo import LeanPPO
+        from ppo import EnvMix, LeanPPO
 
         torch.set_num_threads(self.args.torch_threads)
         args = self.args
-        from ppo import EnvMix
-
         settings = lean_settings(args)
         envs = [
             CoopSearchVectorEnv(

@@ -46,6 +46,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from coopsearch_env import _core
+from coopsearch_env._scripted import driven_agents
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
 
 __all__ = [
@@ -678,13 +679,7 @@ class LearnedPolicy:
             obs_space = env.single_observation_space
             self.agents = list(getattr(env, "possible_agents", []))
         else:
-            names = list(env.possible_agents if agents is None else agents)
-            unknown = [a for a in names if a not in env.possible_agents]
-            if unknown:
-                raise ValueError(
-                    f"unknown agents {unknown}; agents are {', '.join(env.possible_agents)}"
-                )
-            self.agents = names
+            self.agents = names = driven_agents(env, agents)
             space = env.action_space(names[0])
             obs_space = env.observation_space(names[0])
         self.mode = _env_mode(env, space)
