@@ -410,7 +410,7 @@ class LeanPPO:
         self._act = np.empty((n, a), dtype=np.float32)
 
     # -------------------------------------------------------------------- observations
-    def _inputs(self, obs: np.ndarray, update: bool) -> torch.Tensor:
+    def inputs(self, obs: np.ndarray, update: bool) -> torch.Tensor:
         """The network's input for raw observations ``(..., obs_dim)``: features appended,
         then (with ``normalize_obs``) the running statistics updated if ``update`` and
         applied, in float64 as SB3's ``VecNormalize``."""
@@ -431,7 +431,7 @@ class LeanPPO:
         does (``update_stats=False``: the observation statistics are left as they are, for a
         resumed run whose statistics were saved after this very reset)."""
         obs = self.env.reset(seed)
-        self._obs = self._inputs(obs, update=update_stats)
+        self._obs = self.inputs(obs, update=update_stats)
         self._starts = torch.ones(self.slots, device=self.device)
         self.discounted[:] = 0.0
         self._returns[:] = 0.0
@@ -463,7 +463,7 @@ class LeanPPO:
             step = env.step(self._act)
             raw = step.rewards.astype(np.float64)
             done = step.terminated | step.truncated
-            self._obs = self._inputs(step.obs, update=True)
+            self._obs = self.inputs(step.obs, update=True)
             learned = raw
             if s.plan_cost and self.action_dim == 3:
                 learned = raw - s.plan_cost * (self._act[:, 2] > 0.0)
@@ -479,7 +479,7 @@ class LeanPPO:
             if len(step.cut_slots):  # bootstrap from the last observation, as SB3 does
                 end = clock()
                 with torch.no_grad():
-                    tail = net.value(self._inputs(step.cut_obs, update=False))
+                    tail = net.value(self.inputs(step.cut_obs, update=False))
                 reward[torch.from_numpy(step.cut_slots).to(self.device)] += s.gamma * tail
                 self.timings["inference_s"] += clock() - end
             if len(step.finished_slots):

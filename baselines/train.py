@@ -120,6 +120,9 @@ from coopsearch_env.vector import CoopSearchVectorEnv
 EVAL_SEED = 10_000_000
 #: Training sub-environments are seeded in [TRAIN_SEED_BASE, 2 * TRAIN_SEED_BASE).
 TRAIN_SEED_BASE = 1 << 62
+#: The checkpoint number whose training seed starts ``--imitate``'s demonstrations (no run
+#: reaches it, so they never share an episode with PPO's rollouts).
+IMITATION_CHECKPOINT = 1 << 30
 #: Options that do not change the run (so they may differ between a run and its resume).
 RUN_ONLY = (
     "resume",
@@ -304,6 +307,21 @@ def build_parser() -> argparse.ArgumentParser:
         "so that a random critic does not undo the actor it starts from)",
     )
     run.add_argument(
+        "--imitate",
+        type=int,
+        default=0,
+        metavar="AGENT_STEPS",
+        help="lean, control only: before PPO, fit the actor to about AGENT_STEPS of IDC's "
+        "actions on the run's own configs (behaviour cloning, baselines/imitation.py; the "
+        "actor never plans); 0: PPO from random weights",
+    )
+    run.add_argument(
+        "--imitate-epochs", type=_positive_int, default=30, help="passes over the demonstrations"
+    )
+    run.add_argument(
+        "--imitate-lr", type=float, default=1e-3, help="Adam's step size for the cloning"
+    )
+    run.add_argument(
         "--learner",
         choices=["sb3", "lean"],
         default="sb3",
@@ -362,6 +380,15 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for name in ("gamma", "gae_lambda"):
         if getattr(args, name) > 1:
             raise TrainError(f"--{name.replace('_', '-')} must be in [0, 1]")
+    if args.imitate < 0:
+        raise TrainError(f"--imitate must be >= 0 agent-steps, got {args.imitate}")
+    if not (math.isfinite(args.imitate_lr) and args.imitate_lr > 0):
+        raise TrainError(f"--imitate-lr must be finite and > 0, got {args.imitate_lr}")
+    if args.imitate and (args.action_mode != "control" or args.init_from is not None):
+        raise TrainError(
+            "--imitate clones IDC into a control actor: only with --action-mode control and "
+            "without --init-from"
+        )
     if args.critic_warmup < 0:
         raise TrainError(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
     if not (math.isfinite(args.plan_cost) and args.plan_cost >= 0):
@@ -369,7 +396,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     if args.learner != "lean":
         given = [o for o, v in (("--suite", args.suite), ("--init-from", args.init_from),
                                 ("--critic-warmup", args.critic_warmup),
-                                ("--plan-cost", args.plan_cost)) if v]  # fmt: skip
+                                ("--plan-cost", args.plan_cost),
+                                ("--imitate", args.imitate)) if v]  # fmt: skip
         if given:
             raise TrainError(f"{', '.join(given)}: only with --learner lean")
     return learner_defaults(args)
@@ -654,6 +682,8 @@ class RunState:
     best_step: int = -1
     best_value: float = math.inf
     evaluations: list[dict[str, float]] = field(default_factory=list)
+    #: ``--imitate``: the demonstrations, the fit's seconds and losses.
+    imitation: dict[str, Any] = field(default_factory=dict)
 
 
 class Trainer:
@@ -950,6 +980,7 @@ class Trainer:
             "options": run_options(self.args),
             "versions": _versions(),
             "eval_seeds": [EVAL_SEED, EVAL_SEED + self.args.eval_episodes - 1],
+            **({"imitation": self.state.imitation} if self.state.imitation else {}),
         }
 
     def export_weights(self) -> LearnedWeights:
@@ -1128,6 +1159,8 @@ class LeanTrainer(Trainer):
                 self.model.init_actor(load_weights(args.init_from), args.gate_bias)
         except (ValueError, OSError) as exc:
             raise TrainError(f"{exc}") from None
+        if args.imitate and not resume:
+            self.state.imitation = self._imitate()
         if resume:
             folder, rng = self._load_run_state()
             state = torch.load(
@@ -1137,6 +1170,33 @@ class LeanTrainer(Trainer):
             self._resume_from(rng)
         else:
             self._start_fresh()
+
+    def _imitate(self) -> dict[str, Any]:
+        """The actor cloned from IDC's demonstrations (``--imitate``); what was done."""
+        from imitation import clone_actor, planner_demonstrations
+
+        args, start = self.args, time.perf_counter()
+        configs = [config for _, config in self.members]
+        seed = train_seed(args.seed, IMITATION_CHECKPOINT)
+        obs, actions = planner_demonstrations(
+            configs, args.num_envs, args.imitate, seed, args.num_threads
+        )
+        collected = time.perf_counter() - start
+        losses = clone_actor(self.model, obs, actions, args.imitate_epochs, args.imitate_lr)
+        done = {
+            "demonstrations": len(obs),
+            "collect_s": round(collected, 1),
+            "fit_s": round(time.perf_counter() - start - collected, 1),
+            "first_loss": round(losses[0], 5),
+            "last_loss": round(losses[-1], 5),
+        }
+        print(
+            f"cloned IDC: {len(obs):,} demonstrations in {done['collect_s']} s, "
+            f"{len(losses)} epochs in {done['fit_s']} s, loss {losses[0]:.4f} -> "
+            f"{losses[-1]:.4f}",
+            flush=True,
+        )
+        return done
 
     def _restart_envs(self, reset_stats: bool) -> None:
         self.model.reset(train_seed(self.args.seed, self.state.checkpoint), reset_stats)

@@ -166,7 +166,7 @@ def test_the_exported_actor_is_the_networks_mean_action() -> None:
     raw = np.random.default_rng(0).uniform(0, 1, (50, learner.obs_dim)).astype(np.float32)
     raw[:, 2], raw[:, 3] = np.cos(raw[:, 4] * 6), np.sin(raw[:, 4] * 6)  # a valid heading
     with torch.no_grad():
-        expected = learner.net.mean(learner._inputs(raw, update=False)).clamp(-1, 1).numpy()
+        expected = learner.net.mean(learner.inputs(raw, update=False)).clamp(-1, 1).numpy()
     np.testing.assert_allclose(weights.forward(raw), expected, atol=1e-5)
 
 
@@ -208,7 +208,7 @@ def test_a_control_actor_starts_a_hybrid_one_with_its_controls_and_a_set_gate() 
     raw = np.random.default_rng(1).uniform(0, 1, (40, hybrid.obs_dim)).astype(np.float32)
     raw[:, 2], raw[:, 3] = np.cos(raw[:, 4] * 6), np.sin(raw[:, 4] * 6)
     with torch.no_grad():
-        mean = hybrid.net.mean(hybrid._inputs(raw, update=False)).numpy()
+        mean = hybrid.net.mean(hybrid.inputs(raw, update=False)).numpy()
     np.testing.assert_allclose(mean[:, :2], weights.forward(raw), atol=1e-5)
     np.testing.assert_array_equal(mean[:, 2], -0.5)
     # other layers or features are refused by name
@@ -294,6 +294,34 @@ def test_train_py_lean_resumes_bit_for_bit(trained: Path, tmp_path: Path) -> Non
     assert [r["mean_uncertainty"] for r in _evals(trained)] == [
         r["mean_uncertainty"] for r in _evals(out)
     ]
+
+
+def test_train_py_imitate_starts_ppo_from_idcs_actions_and_resumes_without_cloning_again(
+    trained: Path, tmp_path: Path
+) -> None:
+    cloned = [*TINY, "--imitate", "6000", "--imitate-epochs", "60", "--critic-warmup", "1"]
+    done = run_train(*cloned, "--out", tmp_path / "whole")
+    assert done.returncode == 0, done.stderr
+    # 6,000 agent-steps of IDC but the 120 ending an episode (the next observation is the
+    # new episode's)
+    assert "cloned IDC: 5,880 demonstrations" in done.stdout
+    meta = load_weights(tmp_path / "whole" / "policy.npz").metadata
+    assert meta["imitation"]["demonstrations"] == 5880
+    assert meta["imitation"]["last_loss"] < 0.5 * meta["imitation"]["first_loss"]
+    # before any PPO step the cloned actor already sweeps (0.15; IDC itself 0.11): the
+    # untrained one leaves 0.37
+    untrained, start = _evals(trained)[0], _evals(tmp_path / "whole")[0]
+    assert float(start["mean_uncertainty"]) < float(untrained["mean_uncertainty"]) - 0.1
+    stopped = run_train(*cloned, "--out", tmp_path / "split", "--stop-after", "2000")
+    resumed = run_train(*cloned, "--out", tmp_path / "split", "--resume")
+    assert stopped.returncode == resumed.returncode == 0, resumed.stderr
+    assert "cloned IDC" not in resumed.stdout
+    a, b = (load_weights(tmp_path / run / "policy.npz") for run in ("whole", "split"))
+    for wa, wb in zip(a.weights + a.biases, b.weights + b.biases, strict=True):
+        np.testing.assert_array_equal(wa, wb)
+    assert b.metadata["imitation"] == meta["imitation"] | {
+        k: b.metadata["imitation"][k] for k in ("collect_s", "fit_s")
+    }
 
 
 def test_each_learner_has_its_own_ppo_defaults_unless_given() -> None:

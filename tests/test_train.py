@@ -280,6 +280,9 @@ def test_the_default_features_are_the_recommended_egocentric_ones() -> None:
         (["--total-steps", "ten"], "--total-steps: 'ten' is not an integer"),
         (["--gamma", "1.5"], "--gamma must be in [0, 1]"),
         (["--seed", "-1"], "--seed must be >= 0"),
+        (["--imitate", "-5"], "--imitate must be >= 0 agent-steps"),
+        (["--imitate", "900", "--action-mode", "hybrid"], "only with --action-mode control"),
+        (["--imitate", "900"], "--imitate: only with --learner lean"),
         (["--bogus"], "unrecognized arguments: --bogus"),
     ],
 )
