@@ -192,180 +192,295 @@ pub fn plan<R: Rng + ?Sized>(
     settings: &PlannerSettings,
     rng: &mut R,
 ) -> Plan {
-    let cfg = input.config;
-    let (grid, world) = (input.grid, input.world);
-    let car = Car::from_config(cfg);
-    // The decision's own buffers, reused from the thread's last decision
-    // (returned below; a fallback plan simply leaves them to be made afresh).
-    let mut scratch = SCRATCH.with(|s| std::mem::take(&mut *s.borrow_mut()));
-    let mut eta = std::mem::take(&mut scratch.eta);
-    agent_etas_into(input.map, grid.len(), input.time, cfg.tau, &mut eta);
-    if let Some(prior) = input.prior {
-        // With a prior, each cell's uncertainty counts in proportion to the
-        // probability of a target in it (relative to a flat prior): the
-        // sampler, the branch gains and the guesses all see `eta_c * p_c * cells`.
-        let cells = grid.len() as f64;
-        for (e, p) in eta.iter_mut().zip(prior) {
-            *e *= p * cells;
-        }
-    }
+    let (cfg, grid, world) = (input.config, input.grid, input.world);
+    let rules = VariantRules::resolve(settings, cfg);
+    let mut scratch = Scratch::take();
+    let eta = weighted_etas(input, std::mem::take(&mut scratch.eta));
+    let cumulative = std::mem::take(&mut scratch.cumulative);
     let sampler = Sampler::new_in(
         grid,
         cfg.width,
         cfg.height,
         &eta,
         settings.sampling,
-        std::mem::take(&mut scratch.cumulative),
+        cumulative,
     );
-    let mut rrt = Rrt::new(
-        world,
-        car,
-        RrtSettings {
-            control_samples: settings.control_samples,
-            duration_steps: settings.duration_steps,
-            heading_weight: car.heading_weight(),
-        },
-    );
-    let paper = settings.variant == PlannerVariant::Paper;
-    let mut tree = match scratch.tree.take() {
-        Some(mut tree) => {
-            tree.reset(input.pose);
-            tree
-        }
-        None => Tree::new(input.pose),
-    };
-    if !paper {
+    let car = Car::from_config(cfg);
+    let mut rrt = Rrt::new(world, car, rrt_settings(settings, &car));
+
+    // 1. Build-RRT (`Flag = 0`) from the true pose.
+    let mut tree = scratch.tree_at(input.pose);
+    if rules.root_extremes {
         rrt.add_extremes(&mut tree);
     }
     rrt.grow(&mut tree, &sampler, settings.nodes, Growth::Tree, rng);
     let mut nodes_expanded = tree.len() - 1;
+
+    // 2. The candidates: `d` end nodes, each with its root-to-node branch.
     let gains = branch_gains(&tree, grid, &eta, cfg.sensor_radius);
-    let picks = if paper {
-        random_leaves(&tree, settings.branches, rng)
-    } else {
-        pick_candidates(&mut rrt, &tree, &gains, settings.branches)
+    let picks = match rules.candidates {
+        CandidateRule::RankedLive => pick_candidates(&mut rrt, &tree, &gains, settings.branches),
+        CandidateRule::RandomLeaves => random_leaves(&tree, settings.branches, rng),
     };
     if picks.is_empty() {
         return fallback(input, &car, nodes_expanded);
     }
-    let cells = (grid.len() as f64).max(1.0);
     let branches: Vec<(Vec<Pose>, Vec<Control>)> = picks.iter().map(|&k| tree.branch(k)).collect();
-    let horizon = branches.iter().map(|b| b.1.len()).max().unwrap_or(0);
 
-    // The paper grows every guess with the same `l` as the agent's own tree.
-    let guess_nodes = if paper {
-        settings.nodes
-    } else {
-        settings.guess_nodes
-    };
-    let mut guesses = Vec::with_capacity(input.perceived.len());
+    // 3. One guessed trajectory per perceived neighbour.
+    let horizon = branches.iter().map(|b| b.1.len()).max().unwrap_or(0);
     let mut guess_tree = scratch.guess_tree.take();
-    for seen in input.perceived {
-        guesses.push(match settings.neighbor_guess {
+    let guesses: Vec<Vec<Pose>> = input
+        .perceived
+        .iter()
+        .map(|seen| match settings.neighbor_guess {
             NeighborGuess::Rrt => {
-                let guess_tree = guess_tree.get_or_insert_with(|| Tree::new(seen.pose));
+                let into = guess_tree.get_or_insert_with(|| Tree::new(seen.pose));
                 let (states, grown) =
-                    rrt_guess_in(&mut rrt, &sampler, seen.pose, guess_nodes, rng, guess_tree);
+                    rrt_guess_in(&mut rrt, &sampler, seen.pose, rules.guess_nodes, rng, into);
                 nodes_expanded += grown;
                 states
             }
             NeighborGuess::ConstantVelocity => {
                 constant_velocity_guess(world, &car, seen.pose, seen.speed, horizon)
             }
-        });
-    }
+        })
+        .collect();
 
-    let positions = |states: &[Pose]| -> Vec<Vec2> { states.iter().map(Pose::position).collect() };
-    let guess_points: Vec<Vec<Vec2>> = guesses.iter().map(|g| positions(g)).collect();
-    let mut evaluations = 0;
-    let mut scores = Vec::with_capacity(branches.len());
-    let radius = positive_or_one(cfg.perception_radius());
-    let area = positive_or_one(cfg.width * cfg.height);
-    // The hull of the guesses, shared by every candidate's hull.
-    let mut guess_hull = Vec::new();
-    if settings.cost == PlannerCost::Hull && !guesses.is_empty() {
-        let mut all: Vec<Vec2> = guess_points.iter().flatten().copied().collect();
-        convex_hull_into(&mut all, &mut guess_hull);
-    }
-    // The paper variant's score is the bare cost: no weights, no other terms.
-    let (w_uncertainty, w_frechet, w_hull, w_separation, frechet_scale, hull_scale) = if paper {
-        (0.0, 1.0, 1.0, 0.0, 1.0, 1.0)
-    } else {
-        (
-            settings.weight_uncertainty,
-            settings.weight_frechet,
-            settings.weight_hull,
-            settings.weight_separation,
-            radius,
-            area,
-        )
-    };
-    let pairwise = settings.cost == PlannerCost::Frechet || w_separation > 0.0;
-    let (mut row, mut buffer, mut hull) = (Vec::new(), Vec::new(), Vec::new());
-    let mut removal_rates = Vec::with_capacity(branches.len());
-    for (k, (states, controls)) in branches.iter().enumerate() {
-        let points = positions(states);
-        // Fraction of the map's uncertainty removed per second of the branch.
-        let seconds = (controls.len().max(1) as f64) * cfg.dt;
-        let rate = gains[picks[k]] / cells / seconds;
-        removal_rates.push(rate);
-        if guesses.is_empty() {
-            // Nobody perceived: the uncertainty term decides, whatever its weight;
-            // the paper gives no rule, so its candidates tie (the first is driven).
-            scores.push(if paper { 0.0 } else { rate });
-            continue;
-        }
-        let mut score = w_uncertainty * rate;
-        if pairwise {
-            evaluations += guess_points.len();
-        }
-        match settings.cost {
-            PlannerCost::Frechet => {
-                // Exact min over the guesses: each distance is abandoned as
-                // soon as it provably cannot beat the nearest so far.
-                let mut nearest = f64::INFINITY;
-                for g in &guess_points {
-                    nearest = nearest.min(discrete_frechet_below(&points, g, nearest, &mut row));
-                }
-                score += w_frechet * nearest / frechet_scale;
-            }
-            PlannerCost::Hull => {
-                buffer.clear();
-                buffer.extend_from_slice(&points);
-                buffer.extend_from_slice(&guess_hull);
-                convex_hull_into(&mut buffer, &mut hull);
-                evaluations += 1;
-                score += w_hull * polygon_area(&hull) / hull_scale;
-            }
-            PlannerCost::Uncertainty => {}
-        }
-        if w_separation > 0.0 {
-            let closest = guess_points
-                .iter()
-                .map(|g| closest_approach(&points, g))
-                .fold(f64::INFINITY, f64::min);
-            score += w_separation * closest.min(radius) / radius;
-        }
-        scores.push(score);
-    }
+    // 4. Score every candidate against the guesses; the argmax is driven.
+    let removal_rates: Vec<f64> = picks
+        .iter()
+        .zip(&branches)
+        .map(|(&k, (_, controls))| removal_rate(gains[k], controls.len(), grid.len(), cfg.dt))
+        .collect();
+    let mut scorer = Scorer::new(rules.score, &guesses);
+    let scores: Vec<f64> = branches
+        .iter()
+        .zip(&removal_rates)
+        .map(|((states, _), &rate)| scorer.score(states, rate))
+        .collect();
     let best = argmax(&scores);
-    let (chosen, controls) = branches[best].clone();
-    scratch.eta = eta;
-    scratch.cumulative = sampler.into_buffer();
-    scratch.tree = Some(tree);
-    scratch.guess_tree = guess_tree;
-    SCRATCH.with(|s| *s.borrow_mut() = scratch);
+
+    scratch.put_back(eta, sampler, tree, guess_tree);
     Plan {
-        controls,
-        chosen,
+        controls: branches[best].1.clone(),
+        chosen: branches[best].0.clone(),
         chosen_index: Some(best),
         candidates: branches.into_iter().map(|b| b.0).collect(),
         scores,
         removal_rates,
         guesses,
-        evaluations,
+        evaluations: scorer.evaluations,
         nodes_expanded,
     }
+}
+
+/// The tree-growing knobs of `settings` for `car`.
+fn rrt_settings(settings: &PlannerSettings, car: &Car) -> RrtSettings {
+    RrtSettings {
+        control_samples: settings.control_samples,
+        duration_steps: settings.duration_steps,
+        heading_weight: car.heading_weight(),
+    }
+}
+
+/// The fraction of the map's uncertainty (of `cells` cells) that a branch of
+/// `steps` steps of `dt` seconds removes per second, `gain` being what it removes.
+fn removal_rate(gain: f64, steps: usize, cells: usize, dt: f64) -> f64 {
+    let seconds = (steps.max(1) as f64) * dt;
+    gain / (cells as f64).max(1.0) / seconds
+}
+
+/// The agent's `eta` of every cell at the current time (into `eta`), each
+/// weighted by the prior when the scenario has one: with a prior, a cell's
+/// uncertainty counts in proportion to the probability of a target in it
+/// (relative to a flat prior), so the sampler, the branch gains and the
+/// guesses all see `eta_c * p_c * cells`.
+fn weighted_etas(input: &PlanInput<'_>, mut eta: Vec<f64>) -> Vec<f64> {
+    let cells = input.grid.len();
+    agent_etas_into(input.map, cells, input.time, input.config.tau, &mut eta);
+    if let Some(prior) = input.prior {
+        let cells = cells as f64;
+        for (e, p) in eta.iter_mut().zip(prior) {
+            *e *= p * cells;
+        }
+    }
+    eta
+}
+
+/// The rules that tell the two [`PlannerVariant`]s apart, resolved once per
+/// decision so that [`plan()`] itself is one loop for both.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct VariantRules {
+    /// Start the tree with the free extreme edges from the root
+    /// ([`Rrt::add_extremes`]) before sampling.
+    root_extremes: bool,
+    /// How the `d` candidates are picked from the tree.
+    candidates: CandidateRule,
+    /// Nodes of each RRT neighbour guess.
+    guess_nodes: usize,
+    /// How a candidate is scored.
+    score: ScoreRule,
+}
+
+/// How the candidates are picked from the agent's tree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CandidateRule {
+    /// The best live nodes by uncertainty removed per step ([`pick_candidates`]).
+    RankedLive,
+    /// Leaves drawn at random, as the paper does ([`random_leaves`]).
+    RandomLeaves,
+}
+
+/// The score `J_k` of a candidate: with neighbours,
+/// `uncertainty * u_k + frechet * min_j Frechet / frechet_scale` (or
+/// `+ hull * area / hull_scale`, by `cost`), plus
+/// `separation * min(closest, R) / R` when `separation > 0`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ScoreRule {
+    cost: PlannerCost,
+    uncertainty: f64,
+    frechet: f64,
+    hull: f64,
+    separation: f64,
+    frechet_scale: f64,
+    hull_scale: f64,
+    /// `R`, the perception radius (or 1), of the separation term.
+    separation_radius: f64,
+    /// With nobody perceived, `J_k = u_k` when true, otherwise every `J_k`
+    /// is 0 and the first candidate is driven.
+    rate_alone: bool,
+}
+
+impl VariantRules {
+    fn resolve(settings: &PlannerSettings, config: &Config) -> VariantRules {
+        let radius = positive_or_one(config.perception_radius());
+        let area = positive_or_one(config.width * config.height);
+        match settings.variant {
+            PlannerVariant::Tuned => VariantRules {
+                root_extremes: true,
+                candidates: CandidateRule::RankedLive,
+                guess_nodes: settings.guess_nodes,
+                score: ScoreRule {
+                    cost: settings.cost,
+                    uncertainty: settings.weight_uncertainty,
+                    frechet: settings.weight_frechet,
+                    hull: settings.weight_hull,
+                    separation: settings.weight_separation,
+                    frechet_scale: radius,
+                    hull_scale: area,
+                    separation_radius: radius,
+                    rate_alone: true,
+                },
+            },
+            // The paper's literal algorithm: a plain tree, random leaves,
+            // guesses as large as the agent's own tree, and the bare
+            // interaction cost (no weights, no other terms) as the score.
+            PlannerVariant::Paper => VariantRules {
+                root_extremes: false,
+                candidates: CandidateRule::RandomLeaves,
+                guess_nodes: settings.nodes,
+                score: ScoreRule {
+                    cost: settings.cost,
+                    uncertainty: 0.0,
+                    frechet: 1.0,
+                    hull: 1.0,
+                    separation: 0.0,
+                    frechet_scale: 1.0,
+                    hull_scale: 1.0,
+                    separation_radius: radius,
+                    rate_alone: false,
+                },
+            },
+        }
+    }
+}
+
+/// Scores candidates against one decision's guesses, counting the cost
+/// evaluations; its buffers serve every candidate.
+struct Scorer {
+    rule: ScoreRule,
+    /// The guesses' positions, in perceived order.
+    guesses: Vec<Vec<Vec2>>,
+    /// The hull of all the guesses (for the hull cost), shared by every
+    /// candidate's hull.
+    guess_hull: Vec<Vec2>,
+    /// Whether each candidate is compared with each guess.
+    pairwise: bool,
+    evaluations: usize,
+    row: Vec<f64>,
+    buffer: Vec<Vec2>,
+    hull: Vec<Vec2>,
+}
+
+impl Scorer {
+    fn new(rule: ScoreRule, guesses: &[Vec<Pose>]) -> Scorer {
+        let guesses: Vec<Vec<Vec2>> = guesses.iter().map(|g| positions(g)).collect();
+        let mut guess_hull = Vec::new();
+        if rule.cost == PlannerCost::Hull && !guesses.is_empty() {
+            let mut all: Vec<Vec2> = guesses.iter().flatten().copied().collect();
+            convex_hull_into(&mut all, &mut guess_hull);
+        }
+        Scorer {
+            rule,
+            guesses,
+            guess_hull,
+            pairwise: rule.cost == PlannerCost::Frechet || rule.separation > 0.0,
+            evaluations: 0,
+            row: Vec::new(),
+            buffer: Vec::new(),
+            hull: Vec::new(),
+        }
+    }
+
+    /// `J_k` of the candidate through `states`, which removes `rate` of the
+    /// map's uncertainty per second.
+    fn score(&mut self, states: &[Pose], rate: f64) -> f64 {
+        let rule = self.rule;
+        if self.guesses.is_empty() {
+            return if rule.rate_alone { rate } else { 0.0 };
+        }
+        let points = positions(states);
+        let mut score = rule.uncertainty * rate;
+        if self.pairwise {
+            self.evaluations += self.guesses.len();
+        }
+        match rule.cost {
+            PlannerCost::Frechet => {
+                // Exact min over the guesses: each distance is abandoned as
+                // soon as it provably cannot beat the nearest so far.
+                let mut nearest = f64::INFINITY;
+                for g in &self.guesses {
+                    nearest =
+                        nearest.min(discrete_frechet_below(&points, g, nearest, &mut self.row));
+                }
+                score += rule.frechet * nearest / rule.frechet_scale;
+            }
+            PlannerCost::Hull => {
+                self.buffer.clear();
+                self.buffer.extend_from_slice(&points);
+                self.buffer.extend_from_slice(&self.guess_hull);
+                convex_hull_into(&mut self.buffer, &mut self.hull);
+                self.evaluations += 1;
+                score += rule.hull * polygon_area(&self.hull) / rule.hull_scale;
+            }
+            PlannerCost::Uncertainty => {}
+        }
+        if rule.separation > 0.0 {
+            let radius = rule.separation_radius;
+            let closest = self
+                .guesses
+                .iter()
+                .map(|g| closest_approach(&points, g))
+                .fold(f64::INFINITY, f64::min);
+            score += rule.separation * closest.min(radius) / radius;
+        }
+        score
+    }
+}
+
+fn positions(states: &[Pose]) -> Vec<Vec2> {
+    states.iter().map(Pose::position).collect()
 }
 
 /// Entries of the per-thread memo of `eta` by gap (a power of two).
@@ -435,6 +550,38 @@ struct Scratch {
 
 thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+impl Scratch {
+    /// The thread's buffers, left empty in their place until
+    /// [`Scratch::put_back`] (a fallback plan does not put them back: the
+    /// next decision makes them afresh).
+    #[inline]
+    fn take() -> Scratch {
+        SCRATCH.with(|s| std::mem::take(&mut *s.borrow_mut()))
+    }
+
+    /// The kept tree (or a new one), reset to the single node `root`.
+    #[inline]
+    fn tree_at(&mut self, root: Pose) -> Tree {
+        match self.tree.take() {
+            Some(mut tree) => {
+                tree.reset(root);
+                tree
+            }
+            None => Tree::new(root),
+        }
+    }
+
+    /// Keeps a finished decision's buffers for the thread's next decision.
+    #[inline]
+    fn put_back(mut self, eta: Vec<f64>, sampler: Sampler, tree: Tree, guess_tree: Option<Tree>) {
+        self.eta = eta;
+        self.cumulative = sampler.into_buffer();
+        self.tree = Some(tree);
+        self.guess_tree = guess_tree;
+        SCRATCH.with(|s| *s.borrow_mut() = self);
+    }
 }
 
 /// The agent's `eta` at `time` for each of `cells` cells of `map` (1 for a
@@ -694,6 +841,39 @@ mod tests {
             assert_eq!(reused[n - 1 - k], fresh[k], "case {k}");
         }
         assert!(fresh.iter().any(|p| !p.guesses.is_empty()));
+    }
+
+    #[test]
+    fn the_paper_rules_read_none_of_the_tuned_only_settings() {
+        // The weights and the guess size are the tuned variant's: each one
+        // changes the tuned rules and none changes the paper's (whose guesses
+        // take the tree's node count instead).
+        let config = Config::default();
+        let base = PlannerSettings::from_config(&config);
+        let changes: [fn(&mut PlannerSettings); 5] = [
+            |s| s.weight_uncertainty += 1.0,
+            |s| s.weight_frechet += 1.0,
+            |s| s.weight_hull += 1.0,
+            |s| s.weight_separation += 1.0,
+            |s| s.guess_nodes += 1,
+        ];
+        let with = |variant, change: Option<fn(&mut PlannerSettings)>| {
+            let mut s = PlannerSettings { variant, ..base };
+            if let Some(change) = change {
+                change(&mut s);
+            }
+            VariantRules::resolve(&s, &config)
+        };
+        for (k, &change) in changes.iter().enumerate() {
+            let tuned = PlannerVariant::Tuned;
+            assert_ne!(with(tuned, Some(change)), with(tuned, None), "change {k}");
+            let paper = PlannerVariant::Paper;
+            assert_eq!(with(paper, Some(change)), with(paper, None), "change {k}");
+        }
+        let paper = with(PlannerVariant::Paper, None);
+        assert_eq!(paper.guess_nodes, base.nodes);
+        assert!(!paper.root_extremes && paper.candidates == CandidateRule::RandomLeaves);
+        assert!(with(PlannerVariant::Tuned, None).root_extremes);
     }
 
     #[test]
