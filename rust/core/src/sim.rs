@@ -1,6 +1,11 @@
 //! The stepping core: all agents advance in one call, then sensing, targets,
 //! contacts, maps, rewards and metrics are updated (SPEC sections 1-6).
 //!
+//! The [`Simulator`] is the world: it steps the cars, the scans, the targets
+//! and the maps, and measures what each agent did. The task's rules (the
+//! reward terms, the rewards and the end of an episode) are in [`task`]; the
+//! checks of loaded snapshots in `snapshot`.
+//!
 //! Within a step each agent's arc is sampled at `scan_substeps` instants evenly
 //! spaced in time; scans, detections and contacts happen at those instants, in
 //! time order, so a fast agent does not skip cells and a cell scanned twice in
@@ -13,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::action::AgentAction;
 use crate::action::{ActionDecoder, Actions};
-use crate::config::{Config, MapSharing, RewardMode};
+use crate::config::{Config, MapSharing};
 use crate::dynamics::{Arc, Control, Pose};
 use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
@@ -29,33 +34,12 @@ use crate::uncertainty::{EtaTable, ScanMap, NEVER};
 use crate::world::{Drive, World};
 
 mod snapshot;
+pub mod task;
+
+pub use task::RewardTerms;
 
 /// Controls may exceed their range by this (relative) rounding slack; they are clamped.
 const CONTROL_SLACK: f64 = 1e-9;
-
-/// The reward terms of one agent in one step, weighted (penalties negative).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct RewardTerms {
-    pub uncertainty: f64,
-    pub target: f64,
-    pub agent_collision: f64,
-    pub obstacle_collision: f64,
-}
-
-impl RewardTerms {
-    pub fn total(&self) -> f64 {
-        self.uncertainty + self.target + self.agent_collision + self.obstacle_collision
-    }
-
-    pub fn as_array(&self) -> [f64; 4] {
-        [
-            self.uncertainty,
-            self.target,
-            self.agent_collision,
-            self.obstacle_collision,
-        ]
-    }
-}
 
 /// What one step produced.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -482,7 +466,7 @@ impl Simulator {
         self.finish_metrics(t1);
         self.update_perception();
         self.share_perceived_footprints(t1);
-        self.assign_rewards(&removed, &strength, &mut out);
+        task::assign_rewards(&self.config, &removed, &strength, &mut out);
         let s = &mut self.scratch;
         (s.arcs, s.drives, s.removed, s.strength) = (arcs, drives, removed, strength);
         Ok(out)
@@ -711,24 +695,6 @@ impl Simulator {
         }
     }
 
-    fn assign_rewards(&self, removed: &[f64], strength: &[f64], out: &mut StepOutcome) {
-        let cfg = &self.config;
-        for i in 0..cfg.n_agents {
-            out.terms[i] = RewardTerms {
-                uncertainty: cfg.reward_uncertainty * removed[i],
-                target: cfg.reward_target * strength[i],
-                agent_collision: -cfg.penalty_agent_collision * out.agent_collisions[i] as f64,
-                obstacle_collision: -cfg.penalty_obstacle_collision
-                    * out.obstacle_collisions[i] as f64,
-            };
-        }
-        let own: Vec<f64> = out.terms.iter().map(RewardTerms::total).collect();
-        out.rewards = match cfg.reward_mode {
-            RewardMode::Individual => own,
-            RewardMode::Team => vec![own.iter().sum(); cfg.n_agents],
-        };
-    }
-
     // ----- read access -----
 
     pub fn config(&self) -> &Config {
@@ -765,18 +731,15 @@ impl Simulator {
         instant as f64 * self.config.dt / self.config.scan_substeps as f64
     }
 
+    /// The episode has run its `max_steps` steps ([`task::is_truncated`]).
     pub fn is_truncated(&self) -> bool {
-        self.step >= self.config.max_steps
+        task::is_truncated(&self.config, self.step)
     }
 
-    /// Every target detected, with `terminate_on_all_detected` set. Never at
-    /// step 0, so that an episode whose targets are all in sight at the start
-    /// still has one step that reports its termination.
+    /// Every target detected, with `terminate_on_all_detected` set; never at
+    /// step 0 ([`task::is_terminated`]).
     pub fn is_terminated(&self) -> bool {
-        self.config.terminate_on_all_detected
-            && self.step > 0
-            && !self.targets.is_empty()
-            && self.metrics.first_detection.iter().all(Option::is_some)
+        task::is_terminated(&self.config, self.step, &self.metrics.first_detection)
     }
 
     pub fn is_done(&self) -> bool {
