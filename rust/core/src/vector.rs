@@ -711,4 +711,313 @@ mod tests {
             assert!(bytes > 1 << 20, "{bytes}");
         }
     }
+
+    /// A small world whose episodes end after `max_steps` steps, in the
+    /// control action mode (two numbers per agent).
+    fn small(max_steps: usize) -> Config {
+        Config {
+            n_agents: 2,
+            n_targets: 3,
+            max_steps,
+            action_mode: ActionMode::Control,
+            ..Config::default()
+        }
+    }
+
+    fn vector(max_steps: usize, e: usize, autoreset: Autoreset) -> VectorSim {
+        VectorSim::new(small(max_steps), e, autoreset, Some(2), 0).unwrap()
+    }
+
+    /// The caller's side of [`StepBuffers`]: one owned buffer of each.
+    #[derive(Debug, Clone)]
+    struct Owned {
+        obs: Vec<f32>,
+        rewards: Vec<f32>,
+        terminated: Vec<bool>,
+        truncated: Vec<bool>,
+        terms: Vec<f32>,
+        agent_collisions: Vec<i32>,
+        obstacle_collisions: Vec<i32>,
+        detections: Vec<i32>,
+        used_planner: Vec<bool>,
+        finished: Vec<bool>,
+        was_reset: Vec<bool>,
+        final_obs: Vec<f32>,
+        episode: Vec<f64>,
+    }
+
+    /// The buffers' names in the errors, in [`Owned::shorten`]'s order.
+    const BUFFER_NAMES: [&str; 13] = [
+        "observations",
+        "rewards",
+        "terminations",
+        "truncations",
+        "reward terms",
+        "agent collisions",
+        "obstacle collisions",
+        "detections",
+        "used_planner",
+        "finished",
+        "was_reset",
+        "final observations",
+        "episode metrics",
+    ];
+
+    impl Owned {
+        fn new(v: &VectorSim) -> Owned {
+            let (e, n, d) = (v.num_envs(), v.n_agents(), v.obs_dim());
+            Owned {
+                obs: vec![0.0; e * n * d],
+                rewards: vec![0.0; e * n],
+                terminated: vec![false; e * n],
+                truncated: vec![false; e * n],
+                terms: vec![0.0; e * n * 4],
+                agent_collisions: vec![0; e * n],
+                obstacle_collisions: vec![0; e * n],
+                detections: vec![0; e * n],
+                used_planner: vec![false; e * n],
+                finished: vec![false; e],
+                was_reset: vec![false; e],
+                final_obs: vec![0.0; e * n * d],
+                episode: vec![0.0; e * v.metric_names().len()],
+            }
+        }
+
+        /// Buffer `k` one entry short; its length before.
+        fn shorten(&mut self, k: usize) -> usize {
+            fn pop<T>(b: &mut Vec<T>) -> usize {
+                b.pop();
+                b.len() + 1
+            }
+            match k {
+                0 => pop(&mut self.obs),
+                1 => pop(&mut self.rewards),
+                2 => pop(&mut self.terminated),
+                3 => pop(&mut self.truncated),
+                4 => pop(&mut self.terms),
+                5 => pop(&mut self.agent_collisions),
+                6 => pop(&mut self.obstacle_collisions),
+                7 => pop(&mut self.detections),
+                8 => pop(&mut self.used_planner),
+                9 => pop(&mut self.finished),
+                10 => pop(&mut self.was_reset),
+                11 => pop(&mut self.final_obs),
+                _ => pop(&mut self.episode),
+            }
+        }
+
+        fn buffers(&mut self) -> StepBuffers<'_> {
+            StepBuffers {
+                obs: &mut self.obs,
+                rewards: &mut self.rewards,
+                terminated: &mut self.terminated,
+                truncated: &mut self.truncated,
+                terms: &mut self.terms,
+                agent_collisions: &mut self.agent_collisions,
+                obstacle_collisions: &mut self.obstacle_collisions,
+                detections: &mut self.detections,
+                used_planner: &mut self.used_planner,
+                finished: &mut self.finished,
+                was_reset: &mut self.was_reset,
+                final_obs: &mut self.final_obs,
+                episode: &mut self.episode,
+            }
+        }
+    }
+
+    /// Full speed, a little steering, for every agent of every sub-environment.
+    fn actions(v: &VectorSim) -> Vec<f64> {
+        [1.0, 0.25].repeat(v.num_envs() * v.n_agents())
+    }
+
+    fn states(v: &VectorSim) -> Vec<Vec<u8>> {
+        (0..v.num_envs())
+            .map(|i| v.env(i).unwrap().to_bytes())
+            .collect()
+    }
+
+    /// A single simulator of `v`'s config reset with `seed`.
+    fn single(v: &VectorSim, seed: u64) -> Simulator {
+        let mut sim = Simulator::new(v.env(0).unwrap().config().clone()).unwrap();
+        sim.reset(seed).unwrap();
+        sim
+    }
+
+    #[test]
+    fn a_buffer_of_the_wrong_size_is_refused_by_name_and_changes_nothing() {
+        for autoreset in [Autoreset::SameStep, Autoreset::NextStep] {
+            let mut v = vector(5, 3, autoreset);
+            let mut out = Owned::new(&v);
+            v.reset(&[4, 5, 6], &mut out.obs).unwrap();
+            let good = actions(&v);
+            v.step(Actions::Continuous(&good), out.buffers()).unwrap();
+            let before = (states(&v), v.episodes.clone(), v.pending_reset.clone());
+            for (k, name) in BUFFER_NAMES.iter().enumerate() {
+                let mut short = out.clone();
+                let want = short.shorten(k);
+                let err = v
+                    .step(Actions::Continuous(&good), short.buffers())
+                    .unwrap_err();
+                assert_eq!(
+                    err.to_string(),
+                    format!(
+                        "invalid action: the {name} buffer holds {} entries, expected {want}",
+                        want - 1
+                    ),
+                    "{autoreset:?}"
+                );
+                let after = (states(&v), v.episodes.clone(), v.pending_reset.clone());
+                assert!(after == before, "{autoreset:?}, {name}: the state changed");
+            }
+            // Only same-step mode writes final observations: elsewhere the
+            // buffer may be empty (but not of another size).
+            let mut without = out.clone();
+            without.final_obs.clear();
+            let stepped = v.step(Actions::Continuous(&good), without.buffers());
+            assert_eq!(stepped.is_ok(), autoreset != Autoreset::SameStep);
+        }
+    }
+
+    #[test]
+    fn reset_envs_checks_its_call_and_clears_a_pending_next_step_reset() {
+        let mut v = vector(2, 3, Autoreset::NextStep);
+        let mut out = Owned::new(&v);
+        let err = v.reset_envs(&[true; 3], &mut out.obs).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "reset_envs() called before reset(); call reset(seed=...) first"
+        );
+        v.reset(&[10, 11, 12], &mut out.obs).unwrap();
+        let before = states(&v);
+        let err = v.reset_envs(&[true; 2], &mut out.obs).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid action: the mask buffer holds 2 entries, expected 3"
+        );
+        let err = v.reset_envs(&[true; 3], &mut out.obs[1..]).unwrap_err();
+        assert!(err.to_string().contains("the observations buffer"), "{err}");
+        assert_eq!(states(&v), before);
+        assert_eq!(v.episode_index(0), Some(0));
+
+        // Both steps of the episodes, then sub-environment 0 is reset by hand:
+        // the next step steps it (its reset is done) and resets the others.
+        let good = actions(&v);
+        for _ in 0..2 {
+            v.step(Actions::Continuous(&good), out.buffers()).unwrap();
+        }
+        assert!(out.finished.iter().all(|&f| f));
+        v.reset_envs(&[true, false, false], &mut out.obs).unwrap();
+        v.step(Actions::Continuous(&good), out.buffers()).unwrap();
+        assert_eq!(out.was_reset, [false, true, true]);
+        let mut by_hand = single(&v, episode_seed(10, 1));
+        by_hand
+            .step_normalised(Actions::Continuous(&good[..4]))
+            .unwrap();
+        assert_eq!(v.env(0).unwrap().to_bytes(), by_hand.to_bytes());
+        for (i, first) in [(1, 11), (2, 12)] {
+            let next = single(&v, episode_seed(first, 1));
+            assert_eq!(v.env(i).unwrap().to_bytes(), next.to_bytes(), "{i}");
+        }
+        assert_eq!(
+            (0..3).map(|i| v.episode_index(i)).collect::<Vec<_>>(),
+            [Some(1); 3]
+        );
+    }
+
+    #[test]
+    fn write_states_gives_each_sub_environment_its_own_state_row() {
+        let mut v = vector(6, 3, Autoreset::Disabled);
+        let dim = v.state_dim();
+        let mut states = vec![-1.0f32; 3 * dim];
+        let err = v.write_states(&mut states).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "state() called before reset(); call reset(seed=...) first"
+        );
+        let mut out = Owned::new(&v);
+        v.reset(&[3, 1, 4], &mut out.obs).unwrap();
+        let good = actions(&v);
+        v.step(Actions::Continuous(&good), out.buffers()).unwrap();
+        let err = v.write_states(&mut states[..2 * dim]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!(
+                "invalid action: the states buffer holds {} entries, expected {}",
+                2 * dim,
+                3 * dim
+            )
+        );
+        assert!(
+            states.iter().all(|&x| x == -1.0),
+            "a refused call writes nothing"
+        );
+        v.write_states(&mut states).unwrap();
+        for (i, seed) in [3, 1, 4].into_iter().enumerate() {
+            let mut sim = single(&v, seed);
+            sim.step_normalised(Actions::Continuous(&good[..4]))
+                .unwrap();
+            let row = &states[i * dim..(i + 1) * dim];
+            assert_eq!(row, &crate::observation::state(&sim)[..], "{i}");
+        }
+    }
+
+    #[test]
+    fn episode_seeds_start_at_the_first_and_never_meet_another_sub_environments() {
+        // The vector env seeds sub-environment i with base + i (wrapping): no
+        // later episode of one may repeat an episode of another, as
+        // `first + episode` would (episode 1 of 0 = episode 0 of 1).
+        for base in [0u64, 41, u64::MAX - 20] {
+            let mut seen = std::collections::HashSet::new();
+            for i in 0..48u64 {
+                let first = base.wrapping_add(i);
+                assert_eq!(episode_seed(first, 0), first);
+                for episode in 0..48 {
+                    let seed = episode_seed(first, episode);
+                    assert!(seen.insert(seed), "base {base}: {i}, {episode}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_autoreset_names_parse_back_and_nothing_else_does() {
+        let modes: Vec<Autoreset> = Autoreset::NAMES
+            .iter()
+            .map(|name| Autoreset::parse(name).unwrap())
+            .collect();
+        assert_eq!(
+            modes,
+            [
+                Autoreset::NextStep,
+                Autoreset::SameStep,
+                Autoreset::Disabled
+            ]
+        );
+        for other in ["", "NextStep", "next-step", "same_step ", "none"] {
+            assert_eq!(Autoreset::parse(other), None, "{other:?}");
+        }
+    }
+
+    #[test]
+    fn new_refuses_sizes_out_of_range_naming_the_field() {
+        let c = small(5);
+        let err = VectorSim::new(c.clone(), 0, Autoreset::NextStep, None, 0)
+            .err()
+            .unwrap();
+        let text = err.to_string();
+        assert!(
+            text.contains("num_envs") && text.contains("1 to 1048576"),
+            "{text}"
+        );
+        let err = VectorSim::new(c.clone(), 2, Autoreset::NextStep, Some(0), 0)
+            .err()
+            .unwrap();
+        let text = err.to_string();
+        assert!(
+            text.contains("num_threads") && text.contains("None or 1 to 1024"),
+            "{text}"
+        );
+        let bad = Config { n_agents: 0, ..c };
+        assert!(VectorSim::new(bad, 2, Autoreset::NextStep, None, 0).is_err());
+    }
 }
