@@ -52,6 +52,23 @@ def test_sb3_slots_are_agents_of_sub_environments_with_terminal_observations():
         )
 
 
+def test_sb3_seeds_follow_the_vector_envs_rule_and_bad_ones_fail_at_once():
+    pytest.importorskip("stable_baselines3")
+    from coopsearch_env.seeding import MAX_SEED, SeedError
+    from coopsearch_env.vector import sb3_vec_env
+
+    venv = sb3_vec_env(2, **SMALL)
+    # wrapping below 2**64, as vector_env(...).reset(seed=MAX_SEED) seeds its sub-environments
+    assert venv.seed(MAX_SEED) == [MAX_SEED] * 3 + [0] * 3
+    reference = vector_env(2, autoreset_mode="same_step", **SMALL)
+    assert np.array_equal(venv.reset(), reference.reset(seed=MAX_SEED)[0].reshape(6, -1))
+    for bad in (-1, MAX_SEED + 1, 2.5, True):
+        with pytest.raises(SeedError, match="seed"):
+            venv.seed(bad)  # type: ignore[arg-type]
+        with pytest.raises(SeedError, match="seed"):
+            sb3_vec_env(2, seed=bad, **SMALL)  # type: ignore[arg-type]
+
+
 def test_sb3_ppo_trains_on_it_reproducibly_with_a_seed():
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
@@ -92,6 +109,17 @@ def test_torchrl_env_passes_check_env_specs_and_rolls_out_past_episode_ends(mode
     assert terms.shape == (3, 20, 3) and (terms > 0).any()
     summary = rollout["next", "episode", "mean_uncertainty"]
     assert not summary[:, 7].isnan().any() and summary[:, 6].isnan().all()
+
+
+def test_torchrl_refuses_a_seed_the_other_entry_points_refuse():
+    pytest.importorskip("torchrl")
+    from coopsearch_env.seeding import MAX_SEED, SeedError
+    from coopsearch_env.vector import torchrl_env
+
+    env = torchrl_env(2, **SMALL)
+    for bad in (-1, MAX_SEED + 1, 2**70):  # once wrapped silently to another seed
+        with pytest.raises(SeedError, match=r"\[0, 2\*\*64 - 1\]"):
+            env.set_seed(bad)
 
 
 def test_torchrl_first_episode_is_the_parallel_env_with_seed_plus_index():

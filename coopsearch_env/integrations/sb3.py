@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
+from coopsearch_env.seeding import check_seed, vector_seeds
 from coopsearch_env.vector import CoopSearchVectorEnv
 
 __all__ = ["CoopSearchSB3VecEnv"]
@@ -53,7 +54,7 @@ class CoopSearchSB3VecEnv(VecEnv):  # type: ignore[misc]
             self.venv.single_observation_space,
             self.venv.single_action_space,
         )
-        self._seed = seed
+        self._seed = check_seed(seed)
         self._actions: NDArray[Any] | None = None
         self._returns = np.zeros(self.num_envs, dtype=np.float64)
         self._lengths = np.zeros(self.num_envs, dtype=np.int64)
@@ -110,11 +111,14 @@ class CoopSearchSB3VecEnv(VecEnv):  # type: ignore[misc]
         self.venv.close()
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seeds the next reset: sub-environment ``e`` gets ``seed + e``."""
-        self._seed = seed
-        if seed is None:
+        """Seeds the next reset: sub-environment ``e`` gets ``seed + e`` (mod ``2**64``, the
+        vector env's rule); a seed that is not one raises ``coopsearch_env.SeedError`` now,
+        not at the reset."""
+        self._seed = check_seed(seed)
+        if self._seed is None:
             return [None] * self.num_envs
-        return [seed + slot // self.n_agents for slot in range(self.num_envs)]
+        firsts, _ = vector_seeds(self._seed, self.venv.num_envs, None)
+        return [int(firsts[slot // self.n_agents]) for slot in range(self.num_envs)]
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
         value = getattr(self.venv, attr_name)

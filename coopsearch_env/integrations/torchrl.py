@@ -36,6 +36,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from coopsearch_env.seeding import check_seed
 from coopsearch_env.vector import INFO_EVENTS, INFO_TERMS, CoopSearchVectorEnv
 
 __all__ = ["GROUP", "CoopSearchTorchRLEnv"]
@@ -129,7 +130,7 @@ class CoopSearchTorchRLEnv(EnvBase):  # type: ignore[misc]
 
     # ------------------------------------------------------------------------------ EnvBase
     def _set_seed(self, seed: int | None) -> None:
-        self._seed = None if seed is None else int(seed) % 2**64
+        self._seed = check_seed(seed)  # the one rule: [0, 2**64 - 1], never wrapped
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         mask = None
