@@ -6,7 +6,7 @@
 //! the arc's points (taken `samples_per_step` times a step). The wall rule is
 //! lexicographic: a rollout that is not free, or that leaves the car after
 //! some step where it could not circle clear of everything (not live), ranks
-//! below every safe one; when none is safe, [`super::fallback_rank`] decides.
+//! below every safe one; when none is safe, `fallback_rank` (`checker.rs`) decides.
 //! The agent drives the first step of the best primitive and decides again at
 //! the next step. Nothing is random: ties go to moving before stopping, then
 //! to straighter steering.
