@@ -66,6 +66,10 @@ class PPOSettings:
     max_grad_norm: float = 0.5
     target_kl: float | None = None
     log_std_init: float = -0.5
+    #: Hybrid only: the planner flag's initial log standard deviation (``None``: as the
+    #: controls'), so that the gate explores while the controls it hands over stay near the
+    #: deterministic actor's.
+    gate_log_std: float | None = None
     net: tuple[int, ...] = (128, 128)
     activation: str = "tanh"
     normalize_obs: bool = False
@@ -384,6 +388,9 @@ class LeanPPO:
             settings.activation,
             settings.log_std_init,
         ).to(self.device)
+        if settings.gate_log_std is not None and self.action_dim == 3:
+            with torch.no_grad():
+                self.net.log_std[2] = settings.gate_log_std
         self.optimizer = torch.optim.Adam(
             self.net.parameters(), lr=settings.learning_rate, eps=1e-5
         )

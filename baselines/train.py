@@ -353,6 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
     ppo.add_argument("--target-kl", type=_fraction, default=None)
     ppo.add_argument("--log-std-init", type=float, default=-0.5)
     ppo.add_argument(
+        "--gate-log-std",
+        type=float,
+        default=None,
+        help="lean, hybrid only: the planner flag's initial log std (default: --log-std-init)",
+    )
+    ppo.add_argument(
         "--net", type=_positive_int, nargs="+", default=[128, 128], help="hidden layers"
     )
     ppo.add_argument("--activation", choices=["tanh", "relu"], default="tanh")
@@ -389,15 +395,26 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
             "--imitate clones IDC into a control actor: only with --action-mode control and "
             "without --init-from"
         )
+    if args.gate_log_std is not None and (
+        args.action_mode != "hybrid" or not math.isfinite(args.gate_log_std)
+    ):
+        raise TrainError(
+            f"--gate-log-std {args.gate_log_std}: a finite number, with --action-mode hybrid"
+        )
     if args.critic_warmup < 0:
         raise TrainError(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
     if not (math.isfinite(args.plan_cost) and args.plan_cost >= 0):
         raise TrainError(f"--plan-cost must be finite and >= 0, got {args.plan_cost}")
     if args.learner != "lean":
-        given = [o for o, v in (("--suite", args.suite), ("--init-from", args.init_from),
-                                ("--critic-warmup", args.critic_warmup),
-                                ("--plan-cost", args.plan_cost),
-                                ("--imitate", args.imitate)) if v]  # fmt: skip
+        lean_only = (
+            ("--suite", args.suite),
+            ("--init-from", args.init_from),
+            ("--critic-warmup", args.critic_warmup),
+            ("--plan-cost", args.plan_cost),
+            ("--imitate", args.imitate),
+            ("--gate-log-std", args.gate_log_std is not None),
+        )
+        given = [option for option, value in lean_only if value]
         if given:
             raise TrainError(f"{', '.join(given)}: only with --learner lean")
     return learner_defaults(args)

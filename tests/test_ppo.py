@@ -211,6 +211,11 @@ def test_a_control_actor_starts_a_hybrid_one_with_its_controls_and_a_set_gate() 
         mean = hybrid.net.mean(hybrid.inputs(raw, update=False)).numpy()
     np.testing.assert_allclose(mean[:, :2], weights.forward(raw), atol=1e-5)
     np.testing.assert_array_equal(mean[:, 2], -0.5)
+    # the gate's own exploration: its log std apart, the controls' as set
+    quiet = _hybrid_learner(4, log_std_init=-2.5, gate_log_std=-0.7)
+    np.testing.assert_allclose(quiet.net.log_std.detach().numpy(), [-2.5, -2.5, -0.7])
+    assert torch.equal(_moded_learner(4, "control", gate_log_std=-0.7).net.log_std.detach(),
+                       torch.full((2,), -0.5))  # fmt: skip
     # other layers or features are refused by name
     other = _hybrid_learner(4, net=(16, 8))
     with pytest.raises(ValueError, match="layers"):

@@ -283,6 +283,8 @@ def test_the_default_features_are_the_recommended_egocentric_ones() -> None:
         (["--imitate", "-5"], "--imitate must be >= 0 agent-steps"),
         (["--imitate", "900", "--action-mode", "hybrid"], "only with --action-mode control"),
         (["--imitate", "900"], "--imitate: only with --learner lean"),
+        (["--gate-log-std", "-1"], "--gate-log-std -1.0: a finite number, with --action-mode"),
+        (["--gate-log-std", "-1", "--action-mode", "hybrid"], "--gate-log-std: only with"),
         (["--bogus"], "unrecognized arguments: --bogus"),
     ],
 )
