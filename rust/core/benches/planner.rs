@@ -3,7 +3,7 @@
 //! second. `cargo bench -p coopsearch-core --bench planner`.
 
 use coopsearch_core::config::SpawnMode;
-use coopsearch_core::planner::{plan, PlanInput, PlannerSettings};
+use coopsearch_core::planner::{plan, PlannerSettings};
 use coopsearch_core::rng::{stream_at, Stream};
 use coopsearch_core::{Config, Simulator};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
@@ -39,7 +39,7 @@ fn bench_plan(c: &mut Criterion) {
     for preset in ["default", "obstacles"] {
         for neighbours in [0usize, 3, 9] {
             let sim = scene(preset, neighbours);
-            let input = PlanInput::from_sim(&sim, 0).unwrap();
+            let input = sim.plan_input(0).unwrap();
             let settings = PlannerSettings::from_config(sim.config());
             // Nodes per decision, averaged over seeds, for the throughput.
             let probes = 64;

@@ -8,7 +8,7 @@
 //! `random`: instead, random controls held for 1-8 steps (a crude reference,
 //! not the project's random-search policy).
 
-use coopsearch_core::planner::{plan, PlanInput, PlannerSettings};
+use coopsearch_core::planner::{plan, PlannerSettings};
 use coopsearch_core::rng::{stream_at, Stream};
 use coopsearch_core::{Config, Control, Simulator};
 use rand::Rng;
@@ -58,7 +58,7 @@ fn main() {
                     };
                     vec![c; r.random_range(1..=8)]
                 } else {
-                    let input = PlanInput::from_sim(&sim, i).expect("agent in range");
+                    let input = sim.plan_input(i).expect("agent in range");
                     let start = Instant::now();
                     let p = plan(&input, &settings, &mut rngs[i]);
                     planning += start.elapsed().as_secs_f64();

@@ -8,7 +8,7 @@
 //! `plan_profile closed '<config json>' <seeds>`
 
 use coopsearch_core::config::SpawnMode;
-use coopsearch_core::planner::{plan, PlanInput, PlannerSettings};
+use coopsearch_core::planner::{plan, PlannerSettings};
 use coopsearch_core::rng::{stream_at, Stream};
 use coopsearch_core::{Config, Control, Simulator};
 use std::time::Instant;
@@ -46,7 +46,7 @@ fn main() {
     if arg(1, "scene") == "scene" {
         let sim = scene(&arg(2, "default"), arg(3, "3").parse().unwrap());
         let reps: u64 = arg(4, "2000").parse().unwrap();
-        let input = PlanInput::from_sim(&sim, 0).unwrap();
+        let input = sim.plan_input(0).unwrap();
         let settings = PlannerSettings::from_config(sim.config());
         for seed in 0..reps {
             let p = plan(
@@ -75,7 +75,7 @@ fn main() {
                     if !queues[i].is_empty() && followed[i] < settings.replan_every {
                         continue;
                     }
-                    let input = PlanInput::from_sim(&sim, i).unwrap();
+                    let input = sim.plan_input(i).unwrap();
                     let p = plan(&input, &settings, &mut rngs[i]);
                     check += p.scores.first().copied().unwrap_or(0.0);
                     plans += 1;

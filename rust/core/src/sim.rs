@@ -362,7 +362,7 @@ impl Simulator {
         let this = &*self;
         let plan_one = |&i: &usize| {
             let mut rng = this.planner_rngs[i].clone();
-            let input = PlanInput::from_sim(this, i).expect("agent index in range");
+            let input = this.plan_input_of(i);
             (i, planner::plan(&input, &settings, &mut rng), rng)
         };
         let decisions: Vec<(usize, Plan, ChaCha8Rng)> = if needs_plan.len() > 1 {
@@ -796,6 +796,35 @@ impl Simulator {
     /// The latest IDC decision of `agent` (`None` before it first used the planner).
     pub fn last_plan(&self, agent: usize) -> Option<&Plan> {
         self.last_plans.get(agent).and_then(Option::as_ref)
+    }
+
+    /// What agent `agent` knows when it plans, as the IDC planner takes it
+    /// ([`PlanInput`]): its true pose and last control, its own map `U_i`,
+    /// the neighbours it perceives, the time, and the prior when the episode
+    /// has hotspots. An error for an agent index out of range.
+    pub fn plan_input(&self, agent: usize) -> Result<PlanInput<'_>> {
+        if agent >= self.poses.len() || agent >= self.controls.len() {
+            return Err(CoreError::InvalidAction(format!(
+                "planner: agent index {agent} out of range (n_agents = {})",
+                self.poses.len()
+            )));
+        }
+        Ok(self.plan_input_of(agent))
+    }
+
+    /// [`Simulator::plan_input`] of an agent index known to be in range.
+    fn plan_input_of(&self, agent: usize) -> PlanInput<'_> {
+        PlanInput {
+            config: &self.config,
+            world: &self.world,
+            grid: &self.grid,
+            pose: self.poses[agent],
+            last_control: self.controls[agent],
+            map: self.agent_map(agent),
+            perceived: self.perceived(agent),
+            time: self.time(),
+            prior: self.has_prior().then(|| self.prior()),
+        }
     }
 
     pub fn perceived(&self, agent: usize) -> &[Perceived] {

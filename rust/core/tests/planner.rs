@@ -46,7 +46,7 @@ fn scene(config: Config, neighbours: usize, centre: [f64; 2], warmup: usize) -> 
 }
 
 fn plan_for(sim: &Simulator, agent: usize, seed: u64) -> Plan {
-    let input = PlanInput::from_sim(sim, agent).unwrap();
+    let input = sim.plan_input(agent).unwrap();
     let settings = PlannerSettings::from_config(sim.config());
     plan(
         &input,
@@ -387,7 +387,7 @@ fn a_boxed_in_agent_gets_a_stop_plan() {
     .unwrap();
     let input = PlanInput {
         pose: Pose::new(10.0, 8.5, 0.0),
-        ..PlanInput::from_sim(&sim, 0).unwrap()
+        ..sim.plan_input(0).unwrap()
     };
     let settings = PlannerSettings::from_config(sim.config());
     let p = plan(&input, &settings, &mut stream_at(1, Stream::Planner as u64));
@@ -399,8 +399,95 @@ fn a_boxed_in_agent_gets_a_stop_plan() {
 #[test]
 fn an_agent_index_out_of_range_is_an_error() {
     let sim = Simulator::new(Config::default()).unwrap();
-    assert!(PlanInput::from_sim(&sim, 6).is_err());
-    assert!(PlanInput::from_sim(&sim, 5).is_ok());
+    let err = sim.plan_input(6).unwrap_err().to_string();
+    assert!(
+        err.contains("agent index 6 out of range (n_agents = 6)"),
+        "{err}"
+    );
+    assert!(sim.plan_input(5).is_ok());
+}
+
+#[test]
+fn the_planner_does_not_know_the_simulator() {
+    // The simulator builds the planner's input (`Simulator::plan_input`) and
+    // calls the planner; no planner source names the simulator back.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/planner");
+    let mut files = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let code = text.lines().enumerate();
+        for (k, line) in code.filter(|(_, l)| !l.trim_start().starts_with("//")) {
+            for word in ["crate::sim", "Simulator", "super::super::sim"] {
+                let at = path.display();
+                assert!(!line.contains(word), "{at}:{}, names {word}: {line}", k + 1);
+            }
+        }
+        files += 1;
+    }
+    assert!(files >= 8, "read {files} files of {}", dir.display());
+}
+
+/// The plans of agent `agent` at step 30 of `config`'s seed-3 episode.
+fn plan_at_step_30(config: &Config, agent: usize) -> Plan {
+    let mut sim = Simulator::new(config.clone()).unwrap();
+    sim.reset(3).unwrap();
+    let controls = vec![Control { v: 3.0, phi: 0.2 }; config.n_agents];
+    for _ in 0..30 {
+        sim.step(&controls).unwrap();
+    }
+    let input = sim.plan_input(agent).unwrap();
+    let settings = PlannerSettings::from_config(config);
+    let mut rng = stream_at(9, Stream::Planner as u64);
+    plan(&input, &settings, &mut rng)
+}
+
+#[test]
+fn a_threads_reused_buffers_change_no_plan() {
+    // Each plan made on a fresh thread equals the same plan made after
+    // other decisions on one thread (bigger and smaller grids, obstacles,
+    // neighbours, another tau), whose buffers it then reuses.
+    let small = Config {
+        grid: [6, 4],
+        n_agents: 3,
+        tau: 7.0,
+        ..Config::default()
+    };
+    let big = Config {
+        grid: [40, 30],
+        n_agents: 10,
+        ..Config::preset("obstacles").unwrap()
+    };
+    let near = Config {
+        neighbor_radius: Some(200.0),
+        ..Config::default()
+    };
+    let cases = [(Config::default(), 0), (small, 1), (big, 2), (near, 4)];
+    let fresh: Vec<Plan> = cases
+        .iter()
+        .map(|(c, a)| {
+            let (c, a) = (c.clone(), *a);
+            std::thread::spawn(move || plan_at_step_30(&c, a))
+                .join()
+                .unwrap()
+        })
+        .collect();
+    let reused = std::thread::spawn(move || {
+        cases
+            .iter()
+            .rev()
+            .chain(cases.iter())
+            .map(|(c, a)| plan_at_step_30(c, *a))
+            .collect::<Vec<_>>()
+    })
+    .join()
+    .unwrap();
+    let n = fresh.len();
+    for k in 0..n {
+        assert_eq!(reused[n + k], fresh[k], "case {k}");
+        assert_eq!(reused[n - 1 - k], fresh[k], "case {k}");
+    }
+    assert!(fresh.iter().any(|p| !p.guesses.is_empty()));
 }
 
 #[test]
@@ -570,7 +657,7 @@ fn the_paper_scores_by_the_nearest_guess_frechet_distance_alone() {
             planner_weight_frechet: 0.001,
             ..sim.config().clone()
         };
-        let input = PlanInput::from_sim(&sim, 0).unwrap();
+        let input = sim.plan_input(0).unwrap();
         let weighted = plan(
             &input,
             &PlannerSettings::from_config(&heavy),

@@ -6,11 +6,9 @@ use rand::Rng;
 
 use crate::config::{Config, NeighborGuess, PlannerCost, PlannerSampling, PlannerVariant};
 use crate::dynamics::{Control, Pose};
-use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
 use crate::grid::Grid;
 use crate::perception::Perceived;
-use crate::sim::Simulator;
 use crate::uncertainty::ScanMap;
 use crate::world::World;
 
@@ -21,8 +19,9 @@ use super::hull::{convex_hull_into, polygon_area};
 use super::rrt::{Car, Growth, Rrt, RrtSettings, Tree};
 use super::sampling::Sampler;
 
-/// Everything one agent knows when it plans: read from the simulator's public
-/// state, nothing about other agents beyond what it perceives.
+/// Everything one agent knows when it plans, nothing about other agents
+/// beyond what it perceives. The simulator builds it from its state
+/// (`Simulator::plan_input`); the planner does not know the simulator.
 #[derive(Debug, Clone, Copy)]
 pub struct PlanInput<'a> {
     /// Car limits, `dt`, sensor and perception radii, `tau`, area size.
@@ -42,30 +41,6 @@ pub struct PlanInput<'a> {
     /// The prior map (probability of a target per cell, summing to 1) when
     /// the scenario has one (`hotspots`); `None` otherwise.
     pub prior: Option<&'a [f64]>,
-}
-
-impl<'a> PlanInput<'a> {
-    /// Agent `agent`'s view of the simulator; an error for an index out of range.
-    pub fn from_sim(sim: &'a Simulator, agent: usize) -> Result<PlanInput<'a>> {
-        let (poses, controls) = (sim.poses(), sim.controls());
-        if agent >= poses.len() || agent >= controls.len() {
-            return Err(CoreError::InvalidAction(format!(
-                "planner: agent index {agent} out of range (n_agents = {})",
-                poses.len()
-            )));
-        }
-        Ok(PlanInput {
-            config: sim.config(),
-            world: sim.world(),
-            grid: sim.grid(),
-            pose: poses[agent],
-            last_control: controls[agent],
-            map: sim.agent_map(agent),
-            perceived: sim.perceived(agent),
-            time: sim.time(),
-            prior: sim.has_prior().then(|| sim.prior()),
-        })
-    }
 }
 
 /// The planner's knobs, always derived from a [`Config`] (its `planner_*`,
@@ -780,68 +755,6 @@ fn fallback(input: &PlanInput<'_>, car: &Car, nodes_expanded: usize) -> Plan {
 mod tests {
     use super::*;
     use crate::uncertainty::NEVER;
-
-    /// The plans of agent `agent` at step 30 of `config`'s seed-3 episode.
-    fn plan_at_step_30(config: &Config, agent: usize) -> Plan {
-        let mut sim = Simulator::new(config.clone()).unwrap();
-        sim.reset(3).unwrap();
-        let controls = vec![Control { v: 3.0, phi: 0.2 }; config.n_agents];
-        for _ in 0..30 {
-            sim.step(&controls).unwrap();
-        }
-        let input = PlanInput::from_sim(&sim, agent).unwrap();
-        let settings = PlannerSettings::from_config(config);
-        let mut rng = crate::rng::stream_at(9, crate::rng::Stream::Planner as u64);
-        plan(&input, &settings, &mut rng)
-    }
-
-    #[test]
-    fn a_threads_reused_buffers_change_no_plan() {
-        // Each plan made on a fresh thread equals the same plan made after
-        // other decisions on one thread (bigger and smaller grids, obstacles,
-        // neighbours, another tau), whose buffers it then reuses.
-        let small = Config {
-            grid: [6, 4],
-            n_agents: 3,
-            tau: 7.0,
-            ..Config::default()
-        };
-        let big = Config {
-            grid: [40, 30],
-            n_agents: 10,
-            ..Config::preset("obstacles").unwrap()
-        };
-        let near = Config {
-            neighbor_radius: Some(200.0),
-            ..Config::default()
-        };
-        let cases = [(Config::default(), 0), (small, 1), (big, 2), (near, 4)];
-        let fresh: Vec<Plan> = cases
-            .iter()
-            .map(|(c, a)| {
-                let (c, a) = (c.clone(), *a);
-                std::thread::spawn(move || plan_at_step_30(&c, a))
-                    .join()
-                    .unwrap()
-            })
-            .collect();
-        let reused = std::thread::spawn(move || {
-            cases
-                .iter()
-                .rev()
-                .chain(cases.iter())
-                .map(|(c, a)| plan_at_step_30(c, *a))
-                .collect::<Vec<_>>()
-        })
-        .join()
-        .unwrap();
-        let n = fresh.len();
-        for k in 0..n {
-            assert_eq!(reused[n + k], fresh[k], "case {k}");
-            assert_eq!(reused[n - 1 - k], fresh[k], "case {k}");
-        }
-        assert!(fresh.iter().any(|p| !p.guesses.is_empty()));
-    }
 
     #[test]
     fn the_paper_rules_read_none_of_the_tuned_only_settings() {
