@@ -70,6 +70,10 @@ class PPOSettings:
     #: controls'), so that the gate explores while the controls it hands over stay near the
     #: deterministic actor's.
     gate_log_std: float | None = None
+    #: Hybrid only: train the gate alone. The actor's hidden layers, the control rows of its
+    #: head and their log std get no gradient, so the controls stay those the actor started
+    #: from (``init_actor``) and the planner flag is read out of its features.
+    freeze_controls: bool = False
     net: tuple[int, ...] = (128, 128)
     activation: str = "tanh"
     normalize_obs: bool = False
@@ -556,6 +560,8 @@ class LeanPPO:
                     loss = s.vf_coef * torch.mean(torch.square(returns[idx] - values))
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()  # type: ignore[no-untyped-call]
+                if s.freeze_controls:
+                    self._keep_controls()
                 nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm)
                 self.optimizer.step()
                 for key, value in parts.items():
@@ -575,6 +581,16 @@ class LeanPPO:
             self.logger.record(f"train/{keys.get(key, key)}", figure)
         self.timings["update_s"] += time.perf_counter() - start
         return out
+
+    def _keep_controls(self) -> None:
+        """Drops the gradients that would move the controls (``freeze_controls``): Adam's
+        step for a parameter whose gradients are all zero is zero."""
+        for param in self.net.actor.parameters():
+            param.grad = None
+        head, log_std = self.net.action_head, self.net.log_std
+        for grad in (head.weight.grad, head.bias.grad, log_std.grad):
+            if grad is not None:
+                grad[:2] = 0.0
 
     def init_actor(self, weights: LearnedWeights, gate_bias: float = 0.0) -> None:
         """Start the actor from an exported one with the same hidden layers, features and

@@ -353,6 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
     ppo.add_argument("--target-kl", type=_fraction, default=None)
     ppo.add_argument("--log-std-init", type=float, default=-0.5)
     ppo.add_argument(
+        "--freeze-controls",
+        action="store_true",
+        help="lean, hybrid, with --init-from only: train the gate alone; the controls stay "
+        "the actor's it starts from",
+    )
+    ppo.add_argument(
         "--gate-log-std",
         type=float,
         default=None,
@@ -401,6 +407,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         raise TrainError(
             f"--gate-log-std {args.gate_log_std}: a finite number, with --action-mode hybrid"
         )
+    if args.freeze_controls and (args.action_mode != "hybrid" or args.init_from is None):
+        raise TrainError("--freeze-controls: only with --action-mode hybrid and --init-from")
     if args.critic_warmup < 0:
         raise TrainError(f"--critic-warmup must be >= 0, got {args.critic_warmup}")
     if not (math.isfinite(args.plan_cost) and args.plan_cost >= 0):
@@ -413,6 +421,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
             ("--plan-cost", args.plan_cost),
             ("--imitate", args.imitate),
             ("--gate-log-std", args.gate_log_std is not None),
+            ("--freeze-controls", args.freeze_controls),
         )
         given = [option for option, value in lean_only if value]
         if given:

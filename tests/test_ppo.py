@@ -224,6 +224,26 @@ def test_a_control_actor_starts_a_hybrid_one_with_its_controls_and_a_set_gate() 
         _hybrid_learner(4, features="egocentric").init_actor(weights)
 
 
+def test_freeze_controls_trains_the_gate_alone() -> None:
+    control = _moded_learner(3, "control")
+    weights = control.export({})
+    hybrid = _hybrid_learner(4, freeze_controls=True)
+    hybrid.init_actor(weights)
+    before = {k: v.clone() for k, v in hybrid.net.state_dict().items()}
+    hybrid.reset(seed=100)
+    for _ in range(2):
+        hybrid.collect()
+        hybrid.update()
+    after = hybrid.net.state_dict()
+    for name, value in before.items():
+        if name.startswith("actor."):
+            assert torch.equal(after[name], value), name
+    for name in ("action_head.weight", "action_head.bias", "log_std"):
+        assert torch.equal(after[name][:2], before[name][:2]), name
+        assert not torch.equal(after[name][2:], before[name][2:]), name  # the gate moved
+    assert any(not torch.equal(after[k], v) for k, v in before.items() if k.startswith("critic"))
+
+
 def test_a_mix_of_envs_steps_each_with_its_own_rows_and_seeds() -> None:
     def env(n: int, count: int) -> CoopSearchVectorEnv:
         config = {**TINY_CONFIG, "n_agents": n, "action_mode": "control"}

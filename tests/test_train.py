@@ -285,6 +285,7 @@ def test_the_default_features_are_the_recommended_egocentric_ones() -> None:
         (["--imitate", "900"], "--imitate: only with --learner lean"),
         (["--gate-log-std", "-1"], "--gate-log-std -1.0: a finite number, with --action-mode"),
         (["--gate-log-std", "-1", "--action-mode", "hybrid"], "--gate-log-std: only with"),
+        (["--freeze-controls", "--action-mode", "hybrid"], "only with --action-mode hybrid and"),
         (["--bogus"], "unrecognized arguments: --bogus"),
     ],
 )
