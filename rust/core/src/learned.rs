@@ -6,6 +6,7 @@
 
 pub mod features;
 pub mod mlp;
+mod tanh;
 
 pub use features::{Egocentric, FeatureLayout};
 pub use mlp::{Activation, Dense, Mlp, Normalisation};

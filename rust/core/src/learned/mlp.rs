@@ -7,19 +7,30 @@
 //! l + 16, ...` in increasing `i`, starting from `+0.0`; the lanes are then
 //! combined as `((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))`. Every
 //! product and sum is a separately rounded IEEE float32 operation (Rust never
-//! fuses them into an FMA) and `tanh` is the pure-Rust `libm::tanhf`. Rows are
-//! computed one at a time, so neither the batch size, the row's place in it,
-//! the threads nor the CPU's vector width changes a bit.
+//! fuses them into an FMA) and `tanh` gives the bits of the pure-Rust
+//! `libm::tanhf`. Each (row, output) sum has its own accumulators, so neither
+//! the batch size, the row's place in it, the threads nor the CPU's vector
+//! width changes a bit.
 //!
-//! The kernel keeps the weights of [`BLOCK`] outputs together, input by input,
-//! and each input repeated across a vector, so that the eight lane sums of a
-//! vector's worth of outputs are eight vector registers and every step is one
-//! vector multiply and one add: 8-wide where the CPU has AVX (detected at run
-//! time), 4-wide otherwise. This is only a layout: each output's operations
-//! are the ones above, in that order, so both give the same bits.
+//! The kernel stores each output's weights as a row padded with zeros to whole
+//! lanes, so that the eight lane sums of one output and one row are the eight
+//! entries of one vector and a step of the sum is a vector multiply and a
+//! vector add of eight consecutive inputs. It takes [`ROW_GROUP`] rows and two
+//! outputs at a time, loading each weight vector once for all the rows of the
+//! group, and combines the lanes with horizontal adds that pair them as above.
+//! That is only a schedule (the operations of each sum are the ones above, in
+//! that order), so any grouping of rows gives the same bits. Where the CPU has
+//! AVX2 (detected at run time) the kernel is AVX intrinsics and `tanh` is
+//! evaluated eight outputs at a time (`super::tanh`, the same float32
+//! operations as `libm::tanhf`, checked equal over all 2^32 float32); elsewhere
+//! it is portable code and `libm::tanhf` itself. The tests compare every
+//! schedule with the order written out plainly, one row and one output at a
+//! time.
 
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+use super::tanh::avx2 as tanh;
 use crate::error::{CoreError, Result};
 
 /// Independent accumulators of a dot product (and the zero padding of a row).
@@ -34,8 +45,10 @@ pub const MAX_PARAMETERS: usize = 1 << 23;
 pub const MAX_ABS_PARAMETER: f32 = 1e6;
 /// Largest observation clip.
 pub const MAX_OBS_CLIP: f64 = 1e6;
-/// Outputs whose weights are stored together (a 256-bit vector of float32).
-pub const BLOCK: usize = 8;
+/// Rows the kernel takes at a time, each weight loaded once for all of them.
+pub const ROW_GROUP: usize = 4;
+/// Outputs the kernel takes at a time.
+const OUTPUT_GROUP: usize = 2;
 /// Rows a thread takes at a time; smaller batches run on the calling thread.
 const BLOCK_ROWS: usize = 64;
 
@@ -76,6 +89,25 @@ impl Activation {
     }
 }
 
+impl Activation {
+    /// The activation of every entry of a padded row (whole lanes); with `AVX`,
+    /// `tanh` eight entries at a time in AVX2 (the same bits).
+    #[inline(always)]
+    fn apply_row<const AVX: bool>(self, row: &mut [f32]) {
+        match self {
+            Activation::Identity => {}
+            #[cfg(target_arch = "x86_64")]
+            Activation::Tanh if AVX => {
+                for lanes in row.as_chunks_mut::<LANES>().0 {
+                    // SAFETY: `AVX` is only set by `Dense::apply` where the CPU has AVX2.
+                    unsafe { *lanes = tanh::store(tanh::tanh(tanh::load(lanes))) };
+                }
+            }
+            _ => row.iter_mut().for_each(|v| *v = self.apply(*v)),
+        }
+    }
+}
+
 /// `n` rounded up to whole lanes: the length of a padded row.
 fn padded(n: usize) -> usize {
     n.div_ceil(LANES) * LANES
@@ -100,15 +132,13 @@ fn first_out_of_bound(values: &[f32], bound: f32) -> Option<(usize, f32)> {
         .map(|at| (at, values[at]))
 }
 
-/// One layer, `x -> act(W x + b)`. `W` is stored in blocks of [`BLOCK`]
-/// outputs: block `k` holds, for each input `i` (padded with zeros to whole
-/// lanes), the weights of outputs `k * BLOCK ..` from `i` (outputs past the
-/// last padded with zeros).
+/// One layer, `x -> act(W x + b)`. `W` is stored row by row (an output's
+/// weights from each input), each row padded with zeros to whole lanes.
 #[derive(Debug, Clone)]
 pub struct Dense {
     inputs: usize,
     outputs: usize,
-    blocks: Vec<f32>,
+    weights: Vec<f32>,
     bias: Vec<f32>,
     activation: Activation,
 }
@@ -172,17 +202,17 @@ impl Dense {
             return fail(format!("bias entry {at} is {v}; {rule}"));
         }
         let stride = padded(inputs);
-        let mut blocks = vec![0.0; outputs.div_ceil(BLOCK) * stride * BLOCK];
-        for (o, w) in weight.chunks_exact(inputs).enumerate() {
-            let block = &mut blocks[(o / BLOCK) * stride * BLOCK..];
-            for (i, &v) in w.iter().enumerate() {
-                block[i * BLOCK + o % BLOCK] = v;
-            }
+        let mut padded_rows = vec![0.0; outputs * stride];
+        for (row, w) in padded_rows
+            .chunks_exact_mut(stride)
+            .zip(weight.chunks_exact(inputs))
+        {
+            row[..inputs].copy_from_slice(w);
         }
         Ok(Dense {
             inputs,
             outputs,
-            blocks,
+            weights: padded_rows,
             bias: bias.to_vec(),
             activation,
         })
@@ -200,80 +230,177 @@ impl Dense {
         self.activation
     }
 
-    /// `rows` padded rows of `x` into rows of `y` (`padded(outputs)` entries
-    /// each, whose padding is left as it is); `spread` is scratch.
-    fn apply(&self, x: &[f32], rows: usize, y: &mut [f32], spread: &mut Vec<f32>) {
+    /// `rows` padded rows of `x` (zero padding) into rows of `y`
+    /// (`padded(outputs)` entries each, the padding set to zero).
+    fn apply(&self, x: &[f32], rows: usize, y: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx") {
-            // SAFETY: the CPU has AVX, checked just above.
-            unsafe { self.apply_avx(x, rows, y, spread) };
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX and AVX2, checked just above.
+            unsafe { self.apply_avx2(x, rows, y) };
             return;
         }
-        self.apply_in::<4>(x, rows, y, spread);
+        self.apply_in::<false>(x, rows, y);
     }
 
-    /// [`Dense::apply`] compiled for AVX (the same operations, 8 lanes a vector).
+    /// [`Dense::apply`] in AVX2 (the same operations, 256-bit vectors).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx")]
-    fn apply_avx(&self, x: &[f32], rows: usize, y: &mut [f32], spread: &mut Vec<f32>) {
-        self.apply_in::<8>(x, rows, y, spread);
+    #[target_feature(enable = "avx,avx2")]
+    fn apply_avx2(&self, x: &[f32], rows: usize, y: &mut [f32]) {
+        self.apply_in::<true>(x, rows, y);
     }
 
-    /// The kernel with vectors of `W` outputs (`W` divides [`BLOCK`]).
+    /// The kernel: [`ROW_GROUP`] rows at a time, then the rows left in one smaller
+    /// group (each row's bits do not depend on its group); with `AVX` its sums and
+    /// `tanh` in AVX2 intrinsics (only where the CPU has AVX2), else in portable code.
     #[inline(always)]
-    fn apply_in<const W: usize>(
-        &self,
-        x: &[f32],
-        rows: usize,
-        y: &mut [f32],
-        spread: &mut Vec<f32>,
-    ) {
+    fn apply_in<const AVX: bool>(&self, x: &[f32], rows: usize, y: &mut [f32]) {
         let (xs, ys) = (padded(self.inputs), padded(self.outputs));
-        spread.resize(xs * W, 0.0);
-        for (xr, yr) in x.chunks_exact(xs).zip(y.chunks_exact_mut(ys)).take(rows) {
-            // each input repeated across a vector
-            for (s, &v) in spread.chunks_exact_mut(W).zip(xr) {
-                s.fill(v);
-            }
-            for (k, weights) in self.blocks.chunks_exact(xs * BLOCK).enumerate() {
-                for part in 0..BLOCK / W {
-                    let first = k * BLOCK + part * W;
-                    let last = (first + W).min(self.outputs);
-                    if first >= last {
-                        break;
-                    }
-                    let acc = lane_sums::<W>(weights, spread, part * W);
-                    let outputs = yr[first..last].iter_mut().zip(&self.bias[first..last]);
-                    for (q, (y, &b)) in outputs.enumerate() {
-                        let a = |l: usize| acc[l][q];
-                        let sum = ((a(0) + a(1)) + (a(2) + a(3))) + ((a(4) + a(5)) + (a(6) + a(7)));
-                        *y = self.activation.apply(sum + b);
-                    }
+        let mut xg = x[..rows * xs].chunks_exact(ROW_GROUP * xs);
+        let mut yg = y[..rows * ys].chunks_exact_mut(ROW_GROUP * ys);
+        for (x, y) in (&mut xg).zip(&mut yg) {
+            self.group::<ROW_GROUP, AVX>(x, y);
+        }
+        let (x, y) = (xg.remainder(), yg.into_remainder());
+        match rows % ROW_GROUP {
+            1 => self.group::<1, AVX>(x, y),
+            2 => self.group::<2, AVX>(x, y),
+            3 => self.group::<3, AVX>(x, y),
+            _ => {}
+        }
+    }
+
+    /// `R` rows of `x` into `R` rows of `y`.
+    #[inline(always)]
+    fn group<const R: usize, const AVX: bool>(&self, x: &[f32], y: &mut [f32]) {
+        let (xs, ys) = (padded(self.inputs), padded(self.outputs));
+        let rows: [&[Lanes]; R] = std::array::from_fn(|r| x[r * xs..(r + 1) * xs].as_chunks().0);
+        let mut store = |first: usize, sums: &[[f32; R]]| {
+            for (q, per_row) in sums.iter().enumerate() {
+                for (r, &v) in per_row.iter().enumerate() {
+                    y[r * ys + first + q] = v;
                 }
             }
+        };
+        let mut outputs = self.weights.chunks_exact(OUTPUT_GROUP * xs);
+        for (k, w) in (&mut outputs).enumerate() {
+            let first = k * OUTPUT_GROUP;
+            let w: [&[Lanes]; OUTPUT_GROUP] =
+                std::array::from_fn(|q| w[q * xs..(q + 1) * xs].as_chunks().0);
+            let b: [f32; OUTPUT_GROUP] = std::array::from_fn(|q| self.bias[first + q]);
+            store(first, &sums::<OUTPUT_GROUP, R, AVX>(w, rows, b));
+        }
+        let rest = outputs.remainder();
+        if !rest.is_empty() {
+            let last = self.outputs - 1;
+            let w: [&[Lanes]; 1] = [rest.as_chunks().0];
+            store(last, &sums::<1, R, AVX>(w, rows, [self.bias[last]]));
+        }
+        for row in y.chunks_exact_mut(ys) {
+            row[self.outputs..].fill(0.0);
+            self.activation.apply_row::<AVX>(row);
         }
     }
 }
 
-/// The lane sums `acc[l][q]` of outputs `offset + q` of a block: `weights` holds
-/// the block's [`BLOCK`] weights input by input, `spread` each input `W` times.
+/// Eight float32: eight consecutive inputs or weights, or the lane sums of one
+/// output and one row.
+type Lanes = [f32; LANES];
+
+/// The pre-activations `[q][r]`, `sum + b[q]`, of outputs `w[q]` (padded weight
+/// rows) and rows `x[r]` (padded input rows of the same length), each sum in the
+/// documented order; in AVX intrinsics with `AVX`.
 #[inline(always)]
-fn lane_sums<const W: usize>(weights: &[f32], spread: &[f32], offset: usize) -> [[f32; W]; LANES] {
-    let mut acc = [[0.0f32; W]; LANES];
-    let steps = weights
-        .chunks_exact(LANES * BLOCK)
-        .zip(spread.chunks_exact(LANES * W));
-    for (w8, x8) in steps {
-        for (l, a) in acc.iter_mut().enumerate() {
-            let start = l * BLOCK + offset;
-            let w: &[f32; W] = w8[start..start + W].try_into().expect("W entries");
-            let x: &[f32; W] = x8[l * W..l * W + W].try_into().expect("W entries");
-            for q in 0..W {
-                a[q] += w[q] * x[q];
+fn sums<const O: usize, const R: usize, const AVX: bool>(
+    w: [&[Lanes]; O],
+    x: [&[Lanes]; R],
+    b: [f32; O],
+) -> [[f32; R]; O] {
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY: `AVX` is only set by `Dense::apply` where the CPU has AVX2.
+        return unsafe { avx::sums(w, x, b) };
+    }
+    let n = w[0].len();
+    let (w, x): ([&[Lanes]; O], [&[Lanes]; R]) = (w.map(|w| &w[..n]), x.map(|x| &x[..n]));
+    // lane `l` of each adds `w * x` over the inputs `l, l + 8, ...` in order, from +0.0
+    let mut acc = [[[0.0f32; LANES]; R]; O];
+    for i in 0..n {
+        let xv: [Lanes; R] = x.map(|x| x[i]);
+        for (a, w) in acc.iter_mut().zip(w) {
+            let wv = w[i];
+            for (a, xv) in a.iter_mut().zip(&xv) {
+                for l in 0..LANES {
+                    a[l] += wv[l] * xv[l];
+                }
             }
         }
     }
-    acc
+    std::array::from_fn(|q| {
+        acc[q].map(|a| (((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))) + b[q])
+    })
+}
+
+/// The kernel's sums in AVX intrinsics: each a separate multiply and add of
+/// float32 vectors (`vmulps`, `vaddps`; never fused), the lanes combined by two
+/// horizontal adds and an add of the vector's halves, which pair them as the
+/// documented order does.
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    use super::Lanes;
+    use std::arch::x86_64::*;
+
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn load(v: &Lanes) -> __m256 {
+        // SAFETY: `v` holds the 8 float32 an unaligned 256-bit load reads.
+        unsafe { _mm256_loadu_ps(v.as_ptr()) }
+    }
+
+    /// `((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)) + b` of each of four vectors:
+    /// `hadd` pairs neighbouring lanes within each 128-bit half, twice, and the halves
+    /// are added last.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn reduce(a: [__m256; 4], b: f32) -> [f32; 4] {
+        let pairs = _mm256_hadd_ps(_mm256_hadd_ps(a[0], a[1]), _mm256_hadd_ps(a[2], a[3]));
+        let halves = _mm_add_ps(
+            _mm256_castps256_ps128(pairs),
+            _mm256_extractf128_ps::<1>(pairs),
+        );
+        let mut out = [0.0; 4];
+        // SAFETY: `out` has room for the 4 float32 an unaligned 128-bit store writes.
+        unsafe { _mm_storeu_ps(out.as_mut_ptr(), _mm_add_ps(halves, _mm_set1_ps(b))) };
+        out
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx")]
+    pub(super) fn sums<const O: usize, const R: usize>(
+        w: [&[Lanes]; O],
+        x: [&[Lanes]; R],
+        b: [f32; O],
+    ) -> [[f32; R]; O] {
+        const { assert!(R <= 4, "one reduction takes four rows") };
+        let n = w[0].len();
+        assert!(w.iter().all(|w| w.len() == n) && x.iter().all(|x| x.len() >= n));
+        let mut acc = [[_mm256_setzero_ps(); R]; O];
+        for i in 0..n {
+            // SAFETY: `i < n`, and every slice holds at least `n` entries (asserted above).
+            let xv: [__m256; R] = std::array::from_fn(|r| load(unsafe { x[r].get_unchecked(i) }));
+            for (a, w) in acc.iter_mut().zip(w) {
+                // SAFETY: as above.
+                let wv = load(unsafe { w.get_unchecked(i) });
+                for (a, &xv) in a.iter_mut().zip(&xv) {
+                    *a = _mm256_add_ps(*a, _mm256_mul_ps(wv, xv));
+                }
+            }
+        }
+        std::array::from_fn(|q| {
+            let four = std::array::from_fn(|r| acc[q].get(r).copied().unwrap_or(acc[q][0]));
+            let sums = reduce(four, b[q]);
+            std::array::from_fn(|r| sums[r])
+        })
+    }
 }
 
 /// The observation normalisation of Stable-Baselines3's `VecNormalize`:
@@ -459,28 +586,42 @@ impl Mlp {
         let width = self.output_dim();
         let rows = out.len() / width;
         let (inputs, stride) = (self.input_dim(), padded(self.input_dim()));
-        let mut x = vec![0.0f32; rows * stride];
-        for (r, row) in x.chunks_exact_mut(stride).enumerate() {
-            let row = &mut row[..inputs];
-            fill(first + r, row);
-            if let Some(n) = &self.normalisation {
-                n.apply(row);
+        let widest = self.layers.iter().map(|l| padded(l.outputs)).max();
+        let size = rows * stride.max(widest.unwrap_or(0));
+        SCRATCH.with_borrow_mut(|(x, y)| {
+            // (reused between calls: every entry a layer reads is written first)
+            for buffer in [&mut *x, &mut *y] {
+                if buffer.len() < size {
+                    buffer.resize(size, 0.0);
+                }
             }
-        }
-        let (mut y, mut spread) = (Vec::new(), Vec::new());
-        for layer in &self.layers {
-            y.clear();
-            y.resize(rows * padded(layer.outputs), 0.0);
-            layer.apply(&x, rows, &mut y, &mut spread);
-            std::mem::swap(&mut x, &mut y);
-        }
-        let stride = padded(width);
-        for (o, row) in out.chunks_exact_mut(width).zip(x.chunks_exact(stride)) {
-            for (v, &a) in o.iter_mut().zip(row) {
-                *v = a.clamp(-1.0, 1.0);
+            for (r, row) in x[..rows * stride].chunks_exact_mut(stride).enumerate() {
+                let (row, padding) = row.split_at_mut(inputs);
+                fill(first + r, row);
+                if let Some(n) = &self.normalisation {
+                    n.apply(row);
+                }
+                padding.fill(0.0);
             }
-        }
+            for layer in &self.layers {
+                layer.apply(x, rows, y);
+                std::mem::swap(x, y);
+            }
+            let stride = padded(width);
+            for (o, row) in out.chunks_exact_mut(width).zip(x.chunks_exact(stride)) {
+                for (v, &a) in o.iter_mut().zip(row) {
+                    *v = a.clamp(-1.0, 1.0);
+                }
+            }
+        });
     }
+}
+
+thread_local! {
+    /// The rows of a layer's input and output, kept between the calls of a thread.
+    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const {
+        std::cell::RefCell::new((Vec::new(), Vec::new()))
+    };
 }
 
 #[cfg(test)]
@@ -624,45 +765,125 @@ mod tests {
         let mut padded_x = x.clone();
         padded_x.resize(16, 0.0);
         let mut y = vec![0.0; 8];
-        layer.apply(&padded_x, 1, &mut y, &mut Vec::new());
+        layer.apply(&padded_x, 1, &mut y);
         assert_eq!(y[0].to_bits(), want.to_bits());
         assert!(y[1..].iter().all(|&v| v == 0.0));
     }
 
+    /// The documented order, written out plainly one row and one output at a time: the
+    /// reference every kernel schedule must match bit for bit.
+    fn scalar_layer(w: &[f32], b: &[f32], act: &str, inputs: usize, x: &[f32]) -> Vec<f32> {
+        w.chunks_exact(inputs)
+            .zip(b)
+            .map(|(w, &b)| {
+                let mut l = [0.0f32; LANES];
+                for (i, (&w, &x)) in w.iter().zip(x).enumerate() {
+                    l[i % LANES] += w * x;
+                }
+                let sum = ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]));
+                let v = sum + b;
+                match act {
+                    "tanh" => libm::tanhf(v),
+                    "relu" if v < 0.0 => 0.0,
+                    _ => v,
+                }
+            })
+            .collect()
+    }
+
+    /// Inputs of many magnitudes (so that another order of a sum would change its bits).
+    fn wide_values(n: usize, seed: u64) -> Vec<f32> {
+        let unit = values(n, seed, 1.0);
+        let scale = values(n, seed + 1, 1.0);
+        unit.iter()
+            .zip(&scale)
+            .map(|(u, s)| u * 10f32.powi((s * 4.0).round() as i32))
+            .collect()
+    }
+
     #[test]
-    fn every_vector_width_gives_the_same_bits() {
-        // 4-wide (any CPU), 8-wide without and (through apply, where the CPU has it) with
-        // AVX; outputs across whole and partial blocks
-        for (inputs, outputs) in [(37, 19), (8, 3), (269, 128), (5, 8), (16, 17)] {
-            let w = values(outputs * inputs, 5, 1.0);
-            let b = values(outputs, 6, 0.5);
-            let layer = Dense::new(0, &w, &[outputs, inputs], &b, &[outputs], "tanh").unwrap();
-            let rows = 7;
-            let mut x = values(rows * padded(inputs), 7, 2.0);
-            for row in x.chunks_exact_mut(padded(inputs)) {
-                row[inputs..].fill(0.0);
-            }
-            let run = |f: &dyn Fn(&mut [f32], &mut Vec<f32>)| {
-                let mut y = vec![0.0; rows * padded(outputs)];
-                f(&mut y, &mut Vec::new());
-                y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>()
-            };
-            let four = run(&|y, s| layer.apply_in::<4>(&x, rows, y, s));
-            assert_eq!(four, run(&|y, s| layer.apply_in::<8>(&x, rows, y, s)));
-            assert_eq!(four, run(&|y, s| layer.apply(&x, rows, y, s)));
-            // and the float64 sum is near
-            for r in 0..rows {
-                for o in 0..outputs {
-                    let s: f64 = (0..inputs)
-                        .map(|i| {
-                            f64::from(w[o * inputs + i]) * f64::from(x[r * padded(inputs) + i])
-                        })
-                        .sum();
-                    let want = (s + f64::from(b[o])).tanh();
-                    let got = f64::from(f32::from_bits(four[r * padded(outputs) + o]));
-                    assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    fn every_schedule_gives_the_bits_of_the_plain_scalar_order() {
+        // the AVX path (through apply, where the CPU has it) and the portable one, row
+        // counts around the row group, outputs odd and even, inputs around whole lanes
+        for (inputs, outputs) in [
+            (601, 128),
+            (37, 19),
+            (8, 3),
+            (128, 3),
+            (5, 8),
+            (16, 17),
+            (1, 1),
+        ] {
+            for act in ["tanh", "relu", "identity"] {
+                let w = wide_values(outputs * inputs, 5);
+                let b = values(outputs, 6, 0.5);
+                let layer = Dense::new(0, &w, &[outputs, inputs], &b, &[outputs], act).unwrap();
+                let (xs, ys) = (padded(inputs), padded(outputs));
+                for rows in [1, 2, 3, 4, 5, 7, 8, 9, 13] {
+                    let mut x = values(rows * xs, 7 + rows as u64, 2.0);
+                    x.iter_mut().step_by(3).for_each(|v| *v *= 1e4);
+                    for row in x.chunks_exact_mut(xs) {
+                        row[inputs..].fill(0.0);
+                    }
+                    let run = |f: &dyn Fn(&mut [f32])| {
+                        let mut y = vec![f32::NAN; rows * ys];
+                        f(&mut y);
+                        y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>()
+                    };
+                    let fast = run(&|y| layer.apply(&x, rows, y));
+                    assert_eq!(fast, run(&|y| layer.apply_in::<false>(&x, rows, y)));
+                    for (r, got) in fast.chunks_exact(ys).enumerate() {
+                        let want = scalar_layer(&w, &b, act, inputs, &x[r * xs..]);
+                        let want: Vec<u32> = want.iter().map(|v| v.to_bits()).collect();
+                        assert_eq!(got[..outputs], want, "{inputs} -> {outputs} {act}, row {r}");
+                        assert!(got[outputs..].iter().all(|&v| v == 0), "zero padding");
+                    }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_network_of_the_shipped_size_gives_the_scalar_bits_in_any_batch() {
+        let sizes = [601, 128, 128, 3];
+        let acts = ["tanh", "tanh", "identity"];
+        let params: Vec<(Vec<f32>, Vec<f32>)> = sizes
+            .windows(2)
+            .enumerate()
+            .map(|(k, p)| {
+                let w = values(p[0] * p[1], 40 + k as u64, 2.0 / (p[0] as f32).sqrt());
+                (w, values(p[1], 50 + k as u64, 0.3))
+            })
+            .collect();
+        let layers = params
+            .iter()
+            .zip(sizes.windows(2))
+            .zip(acts)
+            .enumerate()
+            .map(|(k, (((w, b), p), a))| Dense::new(k, w, &[p[1], p[0]], b, &[p[1]], a).unwrap())
+            .collect();
+        let net = Mlp::new(layers, None).unwrap();
+        let rows = 150;
+        let x = wide_values(rows * sizes[0], 9);
+        let want: Vec<u32> = x
+            .chunks_exact(sizes[0])
+            .flat_map(|row| {
+                let mut v = row.to_vec();
+                for (((w, b), p), a) in params.iter().zip(sizes.windows(2)).zip(acts) {
+                    v = scalar_layer(w, b, a, p[0], &v);
+                }
+                v.into_iter().map(|a| a.clamp(-1.0, 1.0).to_bits())
+            })
+            .collect();
+        assert!(
+            want.iter().any(|&v| f32::from_bits(v).abs() < 0.99),
+            "not all saturated"
+        );
+        for size in [1, 2, 3, 4, 5, 6, 37, 63, 64, 65, 150] {
+            let mut out = vec![0.0; size * 3];
+            net.forward(&x[..size * sizes[0]], &mut out).unwrap();
+            let got: Vec<u32> = out.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(got, want[..size * 3], "a batch of {size}");
         }
     }
 
