@@ -239,12 +239,8 @@ impl Egocentric {
 
     /// The bin of the cell centred at `(x, y)` for an agent at `(px, py)` heading `(c, s)`.
     fn bin(&self, px: f32, py: f32, c: f32, s: f32, x: f32, y: f32) -> usize {
-        let to_sector = (SECTORS as f64 / (2.0 * std::f64::consts::PI)) as f32;
         let (dx, dy) = (x - px, y - py);
-        // the angle from straight behind (-pi), anticlockwise, in sectors
-        let angle = libm::atan2f(dy * c - dx * s, dx * c + dy * s);
-        let position = (angle + std::f32::consts::PI) * to_sector;
-        let mut bin = (position as usize).min(SECTORS - 1);
+        let mut bin = sector(dx * c + dy * s, dy * c - dx * s);
         let distance2 = dx * dx + dy * dy;
         for &edge2 in &self.ring2 {
             if distance2 > edge2 {
@@ -341,6 +337,47 @@ impl Egocentric {
     }
 }
 
+/// How far from the sectors' edges an offset must lie (relative to its larger
+/// component) for [`sector`] to take it without `atan2`: 2^-8, about 0.2 degrees,
+/// several thousand times the float32 rounding errors of the `atan2` path.
+const SECTOR_MARGIN: f32 = 1.0 / 256.0;
+
+/// The sector of the offset `forward`, `left` (the agent's frame): the angle from
+/// straight behind, anticlockwise, `atan2f(left, forward) + pi`, in sectors of
+/// `2 pi / SECTORS`, rounded down (the last sector takes the angle pi).
+///
+/// The sectors' edges are the axes and the diagonals of the agent's frame, so an
+/// offset clearly inside one (its smaller component more than `SECTOR_MARGIN`
+/// times the larger, and short of it by more than that) gets its sector from
+/// the signs and the larger component, without `atan2`: that `atan2` path, off
+/// by a few float32 roundings, could not leave the sector either. Any other
+/// offset (near an edge, zero, not finite, tiny or huge) takes the `atan2` path.
+#[inline]
+fn sector(forward: f32, left: f32) -> usize {
+    const _: () = assert!(SECTORS == 8, "the octants of the frame are the sectors");
+    let (af, al) = (forward.abs(), left.abs());
+    let (small, large) = if af < al { (af, al) } else { (al, af) };
+    let clear = small > large * SECTOR_MARGIN
+        && small * (1.0 + SECTOR_MARGIN) < large
+        && (1e-20..1e20).contains(&large);
+    if clear {
+        // by the signs of left and forward and whether the offset is nearer the forward
+        // axis than the left one
+        const OCTANTS: [u8; 8] = [5, 4, 6, 7, 2, 3, 1, 0];
+        let index = 4 * usize::from(left < 0.0) + 2 * usize::from(forward < 0.0);
+        return usize::from(OCTANTS[index + usize::from(af > al)]);
+    }
+    sector_by_atan2(forward, left)
+}
+
+/// [`sector`] through `atan2f`: the definition.
+fn sector_by_atan2(forward: f32, left: f32) -> usize {
+    let to_sector = (SECTORS as f64 / (2.0 * std::f64::consts::PI)) as f32;
+    let angle = libm::atan2f(left, forward);
+    let position = (angle + std::f32::consts::PI) * to_sector;
+    (position as usize).min(SECTORS - 1)
+}
+
 /// The rows of a flat batch of observations of `width` entries, all finite.
 pub(crate) fn check_rows(obs: &[f32], width: usize) -> Result<usize> {
     if width == 0 || !obs.len().is_multiple_of(width) {
@@ -412,6 +449,82 @@ mod tests {
             assert_eq!(v, want, "bin {b}");
         }
         assert_eq!(flat[..92], peaked[..92]);
+    }
+
+    #[test]
+    fn the_sector_without_atan2_is_the_sector_by_atan2() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut unit = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let mut checked = 0;
+        let mut check = |forward: f32, left: f32| {
+            assert_eq!(
+                sector(forward, left),
+                sector_by_atan2(forward, left),
+                "offset ({forward:e}, {left:e})"
+            );
+            checked += 1;
+        };
+        // random offsets of all sizes
+        for _ in 0..200_000 {
+            let scale = 10f32.powi((unit() * 8.0) as i32);
+            check(unit() * scale, unit() * scale);
+        }
+        // at and around the edges: the axes, the diagonals, and the margin on both sides
+        for _ in 0..20_000 {
+            let large = (unit().abs() + 1e-3) * 10f32.powi((unit() * 6.0) as i32);
+            let sign = |v: f32, neg: bool| if neg { -v } else { v };
+            let smalls = [
+                0.0,
+                -0.0,
+                large * SECTOR_MARGIN,
+                large * SECTOR_MARGIN * (1.0 + f32::EPSILON),
+                large * SECTOR_MARGIN * (1.0 - f32::EPSILON),
+                large * SECTOR_MARGIN * (1.0 + unit() * 0.01),
+                large,
+                large / (1.0 + SECTOR_MARGIN),
+                large * (1.0 - SECTOR_MARGIN),
+                large * (1.0 - unit().abs() * 1e-6),
+                large * (1.0 - unit().abs() * 0.01),
+            ];
+            for small in smalls {
+                for (a, b) in [(large, small), (small, large)] {
+                    for (na, nb) in [(false, false), (false, true), (true, false), (true, true)] {
+                        check(sign(a, na), sign(b, nb));
+                    }
+                }
+            }
+        }
+        // the offsets of the default grid's cells from agents anywhere, heading anywhere,
+        // axis-aligned headings included
+        let l = layout();
+        let features = Egocentric::new(l);
+        for k in 0..2_000 {
+            let (px, py) = ((unit() + 1.0) * 50.0, (unit() + 1.0) * 25.0);
+            let theta = if k % 4 == 0 {
+                (k / 4 % 8) as f32 * std::f32::consts::FRAC_PI_4
+            } else {
+                unit() * 4.0
+            };
+            let (c, s) = (theta.cos(), theta.sin());
+            for (&x, &y) in features.cell_x.iter().zip(&features.cell_y) {
+                let (dx, dy) = (x - px, y - py);
+                check(dx * c + dy * s, dy * c - dx * s);
+            }
+        }
+        // every sector is reached
+        let all: Vec<usize> = (0..16)
+            .map(|k| {
+                let a = (k as f32 + 0.5) * std::f32::consts::PI / 8.0;
+                sector(a.cos(), a.sin())
+            })
+            .collect();
+        assert_eq!(all, [4, 4, 5, 5, 6, 6, 7, 7, 0, 0, 1, 1, 2, 2, 3, 3]);
+        assert!(checked > 1_000_000);
     }
 
     #[test]
