@@ -141,22 +141,12 @@ class VectorSimulator:
     def reset(self, seeds: NDArray[np.uint64], obs: NDArray[np.float32]) -> None: ...
     def reset_envs(self, mask: NDArray[np.bool_], obs: NDArray[np.float32]) -> None: ...
     def step(
-        self,
-        actions: NDArray[np.float64] | NDArray[np.int64],
-        obs: NDArray[np.float32],
-        rewards: NDArray[np.float32],
-        terminated: NDArray[np.bool_],
-        truncated: NDArray[np.bool_],
-        terms: NDArray[np.float32],
-        agent_collisions: NDArray[np.int32],
-        obstacle_collisions: NDArray[np.int32],
-        detections: NDArray[np.int32],
-        used_planner: NDArray[np.bool_],
-        finished: NDArray[np.bool_],
-        was_reset: NDArray[np.bool_],
-        final_obs: NDArray[np.float32],
-        episode: NDArray[np.float64],
+        self, actions: NDArray[np.float64] | NDArray[np.int64], *buffers: NDArray[Any]
     ) -> None: ...
+    @staticmethod
+    def step_buffers(
+        config_json: str, num_envs: int, autoreset_mode: str
+    ) -> list[tuple[str, str, list[int], float | None]]: ...
     def states(self, out: NDArray[np.float32]) -> None: ...
     def env_bytes(self, index: int) -> bytes: ...
     def env_metrics(self, index: int) -> dict[str, float]: ...

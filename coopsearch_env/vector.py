@@ -82,44 +82,39 @@ _BUSY: str = _core.VECTOR_BUSY_MESSAGE
 RESET_OPTIONS: tuple[str, ...] = ("reset_mask",)
 
 
-class _Buffers:
-    """The arrays one step writes (allocated once when reused, or anew per call).
+#: One step buffer as the core describes it (``_core.VectorSimulator.step_buffers``): its name,
+#: shape, dtype and the value a new one starts with (``None``: anything, as every step writes it
+#: in full).
+_BufferLayout = list[tuple[str, tuple[int, ...], np.dtype[Any], float | None]]
 
-    Every array but ``final_obs`` is written in full by each step, so they start empty;
-    ``final_obs`` (zeros where no episode ended) exists only in same-step mode.
-    """
 
-    def __init__(self, e: int, n: int, d: int, k: int, final_obs: bool) -> None:
-        self.obs = np.empty((e, n, d), dtype=np.float32)
-        self.rewards = np.empty((e, n), dtype=np.float32)
-        self.terminated = np.empty((e, n), dtype=np.bool_)
-        self.truncated = np.empty((e, n), dtype=np.bool_)
-        self.terms = np.empty((e, n, 4), dtype=np.float32)
-        self.agent_collisions = np.empty((e, n), dtype=np.int32)
-        self.obstacle_collisions = np.empty((e, n), dtype=np.int32)
-        self.detections = np.empty((e, n), dtype=np.int32)
-        self.used_planner = np.empty((e, n), dtype=np.bool_)
-        self.finished = np.zeros(e, dtype=np.bool_)
-        self.was_reset = np.zeros(e, dtype=np.bool_)
-        self.final_obs = np.zeros((e, n, d) if final_obs else (0,), dtype=np.float32)
-        self.episode = np.full((e, k), np.nan, dtype=np.float64)
+def _buffer_layout(core_json: str, num_envs: int, mode: str) -> _BufferLayout:
+    return [
+        (name, tuple(shape), np.dtype(dtype), fill)
+        for name, dtype, shape, fill in _core.VectorSimulator.step_buffers(
+            core_json, num_envs, mode
+        )
+    ]
+
+
+class _Buffers(dict[str, NDArray[Any]]):
+    """The arrays one step writes, by name, in the core's order (allocated once when reused, or
+    anew per call), each of the shape, dtype and fill the core describes: ``final_obs`` (zeros
+    where no episode ended) has entries only in same-step mode."""
+
+    def __init__(self, layout: _BufferLayout) -> None:
+        super().__init__()
+        for name, shape, dtype, fill in layout:
+            if fill is None:
+                self[name] = np.empty(shape, dtype=dtype)
+            elif fill == 0:
+                self[name] = np.zeros(shape, dtype=dtype)
+            else:
+                self[name] = np.full(shape, fill, dtype=dtype)
 
     def arguments(self) -> tuple[NDArray[Any], ...]:
-        return (
-            self.obs,
-            self.rewards,
-            self.terminated,
-            self.truncated,
-            self.terms,
-            self.agent_collisions,
-            self.obstacle_collisions,
-            self.detections,
-            self.used_planner,
-            self.finished,
-            self.was_reset,
-            self.final_obs,
-            self.episode,
-        )
+        """The arrays in ``_core.VectorSimulator.step``'s order."""
+        return tuple(self.values())
 
 
 class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
@@ -190,13 +185,14 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         core_json = config.to_core_json()
         n_agents, obs_dim, state_dim, (kind, size) = _core.VectorSimulator.sizes(core_json)
+        self._layout = _buffer_layout(core_json, self.num_envs, mode)
         # checked with the core's own memory against what is available, before either allocates
         python_bytes = _python_bytes_per_env(
             n_agents,
             obs_dim,
             state_dim,
             width=1 if kind == "discrete" else size,
-            same_step=self.autoreset_mode == AutoresetMode.SAME_STEP,
+            step_bytes=_layout_bytes(self._layout) // self.num_envs,
         )
         self._sim = _core.VectorSimulator(
             core_json,
@@ -237,7 +233,7 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self._lock = threading.Lock()
         self._seed_rng: np.random.Generator | None = None
         self._first_seeds: NDArray[np.uint64] | None = None
-        self._last_obs = self._reused.obs
+        self._last_obs = self._reused["obs"]
 
     # ------------------------------------------------------------------------------ reset
     def reset(
@@ -267,10 +263,10 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
                 return self._reset_masked(mask)
             seeds = self._seeds(seed)
             buffers = self._buffers()
-            self._sim.reset(seeds, buffers.obs)
+            self._sim.reset(seeds, buffers["obs"])
             self._first_seeds = seeds
-            self._last_obs = buffers.obs
-            return buffers.obs, self._infos(buffers, reset=True)
+            self._last_obs = buffers["obs"]
+            return buffers["obs"], self._infos(buffers, reset=True)
 
     def _reset_masked(self, mask: object) -> tuple[NDArray[np.float32], dict[str, Any]]:
         arr = np.asarray(mask)
@@ -286,7 +282,7 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         self._sim.reset_envs(np.ascontiguousarray(arr), obs)
         self._last_obs = obs
         buffers = self._buffers()
-        buffers.obs = obs
+        buffers["obs"] = obs
         return obs, self._infos(buffers, reset=True)
 
     def _seeds(self, seed: object) -> NDArray[np.uint64]:
@@ -312,9 +308,15 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
             batch = self._checked_actions(actions)
             buffers = self._buffers()
             self._sim.step(batch, *buffers.arguments())
-            self._last_obs = buffers.obs
+            self._last_obs = buffers["obs"]
             infos = self._infos(buffers, reset=False)
-            return buffers.obs, buffers.rewards, buffers.terminated, buffers.truncated, infos
+            return (
+                buffers["obs"],
+                buffers["rewards"],
+                buffers["terminated"],
+                buffers["truncated"],
+                infos,
+            )
 
     def _checked_actions(self, actions: Any) -> NDArray[Any]:
         """The actions as the contiguous float64 or int64 array the core reads.
@@ -403,33 +405,27 @@ class CoopSearchVectorEnv(VectorEnv):  # type: ignore[misc]
         return self._new_buffers() if self.copy else self._reused
 
     def _new_buffers(self) -> _Buffers:
-        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        return _Buffers(
-            self.num_envs, self.n_agents, self.obs_dim, len(self.metric_names), same_step
-        )
+        return _Buffers(self._layout)
 
     def _infos(self, buffers: _Buffers, reset: bool) -> dict[str, Any]:
+        terms, episode, finished = buffers["terms"], buffers["episode"], buffers["finished"]
         if reset:
-            buffers.terms[...] = 0.0
-            for array in (
-                buffers.agent_collisions,
-                buffers.obstacle_collisions,
-                buffers.detections,
-            ):
-                array[...] = 0
-            buffers.used_planner[...] = False
-            buffers.finished[...] = False
-            buffers.episode[...] = np.nan
-        infos: dict[str, Any] = {name: buffers.terms[:, :, j] for j, name in enumerate(INFO_TERMS)}
-        infos["agent_collisions"] = buffers.agent_collisions
-        infos["obstacle_collisions"] = buffers.obstacle_collisions
-        infos["detected_targets"] = buffers.detections
-        infos["used_planner"] = buffers.used_planner
-        infos["episode"] = {name: buffers.episode[:, j] for j, name in enumerate(self.metric_names)}
-        infos["_episode"] = buffers.finished
+            terms[...] = 0.0
+            for name in ("agent_collisions", "obstacle_collisions", "detections"):
+                buffers[name][...] = 0
+            buffers["used_planner"][...] = False
+            finished[...] = False
+            episode[...] = np.nan
+        infos: dict[str, Any] = {name: terms[:, :, j] for j, name in enumerate(INFO_TERMS)}
+        infos["agent_collisions"] = buffers["agent_collisions"]
+        infos["obstacle_collisions"] = buffers["obstacle_collisions"]
+        infos["detected_targets"] = buffers["detections"]
+        infos["used_planner"] = buffers["used_planner"]
+        infos["episode"] = {name: episode[:, j] for j, name in enumerate(self.metric_names)}
+        infos["_episode"] = finished
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
-            infos["final_obs"] = buffers.final_obs
-            infos["_final_obs"] = buffers.finished
+            infos["final_obs"] = buffers["final_obs"]
+            infos["_final_obs"] = finished
         return infos
 
     def __repr__(self) -> str:
@@ -457,21 +453,23 @@ def _check_int(name: str, value: object, low: int, high: int) -> None:
         raise ValueError(f"{name}={value!r} must be an int in [{low}, {high}]")
 
 
-def _python_bytes_per_env(n: int, obs_dim: int, state_dim: int, width: int, same_step: bool) -> int:
+def _layout_bytes(layout: _BufferLayout) -> int:
+    """The bytes of one set of the step buffers of ``layout``."""
+    return sum(dtype.itemsize * int(np.prod(shape)) for _, shape, dtype, _ in layout)
+
+
+def _python_bytes_per_env(n: int, obs_dim: int, state_dim: int, width: int, step_bytes: int) -> int:
     """Memory this class allocates per sub-environment, estimated in bytes.
 
     The batched spaces (a ``Box`` keeps float32 ``low`` and ``high`` and two bool masks: 10
-    bytes per entry), the reused step buffers, a fresh set per step and the previous set the
-    caller still holds (three sets; four observation arrays more in same-step mode, for
-    ``final_obs``), the float64 copy of the actions and ``state()``'s array. Measured at the
+    bytes per entry), the step buffers (``step_bytes`` a set, ``final_obs`` included in
+    same-step mode): the reused set, a fresh set per step and the previous set the caller
+    still holds, the float64 copy of the actions and ``state()``'s array. Measured at the
     defaults: about 30 KiB per sub-environment beside the core's 62 KiB.
     """
     obs = n * obs_dim
-    per_agent = 4 + 1 + 1 + 16 + 4 + 4 + 4 + 1  # rewards .. used_planner, as in _Buffers
-    metrics = 8 * 16  # the episode row (its column count is well below 16)
-    sets = 3 * (4 * obs + per_agent * n + metrics + 2) + (2 * 4 * obs if same_step else 0)
     spaces_bytes = 10 * (obs + state_dim + n * width)
-    return sets + spaces_bytes + 8 * n * width + 4 * state_dim
+    return 3 * step_bytes + spaces_bytes + 8 * n * width + 4 * state_dim
 
 
 # ---------------------------------------------------------------------------------- factories

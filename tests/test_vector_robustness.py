@@ -54,10 +54,15 @@ def read_only(array: Any) -> Any:
 
 
 # --------------------------------------------------------------------------- borrowed arrays
+def buffer_names(venv: Any, mode: str = "next_step") -> list[str]:
+    """The step's output arrays by name, in its order, as the core describes them."""
+    layout = _core.VectorSimulator.step_buffers(venv.config.to_core_json(), venv.num_envs, mode)
+    return [name for name, _, _, _ in layout]
+
+
 def test_a_read_only_step_output_is_refused_by_name(venv: Any) -> None:
-    names = ["obs", "rewards", "terminated", "truncated", "terms", "agent_collisions",
-             "obstacle_collisions", "detections", "used_planner", "finished", "was_reset",
-             "final_obs", "episode"]  # fmt: skip
+    names = buffer_names(venv)
+    assert len(names) == len(step_arguments(venv)) == 13
     before = snapshot(venv)
     for k, name in enumerate(names):
         args = step_arguments(venv)
@@ -106,6 +111,54 @@ def test_one_array_given_for_two_arguments_is_refused_naming_both(venv: Any) -> 
         venv.core.reset(obs.reshape(-1).view(np.uint64)[:2], obs)
     assert snapshot(venv) == before
     venv.core.step(actions_of(venv), *step_arguments(venv))  # still steps
+
+
+def test_the_step_outputs_are_the_ones_the_core_describes(venv: Any) -> None:
+    """The env allocates its arrays from the core's description (names, shapes, dtypes and
+    fills, final_obs empty outside same-step mode); an array of another dtype, or another
+    count of arrays, is refused naming the buffer (or listing them) and changes nothing."""
+    core_json = venv.config.to_core_json()
+    for mode in ("next_step", "same_step", "disabled"):
+        layout = _core.VectorSimulator.step_buffers(core_json, 2, mode)
+        env = vector_env(2, num_threads=1, autoreset_mode=mode, **SMALL)
+        made = env._new_buffers()
+        assert list(made) == [name for name, _, _, _ in layout]
+        for (name, dtype, shape, fill), array in zip(layout, made.values()):
+            assert (array.dtype, array.shape) == (np.dtype(dtype), tuple(shape)), name
+            if fill is not None:
+                assert np.array_equal(array, np.full(shape, fill, dtype), equal_nan=True), name
+        final = dict(zip(made, layout))["final_obs"][2]
+        assert (final == [0]) == (mode != "same_step")
+    before = snapshot(venv)
+    for k, (name, dtype, _, _) in enumerate(
+        _core.VectorSimulator.step_buffers(core_json, 2, "next_step")
+    ):
+        args = step_arguments(venv)
+        other = "float64" if dtype != "float64" else "int32"
+        args[k] = np.zeros(args[k].shape, other)
+        with pytest.raises(
+            ValueError, match=rf"^{name}: the array must be a numpy array of {dtype}, got {other}$"
+        ):
+            venv.core.step(actions_of(venv), *args)
+    args = step_arguments(venv)
+    args[4] = args[4].tolist()
+    with pytest.raises(
+        ValueError, match=r"^terms: the array must be a numpy array of float32, got list$"
+    ):
+        venv.core.step(actions_of(venv), *args)
+    with pytest.raises(
+        ValueError, match=r"^step takes the actions and 13 output arrays \(obs, rewards, "
+    ):
+        venv.core.step(actions_of(venv), *step_arguments(venv)[:-1])
+    assert snapshot(venv) == before
+    with pytest.raises(ValueError, match=r"num_envs"):
+        _core.VectorSimulator.step_buffers(core_json, 0, "next_step")
+    with pytest.raises(
+        ValueError,
+        match=r"^autoreset_mode=\"later\" is not supported; allowed values: next_step, "
+        r"same_step, disabled$",
+    ):
+        _core.VectorSimulator.step_buffers(core_json, 2, "later")
 
 
 BIG = 96  # sub-environments of 6 agents that all plan: a step long enough to meet

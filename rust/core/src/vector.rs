@@ -14,7 +14,10 @@ pub use crate::action::Actions;
 use crate::action::{ActionDecoder, ActionMode, AgentAction};
 use crate::config::Config;
 use crate::error::{CoreError, Result};
-use crate::observation::{obs_dim, state_dim, write_observations, write_state, SliceWriter};
+use crate::metrics::Metrics;
+use crate::observation::{
+    obs_dim, obs_dim_of, state_dim, write_observations, write_state, SliceWriter,
+};
 use crate::sim::Simulator;
 
 /// What happens to a sub-environment whose episode ended (Gymnasium 1.x's modes).
@@ -89,6 +92,346 @@ pub struct StepBuffers<'a> {
     pub episode: &'a mut [f64],
 }
 
+/// The element type of a step buffer (numpy's names in [`Dtype::name`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dtype {
+    Float32,
+    Float64,
+    Int32,
+    Bool,
+}
+
+impl Dtype {
+    /// numpy's name of the type.
+    pub fn name(self) -> &'static str {
+        match self {
+            Dtype::Float32 => "float32",
+            Dtype::Float64 => "float64",
+            Dtype::Int32 => "int32",
+            Dtype::Bool => "bool",
+        }
+    }
+}
+
+/// The shape of a step buffer, `E` sub-environments of `n` agents.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axes {
+    /// `(E,)`: one entry per sub-environment.
+    Env,
+    /// `(E, n)`: one entry per agent.
+    Agent,
+    /// `(E, n, d)`: one observation of `d` numbers per agent.
+    AgentObs,
+    /// `(E, n, 4)`: the four reward terms of each agent
+    /// ([`RewardTerms::as_array`](crate::sim::RewardTerms::as_array)).
+    AgentTerms,
+    /// `(E, k)`: the `k` episode metrics of each sub-environment.
+    EnvMetrics,
+}
+
+/// What a new buffer is filled with. A step writes every entry of every
+/// buffer but `final_obs` (only the rows of episodes that ended in it), so
+/// those may start unset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fill {
+    /// Anything (numpy's `empty`).
+    Unset,
+    Zero,
+    Nan,
+}
+
+/// One output buffer of [`VectorSim::step`]: the one description that the
+/// core's size check, the binding's arguments and the Python env's arrays
+/// are all made from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StepBuffer {
+    /// The binding's name of the argument (its messages name it so).
+    pub name: &'static str,
+    /// What the size check calls it ("the {label} buffer holds ...").
+    pub label: &'static str,
+    pub dtype: Dtype,
+    pub axes: Axes,
+    pub fill: Fill,
+    /// Written only in same-step mode; in the other modes it may be empty
+    /// (shape `(0,)`) or of its full size.
+    pub same_step_only: bool,
+}
+
+impl StepBuffer {
+    const fn new(name: &'static str, label: &'static str, dtype: Dtype, axes: Axes) -> Self {
+        StepBuffer {
+            name,
+            label,
+            dtype,
+            axes,
+            fill: Fill::Unset,
+            same_step_only: false,
+        }
+    }
+
+    const fn filled(self, fill: Fill) -> Self {
+        StepBuffer { fill, ..self }
+    }
+
+    /// The buffer's shape for `sizes`: `(0,)` for a same-step-only buffer in
+    /// the other modes.
+    pub fn shape(&self, sizes: &BufferSizes) -> Vec<usize> {
+        if !self.written(sizes) {
+            return vec![0];
+        }
+        let (e, n) = (sizes.num_envs, sizes.n_agents);
+        match self.axes {
+            Axes::Env => vec![e],
+            Axes::Agent => vec![e, n],
+            Axes::AgentObs => vec![e, n, sizes.obs_dim],
+            Axes::AgentTerms => vec![e, n, 4],
+            Axes::EnvMetrics => vec![e, sizes.metrics],
+        }
+    }
+
+    /// Whether a step of `sizes`' mode writes the buffer.
+    fn written(&self, sizes: &BufferSizes) -> bool {
+        !self.same_step_only || sizes.autoreset == Autoreset::SameStep
+    }
+
+    /// The entries of the buffer when written (the product of its shape).
+    fn full_len(&self, sizes: &BufferSizes) -> usize {
+        let rows = match self.axes {
+            Axes::Env | Axes::EnvMetrics => sizes.num_envs,
+            Axes::Agent | Axes::AgentObs | Axes::AgentTerms => sizes.num_envs * sizes.n_agents,
+        };
+        rows * match self.axes {
+            Axes::Env | Axes::Agent => 1,
+            Axes::AgentObs => sizes.obs_dim,
+            Axes::AgentTerms => 4,
+            Axes::EnvMetrics => sizes.metrics,
+        }
+    }
+
+    /// The entries a buffer holding `got` must hold: its shape's, or, for a
+    /// buffer that the mode does not write, 0 or its full size.
+    fn wanted(&self, sizes: &BufferSizes, got: usize) -> usize {
+        if self.written(sizes) || got != 0 {
+            self.full_len(sizes)
+        } else {
+            0
+        }
+    }
+}
+
+/// The output buffers of a step, in the order of [`StepBuffers`]'s fields,
+/// the binding's arguments and the Python env's arrays.
+pub const STEP_BUFFERS: [StepBuffer; 13] = [
+    StepBuffer::new("obs", "observations", Dtype::Float32, Axes::AgentObs),
+    StepBuffer::new("rewards", "rewards", Dtype::Float32, Axes::Agent),
+    StepBuffer::new("terminated", "terminations", Dtype::Bool, Axes::Agent),
+    StepBuffer::new("truncated", "truncations", Dtype::Bool, Axes::Agent),
+    StepBuffer::new("terms", "reward terms", Dtype::Float32, Axes::AgentTerms),
+    StepBuffer::new(
+        "agent_collisions",
+        "agent collisions",
+        Dtype::Int32,
+        Axes::Agent,
+    ),
+    StepBuffer::new(
+        "obstacle_collisions",
+        "obstacle collisions",
+        Dtype::Int32,
+        Axes::Agent,
+    ),
+    StepBuffer::new("detections", "detections", Dtype::Int32, Axes::Agent),
+    StepBuffer::new("used_planner", "used_planner", Dtype::Bool, Axes::Agent),
+    StepBuffer::new("finished", "finished", Dtype::Bool, Axes::Env).filled(Fill::Zero),
+    StepBuffer::new("was_reset", "was_reset", Dtype::Bool, Axes::Env).filled(Fill::Zero),
+    StepBuffer {
+        same_step_only: true,
+        ..StepBuffer::new(
+            "final_obs",
+            "final observations",
+            Dtype::Float32,
+            Axes::AgentObs,
+        )
+        .filled(Fill::Zero)
+    },
+    StepBuffer::new(
+        "episode",
+        "episode metrics",
+        Dtype::Float64,
+        Axes::EnvMetrics,
+    )
+    .filled(Fill::Nan),
+];
+
+/// The sizes the shapes of the step buffers are made of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BufferSizes {
+    pub num_envs: usize,
+    pub n_agents: usize,
+    pub obs_dim: usize,
+    /// The episode metrics ([`VectorSim::metric_names`]).
+    pub metrics: usize,
+    pub autoreset: Autoreset,
+}
+
+impl BufferSizes {
+    /// The sizes of `num_envs` sub-environments of `config` in `autoreset`
+    /// mode, without building any (a caller allocating its buffers, or
+    /// counting their memory, before the [`VectorSim`]); `num_envs` as
+    /// [`VectorSim::new`] takes it.
+    pub fn of(config: &Config, num_envs: usize, autoreset: Autoreset) -> Result<Self> {
+        check_num_envs(num_envs)?;
+        config.validate()?;
+        Ok(BufferSizes {
+            num_envs,
+            n_agents: config.n_agents,
+            obs_dim: obs_dim_of(config),
+            metrics: metric_names().len(),
+            autoreset,
+        })
+    }
+}
+
+/// One step buffer's entries, of its element type (the binding's view of a
+/// numpy array).
+#[derive(Debug)]
+pub enum BufferData<'a> {
+    Float32(&'a mut [f32]),
+    Float64(&'a mut [f64]),
+    Int32(&'a mut [i32]),
+    Bool(&'a mut [bool]),
+}
+
+impl<'a> BufferData<'a> {
+    pub fn dtype(&self) -> Dtype {
+        match self {
+            BufferData::Float32(_) => Dtype::Float32,
+            BufferData::Float64(_) => Dtype::Float64,
+            BufferData::Int32(_) => Dtype::Int32,
+            BufferData::Bool(_) => Dtype::Bool,
+        }
+    }
+
+    fn float32(self) -> Option<&'a mut [f32]> {
+        match self {
+            BufferData::Float32(data) => Some(data),
+            _ => None,
+        }
+    }
+
+    fn float64(self) -> Option<&'a mut [f64]> {
+        match self {
+            BufferData::Float64(data) => Some(data),
+            _ => None,
+        }
+    }
+
+    fn int32(self) -> Option<&'a mut [i32]> {
+        match self {
+            BufferData::Int32(data) => Some(data),
+            _ => None,
+        }
+    }
+
+    fn bool(self) -> Option<&'a mut [bool]> {
+        match self {
+            BufferData::Bool(data) => Some(data),
+            _ => None,
+        }
+    }
+}
+
+impl<'a> StepBuffers<'a> {
+    /// The buffers from one entry each of [`STEP_BUFFERS`], in its order; an
+    /// error for another count, or naming the first buffer of another
+    /// element type.
+    pub fn from_data(data: Vec<BufferData<'a>>) -> Result<Self> {
+        if data.len() != STEP_BUFFERS.len() {
+            let names: Vec<&str> = STEP_BUFFERS.iter().map(|b| b.name).collect();
+            return Err(CoreError::InvalidAction(format!(
+                "a step writes {} buffers ({}), got {}",
+                STEP_BUFFERS.len(),
+                names.join(", "),
+                data.len()
+            )));
+        }
+        let mut data = data.into_iter().zip(&STEP_BUFFERS);
+        Ok(StepBuffers {
+            obs: take(&mut data, BufferData::float32)?,
+            rewards: take(&mut data, BufferData::float32)?,
+            terminated: take(&mut data, BufferData::bool)?,
+            truncated: take(&mut data, BufferData::bool)?,
+            terms: take(&mut data, BufferData::float32)?,
+            agent_collisions: take(&mut data, BufferData::int32)?,
+            obstacle_collisions: take(&mut data, BufferData::int32)?,
+            detections: take(&mut data, BufferData::int32)?,
+            used_planner: take(&mut data, BufferData::bool)?,
+            finished: take(&mut data, BufferData::bool)?,
+            was_reset: take(&mut data, BufferData::bool)?,
+            final_obs: take(&mut data, BufferData::float32)?,
+            episode: take(&mut data, BufferData::float64)?,
+        })
+    }
+
+    /// Each buffer's length, in the order of [`STEP_BUFFERS`].
+    pub fn lens(&self) -> [usize; 13] {
+        [
+            self.obs.len(),
+            self.rewards.len(),
+            self.terminated.len(),
+            self.truncated.len(),
+            self.terms.len(),
+            self.agent_collisions.len(),
+            self.obstacle_collisions.len(),
+            self.detections.len(),
+            self.used_planner.len(),
+            self.finished.len(),
+            self.was_reset.len(),
+            self.final_obs.len(),
+            self.episode.len(),
+        ]
+    }
+}
+
+/// The next buffer of [`StepBuffers::from_data`], of the type `pick` takes.
+fn take<'a, T>(
+    data: &mut impl Iterator<Item = (BufferData<'a>, &'static StepBuffer)>,
+    pick: fn(BufferData<'a>) -> Option<&'a mut [T]>,
+) -> Result<&'a mut [T]> {
+    let Some((buffer, spec)) = data.next() else {
+        return Err(CoreError::InvalidAction(format!(
+            "a step writes {} buffers",
+            STEP_BUFFERS.len()
+        )));
+    };
+    let got = buffer.dtype();
+    pick(buffer).ok_or_else(|| {
+        CoreError::InvalidAction(format!(
+            "the {} buffer holds {} entries, expected {}",
+            spec.label,
+            got.name(),
+            spec.dtype.name()
+        ))
+    })
+}
+
+/// The names of the episode metrics (one column each of the `episode`
+/// buffer), as every episode's summary lists them.
+fn metric_names() -> Vec<&'static str> {
+    Metrics::new(1, 1, 1, 1.0, 1, 1.0)
+        .summary()
+        .iter()
+        .map(|(name, _)| *name)
+        .collect()
+}
+
+/// `num_envs` as [`VectorSim::new`] takes it.
+fn check_num_envs(num_envs: usize) -> Result<()> {
+    if !(1..=1 << 20).contains(&num_envs) {
+        return Err(CoreError::config("num_envs", num_envs, "1 to 1048576"));
+    }
+    Ok(())
+}
+
 /// One sub-environment's share of the buffers.
 struct Slot<'a> {
     obs: &'a mut [f32],
@@ -139,9 +482,7 @@ impl VectorSim {
         num_threads: Option<usize>,
         extra_bytes_per_env: usize,
     ) -> Result<Self> {
-        if !(1..=1 << 20).contains(&num_envs) {
-            return Err(CoreError::config("num_envs", num_envs, "1 to 1048576"));
-        }
+        check_num_envs(num_envs)?;
         if let Some(t) = num_threads {
             if !(1..=1024).contains(&t) {
                 return Err(CoreError::config("num_threads", t, "None or 1 to 1024"));
@@ -158,12 +499,7 @@ impl VectorSim {
         let envs = filled(num_envs, &template)?;
         let c = template.config();
         let (n_agents, obs_dim, state_dim) = (c.n_agents, obs_dim(&template), state_dim(&template));
-        let metric_names = template
-            .metrics()
-            .summary()
-            .iter()
-            .map(|(k, _)| *k)
-            .collect();
+        let metric_names = metric_names();
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(num_threads.unwrap_or(0))
             .build()
@@ -215,6 +551,17 @@ impl VectorSim {
     /// Names of the episode metrics, in the order of `StepBuffers::episode`.
     pub fn metric_names(&self) -> &[&'static str] {
         &self.metric_names
+    }
+
+    /// The sizes of this vector's step buffers ([`STEP_BUFFERS`]).
+    pub fn buffer_sizes(&self) -> BufferSizes {
+        BufferSizes {
+            num_envs: self.envs.len(),
+            n_agents: self.n_agents,
+            obs_dim: self.obs_dim,
+            metrics: self.metric_names.len(),
+            autoreset: self.autoreset,
+        }
     }
 
     /// Sub-environment `i` (read only: stepping goes through the batch).
@@ -302,42 +649,10 @@ impl VectorSim {
     /// moves: a rejected batch changes no sub-environment.
     pub fn step(&mut self, actions: Actions<'_>, out: StepBuffers<'_>) -> Result<()> {
         self.check_started("step()")?;
-        let (e, n, d, k) = (
-            self.envs.len(),
-            self.n_agents,
-            self.obs_dim,
-            self.metric_names.len(),
-        );
-        let agent_rows = e * n;
-        for (name, len, want) in [
-            ("observations", out.obs.len(), agent_rows * d),
-            (
-                "final observations",
-                out.final_obs.len(),
-                // optional (empty) where no final observation is ever written
-                if self.autoreset == Autoreset::SameStep || !out.final_obs.is_empty() {
-                    agent_rows * d
-                } else {
-                    0
-                },
-            ),
-            ("rewards", out.rewards.len(), agent_rows),
-            ("terminations", out.terminated.len(), agent_rows),
-            ("truncations", out.truncated.len(), agent_rows),
-            ("reward terms", out.terms.len(), agent_rows * 4),
-            ("agent collisions", out.agent_collisions.len(), agent_rows),
-            (
-                "obstacle collisions",
-                out.obstacle_collisions.len(),
-                agent_rows,
-            ),
-            ("detections", out.detections.len(), agent_rows),
-            ("used_planner", out.used_planner.len(), agent_rows),
-            ("finished", out.finished.len(), e),
-            ("was_reset", out.was_reset.len(), e),
-            ("episode metrics", out.episode.len(), e * k),
-        ] {
-            self.check_len(name, len, want)?;
+        let (n, d, k) = (self.n_agents, self.obs_dim, self.metric_names.len());
+        let sizes = self.buffer_sizes();
+        for (buffer, got) in STEP_BUFFERS.iter().zip(out.lens()) {
+            self.check_len(buffer.label, got, buffer.wanted(&sizes, got))?;
         }
         let decoded = self.decode(actions)?;
         if self.autoreset == Autoreset::Disabled {
@@ -728,100 +1043,106 @@ mod tests {
         VectorSim::new(small(max_steps), e, autoreset, Some(2), 0).unwrap()
     }
 
-    /// The caller's side of [`StepBuffers`]: one owned buffer of each.
-    #[derive(Debug, Clone)]
-    struct Owned {
-        obs: Vec<f32>,
-        rewards: Vec<f32>,
-        terminated: Vec<bool>,
-        truncated: Vec<bool>,
-        terms: Vec<f32>,
-        agent_collisions: Vec<i32>,
-        obstacle_collisions: Vec<i32>,
-        detections: Vec<i32>,
-        used_planner: Vec<bool>,
-        finished: Vec<bool>,
-        was_reset: Vec<bool>,
-        final_obs: Vec<f32>,
-        episode: Vec<f64>,
+    /// One owned buffer of the caller's, of its element type.
+    #[derive(Debug, Clone, PartialEq)]
+    enum Held {
+        Float32(Vec<f32>),
+        Float64(Vec<f64>),
+        Int32(Vec<i32>),
+        Bool(Vec<bool>),
     }
 
-    /// The buffers' names in the errors, in [`Owned::shorten`]'s order.
-    const BUFFER_NAMES: [&str; 13] = [
-        "observations",
-        "rewards",
-        "terminations",
-        "truncations",
-        "reward terms",
-        "agent collisions",
-        "obstacle collisions",
-        "detections",
-        "used_planner",
-        "finished",
-        "was_reset",
-        "final observations",
-        "episode metrics",
-    ];
-
-    impl Owned {
-        fn new(v: &VectorSim) -> Owned {
-            let (e, n, d) = (v.num_envs(), v.n_agents(), v.obs_dim());
-            Owned {
-                obs: vec![0.0; e * n * d],
-                rewards: vec![0.0; e * n],
-                terminated: vec![false; e * n],
-                truncated: vec![false; e * n],
-                terms: vec![0.0; e * n * 4],
-                agent_collisions: vec![0; e * n],
-                obstacle_collisions: vec![0; e * n],
-                detections: vec![0; e * n],
-                used_planner: vec![false; e * n],
-                finished: vec![false; e],
-                was_reset: vec![false; e],
-                final_obs: vec![0.0; e * n * d],
-                episode: vec![0.0; e * v.metric_names().len()],
+    impl Held {
+        /// `len` entries of `dtype`, each `fill` (`Unset` as zero).
+        fn new(dtype: Dtype, len: usize, fill: Fill) -> Held {
+            let x = if fill == Fill::Nan { f64::NAN } else { 0.0 };
+            match dtype {
+                Dtype::Float32 => Held::Float32(vec![x as f32; len]),
+                Dtype::Float64 => Held::Float64(vec![x; len]),
+                Dtype::Int32 => Held::Int32(vec![0; len]),
+                Dtype::Bool => Held::Bool(vec![false; len]),
             }
         }
 
-        /// Buffer `k` one entry short; its length before.
-        fn shorten(&mut self, k: usize) -> usize {
-            fn pop<T>(b: &mut Vec<T>) -> usize {
-                b.pop();
-                b.len() + 1
+        fn data(&mut self) -> BufferData<'_> {
+            match self {
+                Held::Float32(v) => BufferData::Float32(v),
+                Held::Float64(v) => BufferData::Float64(v),
+                Held::Int32(v) => BufferData::Int32(v),
+                Held::Bool(v) => BufferData::Bool(v),
             }
-            match k {
-                0 => pop(&mut self.obs),
-                1 => pop(&mut self.rewards),
-                2 => pop(&mut self.terminated),
-                3 => pop(&mut self.truncated),
-                4 => pop(&mut self.terms),
-                5 => pop(&mut self.agent_collisions),
-                6 => pop(&mut self.obstacle_collisions),
-                7 => pop(&mut self.detections),
-                8 => pop(&mut self.used_planner),
-                9 => pop(&mut self.finished),
-                10 => pop(&mut self.was_reset),
-                11 => pop(&mut self.final_obs),
-                _ => pop(&mut self.episode),
+        }
+
+        fn len(&self) -> usize {
+            match self {
+                Held::Float32(v) => v.len(),
+                Held::Float64(v) => v.len(),
+                Held::Int32(v) => v.len(),
+                Held::Bool(v) => v.len(),
             }
+        }
+
+        fn truncate(&mut self, len: usize) {
+            match self {
+                Held::Float32(v) => v.truncate(len),
+                Held::Float64(v) => v.truncate(len),
+                Held::Int32(v) => v.truncate(len),
+                Held::Bool(v) => v.truncate(len),
+            }
+        }
+    }
+
+    /// The caller's side of [`StepBuffers`]: one owned buffer of each of
+    /// [`STEP_BUFFERS`], made from its description as the Python env makes its arrays.
+    #[derive(Debug, Clone, PartialEq)]
+    struct Owned {
+        held: Vec<Held>,
+    }
+
+    impl Owned {
+        /// Every buffer in full (`final_obs` too, in every mode).
+        fn new(v: &VectorSim) -> Owned {
+            let full = BufferSizes {
+                autoreset: Autoreset::SameStep,
+                ..v.buffer_sizes()
+            };
+            Owned::of(&full)
+        }
+
+        /// The buffers of the shapes of `sizes`.
+        fn of(sizes: &BufferSizes) -> Owned {
+            let held = STEP_BUFFERS
+                .iter()
+                .map(|b| Held::new(b.dtype, b.shape(sizes).iter().product(), b.fill))
+                .collect();
+            Owned { held }
+        }
+
+        fn at(&mut self, name: &str) -> &mut Held {
+            let k = STEP_BUFFERS.iter().position(|b| b.name == name).unwrap();
+            &mut self.held[k]
+        }
+
+        fn obs(&mut self) -> &mut Vec<f32> {
+            match self.at("obs") {
+                Held::Float32(v) => v,
+                other => panic!("obs is {other:?}"),
+            }
+        }
+
+        fn bools(&mut self, name: &str) -> &[bool] {
+            match self.at(name) {
+                Held::Bool(v) => v,
+                other => panic!("{name} is {other:?}"),
+            }
+        }
+
+        fn clear(&mut self, name: &str) {
+            self.at(name).truncate(0);
         }
 
         fn buffers(&mut self) -> StepBuffers<'_> {
-            StepBuffers {
-                obs: &mut self.obs,
-                rewards: &mut self.rewards,
-                terminated: &mut self.terminated,
-                truncated: &mut self.truncated,
-                terms: &mut self.terms,
-                agent_collisions: &mut self.agent_collisions,
-                obstacle_collisions: &mut self.obstacle_collisions,
-                detections: &mut self.detections,
-                used_planner: &mut self.used_planner,
-                finished: &mut self.finished,
-                was_reset: &mut self.was_reset,
-                final_obs: &mut self.final_obs,
-                episode: &mut self.episode,
-            }
+            StepBuffers::from_data(self.held.iter_mut().map(Held::data).collect()).unwrap()
         }
     }
 
@@ -848,53 +1169,130 @@ mod tests {
         for autoreset in [Autoreset::SameStep, Autoreset::NextStep] {
             let mut v = vector(5, 3, autoreset);
             let mut out = Owned::new(&v);
-            v.reset(&[4, 5, 6], &mut out.obs).unwrap();
+            v.reset(&[4, 5, 6], out.obs()).unwrap();
             let good = actions(&v);
             v.step(Actions::Continuous(&good), out.buffers()).unwrap();
             let before = (states(&v), v.episodes.clone(), v.pending_reset.clone());
-            for (k, name) in BUFFER_NAMES.iter().enumerate() {
+            for (k, buffer) in STEP_BUFFERS.iter().enumerate() {
                 let mut short = out.clone();
-                let want = short.shorten(k);
+                let want = short.held[k].len();
+                short.held[k].truncate(want - 1);
                 let err = v
                     .step(Actions::Continuous(&good), short.buffers())
                     .unwrap_err();
                 assert_eq!(
                     err.to_string(),
                     format!(
-                        "invalid action: the {name} buffer holds {} entries, expected {want}",
+                        "invalid action: the {} buffer holds {} entries, expected {want}",
+                        buffer.label,
                         want - 1
                     ),
                     "{autoreset:?}"
                 );
                 let after = (states(&v), v.episodes.clone(), v.pending_reset.clone());
-                assert!(after == before, "{autoreset:?}, {name}: the state changed");
+                assert!(
+                    after == before,
+                    "{autoreset:?}, {}: the state changed",
+                    buffer.name
+                );
             }
             // Only same-step mode writes final observations: elsewhere the
             // buffer may be empty (but not of another size).
             let mut without = out.clone();
-            without.final_obs.clear();
+            without.clear("final_obs");
             let stepped = v.step(Actions::Continuous(&good), without.buffers());
             assert_eq!(stepped.is_ok(), autoreset != Autoreset::SameStep);
         }
     }
 
     #[test]
+    fn buffers_made_from_their_description_are_the_ones_a_step_takes() {
+        // In every mode, one buffer of each description's shape, type and
+        // fill is what a step takes (final_obs empty outside same-step
+        // mode), and the sizes known before the vector is built are its own.
+        let config = small(5);
+        for autoreset in [
+            Autoreset::SameStep,
+            Autoreset::NextStep,
+            Autoreset::Disabled,
+        ] {
+            let mut v = VectorSim::new(config.clone(), 3, autoreset, Some(1), 0).unwrap();
+            let sizes = BufferSizes::of(&config, 3, autoreset).unwrap();
+            assert_eq!(sizes, v.buffer_sizes());
+            assert_eq!(sizes.metrics, v.metric_names().len());
+            let mut out = Owned::of(&sizes);
+            let final_obs = STEP_BUFFERS.iter().position(|b| b.name == "final_obs");
+            let final_len = out.held[final_obs.unwrap()].len();
+            assert_eq!(final_len == 0, autoreset != Autoreset::SameStep);
+            v.reset(&[1, 2, 3], out.obs()).unwrap();
+            v.step(Actions::Continuous(&actions(&v)), out.buffers())
+                .unwrap();
+        }
+        let names: Vec<&str> = STEP_BUFFERS.iter().map(|b| b.name).collect();
+        let mut unique = names.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len(), "{names:?}");
+        let err = BufferSizes::of(&config, 0, Autoreset::NextStep).unwrap_err();
+        assert!(err.to_string().contains("num_envs"), "{err}");
+    }
+
+    #[test]
+    fn from_data_names_a_buffer_of_another_type_and_counts_them() {
+        // Each field takes the entry of its description's place and type:
+        // buffer k of another type is refused naming buffer k.
+        let v = vector(5, 2, Autoreset::NextStep);
+        for (k, buffer) in STEP_BUFFERS.iter().enumerate() {
+            let mut out = Owned::new(&v);
+            let other = if buffer.dtype == Dtype::Float64 {
+                Dtype::Int32
+            } else {
+                Dtype::Float64
+            };
+            out.held[k] = Held::new(other, 1, Fill::Zero);
+            let err = StepBuffers::from_data(out.held.iter_mut().map(Held::data).collect())
+                .map(|_| ())
+                .unwrap_err();
+            assert_eq!(
+                err.to_string(),
+                format!(
+                    "invalid action: the {} buffer holds {} entries, expected {}",
+                    buffer.label,
+                    other.name(),
+                    buffer.dtype.name()
+                )
+            );
+        }
+        let mut out = Owned::new(&v);
+        out.held.pop();
+        let err = StepBuffers::from_data(out.held.iter_mut().map(Held::data).collect())
+            .map(|_| ())
+            .unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.contains("a step writes 13 buffers (obs, rewards,"),
+            "{text}"
+        );
+        assert!(text.ends_with("final_obs, episode), got 12"), "{text}");
+    }
+
+    #[test]
     fn reset_envs_checks_its_call_and_clears_a_pending_next_step_reset() {
         let mut v = vector(2, 3, Autoreset::NextStep);
         let mut out = Owned::new(&v);
-        let err = v.reset_envs(&[true; 3], &mut out.obs).unwrap_err();
+        let err = v.reset_envs(&[true; 3], out.obs()).unwrap_err();
         assert_eq!(
             err.to_string(),
             "reset_envs() called before reset(); call reset(seed=...) first"
         );
-        v.reset(&[10, 11, 12], &mut out.obs).unwrap();
+        v.reset(&[10, 11, 12], out.obs()).unwrap();
         let before = states(&v);
-        let err = v.reset_envs(&[true; 2], &mut out.obs).unwrap_err();
+        let err = v.reset_envs(&[true; 2], out.obs()).unwrap_err();
         assert_eq!(
             err.to_string(),
             "invalid action: the mask buffer holds 2 entries, expected 3"
         );
-        let err = v.reset_envs(&[true; 3], &mut out.obs[1..]).unwrap_err();
+        let err = v.reset_envs(&[true; 3], &mut out.obs()[1..]).unwrap_err();
         assert!(err.to_string().contains("the observations buffer"), "{err}");
         assert_eq!(states(&v), before);
         assert_eq!(v.episode_index(0), Some(0));
@@ -905,10 +1303,10 @@ mod tests {
         for _ in 0..2 {
             v.step(Actions::Continuous(&good), out.buffers()).unwrap();
         }
-        assert!(out.finished.iter().all(|&f| f));
-        v.reset_envs(&[true, false, false], &mut out.obs).unwrap();
+        assert!(out.bools("finished").iter().all(|&f| f));
+        v.reset_envs(&[true, false, false], out.obs()).unwrap();
         v.step(Actions::Continuous(&good), out.buffers()).unwrap();
-        assert_eq!(out.was_reset, [false, true, true]);
+        assert_eq!(out.bools("was_reset"), [false, true, true]);
         let mut by_hand = single(&v, episode_seed(10, 1));
         by_hand
             .step_normalised(Actions::Continuous(&good[..4]))
@@ -935,7 +1333,7 @@ mod tests {
             "state() called before reset(); call reset(seed=...) first"
         );
         let mut out = Owned::new(&v);
-        v.reset(&[3, 1, 4], &mut out.obs).unwrap();
+        v.reset(&[3, 1, 4], out.obs()).unwrap();
         let good = actions(&v);
         v.step(Actions::Continuous(&good), out.buffers()).unwrap();
         let err = v.write_states(&mut states[..2 * dim]).unwrap_err();

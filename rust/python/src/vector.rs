@@ -14,11 +14,14 @@ use numpy::{
 };
 use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict};
+use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use coopsearch_core::action::ActionDecoder;
 use coopsearch_core::observation;
-use coopsearch_core::vector::{episode_seed, Actions, Autoreset, StepBuffers, VectorSim};
+use coopsearch_core::vector::{
+    episode_seed, Actions, Autoreset, BufferData, BufferSizes, Dtype, Fill, StepBuffer,
+    StepBuffers, VectorSim, STEP_BUFFERS,
+};
 use coopsearch_core::Config;
 
 use crate::error::to_py;
@@ -40,6 +43,9 @@ pub struct VectorSimulator {
     /// One agent's action space as the core's decoder reads it.
     action_space_spec: (&'static str, usize),
 }
+
+/// One step buffer as `step_buffers` describes it: `(name, dtype, shape, fill)`.
+type BufferLayout = (&'static str, &'static str, Vec<usize>, Option<f64>);
 
 /// `(low, high)` float32 arrays.
 type Bounds<'py> = (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>);
@@ -128,6 +134,72 @@ impl<'py> Borrows<'py> {
     }
 }
 
+/// `autoreset_mode` by name, or a `ValueError` listing the names.
+fn parse_autoreset(autoreset_mode: &str) -> PyResult<Autoreset> {
+    Autoreset::parse(autoreset_mode).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "autoreset_mode={autoreset_mode:?} is not supported; allowed values: {}",
+            Autoreset::NAMES.join(", ")
+        ))
+    })
+}
+
+/// One output array of `step`, borrowed for writing as its description's type.
+enum Held<'py> {
+    Float32(PyReadwriteArrayDyn<'py, f32>),
+    Float64(PyReadwriteArrayDyn<'py, f64>),
+    Int32(PyReadwriteArrayDyn<'py, i32>),
+    Bool(PyReadwriteArrayDyn<'py, bool>),
+}
+
+impl<'py> Held<'py> {
+    /// `array` borrowed as the buffer `spec`; a `ValueError` naming it when it
+    /// is not a numpy array of its type.
+    fn borrow(
+        borrows: &mut Borrows<'py>,
+        spec: &'static StepBuffer,
+        array: &Bound<'py, PyAny>,
+    ) -> PyResult<Self> {
+        fn typed<'a, 'py, T: Element>(
+            array: &'a Bound<'py, PyAny>,
+            spec: &StepBuffer,
+        ) -> PyResult<&'a Bound<'py, PyArrayDyn<T>>> {
+            array.cast::<PyArrayDyn<T>>().map_err(|_| {
+                let got = match array.cast::<PyUntypedArray>() {
+                    Ok(a) => a
+                        .getattr("dtype")
+                        .and_then(|d| d.str())
+                        .map(|s| s.to_string()),
+                    Err(_) => array.get_type().name().map(|s| s.to_string()),
+                }
+                .unwrap_or_else(|_| "another type".to_string());
+                PyValueError::new_err(format!(
+                    "{}: the array must be a numpy array of {}, got {got}",
+                    spec.name,
+                    spec.dtype.name()
+                ))
+            })
+        }
+        let name = spec.name;
+        Ok(match spec.dtype {
+            Dtype::Float32 => Held::Float32(borrows.write(name, typed(array, spec)?)?),
+            Dtype::Float64 => Held::Float64(borrows.write(name, typed(array, spec)?)?),
+            Dtype::Int32 => Held::Int32(borrows.write(name, typed(array, spec)?)?),
+            Dtype::Bool => Held::Bool(borrows.write(name, typed(array, spec)?)?),
+        })
+    }
+
+    /// The array's data (argument `name`).
+    fn data(&mut self, name: &str) -> PyResult<BufferData<'_>> {
+        Ok(match self {
+            Held::Float32(a) => BufferData::Float32(slice_mut(a, name)?),
+            Held::Float64(a) => BufferData::Float64(slice_mut(a, name)?),
+            Held::Int32(a) => BufferData::Int32(slice_mut(a, name)?),
+            Held::Bool(a) => BufferData::Bool(slice_mut(a, name)?),
+        })
+    }
+}
+
 /// A C-contiguous numpy array's data, for writing.
 fn slice_mut<'a, T: Element>(
     array: &'a mut PyReadwriteArrayDyn<'_, T>,
@@ -168,12 +240,7 @@ impl VectorSimulator {
         num_threads: Option<usize>,
         extra_bytes_per_env: usize,
     ) -> PyResult<Self> {
-        let autoreset = Autoreset::parse(autoreset_mode).ok_or_else(|| {
-            PyValueError::new_err(format!(
-                "autoreset_mode={autoreset_mode:?} is not supported; allowed values: {}",
-                Autoreset::NAMES.join(", ")
-            ))
-        })?;
+        let autoreset = parse_autoreset(autoreset_mode)?;
         let config = Config::from_json(config_json).map_err(to_py)?;
         let inner = py
             .detach(|| {
@@ -280,26 +347,15 @@ impl VectorSimulator {
 
     /// Steps every sub-environment with `actions` (float64
     /// `(num_envs, n, width)` in the continuous modes, int64 `(num_envs, n)` in
-    /// discrete mode) and writes the results into the given arrays. A rejected
-    /// call writes nothing and changes no sub-environment.
-    #[allow(clippy::too_many_arguments)]
+    /// discrete mode) and writes the results into `buffers`, one C-contiguous
+    /// array each of `step_buffers`, in its order. A rejected call writes
+    /// nothing and changes no sub-environment.
+    #[pyo3(signature = (actions, *buffers))]
     fn step<'py>(
         &self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
-        obs: &Bound<'py, PyArrayDyn<f32>>,
-        rewards: &Bound<'py, PyArrayDyn<f32>>,
-        terminated: &Bound<'py, PyArrayDyn<bool>>,
-        truncated: &Bound<'py, PyArrayDyn<bool>>,
-        terms: &Bound<'py, PyArrayDyn<f32>>,
-        agent_collisions: &Bound<'py, PyArrayDyn<i32>>,
-        obstacle_collisions: &Bound<'py, PyArrayDyn<i32>>,
-        detections: &Bound<'py, PyArrayDyn<i32>>,
-        used_planner: &Bound<'py, PyArrayDyn<bool>>,
-        finished: &Bound<'py, PyArrayDyn<bool>>,
-        was_reset: &Bound<'py, PyArrayDyn<bool>>,
-        final_obs: &Bound<'py, PyArrayDyn<f32>>,
-        episode: &Bound<'py, PyArrayDyn<f64>>,
+        buffers: &Bound<'py, PyTuple>,
     ) -> PyResult<()> {
         let mut inner = self.lock()?;
         let mut borrows = Borrows::new(py);
@@ -312,41 +368,59 @@ impl VectorSimulator {
         } else {
             return Err(wrong_type());
         };
-        let mut obs = borrows.write("obs", obs)?;
-        let mut rewards = borrows.write("rewards", rewards)?;
-        let mut terminated = borrows.write("terminated", terminated)?;
-        let mut truncated = borrows.write("truncated", truncated)?;
-        let mut terms = borrows.write("terms", terms)?;
-        let mut agent_collisions = borrows.write("agent_collisions", agent_collisions)?;
-        let mut obstacle_collisions = borrows.write("obstacle_collisions", obstacle_collisions)?;
-        let mut detections = borrows.write("detections", detections)?;
-        let mut used_planner = borrows.write("used_planner", used_planner)?;
-        let mut finished = borrows.write("finished", finished)?;
-        let mut was_reset = borrows.write("was_reset", was_reset)?;
-        let mut final_obs = borrows.write("final_obs", final_obs)?;
-        let mut episode = borrows.write("episode", episode)?;
+        if buffers.len() != STEP_BUFFERS.len() {
+            let names: Vec<&str> = STEP_BUFFERS.iter().map(|b| b.name).collect();
+            return Err(PyValueError::new_err(format!(
+                "step takes the actions and {} output arrays ({}), got {} arrays",
+                STEP_BUFFERS.len(),
+                names.join(", "),
+                buffers.len()
+            )));
+        }
+        let mut held = Vec::with_capacity(STEP_BUFFERS.len());
+        for (spec, array) in STEP_BUFFERS.iter().zip(buffers.iter()) {
+            held.push(Held::borrow(&mut borrows, spec, &array)?);
+        }
         let actions = match (&continuous, &discrete) {
             (Some(a), _) => Actions::Continuous(slice(a, "actions")?),
             (None, Some(a)) => Actions::Discrete(slice(a, "actions")?),
             (None, None) => return Err(wrong_type()),
         };
-        let buffers = StepBuffers {
-            obs: slice_mut(&mut obs, "obs")?,
-            rewards: slice_mut(&mut rewards, "rewards")?,
-            terminated: slice_mut(&mut terminated, "terminated")?,
-            truncated: slice_mut(&mut truncated, "truncated")?,
-            terms: slice_mut(&mut terms, "terms")?,
-            agent_collisions: slice_mut(&mut agent_collisions, "agent_collisions")?,
-            obstacle_collisions: slice_mut(&mut obstacle_collisions, "obstacle_collisions")?,
-            detections: slice_mut(&mut detections, "detections")?,
-            used_planner: slice_mut(&mut used_planner, "used_planner")?,
-            finished: slice_mut(&mut finished, "finished")?,
-            was_reset: slice_mut(&mut was_reset, "was_reset")?,
-            final_obs: slice_mut(&mut final_obs, "final_obs")?,
-            episode: slice_mut(&mut episode, "episode")?,
-        };
+        let data = held
+            .iter_mut()
+            .zip(&STEP_BUFFERS)
+            .map(|(h, spec)| h.data(spec.name))
+            .collect::<PyResult<Vec<_>>>()?;
+        let buffers = StepBuffers::from_data(data).map_err(to_py)?;
         let inner = &mut *inner;
         py.detach(|| inner.step(actions, buffers)).map_err(to_py)
+    }
+
+    /// The arrays `step` writes, in its order, for `num_envs`
+    /// sub-environments of `config_json` in `autoreset_mode`: `(name, dtype,
+    /// shape, fill)` each, `fill` the value a new array starts with (`None`:
+    /// anything, as every step writes it in full). `final_obs` is `(0,)`
+    /// outside same-step mode.
+    #[staticmethod]
+    fn step_buffers(
+        config_json: &str,
+        num_envs: usize,
+        autoreset_mode: &str,
+    ) -> PyResult<Vec<BufferLayout>> {
+        let autoreset = parse_autoreset(autoreset_mode)?;
+        let config = Config::from_json(config_json).map_err(to_py)?;
+        let sizes = BufferSizes::of(&config, num_envs, autoreset).map_err(to_py)?;
+        Ok(STEP_BUFFERS
+            .iter()
+            .map(|b| {
+                let fill = match b.fill {
+                    Fill::Unset => None,
+                    Fill::Zero => Some(0.0),
+                    Fill::Nan => Some(f64::NAN),
+                };
+                (b.name, b.dtype.name(), b.shape(&sizes), fill)
+            })
+            .collect())
     }
 
     /// Writes every sub-environment's global state into `out` (float32 `(num_envs, state_dim)`).
