@@ -16,8 +16,9 @@
 //! lanes, so that the eight lane sums of one output and one row are the eight
 //! entries of one vector and a step of the sum is a vector multiply and a
 //! vector add of eight consecutive inputs. It takes [`ROW_GROUP`] rows and two
-//! outputs at a time, loading each weight vector once for all the rows of the
-//! group, and combines the lanes with horizontal adds that pair them as above.
+//! outputs at a time (a smaller group of rows, more outputs), loading each
+//! weight vector once for all the rows of the group, and combines the lanes
+//! with horizontal adds that pair them as above.
 //! That is only a schedule (the operations of each sum are the ones above, in
 //! that order), so any grouping of rows gives the same bits. Where the CPU has
 //! AVX2 (detected at run time) the kernel is AVX intrinsics and `tanh` is
@@ -47,8 +48,6 @@ pub const MAX_ABS_PARAMETER: f32 = 1e6;
 pub const MAX_OBS_CLIP: f64 = 1e6;
 /// Rows the kernel takes at a time, each weight loaded once for all of them.
 pub const ROW_GROUP: usize = 4;
-/// Outputs the kernel takes at a time.
-const OUTPUT_GROUP: usize = 2;
 /// Rows a thread takes at a time; smaller batches run on the calling thread.
 const BLOCK_ROWS: usize = 64;
 
@@ -257,21 +256,23 @@ impl Dense {
         let (xs, ys) = (padded(self.inputs), padded(self.outputs));
         let mut xg = x[..rows * xs].chunks_exact(ROW_GROUP * xs);
         let mut yg = y[..rows * ys].chunks_exact_mut(ROW_GROUP * ys);
+        // outputs at a time: 8 accumulator vectors or more in flight, to hide the
+        // latency of the adds
         for (x, y) in (&mut xg).zip(&mut yg) {
-            self.group::<ROW_GROUP, AVX>(x, y);
+            self.group::<ROW_GROUP, 2, AVX>(x, y);
         }
         let (x, y) = (xg.remainder(), yg.into_remainder());
         match rows % ROW_GROUP {
-            1 => self.group::<1, AVX>(x, y),
-            2 => self.group::<2, AVX>(x, y),
-            3 => self.group::<3, AVX>(x, y),
+            1 => self.group::<1, 8, AVX>(x, y),
+            2 => self.group::<2, 4, AVX>(x, y),
+            3 => self.group::<3, 3, AVX>(x, y),
             _ => {}
         }
     }
 
-    /// `R` rows of `x` into `R` rows of `y`.
+    /// `R` rows of `x` into `R` rows of `y`, `O` outputs at a time (then one at a time).
     #[inline(always)]
-    fn group<const R: usize, const AVX: bool>(&self, x: &[f32], y: &mut [f32]) {
+    fn group<const R: usize, const O: usize, const AVX: bool>(&self, x: &[f32], y: &mut [f32]) {
         let (xs, ys) = (padded(self.inputs), padded(self.outputs));
         let rows: [&[Lanes]; R] = std::array::from_fn(|r| x[r * xs..(r + 1) * xs].as_chunks().0);
         let mut store = |first: usize, sums: &[[f32; R]]| {
@@ -281,19 +282,20 @@ impl Dense {
                 }
             }
         };
-        let mut outputs = self.weights.chunks_exact(OUTPUT_GROUP * xs);
+        let mut outputs = self.weights.chunks_exact(O * xs);
         for (k, w) in (&mut outputs).enumerate() {
-            let first = k * OUTPUT_GROUP;
-            let w: [&[Lanes]; OUTPUT_GROUP] =
-                std::array::from_fn(|q| w[q * xs..(q + 1) * xs].as_chunks().0);
-            let b: [f32; OUTPUT_GROUP] = std::array::from_fn(|q| self.bias[first + q]);
-            store(first, &sums::<OUTPUT_GROUP, R, AVX>(w, rows, b));
+            let first = k * O;
+            let w: [&[Lanes]; O] = std::array::from_fn(|q| w[q * xs..(q + 1) * xs].as_chunks().0);
+            let b: [f32; O] = std::array::from_fn(|q| self.bias[first + q]);
+            store(first, &sums::<O, R, AVX>(w, rows, b));
         }
-        let rest = outputs.remainder();
-        if !rest.is_empty() {
-            let last = self.outputs - 1;
-            let w: [&[Lanes]; 1] = [rest.as_chunks().0];
-            store(last, &sums::<1, R, AVX>(w, rows, [self.bias[last]]));
+        let done = self.outputs - self.outputs % O;
+        for (k, w) in outputs.remainder().chunks_exact(xs).enumerate() {
+            let o = done + k;
+            store(
+                o,
+                &sums::<1, R, AVX>([w.as_chunks().0], rows, [self.bias[o]]),
+            );
         }
         for row in y.chunks_exact_mut(ys) {
             row[self.outputs..].fill(0.0);
