@@ -237,22 +237,25 @@ impl Egocentric {
         }
     }
 
-    /// The bin of the cell centred at `(x, y)` for an agent at `(px, py)` heading `(c, s)`.
-    fn bin(&self, px: f32, py: f32, c: f32, s: f32, x: f32, y: f32) -> usize {
-        let (dx, dy) = (x - px, y - py);
-        let mut bin = sector(dx * c + dy * s, dy * c - dx * s);
-        let distance2 = dx * dx + dy * dy;
-        for &edge2 in &self.ring2 {
-            if distance2 > edge2 {
-                bin += SECTORS;
-            }
+    /// The bins of cells `first..first + out.len()` (those of [`bin_of`]),
+    /// eight at a time in AVX2 where the CPU has it.
+    fn bins(&self, px: f32, py: f32, c: f32, s: f32, first: usize, out: &mut [u8]) {
+        let last = first + out.len();
+        let (xs, ys) = (&self.cell_x[first..last], &self.cell_y[first..last]);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX and AVX2, checked just above.
+            unsafe { avx2::bins([px, py, c, s], xs, ys, &self.ring2, out) };
+            return;
         }
-        bin
+        for ((b, &x), &y) in out.iter_mut().zip(xs).zip(ys) {
+            *b = bin_of(px, py, c, s, x, y, &self.ring2) as u8;
+        }
     }
 
     /// Mean and mass of `eta` per bin into `out`, and with a `prior` `BINS` times the sum of
-    /// `eta` times the prior per bin into `prior_out`; each cell binned once (its `atan2` is
-    /// most of the cost), the sums in float64, cell by cell in the map's order.
+    /// `eta` times the prior per bin into `prior_out`; each cell binned once, the sums in
+    /// float64, cell by cell in the map's order.
     #[allow(clippy::too_many_arguments)]
     fn map_bins(
         &self,
@@ -268,12 +271,18 @@ impl Egocentric {
         let mut sums = [0.0f64; BINS];
         let mut counts = [0u32; BINS];
         let mut weighted = [0.0f64; BINS];
-        for (k, ((&x, &y), &e)) in self.cell_x.iter().zip(&self.cell_y).zip(eta).enumerate() {
-            let bin = self.bin(px, py, c, s, x, y);
-            sums[bin] += f64::from(e);
-            counts[bin] += 1;
-            if let Some(p) = prior {
-                weighted[bin] += f64::from(e) * f64::from(p[k]);
+        let cells = self.layout.cells();
+        let mut bins = [0u8; BIN_CHUNK];
+        for first in (0..cells).step_by(BIN_CHUNK) {
+            let bins = &mut bins[..BIN_CHUNK.min(cells - first)];
+            self.bins(px, py, c, s, first, bins);
+            for (k, &bin) in (first..).zip(&*bins) {
+                let (bin, e) = (usize::from(bin), f64::from(eta[k]));
+                sums[bin] += e;
+                counts[bin] += 1;
+                if let Some(p) = prior {
+                    weighted[bin] += e * f64::from(p[k]);
+                }
             }
         }
         let per_bin = BINS as f64 / self.layout.cells() as f64;
@@ -337,10 +346,32 @@ impl Egocentric {
     }
 }
 
+/// Cells whose bins are found before their values are added up.
+const BIN_CHUNK: usize = 64;
+
+/// The bin of the cell centred at `(x, y)` for an agent at `(px, py)` heading
+/// `(c, s)`, with the squared ring edges `ring2`.
+#[inline]
+fn bin_of(px: f32, py: f32, c: f32, s: f32, x: f32, y: f32, ring2: &[f32; RINGS_M.len()]) -> usize {
+    let (dx, dy) = (x - px, y - py);
+    let mut bin = sector(dx * c + dy * s, dy * c - dx * s);
+    let distance2 = dx * dx + dy * dy;
+    for &edge2 in ring2 {
+        if distance2 > edge2 {
+            bin += SECTORS;
+        }
+    }
+    bin
+}
+
 /// How far from the sectors' edges an offset must lie (relative to its larger
 /// component) for [`sector`] to take it without `atan2`: 2^-8, about 0.2 degrees,
 /// several thousand times the float32 rounding errors of the `atan2` path.
 const SECTOR_MARGIN: f32 = 1.0 / 256.0;
+
+/// The sector of an offset clearly inside an octant, by `4 (left < 0) + 2 (forward < 0)
+/// + (|forward| > |left|)`.
+const OCTANTS: [u8; 8] = [5, 4, 6, 7, 2, 3, 1, 0];
 
 /// The sector of the offset `forward`, `left` (the agent's frame): the angle from
 /// straight behind, anticlockwise, `atan2f(left, forward) + pi`, in sectors of
@@ -361,13 +392,116 @@ fn sector(forward: f32, left: f32) -> usize {
         && small * (1.0 + SECTOR_MARGIN) < large
         && (1e-20..1e20).contains(&large);
     if clear {
-        // by the signs of left and forward and whether the offset is nearer the forward
-        // axis than the left one
-        const OCTANTS: [u8; 8] = [5, 4, 6, 7, 2, 3, 1, 0];
         let index = 4 * usize::from(left < 0.0) + 2 * usize::from(forward < 0.0);
         return usize::from(OCTANTS[index + usize::from(af > al)]);
     }
     sector_by_atan2(forward, left)
+}
+
+/// [`bin_of`] eight cells at a time: the same float32 operations on vectors, the
+/// octant looked up by a permutation, and each lane that [`sector`] would send
+/// through `atan2f` sent there.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{bin_of, OCTANTS, RINGS_M, SECTORS, SECTOR_MARGIN};
+    use std::arch::x86_64::*;
+
+    /// `pose`: the agent's `[px, py, c, s]`; `xs`, `ys`: the cells' centres; one bin
+    /// of each into `out`.
+    #[target_feature(enable = "avx,avx2")]
+    pub(super) fn bins(pose: [f32; 4], xs: &[f32], ys: &[f32], ring2: &[f32; 2], out: &mut [u8]) {
+        const _: () = assert!(RINGS_M.len() == 2 && SECTORS == 8);
+        let [px, py, c, s] = pose;
+        let (vpx, vpy, vc, vs) = (
+            _mm256_set1_ps(px),
+            _mm256_set1_ps(py),
+            _mm256_set1_ps(c),
+            _mm256_set1_ps(s),
+        );
+        let octants = _mm256_setr_epi32(
+            OCTANTS[0].into(),
+            OCTANTS[1].into(),
+            OCTANTS[2].into(),
+            OCTANTS[3].into(),
+            OCTANTS[4].into(),
+            OCTANTS[5].into(),
+            OCTANTS[6].into(),
+            OCTANTS[7].into(),
+        );
+        let zero = _mm256_setzero_ps();
+        let abs = |v: __m256| _mm256_andnot_ps(_mm256_set1_ps(-0.0), v);
+        let bit = |mask: __m256, value: i32| {
+            _mm256_and_si256(_mm256_castps_si256(mask), _mm256_set1_epi32(value))
+        };
+        let n = out.len() / 8 * 8;
+        for ((out, xs), ys) in out[..n]
+            .chunks_exact_mut(8)
+            .zip(xs.chunks_exact(8))
+            .zip(ys.chunks_exact(8))
+        {
+            // SAFETY: each chunk holds the 8 float32 an unaligned 256-bit load reads.
+            let (x, y) = unsafe { (_mm256_loadu_ps(xs.as_ptr()), _mm256_loadu_ps(ys.as_ptr())) };
+            let (dx, dy) = (_mm256_sub_ps(x, vpx), _mm256_sub_ps(y, vpy));
+            let forward = _mm256_add_ps(_mm256_mul_ps(dx, vc), _mm256_mul_ps(dy, vs));
+            let left = _mm256_sub_ps(_mm256_mul_ps(dy, vc), _mm256_mul_ps(dx, vs));
+            let distance2 = _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy));
+            // sector's test, lane by lane
+            let (af, al) = (abs(forward), abs(left));
+            let below = _mm256_cmp_ps::<_CMP_LT_OQ>(af, al);
+            let small = _mm256_blendv_ps(al, af, below);
+            let large = _mm256_blendv_ps(af, al, below);
+            let margin = _mm256_set1_ps(SECTOR_MARGIN);
+            let clear = _mm256_and_ps(
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(small, _mm256_mul_ps(large, margin)),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(
+                        _mm256_mul_ps(small, _mm256_set1_ps(1.0 + SECTOR_MARGIN)),
+                        large,
+                    ),
+                ),
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(large, _mm256_set1_ps(1e-20)),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(large, _mm256_set1_ps(1e20)),
+                ),
+            );
+            let index = _mm256_or_si256(
+                _mm256_or_si256(
+                    bit(_mm256_cmp_ps::<_CMP_LT_OQ>(left, zero), 4),
+                    bit(_mm256_cmp_ps::<_CMP_LT_OQ>(forward, zero), 2),
+                ),
+                bit(_mm256_cmp_ps::<_CMP_GT_OQ>(af, al), 1),
+            );
+            let octant = _mm256_permutevar8x32_epi32(octants, index);
+            let rings = _mm256_add_epi32(
+                bit(
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(distance2, _mm256_set1_ps(ring2[0])),
+                    8,
+                ),
+                bit(
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(distance2, _mm256_set1_ps(ring2[1])),
+                    8,
+                ),
+            );
+            let mut bins = [0i32; 8];
+            // SAFETY: `bins` has room for the 8 int32 an unaligned 256-bit store writes.
+            unsafe {
+                _mm256_storeu_si256(bins.as_mut_ptr().cast(), _mm256_add_epi32(octant, rings))
+            };
+            // the lanes near a sector's edge (or not finite) as sector takes them
+            let mut unclear = !_mm256_movemask_ps(clear) & 0xff;
+            while unclear != 0 {
+                let lane = unclear.trailing_zeros() as usize;
+                bins[lane] = bin_of(px, py, c, s, xs[lane], ys[lane], ring2) as i32;
+                unclear &= unclear - 1;
+            }
+            for (o, &b) in out.iter_mut().zip(&bins) {
+                *o = b as u8;
+            }
+        }
+        for ((o, &x), &y) in out[n..].iter_mut().zip(&xs[n..]).zip(&ys[n..]) {
+            *o = bin_of(px, py, c, s, x, y, ring2) as u8;
+        }
+    }
 }
 
 /// [`sector`] through `atan2f`: the definition.
@@ -442,7 +576,8 @@ mod tests {
         obs[start + 5 * 20 + 10] = 1.0;
         let mut peaked = vec![0.0; l.extra_dim()];
         features.row(&obs, &mut peaked);
-        let bin = features.bin(50.0, 25.0, 0.3f32.cos(), 0.3f32.sin(), 52.5, 27.5);
+        let (c, s) = (0.3f32.cos(), 0.3f32.sin());
+        let bin = bin_of(50.0, 25.0, c, s, 52.5, 27.5, &features.ring2);
         assert!(bin < SECTORS, "the inner ring");
         for (b, &v) in peaked[92..].iter().enumerate() {
             let want = if b == bin { 0.5 * BINS as f32 } else { 0.0 };
@@ -525,6 +660,63 @@ mod tests {
             .collect();
         assert_eq!(all, [4, 4, 5, 5, 6, 6, 7, 7, 0, 0, 1, 1, 2, 2, 3, 3]);
         assert!(checked > 1_000_000);
+    }
+
+    #[test]
+    fn the_bins_eight_at_a_time_are_the_bins_one_at_a_time() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut unit = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        // grids of 1 to 203 cells (whole and partial vectors and chunks)
+        for (nx, ny) in [(20, 10), (7, 3), (1, 1), (29, 7), (8, 8), (13, 5)] {
+            let l = FeatureLayout::new(150.0, 100.0, nx, ny, 5, 8).unwrap();
+            let features = Egocentric::new(l);
+            let cells = l.cells();
+            for k in 0..400 {
+                let (px, py) = ((unit() + 1.0) * 75.0, (unit() + 1.0) * 50.0);
+                let theta = unit() * 4.0;
+                let (c, s) = match k % 5 {
+                    // headings along the axes and diagonals, unit and not, huge and tiny
+                    0 => {
+                        let d = std::f32::consts::FRAC_1_SQRT_2;
+                        (
+                            [1.0, 0.0, -1.0, d][k / 5 % 4],
+                            [0.0, 1.0, 0.0, d][k / 5 % 4],
+                        )
+                    }
+                    1 => (theta.cos() * 1e30, theta.sin() * 1e30),
+                    2 => (theta.cos() * 1e-30, theta.sin() * 1e-30),
+                    _ => (theta.cos(), theta.sin()),
+                };
+                // at a cell's centre now and then
+                let (px, py) = if k % 7 == 0 {
+                    (features.cell_x[k % cells], features.cell_y[k % cells])
+                } else {
+                    (px, py)
+                };
+                let mut fast = vec![0u8; cells];
+                features.bins(px, py, c, s, 0, &mut fast);
+                for (j, &b) in fast.iter().enumerate() {
+                    let (x, y) = (features.cell_x[j], features.cell_y[j]);
+                    let want = bin_of(px, py, c, s, x, y, &features.ring2);
+                    assert_eq!(
+                        usize::from(b),
+                        want,
+                        "cell {j} of {nx} x {ny}, pose {px} {py} {c} {s}"
+                    );
+                }
+                // and from a chunk's start inside the grid
+                if cells > 9 {
+                    let mut part = vec![0u8; cells - 9];
+                    features.bins(px, py, c, s, 9, &mut part);
+                    assert_eq!(part, fast[9..]);
+                }
+            }
+        }
     }
 
     #[test]
