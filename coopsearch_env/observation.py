@@ -1,7 +1,8 @@
 """Named views of the flat per-agent observation vector.
 
-The core describes the layout as ``(name, start, length)`` triples (``Simulator.obs_layout()``).
-:class:`ObservationLayout` adds each part's shape:
+The core describes the layout as ``(name, start, length)`` triples (``Simulator.obs_layout()``)
+and the rule of each part's shape (``_core.observation_parts()``: fixed, one value per cell,
+rows of a width, or a vector). :class:`ObservationLayout` adds each part's shape:
 
 ============  ==============  ==========================================================
 part          shape           content
@@ -33,14 +34,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from coopsearch_env import _core
+
 __all__ = ["ObservationLayout", "ObservationPart", "split_observation"]
 
-#: Row width of the parts that hold one row per neighbour / target.
-ROW_WIDTHS: Mapping[str, int] = {"neighbors": 6, "targets": 4}
-#: Parts that hold one value per cell, shaped ``(ny, nx)``.
-MAP_PARTS: tuple[str, ...] = ("own_map", "prior")
-#: Fixed lengths of the single-vector parts.
-FIXED_LENGTHS: Mapping[str, int] = {"own_pose": 6, "time_left": 1}
+#: The core's rule of each part's shape, by name: ``(kind, width)``, ``kind`` one of ``"fixed"``
+#: (always ``width`` values), ``"map"`` (one value per cell, shaped ``(ny, nx)``), ``"rows"``
+#: (rows of ``width``) and ``"vector"``.
+PART_SHAPES: Mapping[str, tuple[str, int]] = {
+    name: (kind, width) for name, kind, width in _core.observation_parts()
+}
 
 
 @dataclass(frozen=True)
@@ -74,28 +77,24 @@ class ObservationLayout:
         size = 0
         for name, start, length in raw:
             start, length = int(start), int(length)
-            shape: tuple[int, ...]
-            if name in MAP_PARTS:
+            kind, width = PART_SHAPES.get(name, ("vector", 0))
+            shape: tuple[int, ...] = (length,)
+            if kind == "map":
                 if length != nx * ny:
                     raise ValueError(
                         f"observation part {name!r} has length {length}, expected "
                         f"nx * ny = {nx} * {ny} = {nx * ny}"
                     )
                 shape = (ny, nx)
-            elif name in ROW_WIDTHS:
-                width = ROW_WIDTHS[name]
+            elif kind == "rows":
                 if length % width:
                     raise ValueError(
                         f"observation part {name!r} has length {length}, not a multiple of "
                         f"its row width {width}"
                     )
                 shape = (length // width, width)
-            elif name in FIXED_LENGTHS and length != FIXED_LENGTHS[name]:
-                raise ValueError(
-                    f"observation part {name!r} has length {length}, expected {FIXED_LENGTHS[name]}"
-                )
-            else:
-                shape = (length,)
+            elif kind == "fixed" and length != width:
+                raise ValueError(f"observation part {name!r} has length {length}, expected {width}")
             parts.append(ObservationPart(str(name), start, length, shape))
             size = max(size, start + length)
         return cls(tuple(parts), size)

@@ -45,6 +45,39 @@ def test_layout_names_and_dims(env: Any) -> None:
     assert layout["time_left"].shape == (1,)
 
 
+@pytest.mark.parametrize(
+    "fields",
+    [{}, {"obs_rays": 5, "obs_prior": True}, {"obs_neighbors": 0, "grid": [3, 9]}],
+)
+def test_part_shapes_follow_the_cores_rules(make_env: Any, fields: dict[str, Any]) -> None:
+    """Each part's shape comes from the core's rule of its kind (observation.py keeps no width
+    of its own): a fixed part as long as the core says, maps (ny, nx), rows of the core's width,
+    one per neighbour slot or target; the parts are the core's, in its order."""
+    from coopsearch_env import _core
+
+    env = make_env(**fields)
+    c = env.config
+    nx, ny = c.grid
+    rules = {name: (kind, width) for name, kind, width in _core.observation_parts()}
+    assert list(rules) == [
+        "own_pose", "own_map", "neighbors", "targets", "time_left", "rays", "prior"
+    ]  # fmt: skip
+    names = list(env.obs_layout.names)
+    assert names == [n for n in rules if n in names]
+    counts = {"neighbors": c.obs_neighbors, "targets": c.n_targets}
+    for part in env.obs_layout.parts:
+        kind, width = rules[part.name]
+        want = {
+            "fixed": (width,),
+            "map": (ny, nx),
+            "rows": (counts.get(part.name, -1), width),
+            "vector": (c.obs_rays,),
+        }[kind]
+        assert part.shape == want, part.name
+        assert math.prod(part.shape) == part.length
+    assert rules["own_pose"] == ("fixed", 6) and rules["targets"] == ("rows", 4)
+
+
 def test_layout_parts_tile_the_observation(env: Any) -> None:
     position = 0
     for _, start, length in env.core.obs_layout():

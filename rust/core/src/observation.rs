@@ -27,6 +27,51 @@ pub const TARGET_LEN: usize = 4;
 /// Clip of the relative neighbour offsets (in units of `R`) and speeds (of `v_max`).
 pub const NEIGHBOR_CLIP: f32 = 3.0;
 
+/// How an observation part's length, and so its shape, is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PartShape {
+    /// Always this many values: shape `(len,)`.
+    Fixed(usize),
+    /// One value per grid cell, row-major from the bottom-left cell: shape
+    /// `(ny, nx)`.
+    Map,
+    /// One row of this width per neighbour slot or target: shape
+    /// `(len / width, width)`.
+    Rows(usize),
+    /// As many values as a config field says: shape `(len,)`.
+    Vector,
+}
+
+impl PartShape {
+    /// The kind's name (`"fixed"`, `"map"`, `"rows"`, `"vector"`) and its
+    /// width (the length of a fixed part, the row width; 0 for the others),
+    /// as the binding exports them.
+    pub fn describe(self) -> (&'static str, usize) {
+        match self {
+            PartShape::Fixed(len) => ("fixed", len),
+            PartShape::Map => ("map", 0),
+            PartShape::Rows(width) => ("rows", width),
+            PartShape::Vector => ("vector", 0),
+        }
+    }
+}
+
+/// Every part an observation may have, in the order [`obs_layout_of`] writes
+/// them (`rays` only with `obs_rays > 0`, `prior` only with `obs_prior`),
+/// with the rule of its shape.
+pub const OBS_PARTS: [(&str, PartShape); 7] = [
+    ("own_pose", PartShape::Fixed(POSE_LEN)),
+    ("own_map", PartShape::Map),
+    ("neighbors", PartShape::Rows(NEIGHBOR_LEN)),
+    ("targets", PartShape::Rows(TARGET_LEN)),
+    ("time_left", PartShape::Fixed(TIME_LEFT_LEN)),
+    ("rays", PartShape::Vector),
+    ("prior", PartShape::Map),
+];
+
+/// The length of the `time_left` part.
+const TIME_LEFT_LEN: usize = 1;
+
 /// A named slice of a flat vector.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Part {
@@ -63,7 +108,7 @@ pub fn obs_layout_of(c: &Config) -> Vec<Part> {
         ("own_map", c.n_cells()),
         ("neighbors", NEIGHBOR_LEN * c.obs_neighbors),
         ("targets", TARGET_LEN * c.n_targets),
-        ("time_left", 1),
+        ("time_left", TIME_LEFT_LEN),
     ];
     if c.obs_rays > 0 {
         parts.push(("rays", c.obs_rays));
@@ -499,6 +544,48 @@ mod tests {
         // Turned by 90 degrees the same values move up two slots.
         let turned = rays_of(&ray_sim(8, [30.0, 50.0, -std::f64::consts::FRAC_PI_2]));
         assert!((turned[2] - 0.25).abs() < 1e-6 && (turned[6] - 0.75).abs() < 1e-6);
+    }
+
+    #[test]
+    fn every_part_has_the_length_its_shape_rule_gives() {
+        // The parts of every layout are OBS_PARTS' in its order, each as long
+        // as its rule says (the map parts one value a cell, the rows parts one
+        // row a neighbour slot or target); the optional ones only when asked.
+        let mut configs = vec![Config::default()];
+        for (k, grid) in [[4, 7], [1, 1], [40, 20]].into_iter().enumerate() {
+            configs.push(Config {
+                grid,
+                obs_neighbors: k * 3,
+                n_targets: 1 + 4 * k,
+                obs_rays: 5 * k,
+                obs_prior: k != 1,
+                ..Config::default()
+            });
+        }
+        for c in &configs {
+            let layout = obs_layout_of(c);
+            let mut rules = OBS_PARTS.iter();
+            for part in &layout {
+                let (_, rule) = rules
+                    .find(|(name, _)| *name == part.name)
+                    .unwrap_or_else(|| panic!("{} out of OBS_PARTS' order", part.name));
+                let want = match (rule, part.name) {
+                    (PartShape::Fixed(len), _) => *len,
+                    (PartShape::Map, _) => c.grid[0] * c.grid[1],
+                    (PartShape::Rows(width), "neighbors") => width * c.obs_neighbors,
+                    (PartShape::Rows(width), _) => width * c.n_targets,
+                    (PartShape::Vector, _) => c.obs_rays,
+                };
+                assert_eq!(part.len, want, "{}", part.name);
+            }
+            let has = |name| layout.iter().any(|p| p.name == name);
+            assert_eq!(has("rays"), c.obs_rays > 0);
+            assert_eq!(has("prior"), c.obs_prior);
+            assert_eq!(
+                layout.len(),
+                5 + has("rays") as usize + has("prior") as usize
+            );
+        }
     }
 
     #[test]

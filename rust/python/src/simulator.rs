@@ -554,6 +554,23 @@ fn uncertainty<'py>(
     matrix(py, map.etas(t, c.tau).collect(), c.grid[1], c.grid[0])
 }
 
+/// Every part an observation may have, in order, with the rule of its shape:
+/// `(name, kind, width)`, `kind` one of `"fixed"` (always `width` values),
+/// `"map"` (one value per cell, shaped `(ny, nx)`), `"rows"` (rows of
+/// `width`, one per neighbour slot or target) and `"vector"` (a length the
+/// config sets). `rays` and `prior` are in an observation only when the
+/// config asks for them (`obs_layout` lists those present).
+#[pyfunction]
+pub fn observation_parts() -> Vec<(&'static str, &'static str, usize)> {
+    observation::OBS_PARTS
+        .iter()
+        .map(|&(name, rule)| {
+            let (kind, width) = rule.describe();
+            (name, kind, width)
+        })
+        .collect()
+}
+
 /// Seconds taken by `steps` core steps with uniform random controls drawn in
 /// Rust (no Python in the loop); the episode restarts when it ends. With
 /// `observations`, every agent's observation is also written after each step
