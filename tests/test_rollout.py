@@ -3,6 +3,8 @@ ParallelEnv gives with the same policy, bit for bit."""
 
 from __future__ import annotations
 
+import json
+import re
 from typing import Any
 
 import numpy as np
@@ -80,4 +82,29 @@ def test_bad_rollouts_are_refused_with_the_allowed_values() -> None:
     with pytest.raises(ValueError, match="action_mode"):
         _core.rollout(config_for("idc").to_core_json(), "idc", [1], action_mode="steer")
     assert run_episodes(config_for("idc"), "idc", []) == []
+
+
+def test_every_binding_reads_a_mode_name_with_the_cores_parser() -> None:
+    """rollout and the three scripted controllers parse the mode argument through the core's
+    one parser: a name it does not know is refused with the core's error of the config field,
+    listing the values its schema allows (before, each binding wrote its own message)."""
+    schema = json.loads(_core.config_schema_json())
+    allowed = next(f["allowed"] for f in schema if f["name"] == "action_mode")
+    assert allowed == 'one of "hybrid", "control", "discrete"'
+    want = f'invalid config field `action_mode`: got "steer", allowed {allowed}'
+    text = config_for("idc").to_core_json()
+    controllers = _core.ScriptedController
+    calls = {
+        "rollout": lambda mode: _core.rollout(text, "random", [1], action_mode=mode),
+        "random_search": lambda mode: controllers.random_search(
+            text, mode, 4, (1, 8), False, 1, None, 1, 0
+        ),
+        "lawnmower": lambda mode: controllers.lawnmower(text, mode, "auto", None, None, None),
+        "greedy": lambda mode: controllers.greedy(text, mode, 10, 4),
+    }
+    for call in calls.values():
+        with pytest.raises(ValueError, match=f"^{re.escape(want)}$"):
+            call("steer")
+        for mode in ("hybrid", "control", "discrete"):
+            call(mode)  # every name the schema allows is read
     assert batched("learned") and batched("w.npz") and not batched("my_module:policy")

@@ -18,7 +18,7 @@ use coopsearch_core::controllers::{
 };
 use coopsearch_core::Config;
 
-use crate::error::{borrow_refused, to_py};
+use crate::error::{borrow_refused, parse_action_mode, to_py};
 
 /// The error of a call that meets another thread's call on the same controller.
 const BUSY: &str = "this policy is being called by another thread; use one policy per thread";
@@ -73,15 +73,6 @@ pub struct ScriptedController {
     reads_observations: bool,
 }
 
-fn parse_mode(name: &str) -> PyResult<ActionMode> {
-    ActionMode::parse(name).ok_or_else(|| {
-        PyValueError::new_err(format!(
-            "action_mode={name:?} is not supported; allowed values: {}",
-            ActionMode::NAMES.map(|n| format!("'{n}'")).join(", ")
-        ))
-    })
-}
-
 fn parse_config(config_json: &str) -> PyResult<Config> {
     Config::from_json(config_json).map_err(to_py)
 }
@@ -100,7 +91,7 @@ impl ScriptedController {
                 choices,
                 seed,
             } => {
-                let mode = parse_mode(action_mode)?;
+                let mode = parse_action_mode(action_mode)?;
                 let config = match config_json {
                     Some(text) => parse_config(text)?,
                     None if *collision_aware => {
@@ -143,7 +134,7 @@ impl ScriptedController {
                 lookahead,
                 end_margin,
             } => {
-                let mode = parse_mode(action_mode)?;
+                let mode = parse_action_mode(action_mode)?;
                 let config = parse_config(config_json)?;
                 let orientation = Orientation::parse(orientation).ok_or_else(|| {
                     PyValueError::new_err(format!(
@@ -166,7 +157,7 @@ impl ScriptedController {
                 horizon,
                 samples_per_step,
             } => {
-                let mode = parse_mode(action_mode)?;
+                let mode = parse_action_mode(action_mode)?;
                 let config = parse_config(config_json)?;
                 let settings = GreedySettings {
                     horizon: *horizon,

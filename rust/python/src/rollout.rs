@@ -3,7 +3,6 @@
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use coopsearch_core::action::ActionMode;
 use coopsearch_core::rollout::{run_episodes, Driver};
 use coopsearch_core::Config;
 
@@ -29,12 +28,7 @@ pub fn rollout(
     action_mode: &str,
     num_threads: usize,
 ) -> PyResult<Vec<Simulator>> {
-    let mode = ActionMode::parse(action_mode).ok_or_else(|| {
-        PyValueError::new_err(format!(
-            "action_mode={action_mode:?} is not supported; allowed values: {}",
-            ActionMode::NAMES.join(", ")
-        ))
-    })?;
+    let mode = crate::error::parse_action_mode(action_mode)?;
     if num_threads > MAX_THREADS {
         return Err(PyValueError::new_err(format!(
             "num_threads={num_threads} is out of range; allowed values: 0 (all cores) or 1 to {MAX_THREADS}"
