@@ -60,13 +60,20 @@ suite with the range sensor and the prior in the observation, five seeds each
 (``baselines/runs/``; docs/training.md, "Training across the suite")::
 
     python baselines/train.py --learner lean --suite --action-mode control --num-envs 4 \
-        --total-steps 8000000 --eval-every 1000000 --eval-episodes 32 --features egocentric \
-        --config obs_rays=16 --config obs_prior=true --seed 1 --out results/train/learned
+        --imitate 700000 --imitate-epochs 30 --critic-warmup 3 --log-std-init -1.5 \
+        --learning-rate 3e-4 --total-steps 6000000 --eval-every 500000 --eval-episodes 32 \
+        --features egocentric --config obs_rays=16 --config obs_prior=true --seed 2 \
+        --out results/train/learned
     python baselines/train.py --learner lean --suite --action-mode hybrid \
-        --init-from baselines/runs/learned/seed3.npz --critic-warmup 2 --plan-cost 0.002 \
-        --num-envs 4 --total-steps 1600000 --eval-every 400000 --eval-episodes 16 \
-        --features egocentric --config obs_rays=16 --config obs_prior=true --seed 3 \
-        --out results/train/learned-hybrid
+        --init-from baselines/runs/learned/seed2.npz --freeze-controls --log-std-init -5 \
+        --gate-log-std -0.5 --gate-bias 0 --critic-warmup 2 --plan-cost 0.002 --num-envs 4 \
+        --total-steps 1600000 --eval-every 400000 --eval-episodes 16 --features egocentric \
+        --config obs_rays=16 --config obs_prior=true --seed 2 --out results/train/learned-hybrid
+
+(the hybrid ships its final actor, ``policy.npz``). ``--imitate N`` first clones IDC's
+actions into the control actor (``baselines/imitation.py``), ``--freeze-controls`` trains a
+hybrid's gate alone, ``--gate-log-std`` gives the gate its own exploration (docs/training.md,
+"Starting from IDC's actions" and "The gate of learned-hybrid").
 
 (on the raw observation, ``--features none``, PPO learns far slower here: held-out M'[eta]
 0.50 against 0.38 after 1.5 M agent-steps on the default world).

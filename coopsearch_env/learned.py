@@ -76,14 +76,16 @@ SHIPPED: dict[str, str] = {"learned": "control", "learned-hybrid": "hybrid"}
 #: (it was the default then) and an export.
 TRAIN_COMMANDS: dict[str, str] = {
     "learned": "python baselines/train.py --learner lean --suite --action-mode control "
-    "--num-envs 4 --total-steps 8000000 --eval-every 1000000 --eval-episodes 32 "
-    "--features egocentric --config obs_rays=16 --config obs_prior=true --seed 1 "
+    "--num-envs 4 --imitate 700000 --imitate-epochs 30 --critic-warmup 3 --log-std-init -1.5 "
+    "--learning-rate 3e-4 --total-steps 6000000 --eval-every 500000 --eval-episodes 32 "
+    "--features egocentric --config obs_rays=16 --config obs_prior=true --seed 2 "
     "--out results/train/learned --export coopsearch_env/weights/learned.npz",
     "learned-hybrid": "python baselines/train.py --learner lean --suite --action-mode hybrid "
-    "--init-from baselines/runs/learned/seed3.npz --critic-warmup 2 --plan-cost 0.002 "
-    "--num-envs 4 --total-steps 1600000 --eval-every 400000 --eval-episodes 16 "
-    "--features egocentric --config obs_rays=16 --config obs_prior=true --seed 3 "
-    "--out results/train/learned-hybrid --export coopsearch_env/weights/learned-hybrid.npz",
+    "--init-from baselines/runs/learned/seed2.npz --freeze-controls --log-std-init -5 "
+    "--gate-log-std -0.5 --gate-bias 0 --critic-warmup 2 --plan-cost 0.002 --num-envs 4 "
+    "--total-steps 1600000 --eval-every 400000 --eval-episodes 16 --features egocentric "
+    "--config obs_rays=16 --config obs_prior=true --seed 2 --out results/train/learned-hybrid "
+    "--export coopsearch_env/weights/learned-hybrid.npz --export-which final",
 }
 
 # the core's constants (their one source): feature bins and scales, activations, limits
