@@ -150,7 +150,7 @@ Groups = Sequence[tuple[str, int, float]]
 
 
 #: How a line that coincides with one drawn before it is drawn over it: dashed, so that both
-#: show (learned-hybrid, which always plans, draws exactly IDC's line).
+#: show (a hybrid that always plans draws exactly IDC's line).
 SAME_STYLE: dict[str, Any] = {"linestyle": (0, (4, 3)), "linewidth": 1.6}
 
 
