@@ -8,8 +8,8 @@ are IDC's episodes under the run's own dynamics, and they cost no planner call a
 the cloned actor never plans.
 
 - :func:`applied_actions`: the control-mode action that gives the controls an observation
-  reports (its ``own_pose`` holds the last step's ``v / v_max`` and ``phi / phi_max``), the
-  inverse of the core's linear map from ``[-1, 1]`` onto the car's ranges;
+  reports (its ``own_pose`` holds the last step's ``v / v_max`` and ``phi / phi_max``), by the
+  core's inverse of its map from ``[-1, 1]`` onto the car's ranges;
 - :func:`planner_demonstrations`: ``(observation, action)`` pairs from IDC episodes;
 - :func:`clone_actor`: fits the actor's mean to the actions (mean squared error, Adam), the
   critic left to PPO's critic warm-up.
@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from ppo import LeanPPO
 
+from coopsearch_env import _core
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.vector import CoopSearchVectorEnv
 
@@ -32,12 +33,17 @@ SPEED, STEER = 4, 5
 
 def applied_actions(obs: np.ndarray, config: CoopSearchConfig) -> np.ndarray:
     """The control-mode actions ``(rows, 2)`` whose controls the observations ``(rows,
-    obs_dim)`` report as the last step's: ``v`` maps back from ``[v_min, v_max]`` and ``phi``
-    from ``[-phi_max, phi_max]`` onto ``[-1, 1]``."""
-    half = (config.v_max - config.v_min) / 2.0
-    middle = (config.v_max + config.v_min) / 2.0
-    speed = (obs[:, SPEED].astype(np.float64) * config.v_max - middle) / half
-    return np.stack([speed, obs[:, STEER].astype(np.float64)], axis=1).astype(np.float32)
+    obs_dim)`` report as the last step's: their ``v / v_max`` and ``phi / phi_max`` as
+    controls, encoded by the core's own inverse of its control map
+    (``_core.encode_controls``)."""
+    controls = np.stack(
+        [
+            obs[:, SPEED].astype(np.float64) * config.v_max,
+            obs[:, STEER].astype(np.float64) * config.phi_max,
+        ],
+        axis=1,
+    )
+    return _core.encode_controls(config.to_core_json(), controls)
 
 
 def planner_demonstrations(

@@ -47,7 +47,8 @@ from numpy.typing import NDArray
 
 from coopsearch_env import _core
 from coopsearch_env._scripted import driven_agents
-from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
+from coopsearch_env.actions import PLANNER_ACTION
+from coopsearch_env.config import CoopSearchConfig
 
 __all__ = [
     "ACTIVATIONS",
@@ -699,17 +700,8 @@ class LearnedPolicy:
         if self.weights.features != "none" and config is not None:
             # decode the observation with this env's geometry (its area may differ)
             self.weights = replace(self.weights, layout=ObsLayout.from_config(config))
-        v_min = float(getattr(config, "v_min", 0.0))
-        v_max = float(getattr(config, "v_max", 1.0))
-        # primitives as the actor's normalised controls: a0 = 2 (v - v_min) / (v_max - v_min) - 1
-        table = np.array(CONTROL_PRIMITIVES, dtype=np.float64)
-        speed = np.clip(table[:, 0] * v_max, v_min, v_max)
-        span = max(v_max - v_min, 1e-12)
-        self._primitives = np.stack(
-            [2.0 * (speed - v_min) / span - 1.0, np.clip(table[:, 1], -1.0, 1.0)], axis=1
-        ).astype(np.float32)
-        # the same metric as (v / v_max, phi / phi_max): scale a0 by (v_max - v_min) / 2 v_max
-        self._metric = np.array([span / (2.0 * max(v_max, 1e-12)), 1.0], dtype=np.float32)
+        # discrete mode acts by the primitive nearest its controls, which the core finds
+        self._config_json = (config if config is not None else CoopSearchConfig()).to_core_json()
 
     def reset(self, seed: int | np.random.SeedSequence | None = None) -> None:
         """Nothing to forget: the actor has no memory and no randomness."""
@@ -729,8 +721,8 @@ class LearnedPolicy:
             out[..., 2] = -1.0
             return out
         # discrete: the nearest primitive, or the planner where a hybrid actor asks for it
-        delta = (raw[..., None, :2] - self._primitives) * self._metric
-        nearest = np.argmin(np.einsum("...kc,...kc->...k", delta, delta), axis=-1)
+        controls = np.ascontiguousarray(raw[..., :2].reshape(-1, 2), dtype=np.float32)
+        nearest = _core.nearest_primitives(self._config_json, controls).reshape(raw.shape[:-1])
         if self.calls_planner:
             nearest = np.where(raw[..., 2] > 0.0, PLANNER_ACTION, nearest)
         chosen: NDArray[np.int64] = nearest.astype(np.int64)

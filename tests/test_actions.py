@@ -164,3 +164,30 @@ def test_clip_actions_is_the_cores() -> None:
     assert np.array_equal(clipped.poses(), exact.poses())
     with pytest.raises(ValueError, match=r"action of 'agent_0' is out of range.*clip_actions=True"):
         exact.step(np.array([[7.0, -3.0], [0.0, 0.0], [0.0, 0.0]]))
+
+
+@pytest.mark.parametrize("v_min", [0.0, -5.0])
+def test_the_core_encodes_controls_and_finds_the_nearest_primitive(v_min: float) -> None:
+    config = CoopSearchConfig.from_kwargs(v_min=v_min, **SMALL)
+    text = config.to_core_json()
+    # every primitive's control encodes to an action that drives it, and that action's
+    # nearest primitive is the primitive itself
+    controls = []
+    for k in range(len(CONTROL_PRIMITIVES)):
+        sim = _core.Simulator(config.replace(action_mode="discrete", max_steps=10).to_core_json())
+        sim.reset(0)
+        sim.step(np.full(SMALL["n_agents"], k, dtype=np.int64))
+        pose = sim.observations()[0]
+        controls.append((pose[4] * config.v_max, pose[5] * config.phi_max))
+    actions = _core.encode_controls(text, np.array(controls, dtype=np.float64))
+    assert actions.dtype == np.float32 and actions.shape == (len(CONTROL_PRIMITIVES), 2)
+    np.testing.assert_array_equal(
+        _core.nearest_primitives(text, actions), np.arange(len(CONTROL_PRIMITIVES))
+    )
+    # out of range and NaN are clipped and zeroed, as the scripted controllers encode
+    far = _core.encode_controls(text, np.array([[1e9, -1e9], [np.nan, np.nan]]))
+    np.testing.assert_array_equal(far, [[1.0, -1.0], [0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"controls must have shape \(k, 2\), got \[3, 3\]"):
+        _core.encode_controls(text, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"actions\[1\] = \[NaN, 0.0\] is not finite"):
+        _core.nearest_primitives(text, np.array([[0, 0], [np.nan, 0]], dtype=np.float32))

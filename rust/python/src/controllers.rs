@@ -13,9 +13,10 @@ use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use coopsearch_core::action::ActionMode;
 use coopsearch_core::controllers::{
-    obs_dim, Action, Controller, Greedy, GreedySettings, Lawnmower, LawnmowerSettings, Orientation,
-    OwnView, RandomSearch, RandomSearchSettings, Scripted,
+    obs_dim, Action, Codec, Controller, Greedy, GreedySettings, Lawnmower, LawnmowerSettings,
+    Orientation, OwnView, RandomSearch, RandomSearchSettings, Scripted,
 };
+use coopsearch_core::dynamics::Control;
 use coopsearch_core::Config;
 
 use crate::error::{borrow_refused, parse_action_mode, to_py};
@@ -75,6 +76,72 @@ pub struct ScriptedController {
 
 fn parse_config(config_json: &str) -> PyResult<Config> {
     Config::from_json(config_json).map_err(to_py)
+}
+
+/// The rows of a `(k, 2)` array, or an error naming `what` and its shape.
+fn pairs<'py, T: numpy::Element + Copy>(
+    array: &PyReadonlyArray2<'py, T>,
+    what: &str,
+) -> PyResult<Vec<[T; 2]>> {
+    let shape = array.shape();
+    if shape[1] != 2 {
+        return Err(PyValueError::new_err(format!(
+            "{what} must have shape (k, 2), got {shape:?}"
+        )));
+    }
+    let view = array.as_array();
+    Ok(view.rows().into_iter().map(|r| [r[0], r[1]]).collect())
+}
+
+/// The control-mode actions (`(k, 2)` float32 in `[-1, 1]`) nearest the
+/// physical `controls` (`(k, 2)`: speed in m/s, steering in rad) under
+/// `config_json`'s car: the inverse of the env's own map from actions to
+/// controls, clipped to `[-1, 1]` (NaN maps to 0), as the scripted
+/// controllers encode theirs.
+#[pyfunction]
+pub fn encode_controls<'py>(
+    py: Python<'py>,
+    config_json: &str,
+    controls: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let codec = Codec::new(ActionMode::Control, &parse_config(config_json)?);
+    let rows = pairs(&controls, "controls")?;
+    let out: Vec<Vec<f32>> = rows
+        .iter()
+        .map(|&[v, phi]| match codec.encode(Control { v, phi }).action {
+            Action::Continuous(a) => a.to_vec(),
+            Action::Discrete(_) => unreachable!("a control-mode codec encodes continuously"),
+        })
+        .collect();
+    if out.is_empty() {
+        return Ok(PyArray2::zeros(py, [0, 2], false));
+    }
+    PyArray2::from_vec2(py, &out).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// For control-mode `actions` (`(k, 2)` float32, finite), the index of the
+/// control primitive nearest the control each one drives under
+/// `config_json`'s car (in speed / `v_max` and steering / `phi_max`, the
+/// first on ties): how a control-mode policy acts in `"discrete"` mode.
+#[pyfunction]
+pub fn nearest_primitives<'py>(
+    py: Python<'py>,
+    config_json: &str,
+    actions: PyReadonlyArray2<'py, f32>,
+) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    let codec = Codec::new(ActionMode::Control, &parse_config(config_json)?);
+    let rows = pairs(&actions, "actions")?;
+    if let Some(k) = rows.iter().position(|r| !r.iter().all(|a| a.is_finite())) {
+        return Err(PyValueError::new_err(format!(
+            "actions[{k}] = {:?} is not finite; a control-mode action is two numbers in [-1, 1]",
+            rows[k]
+        )));
+    }
+    let nearest: Vec<i64> = rows
+        .iter()
+        .map(|&a| codec.nearest_primitive(codec.decode(Action::Continuous(a))) as i64)
+        .collect();
+    Ok(PyArray1::from_vec(py, nearest))
 }
 
 impl ScriptedController {
