@@ -197,6 +197,7 @@ LOWER_IS_BETTER: dict[str, bool] = {
     "agent_collisions": True,
     "obstacle_collisions": True,
     "mean_time_to_first_detection": True,
+    "detection_time": True,
     "time_to_all_detected": True,
     "coverage": False,
     "targets_detected": False,
@@ -207,7 +208,7 @@ EXTRA_COLUMNS = (
     ("agent_collisions", "agent collisions"),
     ("obstacle_collisions", "wall hits"),
     ("planner_share", "planner share"),
-    ("mean_time_to_first_detection", "first detection (s)"),
+    ("detection_time", "first detection (s)"),
 )
 #: The references of the probability of improvement.
 REFERENCES = ("idc", "lawnmower")
@@ -390,10 +391,15 @@ def run(evaluation: Evaluation, workers: int) -> Results:
         f"episodes of {evaluation.steps} steps on {workers} worker{'s' * (workers > 1)}",
         flush=True,
     )
+    # every target counts in the time to first detection, a missed one as the whole episode
+    n_targets = [int(coopsearch_env.CoopSearchConfig.from_kwargs(**task["config"]).n_targets)
+                 for task in todo]  # fmt: skip
     for chunk in compare.run_local(todo, workers):
         for item in chunk:
             row = item["row"]
-            method, r, t = owners[int(row["policy"])]
+            index = int(row["policy"])
+            method, r, t = owners[index]
+            row["detection_time"] = study_results.detection_time(row, n_targets[index])
             slots.setdefault((method.name, r, t), {})[int(row["trial"])] = row
     for (name, r, t), rows in slots.items():
         episodes[name][r][t] = [rows[k] for k in sorted(rows)]
@@ -482,7 +488,8 @@ def tables(summary: Mapping[str, Any], ev: Evaluation) -> str:
     head += [h for _, h in EXTRA_COLUMNS]
     lines = [
         f"{label} per setting ({direction} is better): mean over runs with a 95 % bootstrap "
-        "interval; the other columns are means per episode.",
+        "interval; the other columns are means per episode (first detection: the mean over "
+        "all targets, one never found counting as the whole episode, as in suite.py).",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),

@@ -48,6 +48,7 @@ __all__ = [
     "SERIES_NAMES",
     "SeriesStore",
     "TrialCsv",
+    "detection_time",
     "mean_ci",
     "read_rows",
     "row_point",
@@ -71,6 +72,15 @@ SECONDS = "seconds"
 Point = tuple[tuple[str, str], ...]
 TrialKey = tuple[str, int, float, Point, int]
 Group = tuple[str, int, float, Point]
+
+
+def detection_time(row: Mapping[str, Any], n_targets: int) -> float:
+    """The mean over all ``n_targets`` targets of the time to first detection, a target never
+    detected counting as the episode's length: the trials' own mean covers only the targets
+    found, so a policy that finds fewer would look faster."""
+    found = int(row["targets_detected"])
+    mean_found = row["mean_time_to_first_detection"] if found else 0.0
+    return (found * mean_found + (n_targets - found) * row["time"]) / n_targets
 
 
 def trial_key(policy: str, n_agents: int, sigma: float, trial: int, point: Point = ()) -> TrialKey:

@@ -80,15 +80,6 @@ def compare_argv(args: argparse.Namespace, preset: str) -> list[str]:
     return argv
 
 
-def detection_time(row: dict[str, Any], n_targets: int) -> float:
-    """The mean over all targets of the time to first detection, a target never detected
-    counting as the episode's length: the trials' own mean covers only the targets found, so
-    a policy that finds fewer would look faster."""
-    found = int(row["targets_detected"])
-    mean_found = row["mean_time_to_first_detection"] if found else 0.0
-    return (found * mean_found + (n_targets - found) * row["time"]) / n_targets
-
-
 def paired_difference(
     rows: Sequence[dict[str, Any]], n: int, column: str, worse: str, better: str
 ) -> dict[str, Any]:
@@ -153,7 +144,7 @@ def write_report(args: argparse.Namespace) -> Path:
         rows = results.read_rows(args.out / preset / "trials.csv")
         n_targets = CoopSearchConfig(preset=preset).n_targets
         for row in rows:
-            row["detection_time"] = detection_time(row, n_targets)
+            row["detection_time"] = results.detection_time(row, n_targets)
         text += ["", f"## {preset}", "", *preset_table(rows, args.policies)]
     out.write_text("\n".join(text) + "\n")
     return out

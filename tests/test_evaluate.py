@@ -123,6 +123,13 @@ def test_an_evaluation_writes_its_tables_and_is_reproducible(tmp_path: Path) -> 
     ]
     setting = next(s for s in data["settings"] if s["policy"] == "idc" and s["n_agents"] == 6)
     assert setting["mean_uncertainty"]["value"] == pytest.approx(np.mean(scores))
+    # first detection counts every target, one never found as the whole episode (8 targets)
+    for r in rows:
+        found, mean_found = float(r["targets_detected"]), float(r["mean_time_to_first_detection"])
+        missed = (8 - found) * float(r["time"])
+        expected = (found * mean_found + missed) / 8 if found else float(r["time"])
+        assert float(r["detection_time"]) == pytest.approx(expected)
+    assert any(float(r["targets_detected"]) < 8 for r in rows)  # some miss in 30 steps
     assert data["protocol"]["seeds"] == "EVAL_SEEDS_V1"
     assert data["weights"][0]["file"] == str(shipped_path("learned"))
     # the same command gives the same tables

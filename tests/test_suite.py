@@ -18,9 +18,9 @@ study_results = importlib.import_module("study_results")
 def test_detection_time_counts_a_missed_target_as_the_whole_episode() -> None:
     row = {"targets_detected": 6.0, "mean_time_to_first_detection": 10.0, "time": 200.0}
     # (6 * 10 + 2 * 200) / 8
-    assert suite.detection_time(row, 8) == pytest.approx(57.5)
+    assert study_results.detection_time(row, 8) == pytest.approx(57.5)
     none = {"targets_detected": 0.0, "mean_time_to_first_detection": math.nan, "time": 200.0}
-    assert suite.detection_time(none, 8) == 200.0
+    assert study_results.detection_time(none, 8) == 200.0
 
 
 def test_a_tiny_suite_writes_one_table_per_preset_from_its_compare_studies(tmp_path: Path) -> None:
