@@ -7,39 +7,11 @@
 //! beyond the share of saturated units); the observations are real ones, of a
 //! default episode with the shipped actors' optional parts (16 rays, the prior).
 
-use coopsearch_core::learned::{Actor, Dense, Egocentric, FeatureLayout, Mlp};
+use coopsearch_core::learned::synthetic::{network, values};
+use coopsearch_core::learned::{Actor, Egocentric, FeatureLayout};
 use coopsearch_core::rng::{stream, Stream};
 use coopsearch_core::{observation, Config, Simulator};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-
-/// Values in `[-scale, scale)` from a small xorshift generator.
-fn values(n: usize, seed: u64, scale: f32) -> Vec<f32> {
-    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    (0..n)
-        .map(|_| {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            ((state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale
-        })
-        .collect()
-}
-
-fn network(sizes: &[usize]) -> Mlp {
-    let last = sizes.len() - 2;
-    let layers = sizes
-        .windows(2)
-        .enumerate()
-        .map(|(k, pair)| {
-            let (i, o) = (pair[0], pair[1]);
-            let w = values(o * i, 10 + k as u64, 1.5 / (i as f32).sqrt());
-            let b = values(o, 20 + k as u64, 0.1);
-            let act = if k == last { "identity" } else { "tanh" };
-            Dense::new(k, &w, &[o, i], &b, &[o], act).unwrap()
-        })
-        .collect();
-    Mlp::new(layers, None).unwrap()
-}
 
 /// `rows` observations of a default episode (150 x 100 m, 20 x 10 cells, n = 6, k = 5,
 /// m = 8, 16 rays, the prior), a few steps apart.

@@ -6,6 +6,7 @@
 
 pub mod features;
 pub mod mlp;
+pub mod synthetic;
 mod tanh;
 
 pub use features::{Egocentric, FeatureLayout};

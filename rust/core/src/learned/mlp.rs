@@ -629,19 +629,7 @@ thread_local! {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A small deterministic generator for test weights (no rand needed).
-    fn values(n: usize, seed: u64, scale: f32) -> Vec<f32> {
-        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..n)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                ((state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * scale
-            })
-            .collect()
-    }
+    use crate::learned::synthetic::values;
 
     fn network(sizes: &[usize], activations: &[&str], normalise: bool) -> Mlp {
         let layers = sizes
