@@ -21,17 +21,7 @@ fn observations(rows: usize) -> (FeatureLayout, Vec<f32>) {
         obs_prior: true,
         ..Config::default()
     };
-    let layout = FeatureLayout::new(
-        config.width,
-        config.height,
-        config.grid[0],
-        config.grid[1],
-        config.obs_neighbors,
-        config.n_targets,
-    )
-    .unwrap()
-    .with_tail(config.obs_rays, config.obs_prior)
-    .unwrap();
+    let layout = FeatureLayout::of_config(&config).expect("a layout");
     let mut sim = Simulator::new(config).unwrap();
     sim.reset(0).unwrap();
     let mut rng = stream(0, Stream::Controls);

@@ -23,16 +23,7 @@ fn main() {
         obs_prior: true,
         ..Config::default()
     };
-    let layout = FeatureLayout::new(
-        config.width,
-        config.height,
-        config.grid[0],
-        config.grid[1],
-        config.obs_neighbors,
-        config.n_targets,
-    )
-    .and_then(|l| l.with_tail(config.obs_rays, config.obs_prior))
-    .expect("a layout");
+    let layout = FeatureLayout::of_config(&config).expect("a layout");
     let (obs_dim, extra) = (layout.obs_dim(), layout.extra_dim());
     let mut sim = Simulator::new(config).expect("a config");
     sim.reset(0).expect("reset");

@@ -23,6 +23,7 @@
 
 use rayon::prelude::*;
 
+use crate::config::Config;
 use crate::error::{CoreError, Result};
 use crate::observation::{NEIGHBOR_LEN, POSE_LEN, TARGET_LEN};
 
@@ -106,6 +107,19 @@ impl FeatureLayout {
             rays: 0,
             prior: false,
         })
+    }
+
+    /// The layout of the observations of `config`'s env, optional parts included.
+    pub fn of_config(config: &Config) -> Result<Self> {
+        FeatureLayout::new(
+            config.width,
+            config.height,
+            config.grid[0],
+            config.grid[1],
+            config.obs_neighbors,
+            config.n_targets,
+        )?
+        .with_tail(config.obs_rays, config.obs_prior)
     }
 
     /// The layout of observations that end with `rays` range readings (at most
@@ -534,6 +548,24 @@ pub(crate) fn check_rows(obs: &[f32], width: usize) -> Result<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_configs_layout_reads_that_configs_observations() {
+        for (rays, prior, preset) in [
+            (0, false, "default"),
+            (16, true, "hotspots"),
+            (4, true, "cluttered"),
+        ] {
+            let config = Config {
+                obs_rays: rays,
+                obs_prior: prior,
+                ..Config::preset(preset).unwrap()
+            };
+            let layout = FeatureLayout::of_config(&config).unwrap();
+            assert_eq!(layout.obs_dim(), crate::observation::obs_dim_of(&config));
+            assert_eq!((layout.rays, layout.prior), (rays, prior));
+        }
+    }
 
     fn layout() -> FeatureLayout {
         FeatureLayout::new(100.0, 50.0, 20, 10, 5, 8).unwrap()
