@@ -35,7 +35,7 @@ def applied_actions(obs: np.ndarray, config: CoopSearchConfig) -> np.ndarray:
     """The control-mode actions ``(rows, 2)`` whose controls the observations ``(rows,
     obs_dim)`` report as the last step's: their ``v / v_max`` and ``phi / phi_max`` as
     controls, encoded by the core's own inverse of its control map
-    (``_core.encode_controls``)."""
+    (``_core.ControlCodec.encode``)."""
     controls = np.stack(
         [
             obs[:, SPEED].astype(np.float64) * config.v_max,
@@ -43,7 +43,7 @@ def applied_actions(obs: np.ndarray, config: CoopSearchConfig) -> np.ndarray:
         ],
         axis=1,
     )
-    return _core.encode_controls(config.to_core_json(), controls)
+    return _core.ControlCodec(config.to_core_json()).encode(controls)
 
 
 def planner_demonstrations(
@@ -78,12 +78,14 @@ def planner_demonstrations(
             first += num_envs
             plan = np.zeros((num_envs, env.n_agents, 3))
             plan[..., 2] = 1.0
+            after = []  # the next observations' own poses, whose controls are the actions
             for _ in range(steps):
                 rows = obs.reshape(-1, env.obs_dim).copy()
                 obs, _, _, _, info = env.step(plan)
                 kept = ~np.repeat(info["_episode"], env.n_agents)
                 inputs.append(rows[kept])
-                targets.append(applied_actions(obs.reshape(-1, env.obs_dim)[kept], config))
+                after.append(obs.reshape(-1, env.obs_dim)[kept, : STEER + 1])
+            targets.append(applied_actions(np.concatenate(after), config))
     finally:
         for env in envs:
             env.close()

@@ -703,6 +703,14 @@ class LearnedPolicy:
         # discrete mode acts by the primitive nearest its controls, which the core finds
         self._config_json = (config if config is not None else CoopSearchConfig()).to_core_json()
 
+    @cached_property
+    def _codec(self) -> _core.ControlCodec:
+        """The core's control codec of this env's car, parsed once (rebuilt after unpickling)."""
+        return _core.ControlCodec(self._config_json)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in vars(self).items() if k != "_codec"}
+
     def reset(self, seed: int | np.random.SeedSequence | None = None) -> None:
         """Nothing to forget: the actor has no memory and no randomness."""
 
@@ -722,7 +730,7 @@ class LearnedPolicy:
             return out
         # discrete: the nearest primitive, or the planner where a hybrid actor asks for it
         controls = np.ascontiguousarray(raw[..., :2].reshape(-1, 2), dtype=np.float32)
-        nearest = _core.nearest_primitives(self._config_json, controls).reshape(raw.shape[:-1])
+        nearest = self._codec.nearest_primitives(controls).reshape(raw.shape[:-1])
         if self.calls_planner:
             nearest = np.where(raw[..., 2] > 0.0, PLANNER_ACTION, nearest)
         chosen: NDArray[np.int64] = nearest.astype(np.int64)

@@ -179,15 +179,17 @@ def test_the_core_encodes_controls_and_finds_the_nearest_primitive(v_min: float)
         sim.step(np.full(SMALL["n_agents"], k, dtype=np.int64))
         pose = sim.observations()[0]
         controls.append((pose[4] * config.v_max, pose[5] * config.phi_max))
-    actions = _core.encode_controls(text, np.array(controls, dtype=np.float64))
+    codec = _core.ControlCodec(text)
+    actions = codec.encode(np.array(controls, dtype=np.float64))
     assert actions.dtype == np.float32 and actions.shape == (len(CONTROL_PRIMITIVES), 2)
     np.testing.assert_array_equal(
-        _core.nearest_primitives(text, actions), np.arange(len(CONTROL_PRIMITIVES))
+        codec.nearest_primitives(actions), np.arange(len(CONTROL_PRIMITIVES))
     )
     # out of range and NaN are clipped and zeroed, as the scripted controllers encode
-    far = _core.encode_controls(text, np.array([[1e9, -1e9], [np.nan, np.nan]]))
+    assert codec.encode(np.zeros((0, 2))).shape == (0, 2)
+    far = codec.encode(np.array([[1e9, -1e9], [np.nan, np.nan]]))
     np.testing.assert_array_equal(far, [[1.0, -1.0], [0.0, 0.0]])
     with pytest.raises(ValueError, match=r"controls must have shape \(k, 2\), got \[3, 3\]"):
-        _core.encode_controls(text, np.zeros((3, 3)))
+        codec.encode(np.zeros((3, 3)))
     with pytest.raises(ValueError, match=r"actions\[1\] = \[NaN, 0.0\] is not finite"):
-        _core.nearest_primitives(text, np.array([[0, 0], [np.nan, 0]], dtype=np.float32))
+        codec.nearest_primitives(np.array([[0, 0], [np.nan, 0]], dtype=np.float32))

@@ -415,4 +415,8 @@ def test_weights_and_policies_pickle_without_their_core_objects() -> None:
     env = coopsearch_env.parallel_env()
     policy = LearnedPolicy(env, weights=weights)
     assert pickle.loads(pickle.dumps(policy)).act(obs).tobytes() == policy.act(obs).tobytes()
+    discrete = LearnedPolicy(coopsearch_env.parallel_env(action_mode="discrete"), weights=weights)
+    used = discrete.act(obs)  # builds its control codec, which pickling leaves out
+    assert used.dtype == np.int64
+    assert pickle.loads(pickle.dumps(discrete)).act(obs).tobytes() == used.tobytes()
     assert pickle.loads(pickle.dumps(LAYOUT)) == LAYOUT

@@ -93,55 +93,72 @@ fn pairs<'py, T: numpy::Element + Copy>(
     Ok(view.rows().into_iter().map(|r| [r[0], r[1]]).collect())
 }
 
-/// The control-mode actions (`(k, 2)` float32 in `[-1, 1]`) nearest the
-/// physical `controls` (`(k, 2)`: speed in m/s, steering in rad) under
-/// `config_json`'s car: the inverse of the env's own map from actions to
-/// controls, clipped to `[-1, 1]` (NaN maps to 0), as the scripted
-/// controllers encode theirs.
-#[pyfunction]
-pub fn encode_controls<'py>(
-    py: Python<'py>,
-    config_json: &str,
-    controls: PyReadonlyArray2<'py, f64>,
-) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let codec = Codec::new(ActionMode::Control, &parse_config(config_json)?);
-    let rows = pairs(&controls, "controls")?;
-    let out: Vec<Vec<f32>> = rows
-        .iter()
-        .map(|&[v, phi]| match codec.encode(Control { v, phi }).action {
-            Action::Continuous(a) => a.to_vec(),
-            Action::Discrete(_) => unreachable!("a control-mode codec encodes continuously"),
-        })
-        .collect();
-    if out.is_empty() {
-        return Ok(PyArray2::zeros(py, [0, 2], false));
-    }
-    PyArray2::from_vec2(py, &out).map_err(|e| PyValueError::new_err(e.to_string()))
+/// The env's map between physical controls and control-mode actions for one
+/// config's car (the scripted controllers' [`Codec`]), parsed once: what a
+/// policy that acts outside the core (the learned ones, the imitation of IDC)
+/// needs to encode controls or to find the nearest primitive.
+#[pyclass(module = "coopsearch_env._core", frozen)]
+pub struct ControlCodec {
+    codec: Codec,
 }
 
-/// For control-mode `actions` (`(k, 2)` float32, finite), the index of the
-/// control primitive nearest the control each one drives under
-/// `config_json`'s car (in speed / `v_max` and steering / `phi_max`, the
-/// first on ties): how a control-mode policy acts in `"discrete"` mode.
-#[pyfunction]
-pub fn nearest_primitives<'py>(
-    py: Python<'py>,
-    config_json: &str,
-    actions: PyReadonlyArray2<'py, f32>,
-) -> PyResult<Bound<'py, PyArray1<i64>>> {
-    let codec = Codec::new(ActionMode::Control, &parse_config(config_json)?);
-    let rows = pairs(&actions, "actions")?;
-    if let Some(k) = rows.iter().position(|r| !r.iter().all(|a| a.is_finite())) {
-        return Err(PyValueError::new_err(format!(
-            "actions[{k}] = {:?} is not finite; a control-mode action is two numbers in [-1, 1]",
-            rows[k]
-        )));
+#[pymethods]
+impl ControlCodec {
+    #[new]
+    fn new(config_json: &str) -> PyResult<Self> {
+        Ok(ControlCodec {
+            codec: Codec::new(ActionMode::Control, &parse_config(config_json)?),
+        })
     }
-    let nearest: Vec<i64> = rows
-        .iter()
-        .map(|&a| codec.nearest_primitive(codec.decode(Action::Continuous(a))) as i64)
-        .collect();
-    Ok(PyArray1::from_vec(py, nearest))
+
+    /// The control-mode actions (`(k, 2)` float32 in `[-1, 1]`) nearest the
+    /// physical `controls` (`(k, 2)`: speed in m/s, steering in rad): the
+    /// inverse of the env's own map from actions to controls, clipped to
+    /// `[-1, 1]` (NaN maps to 0), as the scripted controllers encode theirs.
+    fn encode<'py>(
+        &self,
+        py: Python<'py>,
+        controls: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let rows = pairs(&controls, "controls")?;
+        let flat: Vec<f32> = rows
+            .iter()
+            .flat_map(
+                |&[v, phi]| match self.codec.encode(Control { v, phi }).action {
+                    Action::Continuous(a) => a,
+                    Action::Discrete(_) => {
+                        unreachable!("a control-mode codec encodes continuously")
+                    }
+                },
+            )
+            .collect();
+        PyArray1::from_vec(py, flat).reshape([rows.len(), 2])
+    }
+
+    /// For control-mode `actions` (`(k, 2)` float32, finite), the index of the
+    /// control primitive nearest the control each one drives (in speed /
+    /// `v_max` and steering / `phi_max`, the first on ties): how a
+    /// control-mode policy acts in `"discrete"` mode.
+    fn nearest_primitives<'py>(
+        &self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let rows = pairs(&actions, "actions")?;
+        if let Some(k) = rows.iter().position(|r| !r.iter().all(|a| a.is_finite())) {
+            return Err(PyValueError::new_err(format!(
+                "actions[{k}] = {:?} is not finite; a control-mode action is two numbers in \
+                 [-1, 1]",
+                rows[k]
+            )));
+        }
+        let codec = &self.codec;
+        let nearest: Vec<i64> = rows
+            .iter()
+            .map(|&a| codec.nearest_primitive(codec.decode(Action::Continuous(a))) as i64)
+            .collect();
+        Ok(PyArray1::from_vec(py, nearest))
+    }
 }
 
 impl ScriptedController {

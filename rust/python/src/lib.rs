@@ -78,8 +78,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<simulator::Simulator>()?;
     m.add_class::<vector::VectorSimulator>()?;
     m.add_class::<controllers::ScriptedController>()?;
-    m.add_function(wrap_pyfunction!(controllers::encode_controls, m)?)?;
-    m.add_function(wrap_pyfunction!(controllers::nearest_primitives, m)?)?;
+    m.add_class::<controllers::ControlCodec>()?;
     m.add_class::<learned::LearnedActor>()?;
     m.add_class::<learned::FeatureLayout>()?;
     Ok(())
