@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.machinery
 import importlib.util
 import os
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,11 @@ def _check_installed_package() -> None:
 
 
 _check_installed_package()
+
+# The test modules import what they share from tests/helpers.py by name; --import-mode=importlib
+# puts no test folder on sys.path (this one holds no package that could shadow the installed one).
+if str(Path(__file__).resolve().parent) not in sys.path:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import coopsearch_env  # noqa: E402
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import importlib.util
 import json
 import shutil
@@ -14,10 +15,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import BASELINES, run_script
 
 import coopsearch_env
 
-BASELINES = Path(__file__).resolve().parents[1] / "baselines"
 SCRIPT = BASELINES / "compare.py"
 sys.path.insert(0, str(BASELINES))
 compare = importlib.import_module("compare")
@@ -31,15 +32,8 @@ TINY = ["--policies", "idc", "random", "--agents", "6", "--sigma", "0", "--trial
 IDC_MARGIN = 0.05
 
 
-def run_script(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    """The runner in a fresh interpreter (as a user runs it)."""
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
+#: The runner in a fresh interpreter (as a user runs it).
+run_compare = functools.partial(run_script, SCRIPT)
 
 
 def trial_rows(folder: Path) -> list[tuple[tuple[str, str], ...]]:
@@ -133,7 +127,7 @@ def test_idc_beats_random_on_the_tiny_study(tiny: Path) -> None:
 
 
 def test_two_workers_give_the_same_results(tiny: Path, tmp_path: Path) -> None:
-    done = run_script(*TINY, "--workers", "2", "--out", tmp_path)
+    done = run_compare(*TINY, "--workers", "2", "--out", tmp_path)
     assert done.returncode == 0, done.stderr
     assert "2 local workers" in done.stdout
     assert_same_results(tiny, tmp_path)
@@ -142,7 +136,7 @@ def test_two_workers_give_the_same_results(tiny: Path, tmp_path: Path) -> None:
 def test_ray_backend_gives_the_same_results(tiny: Path, tmp_path: Path) -> None:
     if importlib.util.find_spec("ray") is None:
         pytest.skip("ray is not installed (pip install 'ray>=2.9'); the Ray backend is untested")
-    done = run_script(*TINY, "--workers", "2", "--backend", "ray", "--out", tmp_path)
+    done = run_compare(*TINY, "--workers", "2", "--backend", "ray", "--out", tmp_path)
     assert done.returncode == 0, done.stderr
     assert_same_results(tiny, tmp_path)
 
@@ -153,7 +147,7 @@ def test_a_rerun_skips_finished_trials_and_extends(tiny: Path, tmp_path: Path) -
     assert len((tmp_path / "trials.csv").read_text().splitlines()) == 1 + 2
     assert compare.main([*first, "--trials", "2"]) == 0
     assert_same_results(tiny, tmp_path)
-    again = run_script(*first, "--trials", "2")
+    again = run_compare(*first, "--trials", "2")
     assert again.returncode == 0, again.stderr
     assert "0 to run" in again.stdout and "4 already done" in again.stdout
     assert len((tmp_path / "trials.csv").read_text().splitlines()) == 1 + 4
@@ -228,7 +222,7 @@ def test_bad_input_is_one_error_line(
 
 
 def test_bad_input_from_the_command_line_exits_non_zero_with_one_line(tmp_path: Path) -> None:
-    done = run_script(*TINY, "--policies", "nope", "--out", tmp_path)
+    done = run_compare(*TINY, "--policies", "nope", "--out", tmp_path)
     assert done.returncode == 2
     assert done.stderr.splitlines() == [done.stderr.strip()]
     assert done.stderr.startswith("error: unknown policy 'nope'") and "Traceback" not in done.stderr
@@ -391,7 +385,7 @@ def test_a_sweep_value_is_the_study_set_to_that_value(swept: Path, tmp_path: Pat
 
 
 def test_sweep_results_do_not_depend_on_workers(swept: Path, tmp_path: Path) -> None:
-    done = run_script(*SWEPT, "--workers", "2", "--out", tmp_path)
+    done = run_compare(*SWEPT, "--workers", "2", "--out", tmp_path)
     assert done.returncode == 0, done.stderr
     assert "2 local workers" in done.stdout
     assert_same_results(swept, tmp_path)
@@ -400,7 +394,7 @@ def test_sweep_results_do_not_depend_on_workers(swept: Path, tmp_path: Path) -> 
 def test_sweep_results_do_not_depend_on_the_backend(swept: Path, tmp_path: Path) -> None:
     if importlib.util.find_spec("ray") is None:
         pytest.skip("ray is not installed (pip install 'ray>=2.9'); the Ray backend is untested")
-    done = run_script(*SWEPT, "--workers", "2", "--backend", "ray", "--out", tmp_path)
+    done = run_compare(*SWEPT, "--workers", "2", "--backend", "ray", "--out", tmp_path)
     assert done.returncode == 0, done.stderr
     assert_same_results(swept, tmp_path)
 
@@ -550,7 +544,7 @@ def test_bad_sweep_is_one_error_line_before_any_trial(
 
 
 def test_bad_sweep_from_the_command_line_exits_with_2(tmp_path: Path) -> None:
-    done = run_script(*TINY, "--sweep", "sigma=1,2", "--out", tmp_path / "out")
+    done = run_compare(*TINY, "--sweep", "sigma=1,2", "--out", tmp_path / "out")
     assert done.returncode == 2
     assert done.stderr == "error: --sweep sigma: use --sigma for it\n"
     assert not (tmp_path / "out").exists()
@@ -642,7 +636,7 @@ def test_ctrl_c_during_the_figures_exits_as_during_the_trials(tmp_path: Path) ->
     assert done.returncode == 130, done.stderr
     assert done.stderr.strip().splitlines() == [compare.INTERRUPTED], done.stderr
     assert len(csv_rows(tmp_path)) == 4
-    again = run_script(*TINY, "--workers", "1", "--out", tmp_path)  # resumes: nothing to run
+    again = run_compare(*TINY, "--workers", "1", "--out", tmp_path)  # resumes: nothing to run
     assert again.returncode == 0, again.stderr
     assert "0 to run" in again.stdout and (tmp_path / "figures" / "collisions.md").exists()
 

@@ -6,7 +6,6 @@ the export of a trained SB3 actor against SB3's own predictions.
 
 from __future__ import annotations
 
-import itertools
 import subprocess
 import sys
 import textwrap
@@ -16,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import random_actor
 
 import coopsearch_env
 from coopsearch_env import learned
@@ -43,31 +43,18 @@ def synthetic(
     features: str = "none",
 ) -> LearnedWeights:
     """A random actor of the exported format (tanh layers, a linear head)."""
-    rng = np.random.default_rng(seed)
     layout = ObsLayout.from_config(coopsearch_env.CoopSearchConfig())
     width = OBS_DIM + (layout.extra_dim if features == "egocentric" else 0)
-    sizes = [width, *hidden, 2 if mode == "control" else 3]
-    weights = tuple(
-        (rng.normal(size=(o, i)) / np.sqrt(i)).astype(np.float32)
-        for i, o in itertools.pairwise(sizes)
-    )
-    biases = tuple((0.3 * rng.normal(size=o)).astype(np.float32) for o in sizes[1:])
-    extra: dict[str, Any] = {}
-    if normalise:
-        extra = {
-            "obs_mean": rng.uniform(0, 0.5, width).astype(np.float32),
-            "obs_var": rng.uniform(0.01, 1.0, width).astype(np.float32),
-            "obs_clip": 5.0,
-        }
-    return LearnedWeights(
-        weights=weights,
-        biases=biases,
-        activations=(*["tanh"] * len(hidden), "identity"),
-        action_mode=mode,
+    return random_actor(
+        [width, *hidden, 2 if mode == "control" else 3],
+        (*["tanh"] * len(hidden), "identity"),
+        mode,
+        seed=seed,
+        var_range=(0.01, 1.0) if normalise else None,
+        obs_clip=5.0 if normalise else None,
         metadata={"command": "synthetic", "seed": seed},
         features=features,
         layout=layout if features != "none" else None,
-        **extra,
     )
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import importlib
-import itertools
 import os
 import pickle
 import re
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import random_actor
 
 import coopsearch_env
 from coopsearch_env import learned
@@ -36,29 +36,17 @@ def network(
     features: str = "none", normalise: bool = True, seed: int = 0, mode: str = "hybrid"
 ) -> LearnedWeights:
     """A random actor (tanh, relu and linear layers), its outputs mostly inside (-1, 1)."""
-    rng = np.random.default_rng(seed)
     width = LAYOUT.obs_dim + (LAYOUT.extra_dim if features == "egocentric" else 0)
-    sizes = [width, 48, 32, 2 if mode == "control" else 3]
-    weights = tuple(
-        (rng.normal(size=(o, i)) / np.sqrt(i)).astype(np.float32)
-        for i, o in itertools.pairwise(sizes)
-    )
-    biases = tuple((0.2 * rng.normal(size=o)).astype(np.float32) for o in sizes[1:])
-    extra: dict[str, Any] = {}
-    if normalise:
-        extra = {
-            "obs_mean": rng.uniform(0.0, 0.5, width).astype(np.float32),
-            "obs_var": rng.uniform(0.05, 2.0, width).astype(np.float32),
-            "obs_clip": 4.0,
-        }
-    return LearnedWeights(
-        weights=weights,
-        biases=biases,
-        activations=("tanh", "relu", "identity"),
-        action_mode=mode,
+    return random_actor(
+        [width, 48, 32, 2 if mode == "control" else 3],
+        ("tanh", "relu", "identity"),
+        mode,
+        seed=seed,
+        bias_scale=0.2,
+        var_range=(0.05, 2.0) if normalise else None,
+        obs_clip=4.0 if normalise else None,
         features=features,
         layout=LAYOUT if features != "none" else None,
-        **extra,
     )
 
 

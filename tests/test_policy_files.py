@@ -9,7 +9,6 @@ written byte by byte (:func:`zip_file`) where numpy would not write them.
 from __future__ import annotations
 
 import io
-import itertools
 import json
 import struct
 import tracemalloc
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import random_actor
 
 import coopsearch_env
 from coopsearch_env import learned
@@ -30,26 +30,12 @@ OBS_DIM = 269
 
 
 def synthetic(normalise: bool = True) -> LearnedWeights:
-    rng = np.random.default_rng(0)
-    sizes = [OBS_DIM, 16, 16, 2]
-    weights = tuple(
-        (rng.normal(size=(o, i)) / np.sqrt(i)).astype(np.float32)
-        for i, o in itertools.pairwise(sizes)
-    )
-    biases = tuple((0.3 * rng.normal(size=o)).astype(np.float32) for o in sizes[1:])
-    extra: dict[str, Any] = {}
-    if normalise:
-        extra = {
-            "obs_mean": rng.uniform(0, 0.5, OBS_DIM).astype(np.float32),
-            "obs_var": rng.uniform(0.01, 1.0, OBS_DIM).astype(np.float32),
-        }
-    return LearnedWeights(
-        weights=weights,
-        biases=biases,
-        activations=("tanh", "tanh", "identity"),
-        action_mode="control",
+    return random_actor(
+        [OBS_DIM, 16, 16, 2],
+        ("tanh", "tanh", "identity"),
+        "control",
+        var_range=(0.01, 1.0) if normalise else None,
         metadata={"command": "synthetic"},
-        **extra,
     )
 
 

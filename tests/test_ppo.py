@@ -5,17 +5,17 @@ tiny task it learns, an exported actor equal to the trained network, a bit-for-b
 from __future__ import annotations
 
 import csv
+import functools
 import math
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import BASELINES, TESTS, run_script
 
 torch = pytest.importorskip("torch")
 
-BASELINES = Path(__file__).resolve().parents[1] / "baselines"
 if str(BASELINES) not in sys.path:
     sys.path.insert(0, str(BASELINES))
 
@@ -46,14 +46,7 @@ TINY = [
 ]  # fmt: skip
 
 
-def run_train(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=Path(__file__).resolve().parent,
-    )
+run_train = functools.partial(run_script, SCRIPT, cwd=TESTS)
 
 
 # ------------------------------------------------------------------------------ the maths

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import re
 import shlex
@@ -12,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import BASELINES, run_script
 
 import coopsearch_env
 from coopsearch_env import _core, animation
@@ -19,7 +21,6 @@ from coopsearch_env.policies import make_policy
 
 Image = pytest.importorskip("PIL.Image")
 
-BASELINES = Path(__file__).resolve().parents[1] / "baselines"
 SCRIPT = BASELINES / "record.py"
 sys.path.insert(0, str(BASELINES))
 record = importlib.import_module("record")
@@ -29,14 +30,7 @@ SHORT = {"n_agents": 3, "max_steps": 10}
 SIZE = 120
 
 
-def run_script(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+run_record = functools.partial(run_script, SCRIPT)
 
 
 def gif_frames(path: Path) -> list[np.ndarray]:
@@ -286,7 +280,7 @@ def test_candidates_option_draws_more(tmp_path: Path) -> None:
 def test_script_writes_gif_and_mp4_without_a_suffix(tmp_path: Path) -> None:
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     out = tmp_path / "movies" / "clip"
-    done = run_script(
+    done = run_record(
         "--policy", "random", "--agents", "3", "--steps", "10", "--stride", "3",
         "--size", str(SIZE), "--seed", "3", "--out", out,
     )  # fmt: skip
@@ -320,7 +314,7 @@ def test_importing_the_module_and_the_script_does_not_import_the_writers(tmp_pat
 
 
 def test_help_documents_the_options() -> None:
-    done = run_script("--help")
+    done = run_record("--help")
     assert done.returncode == 0
     for option in ("--policy", "--stride", "--size", "--own-map", "--out", "--config"):
         assert option in done.stdout
@@ -347,7 +341,7 @@ def test_bad_input_is_one_error_line_and_status_2(
     args = [a.format(file=blocker, dir=tmp_path) for a in args]
     if "--out" not in args:
         args += ["--out", str(tmp_path / "never.gif")]
-    done = run_script(*args, "--steps", "5")
+    done = run_record(*args, "--steps", "5")
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
@@ -390,7 +384,7 @@ def test_the_readme_animation_is_what_its_command_makes(tmp_path: Path) -> None:
     assert Path(args[out + 1]) == README_GIF.relative_to(REPO_ROOT)
     made = tmp_path / "made.gif"
     args[out + 1] = str(made)
-    done = run_script(*args)
+    done = run_record(*args)
     assert done.returncode == 0, done.stderr
     printed = re.findall(r"M'\[eta\] (\d\.\d{3}), (\d+) contacts", done.stdout)
     assert len(printed) == 2, done.stdout

@@ -9,11 +9,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import played_env
 
-import coopsearch_env
 from coopsearch_env import _core
 from coopsearch_env.config import CoopSearchConfig
-from coopsearch_env.policies import make_policy, policy_config
+from coopsearch_env.policies import policy_config
 from coopsearch_env.rollout import ROLLOUT_POLICIES, batched, run_episodes
 
 SEEDS = [3, 1_000_017]
@@ -28,12 +28,7 @@ def config_for(policy: str, **fields: Any) -> CoopSearchConfig:
 
 def stepped(config: CoopSearchConfig, policy: str, seed: int) -> tuple[dict[str, float], Any]:
     """The episode as the ParallelEnv plays it."""
-    env = coopsearch_env.parallel_env(config=config)
-    agent = make_policy(policy, env, seed)
-    observations, _ = env.reset(seed=seed)
-    agent.reset(seed)
-    while env.agents:
-        observations, *_ = env.step(agent(observations))
+    env = played_env(config, policy, seed)
     return dict(env.core.metrics()), env.core.time_series()
 
 

@@ -13,6 +13,7 @@ import gymnasium
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from helpers import played_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
@@ -92,12 +93,7 @@ def assert_core_rollout_is_the_stepped_episode(config: Any, policy: str, seed: i
     """The core's rollout of ``policy`` and the ParallelEnv stepped by its Python driver give
     the same episode metrics, bit for bit."""
     (episode,) = run_episodes(config, policy, [seed])
-    env = coopsearch_env.parallel_env(config=config)
-    agent = make_policy(policy, env, seed)
-    observations, _ = env.reset(seed=seed)
-    agent.reset(seed)
-    while env.agents:
-        observations, *_ = env.step(agent(observations))
+    env = played_env(config, policy, seed)
     np.testing.assert_equal(episode.metrics, dict(env.core.metrics()))
 
 

@@ -4,6 +4,7 @@ exported actor against SB3's own predictions, the CLI's errors."""
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import shutil
 import subprocess
@@ -13,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import BASELINES, TESTS, run_script
 
 from coopsearch_env.learned import LearnedPolicy, egocentric_features, load_weights
 from coopsearch_env.vector import CoopSearchVectorEnv
@@ -20,8 +22,7 @@ from coopsearch_env.vector import CoopSearchVectorEnv
 pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
-SCRIPT = Path(__file__).resolve().parents[1] / "baselines" / "train.py"
-BASELINES = SCRIPT.parent
+SCRIPT = BASELINES / "train.py"
 
 #: A task small enough to learn in a few thousand agent-steps: two agents in a 60 m x 40 m
 #: box, a 6 x 4 grid, no targets and no wall penalty, so the return is the ground swept; the
@@ -36,14 +37,7 @@ TINY = [
 ]  # fmt: skip
 
 
-def run_train(*args: str | Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=Path(__file__).resolve().parent,
-    )
+run_train = functools.partial(run_script, SCRIPT, timeout=600, cwd=TESTS)
 
 
 def rows(out: Path, kind: str) -> list[dict[str, str]]:
