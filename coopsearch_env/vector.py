@@ -65,13 +65,9 @@ AUTORESET_MODES: dict[str, AutoresetMode] = {
     "disabled": AutoresetMode.DISABLED,
 }
 
-#: The per-agent reward terms in ``infos``, in the core's order.
-INFO_TERMS: tuple[str, ...] = (
-    "reward_uncertainty",
-    "reward_target",
-    "penalty_agent_collision",
-    "penalty_obstacle_collision",
-)
+#: The per-agent reward terms in ``infos``: the core's names, in its order (the columns of the
+#: ``terms`` buffer).
+INFO_TERMS: tuple[str, ...] = tuple(_core.reward_terms())
 #: Per-agent step events in ``infos``: integer counts, and ``used_planner`` (bool).
 INFO_EVENTS: tuple[str, ...] = ("agent_collisions", "obstacle_collisions", "detected_targets")
 

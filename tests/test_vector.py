@@ -3,6 +3,7 @@ modes, thread-count independence, infos, and bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
@@ -11,7 +12,7 @@ from gymnasium.vector import AutoresetMode
 
 import coopsearch_env
 from coopsearch_env import _core
-from coopsearch_env.vector import INFO_TERMS, CoopSearchVectorEnv, vector_env
+from coopsearch_env.vector import INFO_EVENTS, INFO_TERMS, CoopSearchVectorEnv, vector_env
 
 SMALL = {"n_agents": 3, "max_steps": 12, "sensor_radius": 25.0}
 
@@ -71,6 +72,19 @@ def test_each_sub_environment_is_the_parallel_env_with_seed_plus_index(mode):
         summary = env.core.metrics()
         for name, values in infos["episode"].items():
             assert values[i] == summary[name] or (np.isnan(values[i]) and np.isnan(summary[name]))
+
+
+def test_the_info_terms_are_the_cores_and_the_parallel_envs():
+    """INFO_TERMS are the core's reward-term names (``sim/task.rs``), each the config field that
+    weights it; the ParallelEnv writes the same terms under the same keys, in the same order."""
+    assert tuple(_core.reward_terms()) == INFO_TERMS
+    assert set(INFO_TERMS) <= {f.name for f in dataclasses.fields(coopsearch_env.CoopSearchConfig)}
+    env = coopsearch_env.parallel_env(**SMALL)
+    env.reset(seed=2)
+    *_, infos = env.step({a: np.array([1.0, 0.3, -1.0], np.float32) for a in env.agents})
+    for info in infos.values():
+        terms = [k for k in info if k not in (*INFO_EVENTS, "used_planner")]
+        assert terms == list(INFO_TERMS)
 
 
 def _rollout(num_threads: int, mode: str = "hybrid", steps: int = 30):

@@ -70,6 +70,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control_primitives, m)?)?;
     m.add_function(wrap_pyfunction!(simulator::bench_core, m)?)?;
     m.add_function(wrap_pyfunction!(simulator::observation_parts, m)?)?;
+    m.add_function(wrap_pyfunction!(simulator::reward_terms, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rollout, m)?)?;
     m.add_function(wrap_pyfunction!(learned::learned_constants, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_palette, m)?)?;

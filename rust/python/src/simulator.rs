@@ -12,7 +12,7 @@ use pyo3::types::{PyBytes, PyDict};
 use coopsearch_core::action::{ActionDecoder, ActionMode, Actions};
 use coopsearch_core::observation::{self, Part};
 use coopsearch_core::rng::{stream, Stream};
-use coopsearch_core::sim::AgentAction;
+use coopsearch_core::sim::{task, AgentAction};
 use coopsearch_core::{render, Config, Control, Pose, Simulator as CoreSimulator};
 
 use crate::error::{borrow_refused, to_py};
@@ -244,7 +244,7 @@ impl Simulator {
         let pairs = out.detections.len();
         Ok((
             PyArray1::from_vec(py, out.rewards),
-            matrix(py, terms, n, 4)?,
+            matrix(py, terms, n, task::TERM_NAMES.len())?,
             PyArray1::from_vec(py, out.agent_collisions.iter().map(|&c| c as i64).collect()),
             PyArray1::from_vec(
                 py,
@@ -552,6 +552,14 @@ fn uncertainty<'py>(
     let c = sim.config();
     let t = sim.time();
     matrix(py, map.etas(t, c.tau).collect(), c.grid[1], c.grid[0])
+}
+
+/// The names of the reward terms, in the order of the columns of `step`'s
+/// `terms` (and of the vector step's `terms` buffer): each is the config field
+/// that weights it, and its key in the environments' infos.
+#[pyfunction]
+pub fn reward_terms() -> Vec<&'static str> {
+    task::TERM_NAMES.to_vec()
 }
 
 /// Every part an observation may have, in order, with the rule of its shape:

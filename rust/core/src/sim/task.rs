@@ -11,6 +11,16 @@
 use super::StepOutcome;
 use crate::config::{Config, RewardMode};
 
+/// The names of the reward terms, in the order of [`RewardTerms::as_array`]:
+/// each is the config field that weights it, and the key of the term in the
+/// environments' infos.
+pub const TERM_NAMES: [&str; 4] = [
+    "reward_uncertainty",
+    "reward_target",
+    "penalty_agent_collision",
+    "penalty_obstacle_collision",
+];
+
 /// The reward terms of one agent in one step, weighted (penalties negative).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct RewardTerms {
@@ -38,7 +48,8 @@ impl RewardTerms {
         self.uncertainty + self.target + self.agent_collision + self.obstacle_collision
     }
 
-    pub fn as_array(&self) -> [f64; 4] {
+    /// The terms in the order of [`TERM_NAMES`].
+    pub fn as_array(&self) -> [f64; TERM_NAMES.len()] {
         [
             self.uncertainty,
             self.target,
@@ -109,6 +120,11 @@ mod tests {
         };
         let terms = RewardTerms::of(&config, 0.125, 0.5, 2, 1);
         assert_eq!(terms.as_array(), [0.25, 1.5, -1.0, -0.25]);
+        // each term is named after the config field that weights it, in order
+        let fields: serde_json::Value = serde_json::from_str(&config.to_json()).unwrap();
+        for (name, weight) in TERM_NAMES.iter().zip([2.0, 3.0, 0.5, 0.25]) {
+            assert_eq!(fields[name].as_f64(), Some(weight), "{name}");
+        }
         assert_eq!(terms.total(), 0.5);
         assert_eq!(
             RewardTerms::of(&config, 0.0, 0.0, 0, 0),
