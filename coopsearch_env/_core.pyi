@@ -44,7 +44,6 @@ def rollout(
     policy: str,
     seeds: list[int],
     *,
-    action_mode: str = "hybrid",
     num_threads: int = 1,
 ) -> list[Simulator]: ...
 
@@ -170,8 +169,7 @@ class ScriptedController:
     def __new__(cls, kind: str, args: tuple[Any, ...]) -> ScriptedController: ...
     @staticmethod
     def random_search(
-        config_json: str | None,
-        action_mode: str,
+        config_json: str,
         n_agents: int,
         hold_steps: tuple[int, int],
         collision_aware: bool,
@@ -183,16 +181,13 @@ class ScriptedController:
     @staticmethod
     def lawnmower(
         config_json: str,
-        action_mode: str,
         orientation: str,
         lane_spacing: float | None,
         lookahead: float | None,
         end_margin: float | None,
     ) -> ScriptedController: ...
     @staticmethod
-    def greedy(
-        config_json: str, action_mode: str, horizon: int, samples_per_step: int
-    ) -> ScriptedController: ...
+    def greedy(config_json: str, horizon: int, samples_per_step: int) -> ScriptedController: ...
     @property
     def kind(self) -> str: ...
     @property

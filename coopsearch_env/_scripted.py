@@ -2,13 +2,15 @@
 
 The random search (:mod:`coopsearch_env.policies`), the lawnmower and the greedy policy
 (:mod:`coopsearch_env.classical`) each wrap a core ``ScriptedController``. This module holds what
-they share: which agents a policy drives, the action mode of an action space, the 64-bit seed of
-the core's streams, and :class:`ControllerDriver`, which feeds the controller the agents'
-observations and maps its normalised actions onto the env's action space.
+they share: which agents a policy drives, the action mode of an action space (written into the
+config a controller reads its mode from), the 64-bit seed of the core's streams, and
+:class:`ControllerDriver`, which feeds the controller the agents' observations and maps its
+normalised actions onto the env's action space.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
@@ -70,6 +72,15 @@ def action_mode(owner: str, space: spaces.Space[Any]) -> str:
         f"action space {space} is not one of the env's: Box(-1, 1, (3,)) (hybrid), "
         f"Box(-1, 1, (2,)) (control) or Discrete (discrete); {owner} supports those"
     )
+
+
+def in_mode(config_json: str, mode: str) -> str:
+    """The core config ``config_json`` (a JSON object, whole or in part) with ``action_mode``
+    ``mode``: a core controller acts in its config's mode, and a policy in that of the action
+    space it drives (the env config's own, unless a wrapper changed the space)."""
+    fields = json.loads(config_json)
+    fields["action_mode"] = mode
+    return json.dumps(fields)
 
 
 class ControllerDriver:

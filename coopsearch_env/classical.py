@@ -31,6 +31,7 @@ from coopsearch_env._scripted import (
     action_mode,
     common_space,
     driven_agents,
+    in_mode,
 )
 from coopsearch_env.seeding import check_policy_seed
 
@@ -46,7 +47,7 @@ class _ScriptedPolicy:
         env: Any,
         agents: Sequence[str] | None,
         seed: SeedLike,
-        build: Callable[[str, str], _core.ScriptedController],
+        build: Callable[[str], _core.ScriptedController],
     ) -> None:
         base = getattr(env, "unwrapped", env)
         config = getattr(base, "config", None)
@@ -59,7 +60,7 @@ class _ScriptedPolicy:
         owner = type(self).__name__
         # one action space for all: every agent of the env has the same
         space = common_space(owner, env, list(env.possible_agents))
-        controller = build(config.to_core_json(), action_mode(owner, space))
+        controller = build(in_mode(config.to_core_json(), action_mode(owner, space)))
         self._driver = ControllerDriver(owner, env, self.agents, space, controller)
         self._settings = controller.settings()
         self.seed = check_policy_seed(seed)
@@ -131,10 +132,9 @@ class LawnmowerPolicy(_ScriptedPolicy):
             ):
                 raise ValueError(f"{name}={value!r} must be None or a number (m)")
 
-        def build(config_json: str, mode: str) -> _core.ScriptedController:
+        def build(config_json: str) -> _core.ScriptedController:
             return _core.ScriptedController.lawnmower(
                 config_json,
-                mode,
                 orientation,
                 *(None if v is None else float(v) for v in metres.values()),
             )
@@ -187,9 +187,9 @@ class GreedyPolicy(_ScriptedPolicy):
             )
         self.horizon = int(horizon)
 
-        def build(config_json: str, mode: str) -> _core.ScriptedController:
+        def build(config_json: str) -> _core.ScriptedController:
             return _core.ScriptedController.greedy(
-                config_json, mode, int(horizon), int(samples_per_step)
+                config_json, int(horizon), int(samples_per_step)
             )
 
         super().__init__(env, agents, seed, build)

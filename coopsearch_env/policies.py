@@ -15,6 +15,7 @@ import contextlib
 import hashlib
 import importlib
 import importlib.util
+import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +32,7 @@ from coopsearch_env._scripted import (
     action_mode,
     common_space,
     driven_agents,
+    in_mode,
     seed_bits,
 )
 from coopsearch_env.actions import CONTROL_PRIMITIVES, PLANNER_ACTION
@@ -204,7 +206,9 @@ class RandomSearchPolicy:
         self.agents = driven_agents(env, agents)
         space = common_space(type(self).__name__, env, self.agents)
         mode = action_mode(type(self).__name__, space)
-        config_json = None
+        n_agents = len(env.possible_agents)
+        # without the checks only the agent count and the mode matter (the rest: defaults)
+        config_json = json.dumps({"n_agents": n_agents, "action_mode": mode})
         if collision_aware:
             unwrapped = getattr(env, "unwrapped", env)
             config, core = getattr(unwrapped, "config", None), getattr(unwrapped, "core", None)
@@ -213,15 +217,14 @@ class RandomSearchPolicy:
                     "collision_aware=True needs the coopsearch ParallelEnv (its config and "
                     "core); pass collision_aware=False for other envs"
                 )
-            config_json = config.to_core_json()
+            config_json = in_mode(config.to_core_json(), mode)
         # discrete draws: the control primitives only, never the planner action after them
         choices = len(CONTROL_PRIMITIVES)
         if isinstance(space, spaces.Discrete):
             choices = min(int(space.n), choices)
         controller = _core.ScriptedController.random_search(
             config_json,
-            mode,
-            len(env.possible_agents),
+            n_agents,
             self.hold_steps,
             bool(collision_aware),
             int(attempts),

@@ -96,7 +96,6 @@ def run_episodes(
             config.to_core_json(),
             driver,
             values,
-            action_mode=config.action_mode,
             num_threads=int(num_threads),
         )
         return [_episode(seed, sim) for seed, sim in zip(values, sims, strict=True)]

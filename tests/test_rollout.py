@@ -12,6 +12,7 @@ import pytest
 from helpers import played_env
 
 from coopsearch_env import _core
+from coopsearch_env._scripted import in_mode
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.policies import policy_config
 from coopsearch_env.rollout import ROLLOUT_POLICIES, batched, run_episodes
@@ -75,31 +76,37 @@ def test_bad_rollouts_are_refused_with_the_allowed_values() -> None:
     with pytest.raises(ValueError, match="allowed: idc, random, lawnmower, greedy"):
         _core.rollout(config_for("idc").to_core_json(), "lawnmover", [1])
     with pytest.raises(ValueError, match="action_mode"):
-        _core.rollout(config_for("idc").to_core_json(), "idc", [1], action_mode="steer")
+        _core.rollout(in_mode(config_for("idc").to_core_json(), "steer"), "idc", [1])
     assert run_episodes(config_for("idc"), "idc", []) == []
 
 
-def test_every_binding_reads_a_mode_name_with_the_cores_parser() -> None:
-    """rollout and the three scripted controllers parse the mode argument through the core's
-    one parser: a name it does not know is refused with the core's error of the config field,
-    listing the values its schema allows (before, each binding wrote its own message)."""
-    schema = json.loads(_core.config_schema_json())
-    allowed = next(f["allowed"] for f in schema if f["name"] == "action_mode")
-    assert allowed == 'one of "hybrid", "control", "discrete"'
-    want = f'invalid config field `action_mode`: got "steer", allowed {allowed}'
+def test_every_binding_reads_the_mode_from_the_config() -> None:
+    """rollout and the three scripted controllers take no mode beside the config: they act in
+    the config's action_mode, and a name the core does not know is refused as the config
+    parser refuses it, naming the allowed modes (before, each took a mode argument of its own
+    and parsed it apart from the config)."""
     text = config_for("idc").to_core_json()
+    with pytest.raises(TypeError, match="action_mode"):
+        _core.rollout(text, "random", [1], action_mode="control")  # type: ignore[call-arg]
     controllers = _core.ScriptedController
     calls = {
-        "rollout": lambda mode: _core.rollout(text, "random", [1], action_mode=mode),
-        "random_search": lambda mode: controllers.random_search(
-            text, mode, 4, (1, 8), False, 1, None, 1, 0
+        "rollout": lambda config: _core.rollout(config, "random", [1])[0],
+        "random_search": lambda config: controllers.random_search(
+            config, 4, (1, 8), False, 1, None, 1, 0
         ),
-        "lawnmower": lambda mode: controllers.lawnmower(text, mode, "auto", None, None, None),
-        "greedy": lambda mode: controllers.greedy(text, mode, 10, 4),
+        "lawnmower": lambda config: controllers.lawnmower(config, "auto", None, None, None),
+        "greedy": lambda config: controllers.greedy(config, 10, 4),
     }
-    for call in calls.values():
-        with pytest.raises(ValueError, match=f"^{re.escape(want)}$"):
-            call("steer")
+    bad = in_mode(text, "steer")
+    with pytest.raises(ValueError, match="`hybrid`, `control`, `discrete`") as parsed:
+        _core.validate_config_json(bad)
+    for name, call in calls.items():
+        with pytest.raises(ValueError, match=f"^{re.escape(str(parsed.value))}$"):
+            call(bad)
         for mode in ("hybrid", "control", "discrete"):
-            call(mode)  # every name the schema allows is read
+            made = call(in_mode(text, mode))
+            if name == "rollout":
+                assert json.loads(made.config_json())["action_mode"] == mode
+            else:
+                assert made.action_mode == mode
     assert batched("learned") and batched("w.npz") and not batched("my_module:policy")

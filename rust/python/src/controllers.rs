@@ -19,7 +19,7 @@ use coopsearch_core::controllers::{
 use coopsearch_core::dynamics::Control;
 use coopsearch_core::Config;
 
-use crate::error::{borrow_refused, parse_action_mode, to_py};
+use crate::error::{borrow_refused, to_py};
 
 /// The error of a call that meets another thread's call on the same controller.
 const BUSY: &str = "this policy is being called by another thread; use one policy per thread";
@@ -35,8 +35,7 @@ type Reduced<'py> = (
 #[derive(Debug, Clone)]
 enum Recipe {
     RandomSearch {
-        config_json: Option<String>,
-        action_mode: String,
+        config_json: String,
         n_agents: usize,
         hold_steps: (usize, usize),
         collision_aware: bool,
@@ -47,7 +46,6 @@ enum Recipe {
     },
     Lawnmower {
         config_json: String,
-        action_mode: String,
         orientation: String,
         lane_spacing: Option<f64>,
         lookahead: Option<f64>,
@@ -55,7 +53,6 @@ enum Recipe {
     },
     Greedy {
         config_json: String,
-        action_mode: String,
         horizon: usize,
         samples_per_step: usize,
     },
@@ -166,7 +163,6 @@ impl ScriptedController {
         let (controller, config, mode, reads) = match &recipe {
             Recipe::RandomSearch {
                 config_json,
-                action_mode,
                 n_agents,
                 hold_steps,
                 collision_aware,
@@ -175,20 +171,8 @@ impl ScriptedController {
                 choices,
                 seed,
             } => {
-                let mode = parse_action_mode(action_mode)?;
-                let config = match config_json {
-                    Some(text) => parse_config(text)?,
-                    None if *collision_aware => {
-                        return Err(PyValueError::new_err(
-                            "collision_aware=True needs the env's config (config_json)",
-                        ))
-                    }
-                    // without checks only the agent count and the action codec matter
-                    None => Config {
-                        n_agents: *n_agents,
-                        ..Config::default()
-                    },
-                };
+                let config = parse_config(config_json)?;
+                let mode = config.action_mode;
                 if config.n_agents != *n_agents {
                     return Err(PyValueError::new_err(format!(
                         "n_agents={n_agents} does not match the config's n_agents = {}",
@@ -212,14 +196,13 @@ impl ScriptedController {
             }
             Recipe::Lawnmower {
                 config_json,
-                action_mode,
                 orientation,
                 lane_spacing,
                 lookahead,
                 end_margin,
             } => {
-                let mode = parse_action_mode(action_mode)?;
                 let config = parse_config(config_json)?;
+                let mode = config.action_mode;
                 let orientation = Orientation::parse(orientation).ok_or_else(|| {
                     PyValueError::new_err(format!(
                         "orientation={orientation:?}; allowed values: {}",
@@ -237,12 +220,11 @@ impl ScriptedController {
             }
             Recipe::Greedy {
                 config_json,
-                action_mode,
                 horizon,
                 samples_per_step,
             } => {
-                let mode = parse_action_mode(action_mode)?;
                 let config = parse_config(config_json)?;
+                let mode = config.action_mode;
                 let settings = GreedySettings {
                     horizon: *horizon,
                     samples_per_step: *samples_per_step,
@@ -273,7 +255,6 @@ impl ScriptedController {
         Ok(match self.recipe.clone() {
             Recipe::RandomSearch {
                 config_json,
-                action_mode,
                 n_agents,
                 hold_steps,
                 collision_aware,
@@ -285,7 +266,6 @@ impl ScriptedController {
                 "random",
                 (
                     config_json,
-                    action_mode,
                     n_agents,
                     hold_steps,
                     collision_aware,
@@ -298,7 +278,6 @@ impl ScriptedController {
             ),
             Recipe::Lawnmower {
                 config_json,
-                action_mode,
                 orientation,
                 lane_spacing,
                 lookahead,
@@ -307,7 +286,6 @@ impl ScriptedController {
                 "lawnmower",
                 (
                     config_json,
-                    action_mode,
                     orientation,
                     lane_spacing,
                     lookahead,
@@ -317,12 +295,11 @@ impl ScriptedController {
             ),
             Recipe::Greedy {
                 config_json,
-                action_mode,
                 horizon,
                 samples_per_step,
             } => (
                 "greedy",
-                (config_json, action_mode, horizon, samples_per_step).into_pyobject(py)?,
+                (config_json, horizon, samples_per_step).into_pyobject(py)?,
             ),
         })
     }
@@ -338,7 +315,6 @@ impl ScriptedController {
             "random" => {
                 let (
                     config_json,
-                    action_mode,
                     n_agents,
                     hold_steps,
                     collision_aware,
@@ -349,7 +325,6 @@ impl ScriptedController {
                 ) = args.extract()?;
                 Recipe::RandomSearch {
                     config_json,
-                    action_mode,
                     n_agents,
                     hold_steps,
                     collision_aware,
@@ -360,11 +335,10 @@ impl ScriptedController {
                 }
             }
             "lawnmower" => {
-                let (config_json, action_mode, orientation, lane_spacing, lookahead, end_margin) =
+                let (config_json, orientation, lane_spacing, lookahead, end_margin) =
                     args.extract()?;
                 Recipe::Lawnmower {
                     config_json,
-                    action_mode,
                     orientation,
                     lane_spacing,
                     lookahead,
@@ -372,10 +346,9 @@ impl ScriptedController {
                 }
             }
             "greedy" => {
-                let (config_json, action_mode, horizon, samples_per_step) = args.extract()?;
+                let (config_json, horizon, samples_per_step) = args.extract()?;
                 Recipe::Greedy {
                     config_json,
-                    action_mode,
                     horizon,
                     samples_per_step,
                 }
@@ -390,16 +363,16 @@ impl ScriptedController {
     }
 
     /// Random search (see `coopsearch_env.policies.RandomSearchPolicy`) of
-    /// `n_agents` agents. `config_json` (the env's core config) is needed with
-    /// `collision_aware`; without it only `n_agents` and `action_mode` matter.
-    /// `choices`: discrete draws are uniform over the first `choices`
-    /// primitives. `lookahead` in m, `None` for twice the turning radius.
+    /// `n_agents` agents (the config's), acting in the config's `action_mode`.
+    /// Only `collision_aware` checks read the rest of `config_json` (the
+    /// env's core config). `choices`: discrete draws are uniform over the
+    /// first `choices` primitives. `lookahead` in m, `None` for twice the
+    /// turning radius.
     #[staticmethod]
-    #[pyo3(signature = (config_json, action_mode, n_agents, hold_steps, collision_aware, attempts, lookahead, choices, seed))]
+    #[pyo3(signature = (config_json, n_agents, hold_steps, collision_aware, attempts, lookahead, choices, seed))]
     #[allow(clippy::too_many_arguments)]
     fn random_search(
-        config_json: Option<String>,
-        action_mode: String,
+        config_json: String,
         n_agents: usize,
         hold_steps: (usize, usize),
         collision_aware: bool,
@@ -410,7 +383,6 @@ impl ScriptedController {
     ) -> PyResult<Self> {
         ScriptedController::build(Recipe::RandomSearch {
             config_json,
-            action_mode,
             n_agents,
             hold_steps,
             collision_aware,
@@ -421,12 +393,11 @@ impl ScriptedController {
         })
     }
 
-    /// Lawnmower strips (see `coopsearch_env.classical.LawnmowerPolicy`);
-    /// `None` parameters take their defaults.
+    /// Lawnmower strips (see `coopsearch_env.classical.LawnmowerPolicy`) in
+    /// the config's `action_mode`; `None` parameters take their defaults.
     #[staticmethod]
     fn lawnmower(
         config_json: String,
-        action_mode: String,
         orientation: String,
         lane_spacing: Option<f64>,
         lookahead: Option<f64>,
@@ -434,7 +405,6 @@ impl ScriptedController {
     ) -> PyResult<Self> {
         ScriptedController::build(Recipe::Lawnmower {
             config_json,
-            action_mode,
             orientation,
             lane_spacing,
             lookahead,
@@ -442,17 +412,12 @@ impl ScriptedController {
         })
     }
 
-    /// The greedy look-ahead (see `coopsearch_env.classical.GreedyPolicy`).
+    /// The greedy look-ahead (see `coopsearch_env.classical.GreedyPolicy`) in
+    /// the config's `action_mode`.
     #[staticmethod]
-    fn greedy(
-        config_json: String,
-        action_mode: String,
-        horizon: usize,
-        samples_per_step: usize,
-    ) -> PyResult<Self> {
+    fn greedy(config_json: String, horizon: usize, samples_per_step: usize) -> PyResult<Self> {
         ScriptedController::build(Recipe::Greedy {
             config_json,
-            action_mode,
             horizon,
             samples_per_step,
         })

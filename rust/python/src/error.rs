@@ -2,10 +2,8 @@
 
 use numpy::BorrowError;
 use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyValueError};
-use pyo3::{PyErr, PyResult};
+use pyo3::PyErr;
 
-use coopsearch_core::action::ActionMode;
-use coopsearch_core::config;
 use coopsearch_core::CoreError;
 
 /// Bad input (config, actions, serialised state) is a `ValueError`; a call in
@@ -32,18 +30,4 @@ pub fn borrow_refused(name: &str, err: BorrowError) -> PyErr {
              running call reads or writes"
         )),
     }
-}
-
-/// The action mode named `name`, read by the core's parser
-/// ([`ActionMode::parse`]). A name it does not know is the core's error of
-/// the config field `action_mode` (a `ValueError` listing the allowed values
-/// as the config schema writes them), whichever binding takes the name.
-pub fn parse_action_mode(name: &str) -> PyResult<ActionMode> {
-    ActionMode::parse(name).ok_or_else(|| {
-        to_py(CoreError::InvalidConfig {
-            field: "action_mode".into(),
-            value: format!("{name:?}"),
-            allowed: config::allowed("action_mode").map_or_else(String::new, |a| a.text()),
-        })
-    })
 }

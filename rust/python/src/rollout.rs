@@ -15,20 +15,19 @@ pub const MAX_THREADS: usize = 1024;
 /// One finished `Simulator` per seed: each reset with its seed and stepped to
 /// the end by the built-in policy `policy` (`"idc"`, `"random"`, `"lawnmower"`
 /// or `"greedy"`, default settings, its randomness reset with the same seed),
-/// agents acting in `action_mode`. The episodes run on `num_threads` threads
-/// (0: all cores; at most [`MAX_THREADS`], and never more than there are
-/// seeds) with the interpreter lock released; results do not depend on it.
+/// agents acting in the config's `action_mode`. The episodes run on
+/// `num_threads` threads (0: all cores; at most [`MAX_THREADS`], and never
+/// more than there are seeds) with the interpreter lock released; results do
+/// not depend on it.
 #[pyfunction]
-#[pyo3(signature = (config_json, policy, seeds, *, action_mode="hybrid", num_threads=1))]
+#[pyo3(signature = (config_json, policy, seeds, *, num_threads=1))]
 pub fn rollout(
     py: Python<'_>,
     config_json: &str,
     policy: &str,
     seeds: Vec<u64>,
-    action_mode: &str,
     num_threads: usize,
 ) -> PyResult<Vec<Simulator>> {
-    let mode = crate::error::parse_action_mode(action_mode)?;
     if num_threads > MAX_THREADS {
         return Err(PyValueError::new_err(format!(
             "num_threads={num_threads} is out of range; allowed values: 0 (all cores) or 1 to {MAX_THREADS}"
@@ -42,6 +41,7 @@ pub fn rollout(
     }
     .min(seeds.len().max(1));
     let config = Config::from_json(config_json).map_err(to_py)?;
+    let mode = config.action_mode;
     // Fail on a bad name here, before any thread starts.
     Driver::named(policy, &config, mode).map_err(to_py)?;
     let sims = py
