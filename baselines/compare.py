@@ -515,13 +515,17 @@ def pending_tasks(study: Study, done: set[results.TrialKey], workers: int) -> li
     """The trials still to run, in chunks of one policy and setting, round-robin over settings
     so that an interrupted study has results everywhere."""
     todo: dict[tuple[str, int, float, Point], list[tuple[int, int]]] = {}
+    settings = study.settings
+    seeds: dict[tuple[int, float, int], int] = {}  # one per world: the policies share it
     for trial in range(study.trials):
-        for n, sigma, point in study.settings:
+        for n, sigma, point in settings:
             for label in study.policies:
                 if results.trial_key(label, n, sigma, trial, point) not in done:
                     # not the point: every swept value meets the same worlds
-                    seed = trial_seed(study.seed, n, sigma, trial)
-                    todo.setdefault((label, n, sigma, point), []).append((trial, seed))
+                    world = (n, sigma, trial)
+                    if world not in seeds:
+                        seeds[world] = trial_seed(study.seed, n, sigma, trial)
+                    todo.setdefault((label, n, sigma, point), []).append((trial, seeds[world]))
     total = sum(len(v) for v in todo.values())
     size = max(1, min(10, math.ceil(total / (workers * 20))))
     chunks: list[Task] = []

@@ -316,13 +316,16 @@ def collision_table(
         )
     header.append("all")
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    by_policy: dict[str, list[float]] = {}
+    by_cell: dict[tuple[str, tuple[int, float, results.Point]], list[float]] = {}
+    for r in rows:  # one pass: a study has tens of thousands of rows
+        by_policy.setdefault(r["policy"], []).append(r["agent_collisions"])
+        by_cell.setdefault((r["policy"], setting(r)), []).append(r["agent_collisions"])
     for policy in policies:
-        mine = [r for r in rows if r["policy"] == policy]
         cells = [policy]
         for key in settings:
-            values = [r["agent_collisions"] for r in mine if setting(r) == key]
-            cells.append(_mean_ci(values))
-        cells.append(_mean_ci([r["agent_collisions"] for r in mine]))
+            cells.append(_mean_ci(by_cell.get((policy, key), [])))
+        cells.append(_mean_ci(by_policy[policy]))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -326,10 +326,13 @@ class SeriesStore:
         try:
             with np.load(path) as npz:
                 meta = {"time": npz["time"], "grid": npz["grid"], "stride": int(npz["stride"])}
+                # each array read once: an npz reads (and inflates) it again on every access
+                arrays = {n: npz[n] for n in (*SERIES_NAMES, *CELL_NAMES)}
+                seeds = npz["seed"].tolist()
                 trials = {}
                 for k, trial in enumerate(npz["trial"].tolist()):
-                    record = {n: npz[n][k] for n in (*SERIES_NAMES, *CELL_NAMES)}
-                    record["seed"] = int(npz["seed"][k])
+                    record: dict[str, Any] = {n: values[k] for n, values in arrays.items()}
+                    record["seed"] = int(seeds[k])
                     trials[int(trial)] = record
         except (OSError, ValueError, KeyError, EOFError):
             return  # unreadable (cut short): its trials run again
