@@ -20,6 +20,9 @@ use crate::observation::{
 };
 use crate::sim::Simulator;
 
+/// Reward terms per agent in the `terms` buffer (one per name of `TERM_NAMES`).
+const TERMS: usize = crate::sim::task::TERM_NAMES.len();
+
 /// What happens to a sub-environment whose episode ended (Gymnasium 1.x's modes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Autoreset {
@@ -71,7 +74,8 @@ pub struct StepBuffers<'a> {
     pub terminated: &'a mut [bool],
     /// `E * n`
     pub truncated: &'a mut [bool],
-    /// `E * n * 4`: the reward terms (uncertainty, target, agent and obstacle penalties).
+    /// `E * n * TERMS`: the reward terms (`sim::task::TERM_NAMES`: uncertainty, target,
+    /// agent and obstacle penalties).
     pub terms: &'a mut [f32],
     /// `E * n`: new agent-agent contacts.
     pub agent_collisions: &'a mut [i32],
@@ -184,7 +188,7 @@ impl StepBuffer {
             Axes::Env => vec![e],
             Axes::Agent => vec![e, n],
             Axes::AgentObs => vec![e, n, sizes.obs_dim],
-            Axes::AgentTerms => vec![e, n, 4],
+            Axes::AgentTerms => vec![e, n, TERMS],
             Axes::EnvMetrics => vec![e, sizes.metrics],
         }
     }
@@ -203,7 +207,7 @@ impl StepBuffer {
         rows * match self.axes {
             Axes::Env | Axes::Agent => 1,
             Axes::AgentObs => sizes.obs_dim,
-            Axes::AgentTerms => 4,
+            Axes::AgentTerms => TERMS,
             Axes::EnvMetrics => sizes.metrics,
         }
     }
@@ -881,7 +885,7 @@ fn slots<'a>(out: StepBuffers<'a>, n: usize, d: usize, k: usize) -> Vec<Slot<'a>
     let mut rewards = rewards.chunks_mut(n);
     let mut terminated = terminated.chunks_mut(n);
     let mut truncated = truncated.chunks_mut(n);
-    let mut terms = terms.chunks_mut(n * 4);
+    let mut terms = terms.chunks_mut(n * TERMS);
     let mut agent_collisions = agent_collisions.chunks_mut(n);
     let mut obstacle_collisions = obstacle_collisions.chunks_mut(n);
     let mut detections = detections.chunks_mut(n);
@@ -944,7 +948,7 @@ fn step_one(
     for (i, reward) in outcome.rewards.iter().enumerate() {
         slot.rewards[i] = *reward as f32;
         for (j, term) in outcome.terms[i].as_array().iter().enumerate() {
-            slot.terms[i * 4 + j] = *term as f32;
+            slot.terms[i * TERMS + j] = *term as f32;
         }
         slot.agent_collisions[i] = outcome.agent_collisions[i] as i32;
         slot.obstacle_collisions[i] = outcome.obstacle_collisions[i] as i32;
