@@ -216,6 +216,21 @@ class ControlCodec:
     def encode(self, controls: NDArray[np.float64]) -> NDArray[np.float32]: ...
     def nearest_primitives(self, actions: NDArray[np.float32]) -> NDArray[np.int64]: ...
 
+@final
+class Shield:
+    """The core's safety filter of continuous actions: an unsafe control becomes the nearest
+    safe one (one filter per environment)."""
+
+    def __new__(cls) -> Shield: ...
+    def filter(
+        self, sim: Simulator, actions: NDArray[np.float32], agents: list[int]
+    ) -> NDArray[np.float32]: ...
+    def filter_vector(
+        self, vector: VectorSimulator, actions: NDArray[np.float32]
+    ) -> NDArray[np.float32]: ...
+
+__all__ += ["Shield"]
+
 def learned_constants() -> dict[str, Any]: ...
 
 @final

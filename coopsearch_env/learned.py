@@ -660,6 +660,14 @@ class LearnedPolicy:
         weights: ``"learned"`` or ``"learned-hybrid"`` (the shipped files), the path of an
             ``.npz`` exported by ``baselines/train.py``, or :class:`LearnedWeights`.
         agents: the agents this policy drives (default: all of them).
+        shield: pass the actor's controls through the core's safety filter (our addition,
+            the collision checks random search makes, ``rust/core/src/controllers/shield.rs``):
+            a control that would leave the car without a free full-lock turning circle after
+            the step becomes the nearest one that keeps it, so no agent pins itself on a wall
+            or obstacle; every safe control is kept bit for bit. It reads the driven env's
+            poses and obstacles, so :meth:`act` must get that env's current observations.
+            ``False``: the network alone. Continuous modes only (``"discrete"`` acts
+            unfiltered).
 
     Actions fit the env's action space in every mode: ``"control"`` the actor's two
     controls; ``"hybrid"`` the two controls and the planner flag (always ``-1`` for an actor
@@ -674,6 +682,7 @@ class LearnedPolicy:
         *,
         weights: str | Path | LearnedWeights = "learned",
         agents: Sequence[str] | None = None,
+        shield: bool = True,
     ) -> None:
         self.weights = resolve_weights(weights)
         self.name = weights if isinstance(weights, str) else None
@@ -686,6 +695,12 @@ class LearnedPolicy:
             space = env.action_space(names[0])
             obs_space = env.observation_space(names[0])
         self.mode = _env_mode(env, space)
+        self.shield = bool(shield) and self.mode != "discrete"
+        # the shield reads this env's core (poses, the episode's obstacles) at every call
+        self._env = getattr(env, "unwrapped", env)
+        self._vector = hasattr(env, "single_action_space")
+        possible = list(getattr(self._env, "possible_agents", self.agents))
+        self._index = {a: possible.index(a) for a in self.agents if a in possible}
         self.action_space = space
         obs_dim = int(np.prod(obs_space.shape))
         if obs_dim != self.weights.obs_dim:
@@ -708,26 +723,52 @@ class LearnedPolicy:
         """The core's control codec of this env's car, parsed once (rebuilt after unpickling)."""
         return _core.ControlCodec(self._config_json)
 
+    @cached_property
+    def _shield(self) -> _core.Shield:
+        """The core's safety filter of this env (rebuilt after unpickling)."""
+        return _core.Shield()
+
     def __getstate__(self) -> dict[str, Any]:
-        return {k: v for k, v in vars(self).items() if k != "_codec"}
+        return {k: v for k, v in vars(self).items() if k not in ("_codec", "_shield")}
+
+    def _filtered(self, actions: NDArray[np.float32], agents: list[int] | None) -> NDArray[Any]:
+        """``actions`` through the shield: the vector env's ``(num_envs, n_agents, width)``,
+        or the rows of the ParallelEnv's agents ``agents`` (all of them in order if None)."""
+        core = self._env.core
+        if self._vector:
+            return self._shield.filter_vector(core, np.ascontiguousarray(actions))
+        rows = np.ascontiguousarray(actions.reshape(-1, actions.shape[-1]))
+        if agents is None:
+            if len(rows) != len(self._index):
+                raise ValueError(
+                    f"with the shield, act takes the env's current observations: one row per "
+                    f"agent ({len(self._index)}), or agents=[index of each row]; got "
+                    f"{len(rows)} rows (LearnedPolicy(..., shield=False) acts on any batch)"
+                )
+            agents = list(range(len(rows)))
+        return self._shield.filter(core, rows, agents).reshape(actions.shape)
 
     def reset(self, seed: int | np.random.SeedSequence | None = None) -> None:
         """Nothing to forget: the actor has no memory and no randomness."""
 
-    def act(self, observations: NDArray[Any]) -> NDArray[Any]:
+    def act(self, observations: NDArray[Any], agents: list[int] | None = None) -> NDArray[Any]:
         """Actions for a batch of observations ``(..., obs_dim)`` (for the vector env
         ``(num_envs, n_agents, obs_dim)``): float32 ``(..., width)``, or int64 ``(...)`` in
-        ``"discrete"`` mode."""
+        ``"discrete"`` mode. With the shield the observations must be the driven env's current
+        ones; on a ParallelEnv, ``agents`` gives the agent index of each row (default: every
+        agent, in order)."""
         raw = self.weights.forward(observations)
         if self.mode == "control":
-            return np.ascontiguousarray(raw[..., :2])
-        if self.mode == "hybrid":
+            out = np.ascontiguousarray(raw[..., :2])
+        elif self.mode == "hybrid":
             if self.calls_planner:
-                return raw
-            out = np.empty((*raw.shape[:-1], 3), dtype=np.float32)
-            out[..., :2] = raw
-            out[..., 2] = -1.0
-            return out
+                out = raw
+            else:
+                out = np.empty((*raw.shape[:-1], 3), dtype=np.float32)
+                out[..., :2] = raw
+                out[..., 2] = -1.0
+        if self.mode != "discrete":
+            return self._filtered(out, agents) if self.shield else out
         # discrete: the nearest primitive, or the planner where a hybrid actor asks for it
         controls = np.ascontiguousarray(raw[..., :2].reshape(-1, 2), dtype=np.float32)
         nearest = self._codec.nearest_primitives(controls).reshape(raw.shape[:-1])
@@ -745,7 +786,10 @@ class LearnedPolicy:
                 )
         if not names:
             return {}
-        actions = self.act(np.stack([np.asarray(observations[a]) for a in names]))
+        actions = self.act(
+            np.stack([np.asarray(observations[a]) for a in names]),
+            [self._index[a] for a in names],
+        )
         if self.mode == "discrete":
             return {a: int(v) for a, v in zip(names, actions, strict=True)}
         return {a: actions[k].copy() for k, a in enumerate(names)}

@@ -57,6 +57,8 @@ def run_episodes(
     policy: str,
     seeds: Sequence[int],
     num_threads: int = 1,
+    *,
+    shield: bool = True,
 ) -> list[Episode]:
     """One episode of ``policy`` per seed, in the order of ``seeds``.
 
@@ -69,6 +71,9 @@ def run_episodes(
             :mod:`coopsearch_env.seeding`).
         num_threads: threads the episodes are spread over, 1 to :data:`MAX_THREADS` (never
             more are started than there are episodes); results do not depend on it.
+        shield: a learned policy's controls pass the core's safety filter
+            (:class:`coopsearch_env.learned.LearnedPolicy`'s ``shield``); ``False``: the
+            network alone. Other policies ignore it.
 
     Raises:
         ValueError: for a policy :func:`batched` does not accept, a config the policy does not
@@ -104,11 +109,11 @@ def run_episodes(
             f"policy {policy!r} cannot run without a step loop; allowed: "
             f"{', '.join(ROLLOUT_POLICIES + LEARNED_POLICIES)} or an .npz actor"
         )
-    return _learned_episodes(config, policy, values, num_threads)
+    return _learned_episodes(config, policy, values, num_threads, shield)
 
 
 def _learned_episodes(
-    config: CoopSearchConfig, weights: str, seeds: list[int], num_threads: int
+    config: CoopSearchConfig, weights: str, seeds: list[int], num_threads: int, shield: bool
 ) -> list[Episode]:
     from threadpoolctl import threadpool_limits
 
@@ -122,7 +127,7 @@ def _learned_episodes(
     # 0.8 ms for 80 rows).
     with threadpool_limits(limits=1, user_api="blas"):
         try:
-            policy = LearnedPolicy(env, weights=actor)
+            policy = LearnedPolicy(env, weights=actor, shield=shield)
             observations, _ = env.reset(seed=seeds)
             done: dict[int, Episode] = {}
             while len(done) < len(seeds):

@@ -194,7 +194,7 @@ def test_a_hybrid_actor_plans_exactly_where_its_flag_is_positive(make_env: Any) 
     raw = weights.forward(obs)
     assert 0 < (raw[:, 2] > 0).sum() < 500  # both cases occur
     env_h = make_env(n_agents=6, action_mode="hybrid")
-    np.testing.assert_array_equal(LearnedPolicy(env_h, weights=weights).act(obs), raw)
+    np.testing.assert_array_equal(LearnedPolicy(env_h, weights=weights, shield=False).act(obs), raw)
     env_d = make_env(n_agents=6, action_mode="discrete")
     discrete = LearnedPolicy(env_d, weights=weights).act(obs)
     assert discrete.dtype == np.int64
@@ -260,7 +260,7 @@ def test_one_network_drives_any_team_size(make_env: Any, n_agents: int) -> None:
 def test_egocentric_actors_decode_with_the_envs_geometry(make_env: Any) -> None:
     weights = synthetic("control", features="egocentric")
     env = make_env(width=90.0, height=60.0, action_mode="control")
-    policy = LearnedPolicy(env, weights=weights)
+    policy = LearnedPolicy(env, weights=weights, shield=False)
     assert policy.weights.layout == ObsLayout.from_config(env.config)
     obs, _ = env.reset(seed=0)
     batch = np.stack([obs[a] for a in env.possible_agents])

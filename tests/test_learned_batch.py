@@ -118,7 +118,7 @@ def test_the_vector_envs_actions_are_each_agents_own(action_mode: str) -> None:
     weights = network(mode="hybrid", seed=3)
     venv = vector_env(37, n_agents=4, action_mode=action_mode)
     obs, _ = venv.reset(seed=11)
-    policy = LearnedPolicy(venv, weights=weights)
+    policy = LearnedPolicy(venv, weights=weights, shield=False)
     batch = policy.act(obs)
     for e in range(37):
         alone = policy.act(obs[e : e + 1])[0]
@@ -401,7 +401,7 @@ def test_weights_and_policies_pickle_without_their_core_objects() -> None:
     again = pickle.loads(pickle.dumps(weights))
     assert again.forward(obs).tobytes() == weights.forward(obs).tobytes()
     env = coopsearch_env.parallel_env()
-    policy = LearnedPolicy(env, weights=weights)
+    policy = LearnedPolicy(env, weights=weights, shield=False)
     assert pickle.loads(pickle.dumps(policy)).act(obs).tobytes() == policy.act(obs).tobytes()
     discrete = LearnedPolicy(coopsearch_env.parallel_env(action_mode="discrete"), weights=weights)
     used = discrete.act(obs)  # builds its control codec, which pickling leaves out

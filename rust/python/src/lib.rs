@@ -7,6 +7,7 @@ mod error;
 mod learned;
 mod render;
 mod rollout;
+mod shield;
 mod simulator;
 mod vector;
 
@@ -82,5 +83,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<controllers::ControlCodec>()?;
     m.add_class::<learned::LearnedActor>()?;
     m.add_class::<learned::FeatureLayout>()?;
+    m.add_class::<shield::Shield>()?;
     Ok(())
 }

@@ -533,7 +533,7 @@ impl Simulator {
     }
 
     /// The state, or [`BUSY`] when another thread is inside a call on it.
-    fn lock(&self) -> PyResult<MutexGuard<'_, CoreSimulator>> {
+    pub(crate) fn lock(&self) -> PyResult<MutexGuard<'_, CoreSimulator>> {
         self.inner.try_lock().map_err(|e| match e {
             TryLockError::WouldBlock => PyRuntimeError::new_err(BUSY),
             // Nothing in the core panics; should it, the state may be half-stepped.

@@ -498,7 +498,7 @@ impl VectorSimulator {
 
 impl VectorSimulator {
     /// The state, or [`BUSY`] when another thread is inside a call on it.
-    fn lock(&self) -> PyResult<MutexGuard<'_, VectorSim>> {
+    pub(crate) fn lock(&self) -> PyResult<MutexGuard<'_, VectorSim>> {
         self.inner.try_lock().map_err(|e| match e {
             TryLockError::WouldBlock => PyRuntimeError::new_err(BUSY),
             // Nothing in the core panics; should it, a step may be half done.

@@ -30,6 +30,8 @@
 //! - `checker`: [`Checker`], the collision checks and live poses.
 //! - `controller`: the [`Controller`] trait and what every controller shares.
 //! - `scripted`: [`Scripted`], any of the three behind one type.
+//! - `shield`: [`Shield`], the same checks as a filter on controls chosen
+//!   elsewhere (a learned actor's).
 //! - [`random_search`], [`lawnmower`], [`greedy`]: the three controllers.
 //!
 //! [`Rrt::edge_is_free`]: crate::planner::Rrt::edge_is_free
@@ -42,6 +44,7 @@ pub mod greedy;
 pub mod lawnmower;
 pub mod random_search;
 mod scripted;
+mod shield;
 mod view;
 
 pub(crate) use checker::fallback_rank;
@@ -53,5 +56,6 @@ pub use greedy::{Greedy, GreedySettings};
 pub use lawnmower::{Lawnmower, LawnmowerSettings, Orientation};
 pub use random_search::{RandomSearch, RandomSearchSettings};
 pub use scripted::Scripted;
+pub use shield::Shield;
 pub(crate) use view::eta_weight;
 pub use view::{decode_pose, obs_dim, observed_eta, observed_pose, OwnView};
