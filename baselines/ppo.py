@@ -42,12 +42,19 @@ import torch
 from gymnasium.vector import AutoresetMode
 from torch import nn
 
+from coopsearch_env import _core
 from coopsearch_env.learned import LearnedWeights, ObsLayout, egocentric_features
 from coopsearch_env.vector import CoopSearchVectorEnv
 
 __all__ = ["EnvMix", "LeanPPO", "MixStep", "PPOSettings", "RunningMeanStd", "gae", "ppo_loss"]
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+#: The rollout's actor head runs in the core divided by this power of two, and its output is
+#: multiplied back: exact in float32, and far inside the core's clip to [-1, 1] for any mean
+#: a Gaussian policy over actions in [-1, 1] learns.
+_HEAD_SCALE = 2.0**16
+#: Rows of one block of the critic's pass over a whole rollout.
+_VALUE_BLOCK = 4096
 
 
 @dataclass(frozen=True)
@@ -252,10 +259,16 @@ class EnvMix:
     optional parts) and take actions of one width, so that one shared network acts for all
     of them; team sizes may differ. Sub-environment ``j`` of the mix (counting across the envs
     in order) is seeded ``seed + j`` at :meth:`reset`, as one vector env seeds its own.
+
+    With ``shield`` every action passes the core's safety filter before the env steps (as
+    ``LearnedPolicy(..., shield=True)`` acts): to the learner the filter is part of the env.
     """
 
-    def __init__(self, envs: CoopSearchVectorEnv | list[CoopSearchVectorEnv]) -> None:
+    def __init__(
+        self, envs: CoopSearchVectorEnv | list[CoopSearchVectorEnv], shield: bool = False
+    ) -> None:
         self.envs = [envs] if isinstance(envs, CoopSearchVectorEnv) else list(envs)
+        self.shields = [_core.Shield() for _ in self.envs] if shield else None
         if not self.envs:
             raise ValueError("an EnvMix needs at least one vector env")
         for env in self.envs:
@@ -300,11 +313,15 @@ class EnvMix:
         """Steps every env with its rows of ``actions`` ``(slots, action_dim)``."""
         obs, rewards, terminated, truncated = [], [], [], []
         finished, episodes, cut, cut_obs = [], [], [], []
-        for env, start, stop in zip(
-            self.envs, self.slot_starts[:-1], self.slot_starts[1:], strict=True
+        for k, (env, start, stop) in enumerate(
+            zip(self.envs, self.slot_starts[:-1], self.slot_starts[1:], strict=True)
         ):
             e, n = env.num_envs, env.n_agents
-            o, r, te, tr, info = env.step(actions[start:stop].reshape(e, n, -1))
+            part = actions[start:stop].reshape(e, n, -1)
+            if self.shields is not None:
+                part = np.ascontiguousarray(part, dtype=np.float32)
+                part = self.shields[k].filter_vector(env.core, part)
+            o, r, te, tr, info = env.step(part)
             obs.append(o.reshape(-1, self.obs_dim))
             rewards.append(r.reshape(-1))
             terminated.append(te.reshape(-1))
@@ -398,7 +415,7 @@ class LeanPPO:
         self.optimizer = torch.optim.Adam(
             self.net.parameters(), lr=settings.learning_rate, eps=1e-5
         )
-        self.noise = torch.Generator(device=self.device)
+        self.noise = torch.Generator()  # the action noise, drawn on the CPU
         self.noise.manual_seed(seed + 1)
         self.rng = np.random.default_rng(seed)  # minibatch order
         self.obs_rms = RunningMeanStd((self.input_dim,))
@@ -408,73 +425,143 @@ class LeanPPO:
         self.logger = _Log()
         self.timings = {"env_s": 0.0, "inference_s": 0.0, "update_s": 0.0}
         t, n, d, a = settings.n_steps, self.slots, self.input_dim, self.action_dim
-
-        def zeros(*shape: int) -> torch.Tensor:
-            return torch.zeros(shape, device=self.device)
-
-        self.buf_obs, self.buf_actions = zeros(t, n, d), zeros(t, n, a)
-        self.buf_log_prob, self.buf_values = zeros(t, n), zeros(t, n)
-        self.buf_rewards, self.buf_starts = zeros(t, n), zeros(t, n)
-        self._obs = zeros(n, d)
-        self._starts = torch.ones(n, device=self.device)
+        # The rollout lives in float32 numpy arrays (the env's, the core actor's and the
+        # normalisation's) that torch reads without a copy: row t of the inputs and of the
+        # episode starts is step t's, row n_steps the observation after the rollout (the
+        # last value's), which becomes row 0 of the next rollout.
+        self._inputs_np = np.zeros((t + 1, n, d), dtype=np.float32)
+        self._starts_np = np.ones((t + 1, n), dtype=np.float32)
+        self._actions_np = np.zeros((t, n, a), dtype=np.float32)
+        self._log_prob_np = np.zeros((t, n), dtype=np.float32)
+        self._rewards_np = np.zeros((t, n), dtype=np.float32)
+        self._row = 0  # the row of the current observation's input
+        self.buf_obs = torch.from_numpy(self._inputs_np[:t])
+        self.buf_starts = torch.from_numpy(self._starts_np[:t])
+        self.buf_actions = torch.from_numpy(self._actions_np)
+        self.buf_log_prob = torch.from_numpy(self._log_prob_np)
+        self.buf_rewards = torch.from_numpy(self._rewards_np)
+        self.buf_values = torch.zeros((t, n))
+        self._last_values = torch.zeros(n)
+        # the slots cut by the time limit: (step, slots, inputs of the last observation),
+        # bootstrapped from the critic in one pass at the update
+        self._cuts: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self._valued = True  # the values of the last rollout are in buf_values
         self._returns = np.zeros(self.slots, dtype=np.float64)  # raw, for the logs
         self._act = np.empty((n, a), dtype=np.float32)
+        self._noise = torch.empty((n, a))
+        self._noise_np = self._noise.numpy()
 
     # -------------------------------------------------------------------- observations
+    def _inputs(self, obs: np.ndarray, update: bool, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`inputs` as a float32 array, written into ``out`` if given."""
+        x = obs.reshape(-1, self.obs_dim)
+        if out is None:
+            out = np.empty((len(x), self.input_dim), dtype=np.float32)
+        if self.s.features == "egocentric":
+            features = egocentric_features(x, self.layout)
+            if not self.s.normalize_obs:
+                out[:, : self.obs_dim] = x
+                out[:, self.obs_dim :] = features
+                return out
+            x = np.concatenate([x, features], axis=1)
+        if self.s.normalize_obs:
+            if update:
+                self.obs_rms.update(x)
+            out[...] = np.clip(
+                (x - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + 1e-8), -10.0, 10.0
+            )
+        else:
+            out[...] = x
+        return out
+
     def inputs(self, obs: np.ndarray, update: bool) -> torch.Tensor:
         """The network's input for raw observations ``(..., obs_dim)``: features appended,
         then (with ``normalize_obs``) the running statistics updated if ``update`` and
         applied, in float64 as SB3's ``VecNormalize``."""
-        x = obs.reshape(-1, self.obs_dim)
-        if self.s.features == "egocentric":
-            x = np.concatenate([x, egocentric_features(x, self.layout)], axis=1)
-        if self.s.normalize_obs:
-            if update:
-                self.obs_rms.update(x)
-            x = np.clip(
-                (x - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + 1e-8), -10.0, 10.0
-            ).astype(np.float32)
-        return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)).to(self.device)
+        return torch.from_numpy(self._inputs(obs, update)).to(self.device)
 
     def reset(self, seed: int, update_stats: bool = True) -> None:
         """Every sub-environment at a fresh episode (sub-environment ``i`` seeded ``seed + i``);
         the discounted return of the reward normalisation restarts as ``VecNormalize.reset``
         does (``update_stats=False``: the observation statistics are left as they are, for a
         resumed run whose statistics were saved after this very reset)."""
+        self._value_rollout()  # a rollout not yet updated from keeps its values
         obs = self.env.reset(seed)
-        self._obs = self.inputs(obs, update=update_stats)
-        self._starts = torch.ones(self.slots, device=self.device)
+        self._row = 0
+        self._inputs(obs, update=update_stats, out=self._inputs_np[0])
+        self._starts_np[0] = 1.0
         self.discounted[:] = 0.0
         self._returns[:] = 0.0
 
     # -------------------------------------------------------------------- rollout
+    def _rollout_actor(self) -> _core.LearnedActor | None:
+        """The actor's current weights in the core's MLP (one fixed summation order, AVX2),
+        its head scaled down by :data:`_HEAD_SCALE` (a power of two: exact) so that the
+        core's clip to ``[-1, 1]`` leaves the Gaussian's mean alone; ``None`` where the core
+        refuses the weights (beyond its limits), and the rollout runs torch's actor."""
+        linears = [m for m in self.net.actor if isinstance(m, nn.Linear)] + [self.net.action_head]
+        weights = [m.weight.detach().cpu().numpy().astype(np.float32) for m in linears]
+        biases = [m.bias.detach().cpu().numpy().astype(np.float32) for m in linears]
+        weights[-1] = weights[-1] / np.float32(_HEAD_SCALE)
+        biases[-1] = biases[-1] / np.float32(_HEAD_SCALE)
+        activations = [self.s.activation] * (len(linears) - 1) + ["identity"]
+        try:
+            return _core.LearnedActor(weights, biases, activations)
+        except ValueError:
+            return None
+
+    def _mean(self, actor: _core.LearnedActor | None, x: np.ndarray) -> np.ndarray:
+        """The Gaussian's mean ``(slots, action_dim)`` of the inputs ``x``: the core's, or
+        torch's where a mean reaches the scaled head's limit (or the core has no actor)."""
+        if actor is not None:
+            mean = actor.forward(x)
+            if float(np.max(np.abs(mean))) < 1.0:
+                mean *= np.float32(_HEAD_SCALE)
+                return mean
+        with torch.no_grad():
+            return self.net.mean(torch.from_numpy(x).to(self.device)).cpu().numpy()
+
     def collect(self) -> tuple[list[float], list[dict[str, float]]]:
         """One rollout of ``n_steps`` steps of every slot into the buffers; returns the
-        finished episodes: each agent's return, and each sub-environment's metrics."""
-        env, s, net = self.env, self.s, self.net
+        finished episodes: each agent's return, and each sub-environment's metrics.
+
+        The actor's mean comes from the core's MLP (the same network as torch's to float32
+        rounding), the noise from torch's generator, the log-probabilities in closed form;
+        the critic's values wait for :meth:`update`, which computes them for the whole
+        rollout in one pass (the networks do not change in between)."""
+        env, s = self.env, self.s
         returns: list[float] = []
         metrics: list[dict[str, float]] = []
         clock = time.perf_counter
+        self._value_rollout()
+        start = clock()
+        inputs, starts = self._inputs_np, self._starts_np
+        if self._row:
+            inputs[0], starts[0] = inputs[self._row], starts[self._row]
+        actor = self._rollout_actor()
+        log_std = self.net.log_std.detach().cpu().numpy().astype(np.float32)
+        std = np.exp(log_std)
+        inv_std = np.exp(-log_std)
+        log_norm = log_std + np.float32(_LOG_SQRT_2PI)
+        self._cuts = []
+        self._valued = False
         for t in range(s.n_steps):
-            start = clock()
-            with torch.no_grad():
-                x = self._obs
-                mean = net.mean(x)
-                value = net.value(x)
-                noise = torch.randn(mean.shape, generator=self.noise, device=self.device)
-                actions = mean + torch.exp(net.log_std) * noise
-                log_prob = net.log_prob(actions, mean)
-            self.buf_obs[t] = x
-            self.buf_actions[t] = actions
-            self.buf_values[t] = value
-            self.buf_log_prob[t] = log_prob
-            self.buf_starts[t] = self._starts
-            self._act[...] = actions.clamp(-1.0, 1.0).cpu().numpy()
+            x = inputs[t]
+            mean = self._mean(actor, x)
+            torch.randn(self._noise.shape, generator=self.noise, out=self._noise)
+            actions = self._actions_np[t]
+            np.multiply(std, self._noise_np, out=actions)
+            actions += mean
+            z = (actions - mean) * inv_std
+            np.sum(-0.5 * z * z - log_norm, axis=1, out=self._log_prob_np[t])
+            np.clip(actions, -1.0, 1.0, out=self._act)
             middle = clock()
+            self.timings["inference_s"] += middle - start
             step = env.step(self._act)
             raw = step.rewards.astype(np.float64)
             done = step.terminated | step.truncated
-            self._obs = self.inputs(step.obs, update=True)
+            self._inputs(step.obs, update=True, out=inputs[t + 1])
+            starts[t + 1] = done
             learned = raw
             if s.plan_cost and self.action_dim == 3:
                 learned = raw - s.plan_cost * (self._act[:, 2] > 0.0)
@@ -485,24 +572,52 @@ class LeanPPO:
                 self.discounted[done] = 0.0
             else:
                 scaled = learned
-            reward = torch.from_numpy(scaled.astype(np.float32)).to(self.device)
+            self._rewards_np[t] = scaled
             self._returns += raw
-            if len(step.cut_slots):  # bootstrap from the last observation, as SB3 does
-                end = clock()
-                with torch.no_grad():
-                    tail = net.value(self.inputs(step.cut_obs, update=False))
-                reward[torch.from_numpy(step.cut_slots).to(self.device)] += s.gamma * tail
-                self.timings["inference_s"] += clock() - end
             if len(step.finished_slots):
                 metrics.extend(step.episodes)
                 returns.extend(self._returns[step.finished_slots].tolist())
                 self._returns[step.finished_slots] = 0.0
-            self.buf_rewards[t] = reward
-            self._starts = torch.from_numpy(done.astype(np.float32)).to(self.device)
-            self.timings["inference_s"] += middle - start
-            self.timings["env_s"] += clock() - middle
             self.num_timesteps += self.slots
+            start = clock()
+            self.timings["env_s"] += start - middle
+            if len(step.cut_slots):  # bootstrapped from the last observation at the update
+                self._cuts.append((t, step.cut_slots, self._inputs(step.cut_obs, update=False)))
+        self._row = s.n_steps
+        self.timings["inference_s"] += clock() - start
         return returns, metrics
+
+    def _values(self, x: torch.Tensor) -> torch.Tensor:
+        """The critic on many rows ``x``, in blocks that stay in the cache."""
+        out = torch.empty(len(x), device=self.device)
+        for first in range(0, len(x), _VALUE_BLOCK):
+            out[first : first + _VALUE_BLOCK] = self.net.value(x[first : first + _VALUE_BLOCK])
+        return out
+
+    def _value_rollout(self) -> None:
+        """The critic's values of the last rollout (every step's and the one after it) in
+        one pass, and the bootstrap of the slots cut by the time limit (SB3's: the reward
+        plus ``gamma`` times the value of the last observation); once per rollout."""
+        if self._valued:
+            return
+        start = time.perf_counter()
+        t, n = self.s.n_steps, self.slots
+        with torch.no_grad():
+            x = torch.from_numpy(self._inputs_np).to(self.device)
+            values = self._values(x.reshape((t + 1) * n, -1)).cpu()
+            self.buf_values = values[: t * n].reshape(t, n)
+            self._last_values = values[t * n :]
+            if self._cuts:
+                rows = torch.from_numpy(np.concatenate([c[2] for c in self._cuts]))
+                tails = self._values(rows.to(self.device)).cpu()
+                steps = np.concatenate([np.full(len(c[1]), c[0]) for c in self._cuts])
+                slots = np.concatenate([c[1] for c in self._cuts])
+                self.buf_rewards[torch.from_numpy(steps), torch.from_numpy(slots)] += (
+                    self.s.gamma * tails
+                )
+        self._cuts = []
+        self._valued = True
+        self.timings["inference_s"] += time.perf_counter() - start
 
     # -------------------------------------------------------------------- update
     def update(
@@ -512,31 +627,31 @@ class LeanPPO:
         means over the minibatches, as SB3 logs them) and records them in ``logger``.
         ``critic_only``: the loss is the value term alone (the actor and its standard
         deviation get no gradient), to fit a new critic to an actor that starts trained."""
+        self._value_rollout()
         start = time.perf_counter()
-        s, net = self.s, self.net
+        s, net, device = self.s, self.net, self.device
         for group in self.optimizer.param_groups:
             group["lr"] = s.learning_rate if learning_rate is None else learning_rate
-        with torch.no_grad():
-            last_values = net.value(self._obs)
+        values = self.buf_values.to(device)
         advantages, returns = gae(
-            self.buf_rewards,
-            self.buf_values,
-            self.buf_starts,
-            last_values,
-            self._starts,
+            self.buf_rewards.to(device),
+            values,
+            self.buf_starts.to(device),
+            self._last_values.to(device),
+            torch.from_numpy(self._starts_np[s.n_steps]).to(device),
             s.gamma,
             s.gae_lambda,
         )
-        size = self.buf_rewards.numel()
-        obs = self.buf_obs.reshape(size, -1)
-        actions = self.buf_actions.reshape(size, -1)
-        old_log_prob = self.buf_log_prob.reshape(size)
+        size = values.numel()
+        obs = self.buf_obs.to(device).reshape(size, -1)
+        actions = self.buf_actions.to(device).reshape(size, -1)
+        old_log_prob = self.buf_log_prob.to(device).reshape(size)
         advantages, returns = advantages.reshape(size), returns.reshape(size)
-        x_buffer = torch.empty((s.batch_size, obs.shape[1]), device=self.device)
+        x_buffer = torch.empty((s.batch_size, obs.shape[1]), device=device)
         sums: dict[str, list[torch.Tensor]] = {}
         stop = False
         for _ in range(s.n_epochs):
-            order = torch.from_numpy(self.rng.permutation(size)).to(self.device)
+            order = torch.from_numpy(self.rng.permutation(size)).to(device)
             for first in range(0, size, s.batch_size):
                 idx = order[first : first + s.batch_size]
                 x = torch.index_select(obs, 0, idx, out=x_buffer[: len(idx)])  # no allocation
@@ -568,7 +683,7 @@ class LeanPPO:
                     sums.setdefault(key, []).append(value)
             if stop:
                 break
-        flat_values = self.buf_values.reshape(size)
+        flat_values = self.buf_values.to(device).reshape(size)
         spread = torch.var(returns)
         explained = (
             float("nan") if spread == 0 else float(1 - torch.var(returns - flat_values) / spread)

@@ -306,6 +306,13 @@ def build_parser() -> argparse.ArgumentParser:
         "0: the env's reward alone)",
     )
     run.add_argument(
+        "--shield",
+        action="store_true",
+        help="lean only: the actions pass the core's safety filter before the env steps "
+        "(LearnedPolicy's shield, part of the env to the learner), and the held-out "
+        "evaluations act with it; without it they are the network's alone",
+    )
+    run.add_argument(
         "--critic-warmup",
         type=int,
         default=0,
@@ -426,6 +433,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
             ("--init-from", args.init_from),
             ("--critic-warmup", args.critic_warmup),
             ("--plan-cost", args.plan_cost),
+            ("--shield", args.shield),
             ("--imitate", args.imitate),
             ("--gate-log-std", args.gate_log_std is not None),
             ("--freeze-controls", args.freeze_controls),
@@ -646,13 +654,15 @@ def evaluate(
     config: CoopSearchConfig,
     episodes: int,
     num_threads: int | None = None,
+    shield: bool = False,
 ) -> dict[str, float]:
     """The exported actor, deterministic, on held-out episodes ``EVAL_SEED + k``: mean return
-    per agent and the mean of each metric of :data:`METRICS`, with the 95 % CI of M'[eta]."""
+    per agent and the mean of each metric of :data:`METRICS`, with the 95 % CI of M'[eta];
+    ``shield``: through the safety filter, as the policy ships."""
     venv = CoopSearchVectorEnv(
         episodes, num_threads=num_threads, autoreset_mode="next_step", copy=False, config=config
     )
-    policy = LearnedPolicy(venv, weights=weights)
+    policy = LearnedPolicy(venv, weights=weights, shield=shield)
     obs, _ = venv.reset(seed=[EVAL_SEED + k for k in range(episodes)])
     returns = np.zeros(episodes)
     done = np.zeros(episodes, dtype=bool)
@@ -1043,7 +1053,8 @@ class Trainer:
         start = time.perf_counter()
         step = int(self.model.num_timesteps)
         weights = self.export_weights()
-        result = evaluate(weights, self.config, self.args.eval_episodes, self.args.num_threads)
+        args = self.args
+        result = evaluate(weights, self.config, args.eval_episodes, args.num_threads, args.shield)
         result["step"] = step
         weights = replace(weights, metadata={**weights.metadata, "evaluation": result})
         self.state.evaluations.append(result)
@@ -1187,7 +1198,7 @@ class LeanTrainer(Trainer):
             for _, config in self.members
         ]
         try:
-            self.model = LeanPPO(EnvMix(envs), settings, args.seed)
+            self.model = LeanPPO(EnvMix(envs, shield=args.shield), settings, args.seed)
             if args.init_from is not None and not resume:
                 self.model.init_actor(load_weights(args.init_from), args.gate_bias)
         except (ValueError, OSError) as exc:

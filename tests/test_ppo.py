@@ -261,6 +261,26 @@ def test_a_mix_of_envs_steps_each_with_its_own_rows_and_seeds() -> None:
         ppo.EnvMix([env(2, 1), CoopSearchVectorEnv(1, autoreset_mode="same_step", copy=False)])
 
 
+def test_a_shielded_mix_steps_with_the_filtered_actions() -> None:
+    """With ``shield`` the mix steps each env with the safety filter's actions: full speed
+    straight ahead hits the walls of a small area without it, never with it."""
+    config = {**TINY_CONFIG, "n_agents": 2, "action_mode": "control", "max_steps": 400}
+
+    def hits(shield: bool) -> float:
+        env = CoopSearchVectorEnv(2, autoreset_mode="same_step", copy=False, **config)
+        mix = ppo.EnvMix(env, shield=shield)
+        mix.reset(seed=3)
+        total = 0.0
+        for _ in range(60):
+            mix.step(np.tile(np.float32([1.0, 0.0]), (mix.slots, 1)))
+            total += sum(float(env.core.env_metrics(i)["obstacle_collisions"]) for i in range(2))
+        mix.close()
+        return total
+
+    assert hits(shield=False) > 0
+    assert hits(shield=True) == 0
+
+
 def test_bad_envs_are_refused_by_name() -> None:
     env = CoopSearchVectorEnv(2, autoreset_mode="next_step", copy=False, **TINY_CONFIG)
     with pytest.raises(ValueError, match="same_step"):
