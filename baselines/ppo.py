@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -368,6 +370,19 @@ class _Log:
         self.name_to_value[key] = float(value)
 
 
+@contextmanager
+def _torch_threads(count: int) -> Iterator[None]:
+    """torch's intra-op threads set to ``count`` within, as they were after."""
+    before = torch.get_num_threads()
+    if before != count:
+        torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        if before != count:
+            torch.set_num_threads(before)
+
+
 class LeanPPO:
     """PPO over one :class:`CoopSearchVectorEnv` (``autoreset_mode="same_step"``) or an
     :class:`EnvMix` of several.
@@ -412,8 +427,9 @@ class LeanPPO:
         if settings.gate_log_std is not None and self.action_dim == 3:
             with torch.no_grad():
                 self.net.log_std[2] = settings.gate_log_std
+        # foreach: the same steps as the per-parameter loop, bit for bit, in fewer calls
         self.optimizer = torch.optim.Adam(
-            self.net.parameters(), lr=settings.learning_rate, eps=1e-5
+            self.net.parameters(), lr=settings.learning_rate, eps=1e-5, foreach=True
         )
         self.noise = torch.Generator()  # the action noise, drawn on the CPU
         self.noise.manual_seed(seed + 1)
@@ -529,15 +545,13 @@ class LeanPPO:
         rounding), the noise from torch's generator, the log-probabilities in closed form;
         the critic's values wait for :meth:`update`, which computes them for the whole
         rollout in one pass (the networks do not change in between)."""
-        env, s = self.env, self.s
         returns: list[float] = []
         metrics: list[dict[str, float]] = []
-        clock = time.perf_counter
         self._value_rollout()
-        start = clock()
-        inputs, starts = self._inputs_np, self._starts_np
-        if self._row:
-            inputs[0], starts[0] = inputs[self._row], starts[self._row]
+        start = time.perf_counter()
+        if self._row:  # the last rollout's next observation starts this one
+            self._inputs_np[0] = self._inputs_np[self._row]
+            self._starts_np[0] = self._starts_np[self._row]
         actor = self._rollout_actor()
         log_std = self.net.log_std.detach().cpu().numpy().astype(np.float32)
         std = np.exp(log_std)
@@ -545,6 +559,25 @@ class LeanPPO:
         log_norm = log_std + np.float32(_LOG_SQRT_2PI)
         self._cuts = []
         self._valued = False
+        with _torch_threads(1):  # the env's Rust threads have the cores
+            self._steps(actor, std, inv_std, log_norm, returns, metrics, start)
+        self._row = self.s.n_steps
+        return returns, metrics
+
+    def _steps(
+        self,
+        actor: _core.LearnedActor | None,
+        std: np.ndarray,
+        inv_std: np.ndarray,
+        log_norm: np.ndarray,
+        returns: list[float],
+        metrics: list[dict[str, float]],
+        start: float,
+    ) -> None:
+        """The steps of :meth:`collect`, their episodes appended to ``returns`` and
+        ``metrics``; ``start``: when the rollout's inference began."""
+        env, s, clock = self.env, self.s, time.perf_counter
+        inputs, starts = self._inputs_np, self._starts_np
         for t in range(s.n_steps):
             x = inputs[t]
             mean = self._mean(actor, x)
@@ -583,9 +616,7 @@ class LeanPPO:
             self.timings["env_s"] += start - middle
             if len(step.cut_slots):  # bootstrapped from the last observation at the update
                 self._cuts.append((t, step.cut_slots, self._inputs(step.cut_obs, update=False)))
-        self._row = s.n_steps
         self.timings["inference_s"] += clock() - start
-        return returns, metrics
 
     def _values(self, x: torch.Tensor) -> torch.Tensor:
         """The critic on many rows ``x``, in blocks that stay in the cache."""
@@ -677,7 +708,7 @@ class LeanPPO:
                 loss.backward()  # type: ignore[no-untyped-call]
                 if s.freeze_controls:
                     self._keep_controls()
-                nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm)
+                nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm, foreach=True)
                 self.optimizer.step()
                 for key, value in parts.items():
                     sums.setdefault(key, []).append(value)

@@ -150,6 +150,91 @@ def test_the_same_seed_gives_the_same_weights_bit_for_bit(settings: dict[str, ob
     assert not torch.equal(states[0]["actor.0.weight"], states[2]["actor.0.weight"])
 
 
+def _torch_rollout(learner: ppo.LeanPPO) -> dict[str, torch.Tensor]:
+    """One rollout of ``learner`` (just reset or collected) the way the lean learner ran it
+    in torch before its rollout moved to numpy arrays, the core's actor and one critic pass:
+    both networks on each step's batch, the noise from its generator, SB3's reward scaling
+    and timeout bootstrap; the buffers, the value after the rollout and its episode starts."""
+    s, net = learner.s, learner.net
+    x = torch.from_numpy(learner._inputs_np[learner._row].copy())
+    starts = torch.from_numpy(learner._starts_np[learner._row].copy())
+    rows: dict[str, list[torch.Tensor]] = {
+        k: [] for k in ("obs", "actions", "log_prob", "values", "rewards", "starts")
+    }
+    cut = 0
+    for _ in range(s.n_steps):
+        with torch.no_grad():
+            mean, value = net.mean(x), net.value(x)
+            noise = torch.randn(mean.shape, generator=learner.noise)
+            actions = mean + torch.exp(net.log_std) * noise
+            log_prob = net.log_prob(actions, mean)
+        step = learner.env.step(actions.clamp(-1.0, 1.0).numpy())
+        raw = step.rewards.astype(np.float64)
+        done = step.terminated | step.truncated
+        following = learner.inputs(step.obs, update=True)
+        learner.discounted = learner.discounted * s.gamma + raw
+        learner.ret_rms.update(learner.discounted)
+        scaled = np.clip(raw / np.sqrt(learner.ret_rms.var + 1e-8), -10.0, 10.0)
+        learner.discounted[done] = 0.0
+        reward = torch.from_numpy(scaled.astype(np.float32))
+        if len(step.cut_slots):
+            cut += len(step.cut_slots)
+            with torch.no_grad():
+                tail = net.value(learner.inputs(step.cut_obs, update=False))
+            reward[torch.from_numpy(step.cut_slots)] += s.gamma * tail
+        for key, row in zip(rows, (x, actions, log_prob, value, reward, starts), strict=True):
+            rows[key].append(row)
+        starts, x = torch.from_numpy(done.astype(np.float32)), following
+    out = {key: torch.stack(value) for key, value in rows.items()}
+    with torch.no_grad():
+        out["last_values"] = net.value(x)
+    out["last_starts"], out["cut"] = starts, torch.tensor(cut)
+    return out
+
+
+def test_the_rollout_equals_the_torch_one_and_so_does_the_update() -> None:
+    """The rollout's buffers (inputs, actions, log-probabilities, values, rewards with the
+    timeout bootstrap, episode starts) equal those of a rollout written in torch as the
+    learner ran it before (same seeds, same env), to float32 rounding; and the update from
+    either set of buffers gives the same weights and losses."""
+    settings = {"normalize_obs": True, "features": "egocentric", "n_epochs": 2}
+    ours, theirs = _learner(11, **settings), _learner(11, **settings)
+    for rollout in range(3):  # the episodes of 50 steps are cut within the second rollout
+        reference = _torch_rollout(theirs)
+        ours.collect()
+        losses = ours.update()
+        assert int(reference["cut"]) == (6 if rollout == 1 else 0)  # every slot, at step 50
+        buffers = {
+            "obs": ours.buf_obs,
+            "actions": ours.buf_actions,
+            "log_prob": ours.buf_log_prob,
+            "values": ours.buf_values,
+            "rewards": ours.buf_rewards,
+            "starts": ours.buf_starts,
+            "last_values": ours._last_values,
+            "last_starts": torch.from_numpy(ours._starts_np[ours.s.n_steps]),
+        }
+        for key, value in buffers.items():
+            torch.testing.assert_close(value, reference[key], rtol=1e-5, atol=1e-5, msg=key)
+        # the update from the torch rollout's buffers
+        t = theirs.s.n_steps
+        theirs._inputs_np[:t] = reference["obs"].numpy()
+        theirs._inputs_np[t] = ours._inputs_np[t]  # (the next rollout's start)
+        theirs._actions_np[...] = reference["actions"].numpy()
+        theirs._log_prob_np[...] = reference["log_prob"].numpy()
+        theirs._rewards_np[...] = reference["rewards"].numpy()
+        theirs._starts_np[:t] = reference["starts"].numpy()
+        theirs._starts_np[t] = reference["last_starts"].numpy()
+        theirs.buf_values, theirs._last_values = reference["values"], reference["last_values"]
+        theirs._row, theirs._valued, theirs.num_timesteps = t, True, ours.num_timesteps
+        reference_losses = theirs.update()
+        for key, value in losses.items():
+            assert value == pytest.approx(reference_losses[key], rel=1e-4, abs=1e-6), key
+        for key, value in ours.net.state_dict().items():
+            torch.testing.assert_close(value, theirs.net.state_dict()[key], rtol=1e-4, atol=1e-6)
+        assert ours.timings["inference_s"] > 0 and ours.timings["env_s"] > 0
+
+
 def test_the_exported_actor_is_the_networks_mean_action() -> None:
     learner = _learner(3, normalize_obs=True, features="egocentric")
     learner.collect()
