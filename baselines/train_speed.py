@@ -38,9 +38,11 @@ stable-baselines3, supersuit), imported before anything runs (supersuit only wit
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
+from statistics import median
 from typing import Any
 
 BASELINES = Path(__file__).resolve().parent
@@ -192,6 +194,13 @@ def main(argv: list[str] | None = None) -> int:
         help="measure train.py --learner lean (baselines/ppo.py) first",
     )
     parser.add_argument(
+        "--rounds",
+        type=train._positive_int,
+        default=1,
+        help="measure every variant this many times, one after another in each round; the "
+        "tables give each variant's median round",
+    )
+    parser.add_argument(
         "--supersuit-cpus",
         type=int,
         nargs="*",
@@ -218,22 +227,29 @@ def main(argv: list[str] | None = None) -> int:
         f"PPO {args.net} {args.activation}, n_steps {args.n_steps}, SB3 batch {args.batch_size} "
         f"x {args.n_epochs} epochs (lr {args.learning_rate:g}), lean batch "
         f"{lean_args.batch_size} x {lean_args.n_epochs} epochs (lr {lean_args.learning_rate:g}), "
-        f"epochs, {args.num_envs} sub-environments x {config.n_agents} agents = {slots} slots, "
-        f"action_mode {config.action_mode}, features {args.features}, ~{args.seconds:g} s each",
+        f"{args.num_envs} sub-environments x {config.n_agents} agents = {slots} slots, "
+        f"action_mode {config.action_mode}, features {args.features}, torch threads "
+        f"{args.torch_threads}, ~{args.seconds:g} s each; load {load()}",
         flush=True,
     )
-    results: list[tuple[str, dict[str, Any]]] = []
-    if args.lean:
-        results.append(("lean PPO, vector env", measure_lean(lean_args, config, args.seconds)))
-        print(f"  lean PPO: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
-    results.append(
-        ("vector (SB3 adapter)", measure(args, train.make_venv(args, config), args.seconds))
-    )
-    print(f"  vector: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
-    for cpus in args.supersuit_cpus:
-        label = f"SuperSuit, num_cpus={cpus}"
-        results.append((label, measure(args, supersuit_venv(args, config, cpus), args.seconds)))
-        print(f"  {label}: {results[-1][1]['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
+    rounds: dict[str, list[dict[str, Any]]] = {}
+
+    def record(label: str, result: dict[str, Any]) -> None:
+        rounds.setdefault(label, []).append(result)
+        print(f"  {label}: {result['agent_steps_per_s']:,.0f} agent-steps/s", flush=True)
+
+    for number in range(args.rounds):
+        if args.rounds > 1:
+            print(f"round {number + 1} of {args.rounds}", flush=True)
+        if args.lean:
+            record("lean PPO, vector env", measure_lean(lean_args, config, args.seconds))
+        record("vector (SB3 adapter)", measure(args, train.make_venv(args, config), args.seconds))
+        for cpus in args.supersuit_cpus:
+            venv = supersuit_venv(args, config, cpus)
+            record(f"SuperSuit, num_cpus={cpus}", measure(args, venv, args.seconds))
+    results = [(label, median_round(runs)) for label, runs in rounds.items()]
+    if args.rounds > 1:
+        print_rounds(rounds)
     sb3 = [(label, r) for label, r in results if not label.startswith("lean")]
     base, collect = (sb3[0][1][k] for k in ("agent_steps_per_s", "collection_steps_per_s"))
     print()
@@ -249,7 +265,39 @@ def main(argv: list[str] | None = None) -> int:
             f"{collect / rollout:.1f}x | {r['rollout_share']:.0%} | {r['iterations']:.0f} |"
         )
     print_breakdown(results)
+    print(f"\nload at the end {load()}")
     return 0
+
+
+def load() -> str:
+    """The machine's load averages over 1, 5 and 15 minutes, as ``uptime`` gives them."""
+    return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def median_round(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run of median end-to-end speed (the lower middle one of an even count)."""
+    ordered = sorted(runs, key=lambda r: r["agent_steps_per_s"])
+    return ordered[(len(ordered) - 1) // 2]
+
+
+def print_rounds(rounds: dict[str, list[dict[str, Any]]]) -> None:
+    """Every round's end-to-end speeds, and the lean PPO's ratio to each trainer within
+    each round (measured one after the other), with their medians."""
+    lean = rounds.get("lean PPO, vector env")
+    print()
+    print("| trainer | end to end, agent-steps/s, each round | median | lean PPO is, each round "
+          "| median |")  # fmt: skip
+    print("|---|---|---:|---|---:|")
+    for label, runs in rounds.items():
+        speeds = [r["agent_steps_per_s"] for r in runs]
+        cells = [", ".join(f"{v:,.0f}" for v in speeds), f"{median(speeds):,.0f}"]
+        if lean is not None:
+            ratios = [a["agent_steps_per_s"] / b for a, b in zip(lean, speeds, strict=True)]
+            cells += [", ".join(f"{v:.2f}x" for v in ratios), f"{median(ratios):.2f}x"]
+        else:
+            cells += ["", ""]
+        name = label if label.startswith("lean") else f"SB3 PPO, {label}"
+        print(f"| {name} | {' | '.join(cells)} |")
 
 
 def print_breakdown(results: list[tuple[str, dict[str, Any]]]) -> None:
