@@ -32,8 +32,11 @@ Trials run in parallel (``--backend local``: worker processes; ``ray``: Ray task
 cluster at ``--ray-address`` or on a local Ray) and are appended to ``trials.csv`` as they
 finish, so an interrupted study resumes where it stopped when the same command is run again.
 At the end it writes ``summary.json`` and ``summary.md`` (mean and 95% CI of every metric per
-policy and setting), prints the summary table and draws the figures into ``<out>/figures``.
-The files are described in ``study_results.py``; the figures in ``study_figures.py``. An
+policy and setting), prints the summary table and draws the figures into ``<out>/figures``;
+the time-series figures are drawn while the trials run, each as soon as the trials it shows
+are done (in each round of trials those run first, then the dearest first, so that the
+workers finish together). The files are described in ``study_results.py``; the figures in
+``study_figures.py``. An
 interruption (Ctrl-C in any stage, ``kill`` during the trials) prints one line and exits with
 status 130.
 
@@ -106,6 +109,19 @@ SERIES_POINTS = 200
 RECORD_OPTIONS: dict[str, Any] = {"stride": 4, "size": 360, "fps": 10.0}
 #: What an interruption (Ctrl-C or ``kill``) prints, with exit status 130, in every stage.
 INTERRUPTED = "interrupted: finished trials are saved; run the same command to resume"
+#: Rough CPU microseconds per agent and step of each named policy (measured on one core of
+#: the 2-core machine, 400-step episodes), to hand out the work longest first so that the
+#: workers finish together; a policy not listed counts as the dearest. Only the order of
+#: the work depends on them, never a result.
+COST = {
+    "idc": 13.0,
+    "idc-paper": 16.0,
+    "random": 2.0,
+    "lawnmower": 2.0,
+    "greedy": 8.0,
+    "learned": 15.0,
+    "learned-hybrid": 16.0,
+}
 #: Config fields the runner sets itself, from its own options.
 RESERVED = {
     "n_agents": "--agents",
@@ -205,7 +221,8 @@ def run_chunk(task: Task) -> list[Result]:
 
     ``task``: ``config`` (env keywords), ``policy`` (label), ``factory`` (what
     ``make_policy`` builds), ``trials`` (``[(trial, seed), ...]``), ``stride``, ``point``
-    (the sweep point, ``[[field, CSV text], ...]``; its values are in ``config`` already).
+    (the sweep point, ``[[field, CSV text], ...]``; its values are in ``config`` already),
+    optionally ``shield`` (a learned policy's safety filter, on unless ``False``).
 
     Built-in and learned policies play the chunk's episodes without a Python step loop
     (:mod:`coopsearch_env.rollout`: in the Rust core, or side by side in the vector env), with
@@ -220,7 +237,10 @@ def run_chunk(task: Task) -> list[Result]:
     point = [list(pair) for pair in task.get("point", ())]
     swept = {name: results.sweep_value(text) for name, text in point}
     out = []
-    for trial, seed, metrics, raw, seconds in _episodes(env, task["factory"], task["trials"]):
+    shield = bool(task.get("shield", True))
+    for trial, seed, metrics, raw, seconds in _episodes(
+        env, task["factory"], task["trials"], shield
+    ):
         series = {name: raw[name][stride - 1 :: stride] for name in results.SERIES_NAMES}
         series.update({name: raw[name] for name in results.CELL_NAMES})
         series.update(time=raw["time"][stride - 1 :: stride], grid=env.config.grid, stride=stride)
@@ -243,12 +263,14 @@ def run_chunk(task: Task) -> list[Result]:
 
 
 def _episodes(
-    env: Any, factory: str, trials: Sequence[tuple[int, int]]
+    env: Any, factory: str, trials: Sequence[tuple[int, int]], shield: bool = True
 ) -> Generator[tuple[int, int, dict[str, float], Any, float], None, None]:
-    """``(trial, seed, metrics, time series, seconds)`` of each trial, played by ``factory``."""
+    """``(trial, seed, metrics, time series, seconds)`` of each trial, played by ``factory``
+    (a learned one through its safety filter unless ``shield`` is False)."""
     if rollout.batched(factory):
         start = time.perf_counter()
-        episodes = rollout.run_episodes(env.config, factory, [seed for _, seed in trials])
+        seeds = [seed for _, seed in trials]
+        episodes = rollout.run_episodes(env.config, factory, seeds, shield=shield)
         seconds = (time.perf_counter() - start) / max(1, len(trials))
         for (trial, seed), episode in zip(trials, episodes, strict=True):
             yield trial, seed, episode.metrics, episode.series, seconds
@@ -513,7 +535,15 @@ def _fields(names: Sequence[str]) -> str:
 
 def pending_tasks(study: Study, done: set[results.TrialKey], workers: int) -> list[Task]:
     """The trials still to run, in chunks of one policy and setting, round-robin over settings
-    so that an interrupted study has results everywhere."""
+    so that an interrupted study has results everywhere.
+
+    Within a round (the chunks that start at the same trial) the chunks whose series the
+    figures read come first, so that the figures are drawn while the others run
+    (``study_figures.EarlyFigures``), each part longest first (:func:`chunk_cost`), so that
+    the workers finish together. The order changes no result: a trial's seed is its own.
+    """
+    import study_figures
+
     todo: dict[tuple[str, int, float, Point], list[tuple[int, int]]] = {}
     settings = study.settings
     seeds: dict[tuple[int, float, int], int] = {}  # one per world: the policies share it
@@ -541,8 +571,34 @@ def pending_tasks(study: Study, done: set[results.TrialKey], workers: int) -> li
                     "point": [list(pair) for pair in point],
                 }
             )
-    chunks.sort(key=lambda c: c["trials"][0][0])  # stable: settings keep their order
+    read: set[results.Group] = set()
+    for point in results.sweep_points(study.sweep):
+        groups = [(p, n, s) for n, s, q in study.settings if q == point for p in study.policies]
+        for name, _, _ in study_figures.SERIES_FIGURES:
+            read |= {(*g, point) for g in study_figures.figure_inputs(name, groups)}
+    chunks.sort(key=lambda c: (c["trials"][0][0], task_group(c) not in read, -chunk_cost(c)))
     return chunks
+
+
+def task_group(task: Task) -> results.Group:
+    """The (policy, n_agents, sigma, sweep point) of a chunk, as the series store keys it."""
+    point = tuple(tuple(pair) for pair in task.get("point", ()))
+    config = task["config"]
+    return (str(task["policy"]), int(config["n_agents"]), float(config["sigma"]), point)
+
+
+def result_group(item: Result) -> results.Group:
+    """The (policy, n_agents, sigma, sweep point) of a trial's result (:func:`run_chunk`)."""
+    row = item["row"]
+    point = tuple(tuple(pair) for pair in item.get("point", ()))
+    return (str(row["policy"]), int(row["n_agents"]), float(row["sigma"]), point)
+
+
+def chunk_cost(task: Task) -> float:
+    """A rough CPU cost of a chunk (:data:`COST`), only to order the work."""
+    config = task["config"]
+    per_step = COST.get(task["policy"], max(COST.values()))
+    return per_step * config["n_agents"] * config["max_steps"] * len(task["trials"])
 
 
 # ------------------------------------------------------------------------------- backends
@@ -554,8 +610,17 @@ def _one_core_per_worker() -> None:
 
 def run_local(tasks: list[Task], workers: int) -> Generator[list[Result], None, None]:
     """Chunk results as they finish, from worker processes (or this process for one worker:
-    then its own ``RAYON_NUM_THREADS`` applies)."""
-    if workers == 1 or len(tasks) == 1:
+    then its own ``RAYON_NUM_THREADS`` applies). The workers start at once, before the
+    first result is asked for: they import while the caller gets ready; ``close()`` the
+    generator to stop them."""
+    chunks = _local_chunks(tasks, workers)
+    next(chunks)  # runs up to the workers' start
+    return chunks
+
+
+def _local_chunks(tasks: list[Task], workers: int) -> Generator[list[Result], None, None]:
+    if workers == 1 or len(tasks) <= 1:
+        yield []  # nothing to start
         for task in tasks:
             yield run_chunk(task)
         return
@@ -568,6 +633,7 @@ def run_local(tasks: list[Task], workers: int) -> Generator[list[Result], None, 
     )
     try:
         futures = [pool.submit(run_chunk, task) for task in tasks]
+        yield []  # started
         for future in cf.as_completed(futures):
             yield future.result()
     finally:  # on an interruption: drop the queued chunks, wait for the running ones
@@ -661,12 +727,21 @@ def run_study(
         previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill` saves like Ctrl-C
     chunks = run_local(tasks, workers) if backend == "local" else run_ray(tasks, workers, address)
     try:
+        figures = early_figures(study, store, tasks)
         with options.progress_bar(total, "trial") as bar:
+            figures = _draw_ready(figures)
             for chunk in chunks:
                 store.add_chunk(chunk)  # series first: a row in the CSV means "finished"
                 for item in chunk:
                     table.append(item["row"])
                 bar.update(len(chunk))
+                if chunk and figures is not None:
+                    group = result_group(chunk[0])
+                    if group not in figures.pending:  # not as planned: all at the end
+                        figures = None
+                    elif figures.finished(group, len(chunk)):
+                        store.consolidate([group])  # now rather than all at the end
+                        figures = _draw_ready(figures)
     except KeyboardInterrupt:
         print(INTERRUPTED, file=sys.stderr)
         return 130
@@ -691,8 +766,31 @@ def run_study(
         except KeyboardInterrupt:
             print("interrupted: finished recordings are kept", file=sys.stderr)
             return 130
-    report(study.out)
+    report(study.out, figures.drawn if figures is not None else None)
     return 0
+
+
+def early_figures(study: Study, store: results.SeriesStore, tasks: Sequence[Task]) -> Any:
+    """The ``study_figures.EarlyFigures`` of a study about to run ``tasks``: the figures of
+    the groups stored in its folder and of those the tasks add."""
+    import study_figures
+
+    pending: dict[results.Group, int] = {}
+    for task in tasks:
+        group = task_group(task)
+        pending[group] = pending.get(group, 0) + len(task["trials"])
+    stored = results.SeriesStore(study.out / "series").groups()  # as the report will see them
+    return study_figures.EarlyFigures(study.out / "figures", store, stored, pending)
+
+
+def _draw_ready(figures: Any) -> Any:
+    """Draw the figures that are ready; ``None`` (no more early figures) after a failure,
+    which the report at the end then meets again, where it always showed."""
+    try:
+        figures.draw_ready()
+    except Exception:
+        return None
+    return figures
 
 
 def _recorder() -> Any:
@@ -762,8 +860,9 @@ def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
-def report(out: Path) -> None:
-    """Write summary.json, summary.md and the figures; print the tables."""
+def report(out: Path, drawn: dict[Path, Path | str] | None = None) -> None:
+    """Write summary.json, summary.md and the figures; print the tables. ``drawn``: the
+    series figures already drawn while the trials ran (``study_figures.EarlyFigures``)."""
     import study_figures
 
     csv_path = out / "trials.csv"
@@ -790,7 +889,7 @@ def report(out: Path) -> None:
     print("\nmean ± 95% CI over trials:\n" + table)
     store = results.SeriesStore(out / "series")
     order = study.get("policies", ())
-    written, skipped = study_figures.make_figures(out / "figures", rows, store, order, sweep)
+    written, skipped = study_figures.make_figures(out / "figures", rows, store, order, sweep, drawn)
     collisions = (out / "figures" / "collisions.md").read_text()
     print("\nmean agent-agent collisions per trial:\n" + collisions)
     for name in fields:

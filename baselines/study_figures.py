@@ -33,19 +33,23 @@ per setting and swept values, and for each swept field there are also:
 
 Lines are means over trials with their 95% confidence band. A figure whose policies or
 settings were not run is skipped, with the reason returned.
+
+While a study runs, :class:`EarlyFigures` draws each of the five series figures as soon as
+the groups it reads (:func:`figure_inputs`) are finished, from the same series and so into
+the same file; :func:`make_figures` then draws only the rest.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import study_results as results
 
-__all__ = ["make_figures"]
+__all__ = ["EarlyFigures", "figure_inputs", "make_figures"]
 
 FOCUS = "idc"
 
@@ -56,18 +60,22 @@ def make_figures(
     store: results.SeriesStore,
     policies: Sequence[str] = (),
     sweep: Mapping[str, Sequence[Any]] | None = None,
+    drawn: Mapping[Path, Path | str] | None = None,
 ) -> tuple[list[Path], list[str]]:
     """Draw every figure the results allow; returns the files written and the reasons for
     the figures skipped. The collision table lists ``policies`` first, in that order.
 
     ``sweep`` maps the swept fields of the rows (in the order of their CSV columns) to their
     values in the study's order (which the figures and tables follow; others after them).
+    ``drawn`` holds the series figures already drawn from these results
+    (:attr:`EarlyFigures.drawn`: the file, or why it was skipped); they are not drawn again.
     """
     import matplotlib
 
     matplotlib.use("Agg")
 
     sweep = dict(sweep or {})
+    drawn = drawn or {}
     folder.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     skipped: list[str] = []
@@ -78,24 +86,93 @@ def make_figures(
     for point in sorted(points, key=lambda p: ranks[p]):
         view = _PointView(store, point)
         groups = [g[:3] for g in everything if g[3] == point]
-        where = folder / results.point_slug(point) if point else folder
-        done, missed = _series_figures(where, groups, view)
-        written += done
-        skipped += [f"{where.name}/{line}" if point else line for line in missed]
+        where = series_folder(folder, point)
+        where.mkdir(parents=True, exist_ok=True)
+        for name, _, _ in SERIES_FIGURES:
+            path = where / name
+            figure = drawn[path] if path in drawn else draw_series_figure(path, groups, view)
+            if isinstance(figure, str):
+                skipped.append(f"{where.name}/{name}: {figure}" if point else f"{name}: {figure}")
+            else:
+                written.append(figure)
     collisions = folder / "collisions.md"
     collisions.write_text(collision_table(rows, policies, sweep) + "\n")
     written.append(collisions)
     for field in sweep:
         figure = folder / f"sensitivity_{field}.png"
-        drawn = sensitivity_figure(figure, rows, field, policies, sweep)
-        if isinstance(drawn, str):
-            skipped.append(f"{figure.name}: {drawn}")
+        drawn_figure = sensitivity_figure(figure, rows, field, policies, sweep)
+        if isinstance(drawn_figure, str):
+            skipped.append(f"{figure.name}: {drawn_figure}")
         else:
             written.append(figure)
         table = folder / f"sensitivity_{field}.md"
         table.write_text(sensitivity_table(rows, field, policies, sweep) + "\n")
         written.append(table)
     return written, skipped
+
+
+def series_folder(folder: Path, point: results.Point) -> Path:
+    """Where the series figures of one sweep point go (``folder`` itself without a sweep)."""
+    return folder / results.point_slug(point) if point else folder
+
+
+class EarlyFigures:
+    """The series figures of a study, each drawn while the trials still run, as soon as the
+    groups it reads (:func:`figure_inputs`) have all their trials: the figures then take the
+    cores' idle moments instead of a serial stage after the last trial.
+
+    ``groups``: every (policy, n_agents, sigma, point) the store will hold when the study
+    ends (what :func:`make_figures` then finds: the stored groups and those still to run);
+    ``pending``: the trials each of them still waits for. A figure is drawn from exactly the
+    series it would be drawn from at the end, so it is the same file.
+    """
+
+    def __init__(
+        self,
+        folder: Path,
+        store: results.SeriesStore,
+        groups: Iterable[results.Group],
+        pending: Mapping[results.Group, int],
+    ) -> None:
+        self.store = store
+        self.pending = {g: n for g, n in pending.items() if n > 0}
+        every = sorted(set(groups) | set(self.pending))
+        #: The figures drawn so far: the file, or why it was skipped.
+        self.drawn: dict[Path, Path | str] = {}
+        self._todo: list[tuple[Path, results.Point, Groups, set[results.Group]]] = []
+        for point in dict.fromkeys(g[3] for g in every):
+            at_point = [g[:3] for g in every if g[3] == point]
+            where = series_folder(folder, point)
+            for name, _, _ in SERIES_FIGURES:
+                inputs = {(*g, point) for g in figure_inputs(name, at_point)}
+                self._todo.append((where / name, point, at_point, inputs))
+
+    def finished(self, group: results.Group, trials: int) -> bool:
+        """Count ``trials`` more finished trials of ``group``; returns whether it has them all
+        now (then the figures that were waiting for it can be drawn: :meth:`draw_ready`)."""
+        if group not in self.pending:
+            return False
+        self.pending[group] -= trials
+        if self.pending[group] > 0:
+            return False
+        del self.pending[group]
+        return True
+
+    def draw_ready(self) -> list[Path]:
+        """Draw every figure whose groups have all their trials; returns the files drawn."""
+        ready = [job for job in self._todo if not job[3] & self.pending.keys()]
+        if not ready:
+            return []
+        import matplotlib
+
+        matplotlib.use("Agg")
+        self._todo = [job for job in self._todo if job[3] & self.pending.keys()]
+        files = []
+        for path, point, groups, _ in ready:
+            self.drawn[path] = draw_series_figure(path, groups, _PointView(self.store, point))
+            if not isinstance(self.drawn[path], str):
+                files.append(path)
+        return files
 
 
 class _PointView:
@@ -111,39 +188,20 @@ class _PointView:
         return self.store.time(policy, n, sigma, point=self.point)
 
 
-def _series_figures(
-    folder: Path, groups: Groups, store: _PointView
-) -> tuple[list[Path], list[str]]:
-    """The five time-series and per-cell figures of one sweep point (or of a study without)."""
+def draw_series_figure(path: Path, groups: Groups, store: _PointView) -> Path | str:
+    """Draw the series figure named ``path.name`` (one of :data:`SERIES_FIGURES`) of one sweep
+    point (or of a study without) into ``path``; returns it, or why the figure is skipped."""
     import matplotlib.pyplot as plt
 
-    folder.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    skipped: list[str] = []
-    drawers = (
-        _uncertainty_by_team,
-        _target_strength,
-        _idc_against_random,
-        lambda g, s: _per_sigma(g, s, "cell_mean_uncertainty", "M[eta] of a cell"),
-        lambda g, s: _per_sigma(g, s, "cell_uncertainty_variance", "Var[eta] of a cell"),
-    )
-    names = (
-        "mean_uncertainty_idc.png",
-        "target_strength_idc.png",
-        "idc_vs_random.png",
-        "cell_mean_uncertainty_sigma.png",
-        "cell_variance_sigma.png",
-    )
-    for name, draw in zip(names, drawers, strict=True):
-        figure = draw(groups, store)
-        if isinstance(figure, str):
-            skipped.append(f"{name}: {figure}")
-            continue
-        figure.tight_layout()
-        figure.savefig(folder / name, dpi=120)
-        plt.close(figure)
-        written.append(folder / name)
-    return written, skipped
+    draw = next(d for name, d, _ in SERIES_FIGURES if name == path.name)
+    figure = draw(groups, store)
+    if isinstance(figure, str):
+        return figure
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
 
 
 Groups = Sequence[tuple[str, int, float]]
@@ -292,6 +350,44 @@ def _per_sigma(groups: Groups, store: _PointView, name: str, label: str) -> Any:
         ax.set(xlabel="sigma (m)", ylabel=label, title=f"IDC, n = {n}")
         ax.grid(alpha=0.3, axis="y")
     return figure
+
+
+def _focus_inputs(groups: Groups) -> set[tuple[str, int, float]]:
+    """What the IDC-only figures read: every (n, sigma) of IDC."""
+    return {g for g in groups if g[0] == FOCUS}
+
+
+def _against_inputs(groups: Groups) -> set[tuple[str, int, float]]:
+    """What ``idc_vs_random.png`` reads: every policy at IDC's lowest sigma of each team
+    size that both IDC and random ran."""
+    teams = set(_teams(groups, FOCUS)) & set(_teams(groups, "random"))
+    lowest = {n: _sigmas(groups, FOCUS, n)[0] for n in teams}
+    return {g for g in groups if g[1] in lowest and g[2] == lowest[g[1]]}
+
+
+#: The series figures drawn per sweep point, in order: file name, drawer (``(groups, store)
+#: -> figure``, or why it is skipped) and the groups the drawer reads (``groups -> subset``),
+#: which :class:`EarlyFigures` waits for.
+SERIES_FIGURES: tuple[tuple[str, Any, Any], ...] = (
+    ("mean_uncertainty_idc.png", _uncertainty_by_team, _focus_inputs),
+    ("target_strength_idc.png", _target_strength, _focus_inputs),
+    ("idc_vs_random.png", _idc_against_random, _against_inputs),
+    (
+        "cell_mean_uncertainty_sigma.png",
+        lambda g, s: _per_sigma(g, s, "cell_mean_uncertainty", "M[eta] of a cell"),
+        _focus_inputs,
+    ),
+    (
+        "cell_variance_sigma.png",
+        lambda g, s: _per_sigma(g, s, "cell_uncertainty_variance", "Var[eta] of a cell"),
+        _focus_inputs,
+    ),
+)
+
+
+def figure_inputs(name: str, groups: Groups) -> set[tuple[str, int, float]]:
+    """The (policy, n, sigma) of ``groups`` whose series the figure ``name`` reads."""
+    return next(reads for n, _, reads in SERIES_FIGURES if n == name)(groups)
 
 
 def collision_table(

@@ -368,15 +368,18 @@ class SeriesStore:
         self._write(self.parts / f"{stem}.part-{min(added)}-{max(added)}.npz", group, added)
         self._merged.add(group)
 
-    def consolidate(self) -> None:
-        """Merge the part files into one ``.npz`` per setting (then delete the parts)."""
-        for group in sorted(self._merged):
+    def consolidate(self, groups: Iterable[Group] | None = None) -> None:
+        """Merge the part files into one ``.npz`` per setting (then delete the parts): of every
+        setting, or of ``groups`` only (a setting whose trials are all done, merged while
+        the others still run)."""
+        chosen = self._merged if groups is None else self._merged & set(groups)
+        for group in sorted(chosen):
             main = series_file(self.folder, *group)
             self._write(main, group, self._data[group], compress=True)
             for part in self.parts.glob(main.stem + ".part-*.npz"):
                 part.unlink()
-        self._merged.clear()
-        if self.parts.exists() and not any(self.parts.iterdir()):
+        self._merged -= chosen
+        if groups is None and self.parts.exists() and not any(self.parts.iterdir()):
             self.parts.rmdir()
 
     def _write(

@@ -170,6 +170,36 @@ def test_seeds_depend_only_on_study_seed_team_sigma_and_trial() -> None:
     assert all(0 <= v < 2**64 for v in values)
 
 
+def test_a_series_file_is_read_once_per_array(
+    tiny: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Reading a setting's series takes each array out of its file once: an npz inflates an
+    array again on every access, and reading it per trial made the report of a 500-trial
+    study take 100 s."""
+    path = tiny / "series" / "idc__n6__sigma0.npz"
+    with np.load(path) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    many = {
+        **arrays,
+        "trial": np.arange(40, dtype=np.int32),
+        "seed": np.arange(40, dtype=np.uint64),
+    }
+    for name in (*study_results.SERIES_NAMES, *study_results.CELL_NAMES):
+        many[name] = np.concatenate([arrays[name]] * 20)
+    (tmp_path / "series").mkdir()
+    np.savez_compressed(tmp_path / "series" / path.name, **many)
+    reads: list[str] = []
+    get = np.lib.npyio.NpzFile.__getitem__
+    monkeypatch.setattr(
+        np.lib.npyio.NpzFile, "__getitem__", lambda f, k: reads.append(k) or get(f, k)
+    )
+    trials = study_results.SeriesStore(tmp_path / "series").load("idc", 6, 0.0)
+    assert sorted(trials) == list(range(40)) and len(reads) == len(set(reads)), reads
+    for k in (0, 39):
+        np.testing.assert_array_equal(trials[k]["mean_uncertainty"], many["mean_uncertainty"][k])
+        assert trials[k]["seed"] == k
+
+
 def test_plot_only_redraws_from_saved_results(tiny: Path, capsys: Any) -> None:
     figure = tiny / "figures" / "idc_vs_random.png"
     figure.unlink()
@@ -641,6 +671,24 @@ def test_ctrl_c_during_the_figures_exits_as_during_the_trials(tmp_path: Path) ->
     assert "0 to run" in again.stdout and (tmp_path / "figures" / "collisions.md").exists()
 
 
+def test_ctrl_c_while_a_figure_is_drawn_between_trials(tiny: Path, tmp_path: Path) -> None:
+    """The figures are drawn while the trials run: a Ctrl-C then is one during the trials
+    (one line, status 130, the finished trials kept, a rerun completes them)."""
+    setup = (
+        "import os, signal, time, study_figures\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "study_figures.draw_series_figure = lambda *a, **k: (os.kill(os.getpid(), "
+        "signal.SIGINT), time.sleep(60))"
+    )
+    done = run_patched(setup, *TINY, "--workers", "1", "--out", tmp_path)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip().splitlines() == [compare.INTERRUPTED], done.stderr
+    assert 2 <= len(csv_rows(tmp_path)) < 4  # IDC's two trials at least: the figures read them
+    again = run_compare(*TINY, "--workers", "1", "--out", tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert_same_results(tiny, tmp_path)
+
+
 def test_ctrl_c_during_plot_only_is_one_line(
     tiny: Path, tmp_path: Path, capsys: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -653,6 +701,148 @@ def test_ctrl_c_during_plot_only_is_one_line(
     shutil.copytree(tiny, tmp_path / "out")
     assert compare.main(["--plot-only", "--out", str(tmp_path / "out")]) == 130
     assert capsys.readouterr().err == compare.INTERRUPTED + "\n"
+
+
+# ------------------------------------------------------------------------------ scheduling
+def test_each_round_runs_the_figures_inputs_first_then_the_dearest_first(tmp_path: Path) -> None:
+    """The chunks that start at the same trial form a round (an interrupted study has results
+    everywhere); within it the groups the figures read come first (IDC everywhere, the others
+    at IDC's lowest sigma: drawn while the rest runs), each part dearest first (both workers
+    finish together)."""
+    args = ["--policies", "random", "idc", "greedy", "--agents", "6", "10", "--sigma", "0", "2",
+            "--trials", "3", "--steps", "30", "--out", str(tmp_path)]  # fmt: skip
+    study = compare.study_from_args(compare.parse_args(args))
+    tasks = compare.pending_tasks(study, set(), 1)
+    trials = sorted((compare.task_group(t)[:3], k) for t in tasks for k, _ in t["trials"])
+    assert trials == sorted(((p, n, s), k) for p in ("random", "idc", "greedy") for n in (6, 10)
+                            for s in (0.0, 2.0) for k in range(3))  # fmt: skip
+    firsts = [t["trials"][0][0] for t in tasks]
+    assert firsts == sorted(firsts) and len(set(firsts)) == 2  # chunks of 2: two rounds
+    for first in set(firsts):
+        round_ = [t for t in tasks if t["trials"][0][0] == first]
+        groups = [compare.task_group(t) for t in round_]
+        read = [policy == "idc" or sigma == 0.0 for policy, _, sigma, _ in groups]
+        assert read == sorted(read, reverse=True) and read.count(True) == 8
+        for part in (True, False):
+            costs = [compare.chunk_cost(t) for t, r in zip(round_, read, strict=True) if r == part]
+            assert costs == sorted(costs, reverse=True)
+        assert compare.task_group(round_[0])[:2] == ("idc", 10)
+
+
+def test_the_order_of_the_work_changes_no_result(
+    tiny: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The tiny study's chunks run in the reverse order: the same rows, series and figures."""
+    pending = compare.pending_tasks
+    monkeypatch.setattr(compare, "pending_tasks", lambda *a: pending(*a)[::-1])
+    assert compare.main([*TINY, "--workers", "1", "--out", str(tmp_path)]) == 0
+    assert_same_results(tiny, tmp_path)
+    for png in (tiny / "figures").glob("*.png"):
+        assert png.read_bytes() == (tmp_path / "figures" / png.name).read_bytes(), png.name
+
+
+@pytest.mark.parametrize("sweep", [[], ["--sweep", "tau=1,5"]])
+def test_figures_are_drawn_while_the_trials_run_as_plot_only_draws_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sweep: list[str]
+) -> None:
+    """Each series figure is drawn once, as soon as the groups it reads are finished: before
+    the chunks that no figure reads (random and lawnmower at sigma 2), which run last, and not
+    again by the report; it is the file --plot-only draws from the saved results."""
+    figures = importlib.import_module("study_figures")
+    draw, run_chunk = figures.draw_series_figure, compare.run_chunk
+    ran: list[dict[str, Any]] = []
+    drawn: list[tuple[str, int]] = []  # figure, chunks run before it was drawn
+
+    def chunk(task: dict[str, Any]) -> Any:
+        ran.append(task)
+        return run_chunk(task)
+
+    def drawing(path: Path, *args: Any) -> Any:
+        drawn.append((path.as_posix().rsplit("/figures/", 1)[1], len(ran)))
+        return draw(path, *args)
+
+    monkeypatch.setattr(compare, "run_chunk", chunk)  # one worker: chunks run in this process
+    monkeypatch.setattr(figures, "draw_series_figure", drawing)
+    out = tmp_path / "out"
+    args = ["--policies", "idc", "random", "lawnmower", "--agents", "6", "8", "--sigma", "0", "2",
+            "--trials", "2", "--steps", "30", "--workers", "1", *sweep]  # fmt: skip
+    assert compare.main([*args, "--out", str(out)]) == 0
+    unread = [t["policy"] != "idc" and t["config"]["sigma"] == 2.0 for t in ran]
+    assert unread == sorted(unread) and unread.count(True) == 4 * (2 if sweep else 1)
+    points = ["tau=1/", "tau=5/"] if sweep else [""]
+    names = [name for name, _, _ in figures.SERIES_FIGURES]
+    assert sorted(f for f, _ in drawn) == sorted(p + name for p in points for name in names)
+    assert all(before <= unread.index(True) for _, before in drawn), drawn
+
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    shutil.rmtree(again / "figures")
+    drawn.clear()
+    assert compare.main(["--plot-only", "--out", str(again)]) == 0
+    assert len(drawn) == len(points) * len(names)  # --plot-only draws them all
+    pngs = sorted((out / "figures").rglob("*.png"))
+    assert len(pngs) == len(points) * len(names) + (1 if sweep else 0)  # sensitivity_tau.png
+    for png in pngs:
+        assert png.read_bytes() == (again / png.relative_to(out)).read_bytes(), png
+
+
+class _Recording:
+    """Stands in for a series store: records which of ``groups`` a figure reads."""
+
+    def __init__(self, groups: list[tuple[str, int, float]]) -> None:
+        self.groups, self.read = set(groups), set()
+
+    def stacked(self, policy: str, n: int, sigma: float, name: str) -> np.ndarray | None:
+        if (policy, n, sigma) not in self.groups:
+            return None
+        self.read.add((policy, n, sigma))
+        width = 200 if name.startswith("cell_") else 5
+        return np.linspace(0.0, 1.0, 3 * width).reshape(3, width) + n + sigma
+
+    def time(self, policy: str, n: int, sigma: float) -> np.ndarray | None:
+        if (policy, n, sigma) not in self.groups:
+            return None
+        self.read.add((policy, n, sigma))
+        return np.arange(5.0)
+
+
+def test_each_figure_reads_only_the_groups_it_waits_for() -> None:
+    """``figure_inputs`` says which groups a figure reads, so that it is drawn only once they
+    are finished: it must cover every group the drawer reads."""
+    import matplotlib.pyplot as plt
+
+    figures = importlib.import_module("study_figures")
+    groups = [(p, n, s) for p in ("idc", "random", "greedy") for n in (6, 8, 10)
+              for s in (0.0, 2.0, 4.0)]  # fmt: skip
+    groups.remove(("idc", 10, 0.0))  # IDC's lowest sigma at n = 10 is 2
+    groups = [g for g in groups if g[:2] != ("random", 8)]  # no random at n = 8
+    for name, draw, _ in figures.SERIES_FIGURES:
+        store = _Recording(groups)
+        figure = draw(groups, store)
+        plt.close(figure)
+        inputs = figures.figure_inputs(name, groups)
+        assert store.read and store.read <= inputs, name
+    assert figures.figure_inputs("idc_vs_random.png", groups) == {
+        *((p, 6, 0.0) for p in ("idc", "random", "greedy")),
+        *((p, 10, 2.0) for p in ("idc", "random", "greedy")),
+    }
+
+
+def test_the_study_never_imports_torch(tmp_path: Path) -> None:
+    """The runner and the learned policies' rollouts need no deep-learning framework: torch
+    alone takes seconds to import."""
+    shipped = importlib.import_module("coopsearch_env.learned").shipped_path
+    policies = [p for p in ("learned", "learned-hybrid") if shipped(p).is_file()]
+    setup = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('imported:', sorted(m for m in ('torch', 'tensorflow', "
+        "'jax') if m in sys.modules)))"
+    )
+    args = ["--policies", "idc", "random", *policies, "--agents", "6", "--sigma", "0",
+            "--trials", "1", "--steps", "10", "--workers", "1", "--out", tmp_path]  # fmt: skip
+    done = run_patched(setup, *args)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "imported: []"
 
 
 # ------------------------------------------------------------------------------ dependencies
