@@ -6,7 +6,7 @@ Usage::
         [--weights NAME=PATH[,PATH...] ...] [--preset default ...] [--agents 6 8 10]
         [--sigma 0] [--set key=value ...] [--episodes 100] [--steps 400]
         [--metric mean_uncertainty] [--reps 2000] [--out results/evaluate] [--workers N]
-        [--quick]
+        [--no-shield] [--quick]
     python baselines/evaluate.py --curves RUN [RUN ...] [--metric mean_uncertainty]
         [--reference NAME=VALUE ...] [--out results/evaluate-curves]
 
@@ -24,6 +24,9 @@ is its mean over the episodes. A policy that is not trained (``idc``, ``lawnmowe
 ``random``, ...) or a single weight file (the shipped ``learned`` and ``learned-hybrid``) has
 one run per evaluation episode, and the tables say so: their intervals then measure the
 spread over worlds, not over training seeds.
+
+The learned policies act through the core's safety filter (``LearnedPolicy``'s ``shield``,
+our addition); ``--no-shield`` evaluates the networks alone.
 
 The score is ``--metric`` (``M'[eta]``, ``mean_uncertainty``, by default; lower is better).
 Printed and written to ``--out``:
@@ -257,6 +260,9 @@ class Evaluation:
     reps: int
     overrides: dict[str, Any] = field(default_factory=dict)
     seeds: EvalSeeds = EVAL_SEEDS
+    #: The learned policies act through the core's safety filter (``LearnedPolicy``'s
+    #: ``shield``); False: the networks alone.
+    shield: bool = True
 
     @property
     def lower_is_better(self) -> bool:
@@ -342,6 +348,7 @@ def tasks(evaluation: Evaluation) -> tuple[list[compare.Task], list[tuple[Method
                             "trials": trials[k : k + size],
                             "stride": evaluation.steps,
                             "point": [],
+                            "shield": evaluation.shield,
                         }
                     )
     return out, owners
@@ -607,6 +614,7 @@ def protocol(ev: Evaluation, argv: Sequence[str], provenance: list[dict[str, Any
             "overrides": ev.overrides,
             "metric": ev.metric,
             "lower_is_better": ev.lower_is_better,
+            "shield": ev.shield,
             "reps": ev.reps,
             "confidence": 0.95,
             "bootstrap_seed": 0,
@@ -815,6 +823,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     add("--reps", type=int, default=stats.DEFAULT_REPS, help="bootstrap resamples")
     options.add_out(parser, None, "output folder (results/evaluate)")
     options.add_workers(parser, None, "worker processes (all cores)")
+    add(
+        "--no-shield",
+        dest="shield",
+        action="store_false",
+        help="the learned policies without the core's safety filter: the networks alone",
+    )
     add("--quick", action="store_true", help="4 episodes of 60 steps, one worker (CI)")
     add("--curves", nargs="+", type=Path, default=None, metavar="RUN", help="learning curves")
     add("--reference", action="append", default=[], metavar="NAME=VALUE", help="for --curves")
@@ -861,6 +875,7 @@ def evaluation_from_args(args: argparse.Namespace) -> Evaluation:
         metric=args.metric,
         reps=args.reps,
         overrides=overrides,
+        shield=args.shield,
     )
     for setting in settings:
         evaluation.trial_seeds(setting)  # every setting has seeds (or one error line)

@@ -162,6 +162,24 @@ def test_several_weight_files_are_training_seeds(tmp_path: Path) -> None:
     assert value * 4 == pytest.approx(round(value * 4))
 
 
+def test_no_shield_evaluates_the_network_alone(tmp_path: Path) -> None:
+    """The shipped network pins agents among generated obstacles; its safety filter, on by
+    default, removes every hit, and ``--no-shield`` (recorded in the protocol) shows them."""
+    args = ["--policies", "learned", "idc", "lawnmower", "--preset", "cluttered", "--agents", "6",
+            "--episodes", "3", "--steps", "200", "--workers", "1", "--reps", "100"]  # fmt: skip
+    hits = {}
+    for shield, extra in ((True, []), (False, ["--no-shield"])):
+        out = tmp_path / str(shield)
+        code, data, _ = _run(out, *args, *extra)
+        assert code == 0
+        assert data["protocol"]["shield"] is shield
+        with open(out / "episodes.csv") as handle:
+            rows = [r for r in csv.DictReader(handle) if r["policy"] == "learned"]
+        hits[shield] = sum(float(r["obstacle_collisions"]) for r in rows)
+    assert hits[True] == 0
+    assert hits[False] > 50
+
+
 # ------------------------------------------------------------------------------- curves
 def _write_log(folder: Path, evals: list[tuple[int, float, float]]) -> Path:
     folder.mkdir(parents=True)
