@@ -6,6 +6,8 @@ as one ``error:`` line, :func:`report_error`), the options they share (``add_*``
 defaults that ``--quick`` changes (:func:`fill_defaults`), the ``--NAME must be at least 1``
 checks (:func:`require_at_least_one`), ``KEY=VALUE`` config overrides
 (:func:`config_overrides`) and the progress bar (:func:`progress_bar`, tqdm when installed).
+``train.py`` and ``train_rllib.py`` take the same :class:`ErrorParser`, option types
+(:func:`positive_int`, :func:`non_negative_number`) and bar.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -56,6 +59,28 @@ def report_error(error: Exception) -> int:
 
 
 # ------------------------------------------------------------------------------- options
+def positive_int(text: str) -> int:
+    """An option's integer of at least 1 (``20_000_000`` reads as 20000000)."""
+    try:
+        value = int(text.replace("_", ""))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return value
+
+
+def non_negative_number(text: str) -> float:
+    """An option's finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
+    return value
+
+
 def policy_help(tail: str = "") -> str:
     """What a policy option accepts, for its help: every name of
     ``coopsearch_env.policies.POLICIES``, an ``.npz`` actor, ``module:attr`` or a ``.py``
@@ -214,18 +239,44 @@ class NoBar:
     def update(self, _: int) -> None:
         pass
 
+    def set_postfix(self, **_: Any) -> None:
+        pass
+
+    def write(self, message: str) -> None:
+        """``message`` on stdout, as tqdm writes beside its bar."""
+        print(message, flush=True)
+
     def close(self) -> None:
         pass
 
 
-def progress_bar(total: int, unit: str, *, enabled: bool = True, leave: bool = True) -> Any:
+def progress_bar(
+    total: int,
+    unit: str,
+    *,
+    enabled: bool = True,
+    leave: bool = True,
+    initial: int = 0,
+    unit_scale: bool = False,
+    smoothing: float = 0.3,
+) -> Any:
     """A tqdm bar over ``total`` ``unit``s on stderr (left out when stderr is not a terminal),
     or a :class:`NoBar` when ``enabled`` is false or tqdm is not installed: the bar is a
-    nicety. Use it as a context manager or call ``close()``."""
+    nicety. Use it as a context manager or call ``close()``. ``initial``, ``unit_scale`` and
+    ``smoothing`` are tqdm's (its defaults)."""
     if not enabled:
         return NoBar()
     try:
         from tqdm import tqdm
     except ImportError:
         return NoBar()
-    return tqdm(total=total, unit=unit, disable=None, dynamic_ncols=True, leave=leave)
+    return tqdm(
+        total=total,
+        unit=unit,
+        disable=None,
+        dynamic_ncols=True,
+        leave=leave,
+        initial=initial,
+        unit_scale=unit_scale,
+        smoothing=smoothing,
+    )

@@ -109,7 +109,15 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
-from script_options import config_overrides, require  # a sibling: this folder is on sys.path
+from script_options import (  # a sibling: this folder is on sys.path
+    ErrorParser,
+    NoBar,
+    config_overrides,
+    non_negative_number,
+    positive_int,
+    progress_bar,
+    require,
+)
 
 from coopsearch_env.config import CoopSearchConfig
 from coopsearch_env.learned import (
@@ -212,42 +220,18 @@ class TrainError(Exception):
 
 
 # ------------------------------------------------------------------------------- options
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise TrainError(message)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text.replace("_", ""))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return value
-
-
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = ErrorParser(
         prog="train.py",
         description=__doc__.splitlines()[0] if __doc__ else None,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        error=TrainError,
     )
     add = parser.add_argument
     env = parser.add_argument_group("environment")
     env.add_argument("--action-mode", choices=["control", "hybrid"], default="control")
-    env.add_argument("--agents", type=_positive_int, default=6, help="n_agents")
-    env.add_argument("--sigma", type=_fraction, default=0.0, help="perception noise (m)")
+    env.add_argument("--agents", type=positive_int, default=6, help="n_agents")
+    env.add_argument("--sigma", type=non_negative_number, default=0.0, help="perception noise (m)")
     env.add_argument(
         "--config",
         action="append",
@@ -256,16 +240,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="any CoopSearchConfig field, the value parsed as JSON when it parses (repeatable)",
     )
     run = parser.add_argument_group("run")
-    run.add_argument("--total-steps", type=_positive_int, default=20_000_000, help="agent-steps")
-    run.add_argument("--num-envs", type=_positive_int, default=32, help="sub-environments")
+    run.add_argument("--total-steps", type=positive_int, default=20_000_000, help="agent-steps")
+    run.add_argument("--num-envs", type=positive_int, default=32, help="sub-environments")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--out", type=Path, default=None, help="(results/train/<action-mode>)")
-    run.add_argument("--eval-every", type=_positive_int, default=1_000_000, help="agent-steps")
-    run.add_argument("--eval-episodes", type=_positive_int, default=32)
+    run.add_argument("--eval-every", type=positive_int, default=1_000_000, help="agent-steps")
+    run.add_argument("--eval-episodes", type=positive_int, default=32)
     run.add_argument("--resume", action="store_true", help="continue the run in --out")
     run.add_argument(
         "--stop-after",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         metavar="STEPS",
         help="stop at the first checkpoint at or after STEPS (continue with --resume), e.g. "
@@ -273,9 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--export", type=Path, default=None, help="copy the actor here at the end")
     run.add_argument("--export-which", choices=["best", "final"], default="best")
-    run.add_argument("--keep-checkpoints", type=_positive_int, default=3)
-    run.add_argument("--num-threads", type=_positive_int, default=None, help="Rust threads")
-    run.add_argument("--torch-threads", type=_positive_int, default=1)
+    run.add_argument("--keep-checkpoints", type=positive_int, default=3)
+    run.add_argument("--num-threads", type=positive_int, default=None, help="Rust threads")
+    run.add_argument("--torch-threads", type=positive_int, default=1)
     run.add_argument(
         "--suite",
         action="store_true",
@@ -330,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
         "actor never plans); 0: PPO from random weights",
     )
     run.add_argument(
-        "--imitate-epochs", type=_positive_int, default=30, help="passes over the demonstrations"
+        "--imitate-epochs", type=positive_int, default=30, help="passes over the demonstrations"
     )
     run.add_argument(
         "--imitate-lr", type=float, default=1e-3, help="Adam's step size for the cloning"
@@ -347,24 +331,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--progress", action=argparse.BooleanOptionalAction, default=True, help="tqdm bar"
     )
     ppo = parser.add_argument_group("PPO")
-    ppo.add_argument("--n-steps", type=_positive_int, default=200, help="rollout steps per slot")
+    ppo.add_argument("--n-steps", type=positive_int, default=200, help="rollout steps per slot")
     ppo.add_argument(
-        "--batch-size", type=_positive_int, default=None, help="minibatch (sb3: 6400, lean: 1600)"
+        "--batch-size", type=positive_int, default=None, help="minibatch (sb3: 6400, lean: 1600)"
     )
     ppo.add_argument(
-        "--n-epochs", type=_positive_int, default=None, help="epochs per rollout (sb3: 4, lean: 1)"
+        "--n-epochs", type=positive_int, default=None, help="epochs per rollout (sb3: 4, lean: 1)"
     )
     ppo.add_argument(
-        "--learning-rate", type=_fraction, default=None, help="Adam's (sb3: 3e-4, lean: 1e-3)"
+        "--learning-rate",
+        type=non_negative_number,
+        default=None,
+        help="Adam's (sb3: 3e-4, lean: 1e-3)",
     )
     ppo.add_argument("--anneal-lr", action=argparse.BooleanOptionalAction, default=False)
-    ppo.add_argument("--gamma", type=_fraction, default=0.99)
-    ppo.add_argument("--gae-lambda", type=_fraction, default=0.95)
-    ppo.add_argument("--clip-range", type=_fraction, default=0.2)
-    ppo.add_argument("--ent-coef", type=_fraction, default=0.001)
-    ppo.add_argument("--vf-coef", type=_fraction, default=0.5)
-    ppo.add_argument("--max-grad-norm", type=_fraction, default=0.5)
-    ppo.add_argument("--target-kl", type=_fraction, default=None)
+    ppo.add_argument("--gamma", type=non_negative_number, default=0.99)
+    ppo.add_argument("--gae-lambda", type=non_negative_number, default=0.95)
+    ppo.add_argument("--clip-range", type=non_negative_number, default=0.2)
+    ppo.add_argument("--ent-coef", type=non_negative_number, default=0.001)
+    ppo.add_argument("--vf-coef", type=non_negative_number, default=0.5)
+    ppo.add_argument("--max-grad-norm", type=non_negative_number, default=0.5)
+    ppo.add_argument("--target-kl", type=non_negative_number, default=None)
     ppo.add_argument("--log-std-init", type=float, default=-0.5)
     ppo.add_argument(
         "--freeze-controls",
@@ -379,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="lean, hybrid only: the planner flag's initial log std (default: --log-std-init)",
     )
     ppo.add_argument(
-        "--net", type=_positive_int, nargs="+", default=[128, 128], help="hidden layers"
+        "--net", type=positive_int, nargs="+", default=[128, 128], help="hidden layers"
     )
     ppo.add_argument("--activation", choices=["tanh", "relu"], default="tanh")
     ppo.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=True)
@@ -757,7 +744,7 @@ class Trainer:
         self.model: Any = None
         self.venv: Any = None
         self.base_env: Any = None
-        self.bar: Any = None
+        self.bar: Any = NoBar()
 
     # -------------------------------------------------------------------- folder and resume
     def prepare(self) -> bool:
@@ -886,13 +873,19 @@ class Trainer:
         if self.state.checkpoint == 0:
             self.next_eval = 0  # evaluate the untrained actor too
         self.pending: dict[str, Any] | None = None
-        self.bar = _progress(total, self.state.step, self.args.progress)
+        self.bar = progress_bar(
+            total,
+            "step",
+            enabled=self.args.progress,
+            initial=self.state.step,
+            unit_scale=True,
+            smoothing=0.05,
+        )
         try:
             if self.model.num_timesteps < total:
                 self._learn(total)
         finally:
-            if self.bar is not None:
-                self.bar.close()
+            self.bar.close()
         self.timings["update_s"] += time.perf_counter() - self.mark
         self._write_pending()
         if self.stopped:
@@ -958,8 +951,7 @@ class Trainer:
                 if slot % n == 0:  # the metrics are the sub-environment's, once per episode
                     self.episodes.append(info["metrics"])
         self.session_steps += self.slots
-        if self.bar is not None:
-            self.bar.update(self.slots)
+        self.bar.update(self.slots)
         return True
 
     def on_rollout_end(self) -> None:
@@ -976,7 +968,7 @@ class Trainer:
                 self.model.logger.record(f"coopsearch/{name}", row[name])
         speed = self._speed()
         self.model.logger.record("coopsearch/agent_steps_per_s", speed)
-        if self.bar is not None and self.episodes:
+        if self.episodes:
             self.bar.set_postfix(
                 ret=f"{row['return_mean']:.2f}",
                 eta=f"{row['mean_uncertainty']:.3f}",
@@ -1070,10 +1062,7 @@ class Trainer:
             f"collisions {result['agent_collisions']:.2f} agent / "
             f"{result['obstacle_collisions']:.2f} obstacle, planner {result['planner_share']:.2f}"
         )
-        if self.bar is not None:
-            self.bar.write(message)
-        else:
-            print(message, flush=True)
+        self.bar.write(message)
         if result["mean_uncertainty"] < self.state.best_value:
             self.state.best_value = result["mean_uncertainty"]
             self.state.best_step = step
@@ -1256,8 +1245,7 @@ class LeanTrainer(Trainer):
             self.returns += returns
             self.episodes += episodes
             self.session_steps += rollout
-            if self.bar is not None:
-                self.bar.update(rollout)
+            self.bar.update(rollout)
             self.on_rollout_end()
             rate = self.args.learning_rate
             if self.args.anneal_lr:  # SB3's linear schedule: the fraction of steps left
@@ -1283,24 +1271,6 @@ class LeanTrainer(Trainer):
                 f"{parts['update_s']:.1f} s, on {self.model.device}",
                 flush=True,
             )
-
-
-def _progress(total: int, initial: int, enabled: bool) -> Any:
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return None
-    return tqdm(
-        total=total,
-        initial=initial,
-        unit="step",
-        unit_scale=True,
-        dynamic_ncols=True,
-        disable=None,  # no bar when stderr is not a terminal
-        smoothing=0.05,
-    )
 
 
 # ------------------------------------------------------------------------------- figures

@@ -37,11 +37,11 @@ from typing import Any
 
 from coopsearch_env.config import CoopSearchConfig
 
-# the option types of the trainer beside this script (the same rules for the same options)
+# the option types and parser of the scripts beside this one (the same rules for the same options)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from script_options import config_overrides, require
-from train import _fraction as _number
-from train import _positive_int as _positive
+from script_options import ErrorParser, config_overrides, require
+from script_options import non_negative_number as _number
+from script_options import positive_int as _positive
 
 #: Episode metrics logged per iteration (from the last step's infos).
 METRICS = (
@@ -65,11 +65,6 @@ class RLlibTrainError(Exception):
     """A bad option: exit status 2 with one line."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise RLlibTrainError(message)
-
-
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -81,10 +76,11 @@ def _non_negative_int(text: str) -> int:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = _Parser(
+    parser = ErrorParser(
         prog="train_rllib.py",
         description=__doc__.splitlines()[0] if __doc__ else None,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        error=RLlibTrainError,
     )
     add = parser.add_argument
     add("--address", default=None, help="Ray cluster (auto, ray://host:10001); none: local")

@@ -50,6 +50,7 @@ if str(BASELINES) not in sys.path:
     sys.path.insert(0, str(BASELINES))
 
 import train  # noqa: E402
+from script_options import positive_int  # noqa: E402
 
 
 def supersuit_venv(args: argparse.Namespace, config: Any, cpus: int) -> Any:
@@ -195,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--rounds",
-        type=train._positive_int,
+        type=positive_int,
         default=1,
         help="measure every variant this many times, one after another in each round; the "
         "tables give each variant's median round",
