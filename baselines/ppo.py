@@ -6,14 +6,19 @@ per-slot Python objects:
 
 1. **Rollout.** Every agent of every sub-environment is one slot; one actor and one critic
    (separate MLPs, orthogonally initialised as SB3 does) act for all of them. Each step runs
-   both networks once on the ``(slots, input_dim)`` batch, samples a diagonal Gaussian with a
+   the actor once on the ``(slots, input_dim)`` batch, samples a diagonal Gaussian with a
    state-independent log standard deviation, steps the vector env (same-step autoreset, no
    copies) with the actions clipped to ``[-1, 1]``, appends
    :func:`coopsearch_env.learned.egocentric_features` if asked, and normalises observations
    and rewards exactly as SB3's ``VecNormalize`` does (running mean and variance in float64,
    clipped to +-10; rewards over the spread of a discounted running return). A slot whose
    episode was cut by the time limit gets ``gamma * V(last observation)`` added to its reward,
-   as SB3 does for ``TimeLimit.truncated``.
+   as SB3 does for ``TimeLimit.truncated``. The rollout is float32 numpy end to end: the
+   actor's mean comes from the core's MLP (``_core.LearnedActor``, the actor's weights
+   exported once per rollout), the log-probabilities in closed form, and the critic's values
+   (every step's, the bootstraps', the one after the rollout) in one pass at the update, as
+   the networks do not change in between; the same numbers as both networks in torch on
+   every step, to float32 rounding (``tests/test_ppo.py``).
 2. **Advantages.** GAE(gamma, lambda) backwards over the rollout (:func:`gae`).
 3. **Update.** ``n_epochs`` passes over the rollout in shuffled minibatches: the clipped
    surrogate (:func:`ppo_loss`) with per-minibatch advantage normalisation, the value MSE and
@@ -21,9 +26,10 @@ per-slot Python objects:
    ``max_grad_norm``, early stop at ``1.5 * target_kl`` as SB3 does.
 
 The trained actor exports to the numpy format of :mod:`coopsearch_env.learned`
-(:meth:`LeanPPO.export`). The learner runs on the GPU when torch sees one (rollout buffers
-and networks move there; the env stays on the CPU), else on the CPU with
-``torch.set_num_threads`` left to the caller.
+(:meth:`LeanPPO.export`). The learner updates on the GPU when torch sees one (the networks
+live there, each rollout's arrays move there for its update; the rollout stays on the CPU),
+else on the CPU with the update's ``torch.set_num_threads`` left to the caller (the
+rollout's few torch calls run on one thread: the env's Rust threads have the cores then).
 
 Everything random (initial weights, action noise, minibatch order) comes from ``seed``, so
 on the CPU two runs with the same seed, the same thread count and the same environment seeds
@@ -390,7 +396,8 @@ class LeanPPO:
     Call :meth:`reset` with the sub-environments' first seed, then alternate :meth:`collect`
     (one rollout of ``n_steps`` per slot) and :meth:`update`. ``num_timesteps`` counts
     agent-steps; ``timings`` the seconds spent stepping the env (``env_s``, the features and
-    the normalisation included), in the networks' rollout passes (``inference_s``) and in the
+    the normalisation included), in the networks' rollout passes (``inference_s``: the
+    actor's at every step, the critic's over each rollout as its update starts) and in the
     updates (``update_s``).
     """
 

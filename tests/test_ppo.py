@@ -131,11 +131,18 @@ def _learner(seed: int, **settings: object) -> ppo.LeanPPO:
 
 
 @pytest.mark.parametrize(
-    "settings", [{}, {"normalize_obs": True, "features": "egocentric", "target_kl": 0.01}]
+    ("settings", "threads"),
+    [
+        ({}, 1),
+        ({"normalize_obs": True, "features": "egocentric", "target_kl": 0.01}, 1),
+        ({"features": "egocentric"}, 2),  # the update on two threads, the rollout on one
+    ],
 )
-def test_the_same_seed_gives_the_same_weights_bit_for_bit(settings: dict[str, object]) -> None:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+def test_the_same_seed_gives_the_same_weights_bit_for_bit(
+    settings: dict[str, object], threads: int
+) -> None:
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
     try:
         states = []
         for seed in (7, 7, 8):
@@ -144,8 +151,9 @@ def test_the_same_seed_gives_the_same_weights_bit_for_bit(settings: dict[str, ob
                 learner.collect()
                 learner.update()
             states.append(learner.state_dict()["net"])
+            assert torch.get_num_threads() == threads  # as the caller set them
     finally:
-        torch.set_num_threads(threads)
+        torch.set_num_threads(before)
     assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
     assert not torch.equal(states[0]["actor.0.weight"], states[2]["actor.0.weight"])
 
