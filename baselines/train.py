@@ -86,21 +86,15 @@ progress bar, left out without it). Bad options exit with status 2 and a one-lin
 from __future__ import annotations
 
 import argparse
-import csv
 import importlib.util
 import json
 import math
 import os
-import pickle
-import platform
-import random
 import shlex
-import shutil
 import sys
-import textwrap
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -109,7 +103,21 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
-from script_options import (  # a sibling: this folder is on sys.path
+from checkpoints import (  # siblings: this folder is on sys.path
+    EVAL_SEED,
+    IMITATION_CHECKPOINT,
+    RunFolder,
+    RunState,
+    Saved,
+    TrainError,
+    actor_metadata,
+    restore_rng,
+    train_seed,
+)
+from checkpoints import TRAIN_SEED_BASE as TRAIN_SEED_BASE  # for evaluate.py and its tests
+from run_log import CSV_FIELDS as CSV_FIELDS  # for evaluate.py's tests
+from run_log import LOSSES, METRICS, ProgressLog, plot_curves
+from script_options import (
     ErrorParser,
     NoBar,
     config_overrides,
@@ -131,26 +139,6 @@ from coopsearch_env.learned import (
 )
 from coopsearch_env.vector import CoopSearchVectorEnv
 
-#: First seed of the held-out evaluation episodes (episode k: EVAL_SEED + k).
-EVAL_SEED = 10_000_000
-#: Training sub-environments are seeded in [TRAIN_SEED_BASE, 2 * TRAIN_SEED_BASE).
-TRAIN_SEED_BASE = 1 << 62
-#: The checkpoint number whose training seed starts ``--imitate``'s demonstrations (no run
-#: reaches it, so they never share an episode with PPO's rollouts).
-IMITATION_CHECKPOINT = 1 << 30
-#: Options that do not change the run (so they may differ between a run and its resume).
-RUN_ONLY = (
-    "resume",
-    "stop_after",
-    "export",
-    "export_which",
-    "keep_checkpoints",
-    "progress",
-    "num_threads",  # results never depend on the Rust pool's size
-)
-#: The figures of ``summary.json`` that describe the session that trained the last steps.
-SESSION_FIGURES = ("session_steps", "session_s", "agent_steps_per_s", "rollout_s", "update_s",
-                   "eval_s")  # fmt: skip
 #: PPO options whose default depends on ``--learner``. SB3's are the reference settings. The
 #: lean learner's are its throughput settings: one epoch of 24 minibatches of 1600 per
 #: rollout (as many gradient steps as SB3's four epochs of 6400, a quarter of the compute)
@@ -175,48 +163,6 @@ RESERVED = {
     "action_mode": "--action-mode",
     "render_mode": "nothing (training never renders)",
 }
-#: Episode metrics logged from ``infos[slot]["metrics"]`` and from the evaluations.
-METRICS = (
-    "mean_uncertainty",
-    "agent_collisions",
-    "obstacle_collisions",
-    "coverage",
-    "targets_detected",
-    "planner_share",
-)
-CSV_FIELDS = (
-    "kind",
-    "step",
-    "wall_s",
-    "episodes",
-    "return_mean",
-    *METRICS,
-    "mean_uncertainty_ci95",
-    "agent_steps_per_s",
-    "rollout_s",
-    "update_s",
-    "eval_s",
-    "policy_loss",
-    "value_loss",
-    "entropy_loss",
-    "approx_kl",
-    "clip_fraction",
-    "explained_variance",
-    "std",
-)
-_LOSSES = {
-    "policy_loss": "train/policy_gradient_loss",
-    "value_loss": "train/value_loss",
-    "entropy_loss": "train/entropy_loss",
-    "approx_kl": "train/approx_kl",
-    "clip_fraction": "train/clip_fraction",
-    "explained_variance": "train/explained_variance",
-    "std": "train/std",
-}
-
-
-class TrainError(Exception):
-    """A bad option or an output folder that does not fit: exit status 2, one line."""
 
 
 # ------------------------------------------------------------------------------- options
@@ -464,14 +410,6 @@ def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:
         raise TrainError(f"--config: {exc}") from None
 
 
-def run_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The options that define a run (compared on resume)."""
-    skip = {*RUN_ONLY, "out"}
-    return {
-        k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in skip
-    }
-
-
 # ------------------------------------------------------------------------------- the model
 #: What training imports (module, what for, the extra that installs it); tqdm (the progress
 #: bar) and tensorboard are used where installed.
@@ -493,12 +431,6 @@ def _import_training(needs: Sequence[tuple[str, str, str]] = NEEDS) -> Any:
     import torch
 
     return torch, stable_baselines3
-
-
-def train_seed(seed: int, checkpoint: int) -> int:
-    """The first seed of the training sub-environments after checkpoint ``checkpoint``."""
-    low, high = np.random.SeedSequence((int(seed), int(checkpoint))).generate_state(2, np.uint32)
-    return TRAIN_SEED_BASE + ((int(high) << 32 | int(low)) % TRAIN_SEED_BASE)
 
 
 def feature_wrapper(venv: Any, layout: ObsLayout) -> Any:
@@ -672,50 +604,6 @@ def evaluate(
 
 
 # ------------------------------------------------------------------------------- the run
-def _versions() -> dict[str, str]:
-    import coopsearch_env
-
-    out = {"python": platform.python_version(), "numpy": np.__version__}
-    out["coopsearch_env"] = coopsearch_env.__version__
-    for name in ("torch", "stable_baselines3", "gymnasium"):
-        module = sys.modules.get(name)
-        if module is not None:
-            out[name] = str(getattr(module, "__version__", "?"))
-    return out
-
-
-def _rng_state() -> dict[str, Any]:
-    import torch
-
-    return {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),  # noqa: NPY002 - SB3 shuffles minibatches with it
-        "torch": torch.get_rng_state().numpy().copy(),
-    }
-
-
-def _set_rng_state(state: dict[str, Any]) -> None:
-    import torch
-
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])  # noqa: NPY002
-    torch.set_rng_state(torch.from_numpy(state["torch"]))
-
-
-@dataclass
-class RunState:
-    """What a checkpoint holds besides SB3's model."""
-
-    checkpoint: int = 0  # checkpoints written so far
-    step: int = 0
-    wall_s: float = 0.0  # training wall time over every session of the run
-    best_step: int = -1
-    best_value: float = math.inf
-    evaluations: list[dict[str, float]] = field(default_factory=list)
-    #: ``--imitate``: the demonstrations, the fit's seconds and losses.
-    imitation: dict[str, Any] = field(default_factory=dict)
-
-
 class Trainer:
     """One run: the model, its environments, the log, checkpoints and evaluations."""
 
@@ -733,7 +621,8 @@ class Trainer:
                 f"{rollout}"
             )
         self.aligned = not self.config.terminate_on_all_detected
-        self.command = "python baselines/train.py " + shlex.join(list(argv))
+        self.run_folder = RunFolder(self.out, "python baselines/train.py " + shlex.join(argv))
+        self.log = ProgressLog(self.out / "progress.csv")
         self.state = RunState()
         self.wall_base = 0.0
         self.process_start = time.perf_counter()
@@ -746,46 +635,13 @@ class Trainer:
         self.base_env: Any = None
         self.bar: Any = NoBar()
 
-    # -------------------------------------------------------------------- folder and resume
+    @property
+    def command(self) -> str:
+        return self.run_folder.command
+
     def prepare(self) -> bool:
         """Create or check the output folder; True if resuming from a checkpoint."""
-        run_file = self.out / "run.json"
-        options = run_options(self.args)
-        latest = self._latest()
-        if run_file.exists():
-            if not self.args.resume:
-                raise TrainError(
-                    f"{self.out} already holds a run; pass --resume to continue it or choose "
-                    "another --out"
-                )
-            saved = json.loads(run_file.read_text())
-            differ = sorted(
-                k
-                for k in set(saved["options"]) | set(options)
-                if saved["options"].get(k) != options.get(k)
-            )
-            if differ:
-                shown = ", ".join(
-                    f"{k}: {saved['options'].get(k)!r} -> {options.get(k)!r}" for k in differ
-                )
-                raise TrainError(f"--resume with other options than the run in {self.out}: {shown}")
-            self.command = saved["command"]
-            if latest is None:
-                print(f"{self.out}: no checkpoint yet, starting the run afresh", flush=True)
-            return latest is not None
-        if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
-            raise TrainError(f"--out {self.out} exists and is not empty; choose another folder")
-        self.out.mkdir(parents=True, exist_ok=True)
-        record = {"options": options, "command": self.command, "config": self.config.to_dict()}
-        run_file.write_text(json.dumps(record, indent=2) + "\n")
-        return False
-
-    def _latest(self) -> Path | None:
-        pointer = self.out / "checkpoints" / "latest"
-        if not pointer.is_file():
-            return None
-        folder = self.out / "checkpoints" / pointer.read_text().strip()
-        return folder if (folder / "state.pkl").is_file() else None
+        return self.run_folder.prepare(self.args, self.config)
 
     # -------------------------------------------------------------------- setup
     def setup(self, resume: bool) -> None:
@@ -800,39 +656,35 @@ class Trainer:
         self.venv = make_venv(self.args, self.config)
         self.base_env = self.venv.venv if isinstance(self.venv, VecNormalize) else self.venv
         if resume:
-            folder, rng = self._load_run_state()
+            saved = self._load_run_state()
             if isinstance(self.venv, VecNormalize):
-                self.venv = VecNormalize.load(str(folder / "vecnormalize.pkl"), self.base_env)
+                self.venv = VecNormalize.load(str(saved.folder / "vecnormalize.pkl"), self.base_env)
             self.model = PPO.load(
-                folder / "model.zip", env=self.venv, device="cpu", tensorboard_log=tensorboard
+                saved.folder / "model.zip", env=self.venv, device="cpu", tensorboard_log=tensorboard
             )
-            self._resume_from(rng)
+            self._resume_from(saved.rng)
         else:
             self.model = make_model(self.args, self.venv, tensorboard)
             self._start_fresh()
 
-    def _load_run_state(self) -> tuple[Path, dict[str, Any]]:
-        """The latest checkpoint's folder and random state; the run's own state restored."""
-        folder = self._latest()
-        assert folder is not None
-        with open(folder / "state.pkl", "rb") as handle:
-            saved = pickle.load(handle)
-        self.state = RunState(**saved["run"])
+    def _load_run_state(self) -> Saved:
+        """The latest checkpoint; the run's own state restored."""
+        saved = self.run_folder.load()
+        self.state = saved.state
         self.wall_base = self.state.wall_s
-        return folder, saved["rng"]
+        return saved
 
     def _resume_from(self, rng: dict[str, Any]) -> None:
         """After the learner is loaded: the log cut at the checkpoint, fresh episodes seeded
         from it, the random state as it was."""
-        self._truncate_log(self.state.step)
+        self.log.cut(self.state.step)
         self._restart_envs(reset_stats=False)
-        _set_rng_state(rng)
+        restore_rng(rng)
         print(f"resuming {self.out} from step {self.state.step:,}", flush=True)
 
     def _start_fresh(self) -> None:
         self._restart_envs(reset_stats=True)
-        with open(self.out / "progress.csv", "w", newline="") as handle:
-            csv.DictWriter(handle, CSV_FIELDS).writeheader()
+        self.log.start()
 
     def _restart_envs(self, reset_stats: bool) -> None:
         """Every training sub-environment at a fresh episode seeded from (seed, checkpoint)."""
@@ -852,16 +704,6 @@ class Trainer:
             obs = self.venv.reset()
         self.model._last_obs = obs
         self.model._last_episode_starts = np.ones(self.slots, dtype=bool)
-
-    def _truncate_log(self, step: int) -> None:
-        """Drop log rows written after the checkpoint (they are written again)."""
-        path = self.out / "progress.csv"
-        with open(path, newline="") as handle:
-            rows = [r for r in csv.DictReader(handle) if int(r["step"]) <= step]
-        with open(path, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, CSV_FIELDS)
-            writer.writeheader()
-            writer.writerows(rows)
 
     # -------------------------------------------------------------------- training
     def run(self) -> None:
@@ -984,7 +826,7 @@ class Trainer:
         if row is None:
             return
         logged = self.model.logger.name_to_value
-        for column, key in _LOSSES.items():
+        for column, key in LOSSES.items():
             if key in logged:
                 row[column] = float(logged[key])
         row.update({k: round(v, 3) for k, v in self.timings.items()})
@@ -999,24 +841,13 @@ class Trainer:
 
     def _write(self, row: dict[str, Any]) -> None:
         row.setdefault("wall_s", round(self._wall(), 2))
-        with open(self.out / "progress.csv", "a", newline="") as handle:
-            csv.DictWriter(handle, CSV_FIELDS).writerow(row)
+        self.log.write(row)
 
     # -------------------------------------------------------------------- checkpoints
     def metadata(self) -> dict[str, Any]:
-        return {
-            "config": self.config.to_dict(),
-            "action_mode": self.config.action_mode,
-            "command": self.command,
-            "total_steps": int(self.model.num_timesteps),
-            "planned_total_steps": int(self.args.total_steps),
-            "wall_time_s": round(self._wall(), 1),
-            "seed": int(self.args.seed),
-            "options": run_options(self.args),
-            "versions": _versions(),
-            "eval_seeds": [EVAL_SEED, EVAL_SEED + self.args.eval_episodes - 1],
-            **({"imitation": self.state.imitation} if self.state.imitation else {}),
-        }
+        steps = self.model.num_timesteps
+        wall, imitation = self._wall(), self.state.imitation
+        return actor_metadata(self.args, self.config, self.command, steps, wall, imitation)
 
     def export_weights(self) -> LearnedWeights:
         """The actor as numpy layers, with its observation normalisation and features."""
@@ -1066,34 +897,20 @@ class Trainer:
         if result["mean_uncertainty"] < self.state.best_value:
             self.state.best_value = result["mean_uncertainty"]
             self.state.best_step = step
-            save_weights(self.out / "best.npz", weights)
+            self.run_folder.save_best(weights)
         # the environments restart here in every run, so that a resumed run is this one
         self.state.checkpoint += 1
         self.state.step = step
         self._restart_envs(reset_stats=True)
-        folder = self.out / "checkpoints" / f"step_{step:012d}"
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = self.run_folder.new_checkpoint(step)
         self.save_model(folder)
         save_weights(folder / "policy.npz", weights)
         self.state.wall_s = self._wall()
-        with open(folder / "state.pkl.partial", "wb") as handle:
-            pickle.dump({"run": asdict(self.state), "rng": _rng_state()}, handle)
-        (folder / "state.pkl.partial").replace(folder / "state.pkl")
-        pointer = self.out / "checkpoints" / "latest"
-        (pointer.with_suffix(".partial")).write_text(folder.name + "\n")
-        pointer.with_suffix(".partial").replace(pointer)
-        self._prune()
-
-    def _prune(self) -> None:
-        folders = sorted((self.out / "checkpoints").glob("step_*"))
-        for old in folders[: -self.args.keep_checkpoints]:
-            shutil.rmtree(old, ignore_errors=True)
+        self.run_folder.commit(folder, self.state, self.args.keep_checkpoints)
 
     # -------------------------------------------------------------------- the end
     def finish(self) -> None:
-        final = self._latest()
-        assert final is not None
-        shutil.copyfile(final / "policy.npz", self.out / "policy.npz")
+        self.run_folder.copy_final()
         elapsed = time.perf_counter() - self.session_start
         speed = self._speed()
         summary_path = self.out / "summary.json"
@@ -1113,14 +930,10 @@ class Trainer:
                 "command": self.command,
             }
             if not trained:  # a finished run whose summary was never written: from its log
-                summary.update(self._logged_session())
+                summary.update(self.log.last_session())
             summary_path.write_text(json.dumps(summary, indent=2) + "\n")
             plot_curves(self.out / "progress.csv", self.out / "learning_curves.png", self.command)
-        if self.args.export is not None:
-            source = self.out / ("best.npz" if self.args.export_which == "best" else "policy.npz")
-            self.args.export.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(source, self.args.export)
-            print(f"exported {source} to {self.args.export}", flush=True)
+        self.run_folder.export(self.args.export, self.args.export_which)
         if not trained:
             what = (
                 f"{summary_path.name} and learning_curves.png are as the run left them"
@@ -1141,18 +954,6 @@ class Trainer:
             f"best held-out M'[eta] {self.state.best_value:.4f} at step {self.state.best_step:,}",
             flush=True,
         )
-
-    def _logged_session(self) -> dict[str, Any]:
-        """The speed and timings of the session that trained a run's last steps, from the
-        last ``train`` row of its log (that session ended before writing its summary, so how
-        many steps it trained, and for how long, is not known)."""
-        with open(self.out / "progress.csv", newline="") as handle:
-            last = [r for r in csv.DictReader(handle) if r["kind"] == "train"][-1:]
-        figures: dict[str, Any] = {}
-        for name in SESSION_FIGURES:
-            logged = last[0].get(name) if last else None
-            figures[name] = round(float(logged), 1) if logged else None
-        return figures
 
 
 def lean_settings(args: argparse.Namespace) -> Any:
@@ -1195,12 +996,12 @@ class LeanTrainer(Trainer):
         if args.imitate and not resume:
             self.state.imitation = self._imitate()
         if resume:
-            folder, rng = self._load_run_state()
+            saved = self._load_run_state()
             state = torch.load(
-                folder / "learner.pt", map_location=self.model.device, weights_only=False
+                saved.folder / "learner.pt", map_location=self.model.device, weights_only=False
             )
             self.model.load_state_dict(state)
-            self._resume_from(rng)
+            self._resume_from(saved.rng)
         else:
             self._start_fresh()
 
@@ -1271,73 +1072,6 @@ class LeanTrainer(Trainer):
                 f"{parts['update_s']:.1f} s, on {self.model.device}",
                 flush=True,
             )
-
-
-# ------------------------------------------------------------------------------- figures
-def plot_curves(csv_path: Path, png_path: Path, title: str = "") -> None:
-    """Training and held-out curves of a run's ``progress.csv`` into a PNG."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib is not installed; no learning_curves.png", file=sys.stderr)
-        return
-    with open(csv_path, newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    fig = curve_figure(rows, title)
-    fig.savefig(png_path, dpi=110)
-    plt.close(fig)
-
-
-def curve_figure(rows: Sequence[dict[str, str]], title: str = "") -> Any:
-    """The learning curves of ``progress.csv`` rows as a matplotlib figure, one panel per
-    metric."""
-    import matplotlib.pyplot as plt
-
-    def series(kind: str, name: str) -> tuple[np.ndarray, np.ndarray]:
-        pairs = [(int(r["step"]), float(r[name])) for r in rows if r["kind"] == kind and r[name]]
-        if not pairs:
-            return np.zeros(0), np.zeros(0)
-        x, y = zip(*pairs, strict=True)
-        return np.asarray(x, dtype=float), np.asarray(y)
-
-    # one panel per metric: agent-agent collisions (a few per episode) and wall and obstacle
-    # hits (thousands for an untrained actor) each on their own axis
-    fig, axes = plt.subplots(2, 3, figsize=(15, 7), sharex=True)
-    panels = [
-        (axes[0, 0], "return_mean", "episode return per agent"),
-        (axes[0, 1], "mean_uncertainty", "M'[eta] (lower is better)"),
-        (axes[0, 2], "coverage", "coverage"),
-        (axes[1, 0], "agent_collisions", "agent-agent collisions per episode"),
-        (axes[1, 1], "obstacle_collisions", "wall and obstacle collisions per episode"),
-        (axes[1, 2], "planner_share", "share of actions that planned"),
-    ]
-    for ax, name, label in panels:
-        x, y = series("train", name)
-        if len(x):
-            ax.plot(x, y, color="0.6", lw=0.8, label="training episodes")
-        x, y = series("eval", name)
-        if len(x):
-            ax.plot(x, y, "o-", color="C0", ms=3, label="held-out, deterministic")
-            if name == "mean_uncertainty":
-                _, ci = series("eval", "mean_uncertainty_ci95")
-                if len(ci) == len(y):
-                    ax.fill_between(x, y - ci, y + ci, color="C0", alpha=0.2, lw=0)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-        if ax.get_lines():
-            ax.legend(fontsize=7)
-    for ax in axes[1]:
-        ax.set_xlabel("agent-steps")
-    x, speed = series("train", "agent_steps_per_s")
-    if len(speed):
-        title = f"{title}\n{speed[-1]:,.0f} agent-steps/s end to end"
-    lines = [w for part in title.split("\n") for w in textwrap.wrap(part, 190) or [""]]
-    fig.suptitle("\n".join(lines), fontsize=8)
-    fig.tight_layout()
-    return fig
 
 
 # ------------------------------------------------------------------------------- main

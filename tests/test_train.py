@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import importlib
 import json
 import shutil
 import subprocess
@@ -155,9 +156,9 @@ def test_resuming_a_finished_run_keeps_its_summary(
     last = rows(out, "train")[-1]
     assert summary["agent_steps_per_s"] == round(float(last["agent_steps_per_s"]), 1) > 0
     assert summary["session_steps"] is None and summary["steps"] == 6000
-    assert {k: v for k, v in summary.items() if k not in train.SESSION_FIGURES} == {
-        k: v for k, v in json.loads(before["summary.json"]).items()
-        if k not in train.SESSION_FIGURES
+    session = _module("run_log").SESSION_FIGURES
+    assert {k: v for k, v in summary.items() if k not in session} == {
+        k: v for k, v in json.loads(before["summary.json"]).items() if k not in session
     }  # fmt: skip
 
 
@@ -232,15 +233,15 @@ def test_the_exported_actor_is_sb3s_deterministic_policy(
 def test_agent_and_wall_collisions_have_their_own_axes() -> None:
     """An untrained actor hits the walls about 2,000 times an episode and the agents meet
     about 0.3 times: on one axis the agents' line lay flat at zero."""
-    train = _train_module()
+    run_log = _module("run_log")
     progress = []
     for step, (agent, walls) in enumerate([(0.3, 2000.0), (0.5, 40.0), (0.2, 3.0)]):
         for kind in ("train", "eval"):
-            row = dict.fromkeys(train.CSV_FIELDS, "")
+            row = dict.fromkeys(run_log.CSV_FIELDS, "")
             row.update(kind=kind, step=str(1000 * step), agent_collisions=str(agent))
             row.update(obstacle_collisions=str(walls), mean_uncertainty="0.5")
             progress.append(row)
-    figure = train.curve_figure(progress, "test")
+    figure = run_log.curve_figure(progress, "test")
     axes = {ax.get_ylabel(): ax for ax in figure.axes}
     agents = axes["agent-agent collisions per episode"]
     walls = axes["wall and obstacle collisions per episode"]
@@ -302,13 +303,17 @@ def test_the_script_exits_2_and_a_used_out_folder_is_refused(tmp_path: Path) -> 
     assert (tmp_path / "out" / "notes.txt").read_text() == "mine"
 
 
-def _train_module() -> Any:
+def _module(name: str) -> Any:
+    """A module of ``baselines/`` (``train``, ``run_log``, ...)."""
     sys.path.insert(0, str(BASELINES))
     try:
-        import train
+        return importlib.import_module(name)
     finally:
         sys.path.remove(str(BASELINES))
-    return train
+
+
+def _train_module() -> Any:
+    return _module("train")
 
 
 # ------------------------------------------------------------------------------ RLlib
