@@ -409,7 +409,7 @@ const MAX_CELLS: usize = 1 << 16;
 const MAX_GRID_SIDE: usize = 4096;
 /// Steering limit, rad (excluded: the car must not turn on the spot).
 const MAX_STEERING: f64 = 1.5;
-const MAX_SUBSTEPS: usize = 32;
+pub(crate) const MAX_SUBSTEPS: usize = 32;
 /// Range-sensor rays per observation.
 const MAX_RAYS: usize = 64;
 const MAX_IMAGE_PIXELS: f64 = 16.0e6;

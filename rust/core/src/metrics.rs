@@ -145,6 +145,13 @@ impl Metrics {
     /// end) and returns `sum_c eta_c` there, in cell order. The same arithmetic
     /// as [`Metrics::integrate_cell`], in one pass over the arrays.
     pub fn integrate_all(&mut self, until: u64) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            if let Some(eta_sum) = unsafe { avx2::integrate_all(self, until) } {
+                return eta_sum;
+            }
+        }
         let (instant, tau) = (self.instant, self.tau);
         let mut eta_sum = 0.0;
         let cells = self
@@ -430,6 +437,101 @@ impl Metrics {
     }
 }
 
+/// [`Metrics::integrate_all`] four cells at a time: the same float64
+/// operations in the same order on vectors (a gap of 0 leaving the cell as
+/// it is by a blend instead of a branch), the etas added up one by one in
+/// cell order.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{gap_length, Metrics};
+    use crate::config::MAX_SUBSTEPS;
+    use std::arch::x86_64::*;
+
+    /// `None`, changing nothing, unless every cell's gap to `until` is within
+    /// the decay table (`0 ..= scan_substeps` instants, as at a step end).
+    #[target_feature(enable = "avx,avx2")]
+    pub(super) fn integrate_all(m: &mut Metrics, until: u64) -> Option<f64> {
+        let top = m.gap_decay.len() - 1;
+        let n = m.eta_integral.len();
+        let from = &m.integrated_until[..n];
+        let (whole, vtop, zero) = (
+            n - n % 4,
+            _mm256_set1_epi64x(top as i64),
+            _mm256_setzero_si256(),
+        );
+        let vuntil = _mm256_set1_epi64x(until as i64);
+        let mut outside = zero;
+        for c in (0..whole).step_by(4) {
+            // SAFETY: c + 4 <= n = from.len()
+            let f = unsafe { _mm256_loadu_si256(from.as_ptr().add(c).cast()) };
+            // a gap in 0 ..= top as u64 is exactly one in 0 ..= top as i64
+            let gap = _mm256_sub_epi64(vuntil, f);
+            let bad = _mm256_or_si256(_mm256_cmpgt_epi64(gap, vtop), _mm256_cmpgt_epi64(zero, gap));
+            outside = _mm256_or_si256(outside, bad);
+        }
+        let tail_ok = from[whole..]
+            .iter()
+            .all(|&f| f <= until && until - f <= top as u64);
+        if _mm256_testz_si256(outside, outside) == 0 || top > MAX_SUBSTEPS || !tail_ok {
+            return None;
+        }
+        // gap_length of every gap of the table, as the lanes read it
+        let mut spans = [0.0; MAX_SUBSTEPS + 1];
+        for (g, span) in spans.iter_mut().enumerate().take(top + 1) {
+            *span = gap_length(g as u64, m.instant);
+        }
+        let tau = m.tau;
+        let (vtau, vtwo_tau, vhalf_tau) = (
+            _mm256_set1_pd(tau),
+            _mm256_set1_pd(2.0 * tau),
+            _mm256_set1_pd(0.5 * tau),
+        );
+        let ones = _mm256_set1_pd(1.0);
+        let (decays, spans) = (m.gap_decay.as_ptr(), spans.as_ptr());
+        let (i1, i2) = (&mut m.eta_integral[..n], &mut m.eta_sq_integral[..n]);
+        let (from, decay) = (&mut m.integrated_until[..n], &mut m.decay_until[..n]);
+        let mut eta_sum = 0.0;
+        for c in (0..whole).step_by(4) {
+            // SAFETY: c + 4 <= n, within every array; every gap indexes both
+            // tables (checked above).
+            unsafe {
+                let gap = _mm256_sub_epi64(vuntil, _mm256_loadu_si256(from.as_ptr().add(c).cast()));
+                let factor = _mm256_i64gather_pd::<8>(decays, gap);
+                let span = _mm256_i64gather_pd::<8>(spans, gap);
+                let e0 = _mm256_loadu_pd(decay.as_ptr().add(c));
+                let e1 = _mm256_mul_pd(e0, factor);
+                let drop = _mm256_sub_pd(e0, e1);
+                let a = _mm256_sub_pd(span, _mm256_mul_pd(vtau, drop));
+                let squares = _mm256_sub_pd(_mm256_mul_pd(e0, e0), _mm256_mul_pd(e1, e1));
+                let b = _mm256_add_pd(
+                    _mm256_sub_pd(span, _mm256_mul_pd(vtwo_tau, drop)),
+                    _mm256_mul_pd(vhalf_tau, squares),
+                );
+                // all ones where the gap is 0: the old values stay there
+                let stay = _mm256_castsi256_pd(_mm256_cmpeq_epi64(gap, zero));
+                let p1 = i1.as_mut_ptr().add(c);
+                let old1 = _mm256_loadu_pd(p1);
+                _mm256_storeu_pd(p1, _mm256_blendv_pd(_mm256_add_pd(old1, a), old1, stay));
+                let p2 = i2.as_mut_ptr().add(c);
+                let old2 = _mm256_loadu_pd(p2);
+                _mm256_storeu_pd(p2, _mm256_blendv_pd(_mm256_add_pd(old2, b), old2, stay));
+                let now = _mm256_blendv_pd(e1, e0, stay);
+                _mm256_storeu_pd(decay.as_mut_ptr().add(c), now);
+                _mm256_storeu_si256(from.as_mut_ptr().add(c).cast(), vuntil);
+                let mut etas = [0.0; 4];
+                _mm256_storeu_pd(etas.as_mut_ptr(), _mm256_sub_pd(ones, now));
+                for eta in etas {
+                    eta_sum += eta;
+                }
+            }
+        }
+        for c in whole..n {
+            eta_sum += 1.0 - m.integrate_cell(c, until);
+        }
+        Some(eta_sum)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -550,6 +652,45 @@ mod tests {
             one.integrate_cell(c, 30);
         }
         all.integrate_all(30);
+        assert_eq!(all, one);
+    }
+
+    #[test]
+    fn integrating_all_cells_at_step_ends_matches_one_by_one() {
+        // 23 cells (whole vectors and a tail) scanned at scattered instants,
+        // every gap 0 to 4 at the step ends, some cells never scanned: the
+        // sums and every integral bit for bit as cell by cell.
+        let (cells, substeps) = (23, 4u64);
+        let mut all = Metrics::new(cells, 1, 0, 0.125, substeps as usize, 7.0);
+        let mut one = all.clone();
+        for step in 1..60u64 {
+            for s in 1..=substeps {
+                let until = (step - 1) * substeps + s;
+                for c in (0..cells).filter(|&c| (c as u64 * 7 + until * 3) % 11 < 2 && c % 5 != 0) {
+                    for m in [&mut all, &mut one] {
+                        m.integrate_cell(c, until);
+                        m.mark_scanned(c);
+                    }
+                }
+            }
+            let until = step * substeps;
+            let mut sum = 0.0;
+            for c in 0..cells {
+                sum += 1.0 - one.integrate_cell(c, until);
+            }
+            assert_eq!(
+                all.integrate_all(until).to_bits(),
+                sum.to_bits(),
+                "step {step}"
+            );
+            assert_eq!(all, one, "step {step}");
+        }
+        // a gap past the table: the cell-by-cell path, as one by one
+        let mut sum = 0.0;
+        for c in 0..cells {
+            sum += 1.0 - one.integrate_cell(c, 300);
+        }
+        assert_eq!(all.integrate_all(300).to_bits(), sum.to_bits());
         assert_eq!(all, one);
     }
 
