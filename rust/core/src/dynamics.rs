@@ -10,6 +10,9 @@ use crate::geometry::Vec2;
 
 /// Below this yaw rate (rad/s) the arc is treated as a straight line.
 const STRAIGHT_YAW_RATE: f64 = 1e-12;
+/// The largest turn, rad, from an arc's start at which
+/// [`NearStart::position`] answers.
+pub(crate) const NEAR_TURN: f64 = 1.0 / 64.0;
 
 /// Position in m and heading in rad, wrapped to `(-pi, pi]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -134,6 +137,28 @@ impl Arc {
         )
     }
 
+    /// The arc's positions near its start to within a bound, without a
+    /// `sin_cos` ([`NearStart`]); `None` for a straight arc (whose exact
+    /// positions are as cheap).
+    pub(crate) fn near_start(&self) -> Option<NearStart> {
+        if self.omega.abs() < STRAIGHT_YAW_RATE {
+            return None;
+        }
+        let s = self.start;
+        let radius = self.speed / self.omega;
+        let bound = 1e-12 * (1.0 + radius.abs() + s.x.abs() + s.y.abs());
+        bound.is_finite().then_some(NearStart {
+            x: s.x,
+            y: s.y,
+            theta: s.theta,
+            omega: self.omega,
+            sin0: self.start_sin,
+            cos0: self.start_cos,
+            radius,
+            bound,
+        })
+    }
+
     /// Positions at `spacing, 2 spacing, ..., count spacing` seconds, by rotating
     /// the heading one fixed angle at a time (one `sin_cos` for them all).
     pub fn positions_every(&self, spacing: f64, count: usize) -> impl Iterator<Item = Vec2> + '_ {
@@ -179,6 +204,52 @@ impl Arc {
         } else {
             TAU / self.omega.abs()
         }
+    }
+}
+
+/// A curved arc's position `t` seconds after its start to within
+/// [`NearStart::bound`] on each axis of `Arc::at(t).position()`, while the
+/// turn since the start is small (at most [`NEAR_TURN`] rad).
+///
+/// `at` computes `x + r (sin(theta) - sin(theta_0))` (and the like for `y`)
+/// with the library's `sin_cos`; here `sin(theta) - sin(theta_0)` comes from
+/// the start's sine and cosine and short Taylor series of the turn
+/// `d = theta - theta_0` (`theta` rounded as `at` rounds it). Both differ
+/// from the exact difference by a few 1e-16 (the library's rounding, the
+/// series' remainder below 5e-17 and the rounding of either); the bound
+/// allows 1e-12 per metre of radius and of coordinates, thousands of times
+/// more, so that a free-space test of the bounding box answers as the exact
+/// position would.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct NearStart {
+    x: f64,
+    y: f64,
+    theta: f64,
+    omega: f64,
+    sin0: f64,
+    cos0: f64,
+    radius: f64,
+    /// m, on each axis.
+    pub bound: f64,
+}
+
+impl NearStart {
+    /// The position within the bound, `None` past a small turn.
+    #[inline(always)]
+    pub(crate) fn position(&self, t: f64) -> Option<Vec2> {
+        let theta = self.theta + self.omega * t;
+        let d = theta - self.theta;
+        if d.is_nan() || d.abs() > NEAR_TURN {
+            return None;
+        }
+        let d2 = d * d;
+        // sin(d) and cos(d) - 1, remainders d^7 / 7! and d^8 / 8! (below 5e-17 at 1/64)
+        let sin_d = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)));
+        let cos_d1 = -0.5 * d2 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)));
+        let dsin = self.sin0 * cos_d1 + self.cos0 * sin_d;
+        let dcos = self.cos0 * cos_d1 - self.sin0 * sin_d;
+        let p = Vec2::new(self.x + self.radius * dsin, self.y - self.radius * dcos);
+        (p.x.is_finite() && p.y.is_finite()).then_some(p)
     }
 }
 

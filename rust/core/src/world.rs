@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::{Arc, Control, Pose};
+use crate::dynamics::{Arc, Control, NearStart, Pose};
 use crate::geometry::{Obstacle, Vec2};
 
 /// Smallest advance in m along an arc that passes close to something; the
@@ -60,6 +60,41 @@ impl World {
                 .iter()
                 .zip(&self.bounds)
                 .any(|(o, (c, r))| (p - c).norm() <= r + BOUND_SLACK && o.contains(p))
+    }
+
+    /// [`World::is_free`] of every point within `bound` of `p` on each axis,
+    /// where they all agree and that is cheap to tell: `Some(true)` when the
+    /// box lies inside the area and clear of every obstacle's bounding
+    /// circle, `Some(false)` when it lies beyond a wall, `None` otherwise
+    /// (near a wall or an obstacle, or inside one). Twice the bound is
+    /// tested, against the rounding of the tests themselves.
+    #[inline(always)]
+    fn is_free_within(&self, p: Vec2, bound: f64) -> Option<bool> {
+        let b = 2.0 * bound;
+        if p.x + b < 0.0 || p.x - b > self.width || p.y + b < 0.0 || p.y - b > self.height {
+            return Some(false);
+        }
+        let inside =
+            p.x - b >= 0.0 && p.x + b <= self.width && p.y - b >= 0.0 && p.y + b <= self.height;
+        // the box lies within b * sqrt 2 of p
+        let reach = BOUND_SLACK + 1.5 * b;
+        (inside && self.bounds.iter().all(|(c, r)| (p - c).norm() > r + reach)).then_some(true)
+    }
+
+    /// `is_free(arc.at(t).position())`, from the position within a bound
+    /// where that settles it, and then `None` for the pose when the point is
+    /// free (for the caller to compute if it needs it), else from the exact pose.
+    #[inline(always)]
+    fn probe(&self, arc: &Arc, near: Option<&NearStart>, t: f64) -> (bool, Option<Pose>) {
+        if let Some(near) = near {
+            if let Some(p) = near.position(t) {
+                if let Some(free) = self.is_free_within(p, near.bound) {
+                    return (free, None);
+                }
+            }
+        }
+        let pose = arc.at(t);
+        (self.is_free(pose.position()), Some(pose))
     }
 
     /// True when nothing lies within `reach` of `p`: any motion shorter than
@@ -163,6 +198,7 @@ impl World {
         // the duration.
         let horizon = duration.min(arc.turn_period());
         let (mut free_time, mut pose) = (0.0, start);
+        let near = arc.near_start();
         loop {
             // An advance shorter than the clearance cannot leave free space; once
             // close, creep by MIN_ADVANCE and check.
@@ -173,8 +209,9 @@ impl World {
                 MIN_ADVANCE
             };
             let next = (free_time + advance / speed).min(horizon);
-            let candidate = arc.at(next);
-            if self.is_free(candidate.position()) {
+            let (free, candidate) = self.probe(arc, near.as_ref(), next);
+            if free {
+                let candidate = candidate.unwrap_or_else(|| arc.at(next));
                 if next >= horizon {
                     return Drive {
                         end: if horizon < duration {
@@ -190,15 +227,23 @@ impl World {
                 continue;
             }
             // The boundary lies in (free_time, next): bisect, keeping the free side.
+            // A free midpoint's pose is computed once, at the end, if it was
+            // not on the way (the same pose: `at` is a function of the time).
             let mut blocked_time = next;
+            let mut pose_at_free_time = true;
             for _ in 0..BISECTION_ROUNDS {
                 let mid = 0.5 * (free_time + blocked_time);
-                let mid_pose = arc.at(mid);
-                if self.is_free(mid_pose.position()) {
-                    (free_time, pose) = (mid, mid_pose);
-                } else {
-                    blocked_time = mid;
+                match self.probe(arc, near.as_ref(), mid) {
+                    (true, mid_pose) => {
+                        free_time = mid;
+                        pose_at_free_time = mid_pose.is_some();
+                        pose = mid_pose.unwrap_or(pose);
+                    }
+                    (false, _) => blocked_time = mid,
                 }
+            }
+            if !pose_at_free_time {
+                pose = arc.at(free_time);
             }
             return Drive {
                 end: pose,
@@ -362,6 +407,160 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The march and bisection of `drive_arc` with the exact pose at every
+    /// probe (as it was before the bounded positions).
+    fn exact_drive(w: &World, arc: &Arc, duration: f64) -> Drive {
+        let (start, speed) = (arc.start(), arc.speed().abs());
+        if w.clear_within(start.position(), speed * duration) {
+            return Drive {
+                end: arc.at(duration),
+                time: duration,
+                blocked: false,
+            };
+        }
+        if !w.is_free(start.position()) {
+            return Drive {
+                end: start,
+                time: 0.0,
+                blocked: true,
+            };
+        }
+        let horizon = duration.min(arc.turn_period());
+        let (mut free_time, mut pose) = (0.0, start);
+        loop {
+            let clearance = w.clearance(pose.position());
+            let advance = if clearance > MIN_ADVANCE {
+                clearance - 0.5 * MIN_ADVANCE
+            } else {
+                MIN_ADVANCE
+            };
+            let next = (free_time + advance / speed).min(horizon);
+            let candidate = arc.at(next);
+            if w.is_free(candidate.position()) {
+                if next >= horizon {
+                    let end = if horizon < duration {
+                        arc.at(duration)
+                    } else {
+                        candidate
+                    };
+                    return Drive {
+                        end,
+                        time: duration,
+                        blocked: false,
+                    };
+                }
+                (free_time, pose) = (next, candidate);
+                continue;
+            }
+            let mut blocked_time = next;
+            for _ in 0..BISECTION_ROUNDS {
+                let mid = 0.5 * (free_time + blocked_time);
+                let mid_pose = arc.at(mid);
+                if w.is_free(mid_pose.position()) {
+                    (free_time, pose) = (mid, mid_pose);
+                } else {
+                    blocked_time = mid;
+                }
+            }
+            return Drive {
+                end: pose,
+                time: free_time,
+                blocked: true,
+            };
+        }
+    }
+
+    #[test]
+    fn drives_are_those_of_the_exact_march() {
+        // Random controls from random poses, then again from where each drive
+        // stopped (against a wall or an obstacle, as cars pushing into them
+        // do), in the open and among the preset's obstacles, forwards and in
+        // reverse, down to tiny steering angles: every drive bit for bit the
+        // exact march's.
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut uniform = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut blocked, mut drives) = (0, 0);
+        for obstacles in [vec![], preset_obstacles()] {
+            let w = World::new(150.0, 100.0, obstacles);
+            for _ in 0..3000 {
+                let mut pose = Pose::new(
+                    150.0 * uniform(),
+                    100.0 * uniform(),
+                    std::f64::consts::TAU * uniform(),
+                );
+                for _ in 0..6 {
+                    let phi = match (uniform() * 4.0) as u32 {
+                        0 => 1e-9 * (uniform() - 0.5),
+                        1 => 1e-4 * (uniform() - 0.5),
+                        _ => 1.2 * (uniform() - 0.5),
+                    };
+                    let control = Control {
+                        v: 7.5 * uniform() - 2.5,
+                        phi,
+                    };
+                    let arc = Arc::new(pose, control, 2.5);
+                    let (fast, exact) = (w.drive_arc(&arc, 0.5), exact_drive(&w, &arc, 0.5));
+                    assert_eq!(
+                        fast.time.to_bits(),
+                        exact.time.to_bits(),
+                        "{pose:?} {control:?}"
+                    );
+                    assert_eq!(fast, exact, "{pose:?} {control:?}");
+                    let bits = |p: Pose| [p.x, p.y, p.theta].map(f64::to_bits);
+                    assert_eq!(bits(fast.end), bits(exact.end));
+                    blocked += usize::from(fast.blocked);
+                    drives += 1;
+                    pose = fast.end;
+                }
+            }
+        }
+        assert!(blocked > drives / 20, "{blocked} of {drives} blocked");
+    }
+
+    #[test]
+    fn near_start_positions_are_within_their_bound() {
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut uniform = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut answered = 0;
+        for k in 0..20_000 {
+            let scale = [1.0, 150.0, 1e6][k % 3];
+            let start = Pose::new(scale * uniform(), scale * uniform(), 7.0 * uniform() - 3.5);
+            let phi = [1.4, 1e-3, 1e-8][k % 5 % 3] * (uniform() - 0.5);
+            let arc = Arc::new(
+                start,
+                Control {
+                    v: 10.0 * uniform() - 3.0,
+                    phi,
+                },
+                2.5,
+            );
+            let Some(near) = arc.near_start() else {
+                continue;
+            };
+            let t = [0.5, 1e-3, 1e-7][k % 7 % 3] * uniform();
+            if let Some(p) = near.position(t) {
+                let exact = arc.at(t).position();
+                // a thousandth of the bound: the bound has that much to spare
+                assert!(
+                    (p - exact).abs().max() <= near.bound * 1e-3,
+                    "{start:?} {phi} {t}"
+                );
+                answered += 1;
+            }
+        }
+        assert!(answered > 10_000, "{answered}");
     }
 
     #[test]
