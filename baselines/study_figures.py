@@ -118,8 +118,8 @@ def series_folder(folder: Path, point: results.Point) -> Path:
 
 class EarlyFigures:
     """The series figures of a study, each drawn while the trials still run, as soon as the
-    groups it reads (:func:`figure_inputs`) have all their trials: the figures then take the
-    cores' idle moments instead of a serial stage after the last trial.
+    groups it reads (:func:`figure_inputs`) have all their trials: the figures then share the
+    cores with the trials instead of running alone, on one core, after the last trial.
 
     ``groups``: every (policy, n_agents, sigma, point) the store will hold when the study
     ends (what :func:`make_figures` then finds: the stored groups and those still to run);
