@@ -188,8 +188,6 @@ class GreedyPolicy(_ScriptedPolicy):
         self.horizon = int(horizon)
 
         def build(config_json: str) -> _core.ScriptedController:
-            return _core.ScriptedController.greedy(
-                config_json, int(horizon), int(samples_per_step)
-            )
+            return _core.ScriptedController.greedy(config_json, int(horizon), int(samples_per_step))
 
         super().__init__(env, agents, seed, build)
