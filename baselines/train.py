@@ -78,6 +78,13 @@ hybrid's gate alone, ``--gate-log-std`` gives the gate its own exploration (docs
 (on the raw observation, ``--features none``, PPO learns far slower here: held-out M'[eta]
 0.50 against 0.38 after 1.5 M agent-steps on the default world).
 
+This file is the script: its options, then :func:`main`, which builds the environments and
+the learner, runs the loop, evaluates, checkpoints and exports. Beside it: ``learners.py`` (SB3's
+PPO and the lean one behind one interface), ``train_loop.py`` (the loop's hooks: log rows,
+held-out evaluations, checkpoints, the summary), ``checkpoints.py`` (the run folder, the
+checkpoints and resume, the seeds, the exported actor's metadata and ``--export``) and
+``run_log.py`` (``progress.csv`` and ``learning_curves.png``).
+
 Needs the ``[train]`` extra (``pip install "coopsearch-env[train]"``: torch,
 stable-baselines3 and matplotlib for the figure, imported before anything runs; tqdm for the
 progress bar, left out without it). Bad options exit with status 2 and a one-line error.
@@ -86,15 +93,12 @@ progress bar, left out without it). Bad options exit with status 2 and a one-lin
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import json
 import math
 import os
 import shlex
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -102,42 +106,25 @@ from typing import Any
 # numpy's evaluation matmuls only adds contention (25x slower on a busy 2-core machine).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np
-from checkpoints import (  # siblings: this folder is on sys.path
-    EVAL_SEED,
-    IMITATION_CHECKPOINT,
-    RunFolder,
-    RunState,
-    Saved,
-    TrainError,
-    actor_metadata,
-    restore_rng,
-    train_seed,
-)
-from checkpoints import TRAIN_SEED_BASE as TRAIN_SEED_BASE  # for evaluate.py and its tests
-from run_log import CSV_FIELDS as CSV_FIELDS  # for evaluate.py's tests
-from run_log import LOSSES, METRICS, ProgressLog, plot_curves
+# siblings (this folder is on sys.path): the run folder, the learners, the loop; the seeds and
+# the log's columns are imported for evaluate.py and its tests, which read them here
+from checkpoints import EVAL_SEED as EVAL_SEED
+from checkpoints import TRAIN_SEED_BASE as TRAIN_SEED_BASE
+from checkpoints import RunFolder, TrainError
+from checkpoints import train_seed as train_seed
+from learners import LeanLearner, Sb3Learner
+from run_log import CSV_FIELDS as CSV_FIELDS
 from script_options import (
     ErrorParser,
-    NoBar,
     config_overrides,
     non_negative_number,
     positive_int,
-    progress_bar,
     require,
 )
+from train_loop import TrainingLoop
 
 from coopsearch_env.config import CoopSearchConfig
-from coopsearch_env.learned import (
-    FEATURES,
-    LearnedPolicy,
-    LearnedWeights,
-    ObsLayout,
-    egocentric_features,
-    load_weights,
-    save_weights,
-)
-from coopsearch_env.vector import CoopSearchVectorEnv
+from coopsearch_env.learned import FEATURES
 
 #: PPO options whose default depends on ``--learner``. SB3's are the reference settings. The
 #: lean learner's are its throughput settings: one epoch of 24 minibatches of 1600 per
@@ -410,7 +397,6 @@ def config_from_args(args: argparse.Namespace) -> CoopSearchConfig:
         raise TrainError(f"--config: {exc}") from None
 
 
-# ------------------------------------------------------------------------------- the model
 #: What training imports (module, what for, the extra that installs it); tqdm (the progress
 #: bar) and tensorboard are used where installed.
 NEEDS = (
@@ -423,655 +409,19 @@ NEEDS = (
 LEAN_NEEDS = tuple(need for need in NEEDS if need[0] != "stable_baselines3")
 
 
-def _import_training(needs: Sequence[tuple[str, str, str]] = NEEDS) -> Any:
-    """torch and stable_baselines3, after every module of ``needs`` imported (else a
-    :class:`TrainError` naming the missing ones and the extra to install)."""
-    require(needs, TrainError)
-    import stable_baselines3
-    import torch
-
-    return torch, stable_baselines3
-
-
-def feature_wrapper(venv: Any, layout: ObsLayout) -> Any:
-    """``venv`` with :func:`coopsearch_env.learned.egocentric_features` appended to every
-    observation (terminal observations included), as the exported actor computes them."""
-    from gymnasium import spaces
-    from stable_baselines3.common.vec_env import VecEnvWrapper
-
-    def augment(obs: np.ndarray) -> np.ndarray:
-        return np.concatenate([obs, egocentric_features(obs, layout)], axis=1)
-
-    class Egocentric(VecEnvWrapper):  # type: ignore[misc]
-        def __init__(self) -> None:
-            base = venv.observation_space
-            extra = np.full(layout.extra_dim, np.inf, dtype=np.float32)
-            space = spaces.Box(
-                np.concatenate([base.low, -extra]), np.concatenate([base.high, extra])
-            )
-            super().__init__(venv, observation_space=space)
-
-        def reset(self) -> np.ndarray:
-            return augment(self.venv.reset())
-
-        def step_wait(self) -> Any:
-            obs, rewards, dones, infos = self.venv.step_wait()
-            for slot in np.flatnonzero(dones):
-                final = infos[slot].get("terminal_observation")
-                if final is not None:
-                    infos[slot]["terminal_observation"] = augment(final[None])[0]
-            return augment(obs), rewards, dones, infos
-
-    return Egocentric()
-
-
-def make_venv(args: argparse.Namespace, config: CoopSearchConfig) -> Any:
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from coopsearch_env.vector import sb3_vec_env
-
-    venv = sb3_vec_env(args.num_envs, num_threads=args.num_threads, config=config)
-    if args.features == "egocentric":
-        venv = feature_wrapper(venv, ObsLayout.from_config(config))
-    if args.normalize_reward or args.normalize_obs:
-        venv = VecNormalize(
-            venv,
-            norm_obs=args.normalize_obs,
-            norm_reward=args.normalize_reward,
-            gamma=args.gamma,
-        )
-    return venv
-
-
-def make_model(args: argparse.Namespace, venv: Any, tensorboard: str | None) -> Any:
-    import torch
-    from stable_baselines3 import PPO
-
-    activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[args.activation]
-    rate: Any = args.learning_rate
-    if args.anneal_lr:
-        from stable_baselines3.common.utils import LinearSchedule
-
-        rate = LinearSchedule(float(args.learning_rate), 0.0, 1.0)
-    return PPO(
-        "MlpPolicy",
-        venv,
-        learning_rate=rate,
-        n_steps=args.n_steps,
-        batch_size=args.batch_size,
-        n_epochs=args.n_epochs,
-        gamma=args.gamma,
-        gae_lambda=args.gae_lambda,
-        clip_range=args.clip_range,
-        ent_coef=args.ent_coef,
-        vf_coef=args.vf_coef,
-        max_grad_norm=args.max_grad_norm,
-        target_kl=args.target_kl,
-        policy_kwargs={
-            "net_arch": {"pi": list(args.net), "vf": list(args.net)},
-            "activation_fn": activation,
-            "log_std_init": args.log_std_init,
-        },
-        tensorboard_log=tensorboard,
-        seed=args.seed,
-        device="cpu",
-        verbose=0,
-    )
-
-
-def export_actor(
-    model: Any,
-    vecnorm: Any,
-    metadata: dict[str, Any],
-    features: str = "none",
-    layout: ObsLayout | None = None,
-) -> LearnedWeights:
-    """The SB3 actor (``mlp_extractor.policy_net`` + ``action_net``) as numpy layers, with
-    the observation features it was trained on."""
-    import torch
-    from stable_baselines3.common.torch_layers import FlattenExtractor
-
-    policy = model.policy
-    if not isinstance(policy.pi_features_extractor, FlattenExtractor) or policy.squash_output:
-        raise TrainError("only MlpPolicy actors (flat features, no squashing) can be exported")
-    weights: list[np.ndarray] = []
-    biases: list[np.ndarray] = []
-    activations: list[str] = []
-    names = {torch.nn.Tanh: "tanh", torch.nn.ReLU: "relu"}
-    for module in [*policy.mlp_extractor.policy_net, policy.action_net]:
-        if isinstance(module, torch.nn.Linear):
-            weights.append(module.weight.detach().cpu().numpy().astype(np.float32).copy())
-            biases.append(module.bias.detach().cpu().numpy().astype(np.float32).copy())
-            activations.append("identity")
-        elif type(module) in names and activations and activations[-1] == "identity":
-            activations[-1] = names[type(module)]
-        else:
-            raise TrainError(f"cannot export layer {module!r}")
-    extra: dict[str, Any] = {}
-    if vecnorm is not None and vecnorm.norm_obs:
-        extra = {
-            "obs_mean": vecnorm.obs_rms.mean.astype(np.float32),
-            "obs_var": vecnorm.obs_rms.var.astype(np.float32),
-            "obs_clip": float(vecnorm.clip_obs),
-            "obs_epsilon": float(vecnorm.epsilon),
-        }
-    mode = "control" if policy.action_space.shape == (2,) else "hybrid"
-    return LearnedWeights(
-        weights=tuple(weights),
-        biases=tuple(biases),
-        activations=tuple(activations),
-        action_mode=mode,
-        metadata=metadata,
-        features=features,
-        layout=layout,
-        **extra,
-    )
-
-
-def evaluate(
-    weights: LearnedWeights,
+def check_batch_size(
+    args: argparse.Namespace,
     config: CoopSearchConfig,
-    episodes: int,
-    num_threads: int | None = None,
-    shield: bool = False,
-) -> dict[str, float]:
-    """The exported actor, deterministic, on held-out episodes ``EVAL_SEED + k``: mean return
-    per agent and the mean of each metric of :data:`METRICS`, with the 95 % CI of M'[eta];
-    ``shield``: through the safety filter, as the policy ships."""
-    venv = CoopSearchVectorEnv(
-        episodes, num_threads=num_threads, autoreset_mode="next_step", copy=False, config=config
-    )
-    policy = LearnedPolicy(venv, weights=weights, shield=shield)
-    obs, _ = venv.reset(seed=[EVAL_SEED + k for k in range(episodes)])
-    returns = np.zeros(episodes)
-    done = np.zeros(episodes, dtype=bool)
-    found: dict[str, np.ndarray] = {m: np.full(episodes, np.nan) for m in METRICS}
-    while not done.all():
-        obs, rewards, _, _, infos = venv.step(policy.act(obs))
-        live = ~done
-        returns[live] += rewards[live].mean(axis=1)
-        ended = infos["_episode"] & live
-        for name in METRICS:
-            found[name][ended] = infos["episode"][name][ended]
-        done |= ended
-    venv.close()
-    result = {name: float(np.mean(values)) for name, values in found.items()}
-    result["return_mean"] = float(returns.mean())
-    spread = float(np.std(found["mean_uncertainty"], ddof=1)) if episodes > 1 else 0.0
-    result["mean_uncertainty_ci95"] = 1.96 * spread / math.sqrt(episodes)
-    result["episodes"] = float(episodes)
-    return result
-
-
-# ------------------------------------------------------------------------------- the run
-class Trainer:
-    """One run: the model, its environments, the log, checkpoints and evaluations."""
-
-    def __init__(self, args: argparse.Namespace, argv: Sequence[str]) -> None:
-        self.args = args
-        self.out: Path = args.out
-        self.config = config_from_args(args)
-        self.members = suite_configs(self.config) if args.suite else [("", self.config)]
-        self.slots = args.num_envs * sum(c.n_agents for _, c in self.members)
-        rollout = self.slots * args.n_steps
-        if rollout % args.batch_size:
-            raise TrainError(
-                f"--batch-size {args.batch_size} must divide the rollout, --num-envs x agents "
-                f"x --n-steps = {args.num_envs} x {self.config.n_agents} x {args.n_steps} = "
-                f"{rollout}"
-            )
-        self.aligned = not self.config.terminate_on_all_detected
-        self.run_folder = RunFolder(self.out, "python baselines/train.py " + shlex.join(argv))
-        self.log = ProgressLog(self.out / "progress.csv")
-        self.state = RunState()
-        self.wall_base = 0.0
-        self.process_start = time.perf_counter()
-        self.session_start = self.process_start  # of the training loop, set in run()
-        self.session_steps = 0
-        self.timings = {"rollout_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
-        self.stopped = False
-        self.model: Any = None
-        self.venv: Any = None
-        self.base_env: Any = None
-        self.bar: Any = NoBar()
-
-    @property
-    def command(self) -> str:
-        return self.run_folder.command
-
-    def prepare(self) -> bool:
-        """Create or check the output folder; True if resuming from a checkpoint."""
-        return self.run_folder.prepare(self.args, self.config)
-
-    # -------------------------------------------------------------------- setup
-    def setup(self, resume: bool) -> None:
-        torch, _ = _import_training()
-        from stable_baselines3 import PPO
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        torch.set_num_threads(self.args.torch_threads)
-        tensorboard = None
-        if importlib.util.find_spec("tensorboard") is not None:
-            tensorboard = str(self.out / "tb")
-        self.venv = make_venv(self.args, self.config)
-        self.base_env = self.venv.venv if isinstance(self.venv, VecNormalize) else self.venv
-        if resume:
-            saved = self._load_run_state()
-            if isinstance(self.venv, VecNormalize):
-                self.venv = VecNormalize.load(str(saved.folder / "vecnormalize.pkl"), self.base_env)
-            self.model = PPO.load(
-                saved.folder / "model.zip", env=self.venv, device="cpu", tensorboard_log=tensorboard
-            )
-            self._resume_from(saved.rng)
-        else:
-            self.model = make_model(self.args, self.venv, tensorboard)
-            self._start_fresh()
-
-    def _load_run_state(self) -> Saved:
-        """The latest checkpoint; the run's own state restored."""
-        saved = self.run_folder.load()
-        self.state = saved.state
-        self.wall_base = self.state.wall_s
-        return saved
-
-    def _resume_from(self, rng: dict[str, Any]) -> None:
-        """After the learner is loaded: the log cut at the checkpoint, fresh episodes seeded
-        from it, the random state as it was."""
-        self.log.cut(self.state.step)
-        self._restart_envs(reset_stats=False)
-        restore_rng(rng)
-        print(f"resuming {self.out} from step {self.state.step:,}", flush=True)
-
-    def _start_fresh(self) -> None:
-        self._restart_envs(reset_stats=True)
-        self.log.start()
-
-    def _restart_envs(self, reset_stats: bool) -> None:
-        """Every training sub-environment at a fresh episode seeded from (seed, checkpoint)."""
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        self.base_env.seed(train_seed(self.args.seed, self.state.checkpoint))
-        if isinstance(self.venv, VecNormalize):
-            if reset_stats:
-                obs = self.venv.reset()  # updates the statistics, as every reset does
-            else:
-                # a resumed run: the statistics were saved after this very reset
-                raw = self.base_env.reset()
-                self.venv.old_obs = raw
-                self.venv.returns = np.zeros(self.venv.num_envs)
-                obs = self.venv.normalize_obs(raw)
-        else:
-            obs = self.venv.reset()
-        self.model._last_obs = obs
-        self.model._last_episode_starts = np.ones(self.slots, dtype=bool)
-
-    # -------------------------------------------------------------------- training
-    def run(self) -> None:
-        total = self.args.total_steps
-        self.episodes: list[tuple[float, dict[str, float]]] = []
-        self.returns: list[float] = []
-        self.mark = self.session_start = time.perf_counter()
-        self.next_eval = (self.state.step // self.args.eval_every + 1) * self.args.eval_every
-        if self.state.checkpoint == 0:
-            self.next_eval = 0  # evaluate the untrained actor too
-        self.pending: dict[str, Any] | None = None
-        self.bar = progress_bar(
-            total,
-            "step",
-            enabled=self.args.progress,
-            initial=self.state.step,
-            unit_scale=True,
-            smoothing=0.05,
+    members: Sequence[tuple[str, CoopSearchConfig]],
+) -> None:
+    """``--batch-size`` must divide the rollout (every member's agents, every step)."""
+    rollout = args.num_envs * sum(c.n_agents for _, c in members) * args.n_steps
+    if rollout % args.batch_size:
+        raise TrainError(
+            f"--batch-size {args.batch_size} must divide the rollout, --num-envs x agents "
+            f"x --n-steps = {args.num_envs} x {config.n_agents} x {args.n_steps} = "
+            f"{rollout}"
         )
-        try:
-            if self.model.num_timesteps < total:
-                self._learn(total)
-        finally:
-            self.bar.close()
-        self.timings["update_s"] += time.perf_counter() - self.mark
-        self._write_pending()
-        if self.stopped:
-            print(
-                f"stopped at the checkpoint of step {self.state.step:,} (--stop-after); "
-                "continue with the same command and --resume",
-                flush=True,
-            )
-            return
-        if self.state.step != self.model.num_timesteps or self.state.checkpoint == 0:
-            self.checkpoint()
-        self.finish()
-
-    def _learn(self, total: int) -> None:
-        """Train up to ``total`` agent-steps (SB3's ``learn`` with the hooks below)."""
-        from stable_baselines3.common.callbacks import BaseCallback
-
-        trainer = self
-
-        class Hooks(BaseCallback):  # type: ignore[misc]
-            def _on_rollout_start(self) -> None:
-                trainer.on_rollout_start()
-
-            def _on_step(self) -> bool:
-                return trainer.on_step(self.locals)
-
-            def _on_rollout_end(self) -> None:
-                trainer.on_rollout_end()
-
-        self.model.learn(
-            total - self.model.num_timesteps,
-            callback=Hooks(),
-            reset_num_timesteps=False,
-            tb_log_name="ppo",
-        )
-
-    def on_rollout_start(self) -> None:
-        now = time.perf_counter()
-        self.timings["update_s"] += now - self.mark
-        self.mark = now
-        self._write_pending()
-        step = self.model.num_timesteps
-        boundary = not self.aligned or (step // self.slots) % self.config.max_steps == 0
-        if step >= self.next_eval and boundary and not self.stopped:
-            self.checkpoint()
-            self.next_eval = (step // self.args.eval_every + 1) * self.args.eval_every
-            if self.args.stop_after is not None and step >= self.args.stop_after:
-                self.stopped = True
-        self.mark = time.perf_counter()
-
-    def on_step(self, local: dict[str, Any]) -> bool:
-        if self.stopped:
-            return False
-        dones = local["dones"]
-        if dones.any():
-            infos = local["infos"]
-            n = self.config.n_agents
-            for slot in np.flatnonzero(dones):
-                info = infos[slot]
-                if "episode" not in info:
-                    continue
-                self.returns.append(float(info["episode"]["r"]))
-                if slot % n == 0:  # the metrics are the sub-environment's, once per episode
-                    self.episodes.append(info["metrics"])
-        self.session_steps += self.slots
-        self.bar.update(self.slots)
-        return True
-
-    def on_rollout_end(self) -> None:
-        now = time.perf_counter()
-        self.timings["rollout_s"] += now - self.mark
-        self.mark = now
-        row: dict[str, Any] = {"kind": "train", "step": self.model.num_timesteps}
-        row["episodes"] = len(self.episodes)
-        if self.episodes:
-            row["return_mean"] = float(np.mean(self.returns))
-            for name in METRICS:
-                row[name] = float(np.mean([m[name] for m in self.episodes]))
-            for name in ("return_mean", *METRICS):
-                self.model.logger.record(f"coopsearch/{name}", row[name])
-        speed = self._speed()
-        self.model.logger.record("coopsearch/agent_steps_per_s", speed)
-        if self.episodes:
-            self.bar.set_postfix(
-                ret=f"{row['return_mean']:.2f}",
-                eta=f"{row['mean_uncertainty']:.3f}",
-                sps=f"{speed:.0f}",
-                refresh=False,
-            )
-        self.episodes, self.returns = [], []
-        self.pending = row
-
-    def _write_pending(self) -> None:
-        """The last rollout's row, with the losses of the update made on it."""
-        row, self.pending = self.pending, None
-        if row is None:
-            return
-        logged = self.model.logger.name_to_value
-        for column, key in LOSSES.items():
-            if key in logged:
-                row[column] = float(logged[key])
-        row.update({k: round(v, 3) for k, v in self.timings.items()})
-        row["agent_steps_per_s"] = round(self._speed(), 1)
-        self._write(row)
-
-    def _speed(self) -> float:
-        return self.session_steps / max(time.perf_counter() - self.session_start, 1e-9)
-
-    def _wall(self) -> float:
-        return self.wall_base + (time.perf_counter() - self.process_start)
-
-    def _write(self, row: dict[str, Any]) -> None:
-        row.setdefault("wall_s", round(self._wall(), 2))
-        self.log.write(row)
-
-    # -------------------------------------------------------------------- checkpoints
-    def metadata(self) -> dict[str, Any]:
-        steps = self.model.num_timesteps
-        wall, imitation = self._wall(), self.state.imitation
-        return actor_metadata(self.args, self.config, self.command, steps, wall, imitation)
-
-    def export_weights(self) -> LearnedWeights:
-        """The actor as numpy layers, with its observation normalisation and features."""
-        return export_actor(
-            self.model,
-            self._vecnorm(),
-            self.metadata(),
-            self.args.features,
-            ObsLayout.from_config(self.config),
-        )
-
-    def save_model(self, folder: Path) -> None:
-        """What a resumed run loads besides ``state.pkl``: SB3's model and VecNormalize."""
-        self.model.save(folder / "model.zip")
-        vecnorm = self._vecnorm()
-        if vecnorm is not None:
-            vecnorm.save(str(folder / "vecnormalize.pkl"))
-
-    def _vecnorm(self) -> Any:
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        return self.venv if isinstance(self.venv, VecNormalize) else None
-
-    def checkpoint(self) -> None:
-        """Evaluate the exported actor, restart the environments, write a checkpoint."""
-        start = time.perf_counter()
-        step = int(self.model.num_timesteps)
-        weights = self.export_weights()
-        args = self.args
-        result = evaluate(weights, self.config, args.eval_episodes, args.num_threads, args.shield)
-        result["step"] = step
-        weights = replace(weights, metadata={**weights.metadata, "evaluation": result})
-        self.state.evaluations.append(result)
-        self.timings["eval_s"] += time.perf_counter() - start
-        row = {"kind": "eval", **result, "eval_s": round(time.perf_counter() - start, 3)}
-        row["episodes"] = int(result["episodes"])
-        self._write(row)
-        for name in ("return_mean", *METRICS):
-            self.model.logger.record(f"eval/{name}", result[name])
-        message = (
-            f"step {step:,}: held-out M'[eta] {result['mean_uncertainty']:.4f} "
-            f"+- {result['mean_uncertainty_ci95']:.4f}, return {result['return_mean']:.3f}, "
-            f"collisions {result['agent_collisions']:.2f} agent / "
-            f"{result['obstacle_collisions']:.2f} obstacle, planner {result['planner_share']:.2f}"
-        )
-        self.bar.write(message)
-        if result["mean_uncertainty"] < self.state.best_value:
-            self.state.best_value = result["mean_uncertainty"]
-            self.state.best_step = step
-            self.run_folder.save_best(weights)
-        # the environments restart here in every run, so that a resumed run is this one
-        self.state.checkpoint += 1
-        self.state.step = step
-        self._restart_envs(reset_stats=True)
-        folder = self.run_folder.new_checkpoint(step)
-        self.save_model(folder)
-        save_weights(folder / "policy.npz", weights)
-        self.state.wall_s = self._wall()
-        self.run_folder.commit(folder, self.state, self.args.keep_checkpoints)
-
-    # -------------------------------------------------------------------- the end
-    def finish(self) -> None:
-        self.run_folder.copy_final()
-        elapsed = time.perf_counter() - self.session_start
-        speed = self._speed()
-        summary_path = self.out / "summary.json"
-        trained = self.session_steps > 0
-        kept = not trained and summary_path.is_file()  # a finished run, resumed: as it was
-        if not kept:
-            summary: dict[str, Any] = {
-                "steps": int(self.model.num_timesteps),
-                "wall_time_s": round(self.state.wall_s, 1),
-                "session_steps": self.session_steps,
-                "session_s": round(elapsed, 1),
-                "agent_steps_per_s": round(speed, 1),
-                **{k: round(v, 1) for k, v in self.timings.items()},
-                "best_step": self.state.best_step,
-                "best_mean_uncertainty": self.state.best_value,
-                "final_evaluation": self.state.evaluations[-1] if self.state.evaluations else None,
-                "command": self.command,
-            }
-            if not trained:  # a finished run whose summary was never written: from its log
-                summary.update(self.log.last_session())
-            summary_path.write_text(json.dumps(summary, indent=2) + "\n")
-            plot_curves(self.out / "progress.csv", self.out / "learning_curves.png", self.command)
-        self.run_folder.export(self.args.export, self.args.export_which)
-        if not trained:
-            what = (
-                f"{summary_path.name} and learning_curves.png are as the run left them"
-                if kept
-                else f"wrote {summary_path.name} from its log, which its last session did not"
-            )
-            print(
-                f"{self.out} is finished ({self.model.num_timesteps:,} agent-steps); nothing to "
-                f"train, {what}",
-                flush=True,
-            )
-            return
-        print(
-            f"trained {self.model.num_timesteps:,} agent-steps ({self.session_steps:,} in this "
-            f"session, {elapsed:.1f} s): {speed:,.0f} agent-steps/s end to end (rollouts "
-            f"{self.timings['rollout_s']:.1f} s, updates {self.timings['update_s']:.1f} s, "
-            f"evaluations and checkpoints {self.timings['eval_s']:.1f} s); "
-            f"best held-out M'[eta] {self.state.best_value:.4f} at step {self.state.best_step:,}",
-            flush=True,
-        )
-
-
-def lean_settings(args: argparse.Namespace) -> Any:
-    """The PPO options of ``args`` as :class:`ppo.PPOSettings`."""
-    from ppo import PPOSettings
-
-    names = [name for name in PPOSettings.__dataclass_fields__ if name != "net"]
-    return PPOSettings(**{name: getattr(args, name) for name in names}, net=tuple(args.net))
-
-
-class LeanTrainer(Trainer):
-    """The run with ``--learner lean``: :class:`ppo.LeanPPO` instead of SB3's PPO, with the
-    same options, log, evaluations, checkpoints (``learner.pt`` instead of ``model.zip``)
-    and exports."""
-
-    def setup(self, resume: bool) -> None:
-        require(LEAN_NEEDS, TrainError)
-        import torch
-        from ppo import EnvMix, LeanPPO
-
-        torch.set_num_threads(self.args.torch_threads)
-        args = self.args
-        settings = lean_settings(args)
-        envs = [
-            CoopSearchVectorEnv(
-                args.num_envs,
-                num_threads=args.num_threads,
-                autoreset_mode="same_step",
-                copy=False,
-                config=config,
-            )
-            for _, config in self.members
-        ]
-        try:
-            self.model = LeanPPO(EnvMix(envs, shield=args.shield), settings, args.seed)
-            if args.init_from is not None and not resume:
-                self.model.init_actor(load_weights(args.init_from), args.gate_bias)
-        except (ValueError, OSError) as exc:
-            raise TrainError(f"{exc}") from None
-        if args.imitate and not resume:
-            self.state.imitation = self._imitate()
-        if resume:
-            saved = self._load_run_state()
-            state = torch.load(
-                saved.folder / "learner.pt", map_location=self.model.device, weights_only=False
-            )
-            self.model.load_state_dict(state)
-            self._resume_from(saved.rng)
-        else:
-            self._start_fresh()
-
-    def _imitate(self) -> dict[str, Any]:
-        """The actor cloned from IDC's demonstrations (``--imitate``); what was done."""
-        from imitation import clone_actor, planner_demonstrations
-
-        args, start = self.args, time.perf_counter()
-        configs = [config for _, config in self.members]
-        seed = train_seed(args.seed, IMITATION_CHECKPOINT)
-        obs, actions = planner_demonstrations(
-            configs, args.num_envs, args.imitate, seed, args.num_threads
-        )
-        collected = time.perf_counter() - start
-        losses = clone_actor(self.model, obs, actions, args.imitate_epochs, args.imitate_lr)
-        done = {
-            "demonstrations": len(obs),
-            "collect_s": round(collected, 1),
-            "fit_s": round(time.perf_counter() - start - collected, 1),
-            "first_loss": round(losses[0], 5),
-            "last_loss": round(losses[-1], 5),
-        }
-        print(
-            f"cloned IDC: {len(obs):,} demonstrations in {done['collect_s']} s, "
-            f"{len(losses)} epochs in {done['fit_s']} s, loss {losses[0]:.4f} -> "
-            f"{losses[-1]:.4f}",
-            flush=True,
-        )
-        return done
-
-    def _restart_envs(self, reset_stats: bool) -> None:
-        self.model.reset(train_seed(self.args.seed, self.state.checkpoint), reset_stats)
-
-    def _learn(self, total: int) -> None:
-        """Rollouts and updates up to ``total``, calling the hooks the SB3 run calls."""
-        rollout = self.model.slots * self.args.n_steps
-        while self.model.num_timesteps < total:
-            self.on_rollout_start()
-            if self.stopped:
-                return
-            returns, episodes = self.model.collect()
-            self.returns += returns
-            self.episodes += episodes
-            self.session_steps += rollout
-            self.bar.update(rollout)
-            self.on_rollout_end()
-            rate = self.args.learning_rate
-            if self.args.anneal_lr:  # SB3's linear schedule: the fraction of steps left
-                rate *= 1.0 - self.model.num_timesteps / total
-            warming = self.model.num_timesteps <= self.args.critic_warmup * rollout
-            self.model.update(rate, critic_only=warming)
-
-    def export_weights(self) -> LearnedWeights:
-        return self.model.export(self.metadata())
-
-    def save_model(self, folder: Path) -> None:
-        import torch
-
-        torch.save(self.model.state_dict(), folder / "learner.pt")
-
-    def finish(self) -> None:
-        super().finish()
-        parts = self.model.timings
-        if self.session_steps:
-            print(
-                "lean PPO, this session: env (stepping, features, normalisation) "
-                f"{parts['env_s']:.1f} s, inference {parts['inference_s']:.1f} s, update "
-                f"{parts['update_s']:.1f} s, on {self.model.device}",
-                flush=True,
-            )
 
 
 # ------------------------------------------------------------------------------- main
@@ -1079,22 +429,41 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = parse_args(argv)
-        trainer = (LeanTrainer if args.learner == "lean" else Trainer)(args, argv)
+        started = time.perf_counter()  # the run's wall time counts its setup
+        config = config_from_args(args)
+        members = suite_configs(config) if args.suite else [("", config)]
+        check_batch_size(args, config, members)
         # after bad options, before the output folder is made
-        if args.learner == "lean":
-            require(LEAN_NEEDS, TrainError)
-        else:
-            _import_training()
-        resume = trainer.prepare()
-        trainer.setup(resume)
+        require(LEAN_NEEDS if args.learner == "lean" else NEEDS, TrainError)
+        run = RunFolder(args.out, "python baselines/train.py " + shlex.join(argv))
+        saved = run.load() if run.prepare(args, config) else None  # the checkpoint to resume
+        # the environments and the learner, new or as the checkpoint left them
+        learner = LeanLearner(args, members) if args.learner == "lean" else Sb3Learner(args, config)
+        learner.setup(run.out, saved.folder if saved else None)
+        loop = TrainingLoop(args, config, run, learner, started)
+        loop.start(saved)
     except TrainError as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
     try:
-        trainer.run()
+        # rollouts and updates; an evaluation and a checkpoint every --eval-every agent-steps
+        loop.train()
+        if loop.stopped:
+            print(
+                f"stopped at the checkpoint of step {loop.state.step:,} (--stop-after); "
+                "continue with the same command and --resume",
+                flush=True,
+            )
+            return 0
+        if loop.unsaved():  # the last steps are evaluated and checkpointed too
+            loop.checkpoint()
+        run.copy_final()  # policy.npz
+        loop.summarise()  # summary.json, learning_curves.png
+        run.export(args.export, args.export_which)
+        loop.report()
     except KeyboardInterrupt:
         print(
-            f"\ninterrupted; the latest checkpoint is step {trainer.state.step:,}: run the "
+            f"\ninterrupted; the latest checkpoint is step {loop.state.step:,}: run the "
             "same command with --resume to continue",
             file=sys.stderr,
         )

@@ -49,8 +49,11 @@ BASELINES = Path(__file__).resolve().parent
 if str(BASELINES) not in sys.path:
     sys.path.insert(0, str(BASELINES))
 
+import learners  # noqa: E402
 import train  # noqa: E402
-from script_options import positive_int  # noqa: E402
+from script_options import positive_int, require  # noqa: E402
+
+from coopsearch_env.learned import ObsLayout  # noqa: E402
 
 
 def supersuit_venv(args: argparse.Namespace, config: Any, cpus: int) -> Any:
@@ -83,7 +86,7 @@ def supersuit_venv(args: argparse.Namespace, config: Any, cpus: int) -> Any:
     venv = ss.concat_vec_envs_v1(venv, args.num_envs, num_cpus=cpus, base_class="stable_baselines3")
     venv = VecMonitor(Seedable(venv))
     if args.features == "egocentric":
-        venv = train.feature_wrapper(venv, train.ObsLayout.from_config(config))
+        venv = learners.feature_wrapper(venv, ObsLayout.from_config(config))
     if args.normalize_reward or args.normalize_obs:
         venv = VecNormalize(
             venv, norm_obs=args.normalize_obs, norm_reward=args.normalize_reward, gamma=args.gamma
@@ -114,7 +117,7 @@ def measure(args: argparse.Namespace, venv: Any, seconds: float) -> dict[str, fl
             return out
 
     venv = Timed(venv)
-    model = train.make_model(args, venv, None)
+    model = learners.make_model(args, venv, None)
     marks: list[tuple[float, int]] = []
     phases = {"rollout": 0.0}
     env_at: list[float] = []  # the env's seconds at each rollout start
@@ -162,7 +165,7 @@ def measure_lean(args: argparse.Namespace, config: Any, seconds: float) -> dict[
         copy=False,
         config=config,
     )
-    learner = LeanPPO(env, train.lean_settings(args), args.seed)
+    learner = LeanPPO(env, learners.lean_settings(args), args.seed)
     learner.reset(train.train_seed(args.seed, 0))
     start, iterations = time.perf_counter(), 0
     while iterations == 0 or time.perf_counter() - start < seconds:
@@ -215,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         needs = [m for m in train.NEEDS if m[0] != "matplotlib"]  # no figure here
         if args.supersuit_cpus:
             needs.append(("supersuit", "the SuperSuit variants", "[train]"))
-        torch, _ = train._import_training(needs)
+        require(needs, train.TrainError)
+        import torch
     except train.TrainError as exc:
         print(f"train_speed.py: error: {exc}", file=sys.stderr)
         return 2
@@ -244,7 +248,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"round {number + 1} of {args.rounds}", flush=True)
         if args.lean:
             record("lean PPO, vector env", measure_lean(lean_args, config, args.seconds))
-        record("vector (SB3 adapter)", measure(args, train.make_venv(args, config), args.seconds))
+        record(
+            "vector (SB3 adapter)", measure(args, learners.make_venv(args, config), args.seconds)
+        )
         for cpus in args.supersuit_cpus:
             venv = supersuit_venv(args, config, cpus)
             record(f"SuperSuit, num_cpus={cpus}", measure(args, venv, args.seconds))

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from helpers import BASELINES, TESTS, run_script
 
-from coopsearch_env.learned import LearnedPolicy, egocentric_features, load_weights
+from coopsearch_env.learned import LearnedPolicy, ObsLayout, egocentric_features, load_weights
 from coopsearch_env.vector import CoopSearchVectorEnv
 
 pytest.importorskip("torch")
@@ -198,7 +198,7 @@ def test_a_trained_control_actor_never_plans(trained: Path) -> None:
 def test_the_exported_actor_is_sb3s_deterministic_policy(
     tmp_path: Path, mode: str, extra: list[str]
 ) -> None:
-    train = _train_module()
+    train, learners = _train_module(), _module("learners")
     import torch
 
     args = train.parse_args(
@@ -207,13 +207,13 @@ def test_the_exported_actor_is_sb3s_deterministic_policy(
          *extra]
     )  # fmt: skip
     config = train.config_from_args(args)
-    venv = train.make_venv(args, config)
-    model = train.make_model(args, venv, None)
+    venv = learners.make_venv(args, config)
+    model = learners.make_model(args, venv, None)
     torch.set_num_threads(1)
     model.learn(2 * 6 * 16)  # weights and statistics away from their initial values
     vecnorm = venv if args.normalize_obs else None
-    layout = train.ObsLayout.from_config(config)
-    weights = train.export_actor(model, vecnorm, {"command": "test"}, args.features, layout)
+    layout = ObsLayout.from_config(config)
+    weights = learners.export_actor(model, vecnorm, {"command": "test"}, args.features, layout)
     assert weights.action_mode == mode and weights.obs_dim == 269
     assert weights.activations == (args.activation, args.activation, "identity")
     rng = np.random.default_rng(0)
