@@ -216,9 +216,28 @@ pub fn state_bounds(sim: &Simulator) -> (Vec<f32>, Vec<f32>) {
     (low, high)
 }
 
-fn push_pose(sim: &Simulator, agent: usize, out: &mut impl Extend<f32>) {
+/// A heading's bits, cosine and sine as the parts write them.
+fn heading_of(theta: f64) -> (u64, f32, f32) {
+    (theta.to_bits(), theta.cos() as f32, theta.sin() as f32)
+}
+
+/// The cosine and sine of heading `theta`, from `known` (the agents' true
+/// headings, [`heading_of`] each) when it is agent `agent`'s there.
+#[inline]
+fn cos_sin(theta: f64, agent: usize, known: &[(u64, f32, f32)]) -> (f32, f32) {
+    match known.get(agent) {
+        Some(&(bits, cos, sin)) if bits == theta.to_bits() => (cos, sin),
+        _ => {
+            let (_, cos, sin) = heading_of(theta);
+            (cos, sin)
+        }
+    }
+}
+
+fn push_pose(sim: &Simulator, agent: usize, known: &[(u64, f32, f32)], out: &mut impl Extend<f32>) {
     let c = sim.config();
     let pose = sim.poses()[agent];
+    let (cos, sin) = cos_sin(pose.theta, agent, known);
     let control = sim.controls()[agent];
     let phi = if c.phi_max > 0.0 {
         control.phi / c.phi_max
@@ -228,8 +247,8 @@ fn push_pose(sim: &Simulator, agent: usize, out: &mut impl Extend<f32>) {
     out.extend([
         (pose.x / c.width).clamp(0.0, 1.0) as f32,
         (pose.y / c.height).clamp(0.0, 1.0) as f32,
-        pose.theta.cos() as f32,
-        pose.theta.sin() as f32,
+        cos,
+        sin,
         (control.v / c.v_max) as f32,
         phi as f32,
     ]);
@@ -240,11 +259,27 @@ fn time_left(sim: &Simulator) -> f32 {
     (1.0 - sim.step_count() as f64 / c.max_steps as f64).max(0.0) as f32
 }
 
-/// Appends `eta` of every cell at `t`, from the cells' last-scan times, as `f32`.
-/// Neighbouring cells are often scanned at the same instant (or never): a run
-/// of equal times reuses the value of its first cell instead of looking it up
-/// again (the same value, as `eta` depends on the time alone).
+/// Appends `eta` of every cell at `t`, from the cells' last-scan times, as `f32`:
+/// a chunk of cells at a time from [`EtaTable::etas_f32`] where it computes
+/// them, else cell by cell, where neighbouring cells are often scanned at
+/// the same instant (or never): a run of equal times reuses the value of its
+/// first cell instead of looking it up again (the same value, as `eta`
+/// depends on the time alone).
 fn push_map_etas(table: &EtaTable, t: f64, last_scan: &[f64], out: &mut impl Extend<f32>) {
+    const CHUNK: usize = 64;
+    let mut etas = [0f32; CHUNK];
+    // the first chunk tells (whether the CPU has the vector path) for them all
+    let chunked = last_scan.chunks(CHUNK).all(|cells| {
+        let etas = &mut etas[..cells.len()];
+        let done = table.etas_f32(t, cells, etas);
+        if done {
+            out.extend(etas.iter().copied());
+        }
+        done
+    });
+    if chunked {
+        return;
+    }
     let Some(&first) = last_scan.first() else {
         return;
     };
@@ -260,25 +295,37 @@ fn push_map_etas(table: &EtaTable, t: f64, last_scan: &[f64], out: &mut impl Ext
 /// Appends agent `agent`'s observation to `out` (a `Vec`, or a [`SliceWriter`]
 /// over an output buffer).
 pub fn write_observation(sim: &Simulator, agent: usize, out: &mut impl Extend<f32>) {
+    write_observation_with(sim, agent, &[], out);
+}
+
+/// [`write_observation`] with the agents' headings from `known` ([`cos_sin`]).
+fn write_observation_with(
+    sim: &Simulator,
+    agent: usize,
+    known: &[(u64, f32, f32)],
+    out: &mut impl Extend<f32>,
+) {
     let c = sim.config();
-    let t = sim.time();
-    push_pose(sim, agent, out);
+    push_pose(sim, agent, known, out);
     let map = sim.agent_map(agent);
-    push_map_etas(sim.eta_table(), t, &map.last_scan, out);
+    push_map_etas(sim.eta_table(), sim.time(), &map.last_scan, out);
     let me = sim.poses()[agent];
     let radius = c.perception_radius().max(f64::MIN_POSITIVE);
     let clip = |v: f64| (v as f32).clamp(-NEIGHBOR_CLIP, NEIGHBOR_CLIP);
     let seen = sim.perceived(agent);
     for slot in 0..c.obs_neighbors {
         match seen.get(slot) {
-            Some(p) => out.extend([
-                1.0,
-                clip((p.pose.x - me.x) / radius),
-                clip((p.pose.y - me.y) / radius),
-                p.pose.theta.cos() as f32,
-                p.pose.theta.sin() as f32,
-                clip(p.speed / c.v_max),
-            ]),
+            Some(p) => {
+                let (cos, sin) = cos_sin(p.pose.theta, p.agent, known);
+                out.extend([
+                    1.0,
+                    clip((p.pose.x - me.x) / radius),
+                    clip((p.pose.y - me.y) / radius),
+                    cos,
+                    sin,
+                    clip(p.speed / c.v_max),
+                ])
+            }
             None => out.extend([0.0; NEIGHBOR_LEN]),
         }
     }
@@ -378,8 +425,9 @@ impl Extend<f32> for SliceWriter<'_> {
 /// Writes every agent's observation, row after row, into `out` (`n * obs_dim`).
 pub fn write_observations(sim: &Simulator, out: &mut [f32]) {
     let mut writer = SliceWriter::new(out);
+    let known: Vec<_> = sim.poses().iter().map(|p| heading_of(p.theta)).collect();
     for i in 0..sim.config().n_agents {
-        write_observation(sim, i, &mut writer);
+        write_observation_with(sim, i, &known, &mut writer);
     }
     debug_assert_eq!(writer.written(), writer.buf.len());
 }
@@ -388,8 +436,9 @@ pub fn write_observations(sim: &Simulator, out: &mut [f32]) {
 pub fn observations(sim: &Simulator) -> Vec<f32> {
     let n = sim.config().n_agents;
     let mut out = Vec::with_capacity(n * obs_dim(sim));
+    let known: Vec<_> = sim.poses().iter().map(|p| heading_of(p.theta)).collect();
     for i in 0..n {
-        write_observation(sim, i, &mut out);
+        write_observation_with(sim, i, &known, &mut out);
     }
     out
 }
@@ -406,7 +455,7 @@ pub fn write_state(sim: &Simulator, out: &mut impl Extend<f32>) {
     let c = sim.config();
     let t = sim.time();
     for i in 0..c.n_agents {
-        push_pose(sim, i, out);
+        push_pose(sim, i, &[], out);
     }
     let map = sim.global_map();
     push_map_etas(sim.eta_table(), t, &map.last_scan, out);
@@ -457,6 +506,35 @@ mod tests {
         }
         push_map_etas(&table, t, &[], &mut got);
         assert_eq!(got.len(), want.len());
+    }
+
+    #[test]
+    fn all_observations_are_each_agents_observation() {
+        // The shared headings of `observations` and
+        // `write_observations` change no bit of any agent's observation, with
+        // and without noise on the perceived headings.
+        for json in [
+            r#"{"n_agents": 6}"#,
+            r#"{"n_agents": 5, "sigma": 0.5, "sigma_heading": 0.1, "map_sharing": "perceived"}"#,
+        ] {
+            let mut sim = Simulator::new(Config::from_json(json).unwrap()).unwrap();
+            sim.reset(4).unwrap();
+            let mut rng = crate::rng::stream(4, crate::rng::Stream::Controls);
+            let n = sim.config().n_agents;
+            let mut buf = vec![0.0; n * obs_dim(&sim)];
+            for _ in 0..120 {
+                let controls = sim.random_controls(&mut rng);
+                sim.step(&controls).unwrap();
+                let mut each = Vec::new();
+                for i in 0..n {
+                    write_observation(&sim, i, &mut each);
+                }
+                write_observations(&sim, &mut buf);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&observations(&sim)), bits(&each));
+                assert_eq!(bits(&buf), bits(&each));
+            }
+        }
     }
 
     #[test]
