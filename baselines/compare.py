@@ -109,6 +109,8 @@ SERIES_POINTS = 200
 RECORD_OPTIONS: dict[str, Any] = {"stride": 4, "size": 360, "fps": 10.0}
 #: What an interruption (Ctrl-C or ``kill``) prints, with exit status 130, in every stage.
 INTERRUPTED = "interrupted: finished trials are saved; run the same command to resume"
+#: The most trials in one chunk of work (fewer when that leaves under 20 chunks per worker).
+CHUNK_TRIALS = 25
 #: Rough CPU microseconds per agent and step of each named policy (measured on one core of
 #: the 2-core machine, 400-step episodes), to hand out the work longest first so that the
 #: workers finish together; a policy not listed counts as the dearest. Only the order of
@@ -557,7 +559,9 @@ def pending_tasks(study: Study, done: set[results.TrialKey], workers: int) -> li
                         seeds[world] = trial_seed(study.seed, n, sigma, trial)
                     todo.setdefault((label, n, sigma, point), []).append((trial, seeds[world]))
     total = sum(len(v) for v in todo.values())
-    size = max(1, min(10, math.ceil(total / (workers * 20))))
+    # 20 chunks per worker at least, for the balance at the end; at most 25 trials: each chunk
+    # costs ~10 ms of its own (the worker's setup, the part file and rows written here)
+    size = max(1, min(CHUNK_TRIALS, math.ceil(total / (workers * 20))))
     chunks: list[Task] = []
     for (label, n, sigma, point), trials in todo.items():
         for k in range(0, len(trials), size):

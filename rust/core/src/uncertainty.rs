@@ -136,86 +136,6 @@ impl EtaTable {
     }
 }
 
-impl EtaTable {
-    /// `eta(t, last) as f32` of every time of `last` into `out` (as long), four
-    /// at a time in AVX2 where the CPU has it; `false` (nothing written) without.
-    pub(crate) fn etas_f32(&self, t: f64, last: &[f64], out: &mut [f32]) -> bool {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
-            unsafe { avx2::etas_f32(self, t, last, out) };
-            return true;
-        }
-        let _ = (t, last, out);
-        false
-    }
-}
-
-/// [`EtaTable::eta`] four times at a time: the same gap, rounding and
-/// closeness test on vectors and the entry gathered from the table, a
-/// never-scanned time giving 1; a group with a time the table does not cover
-/// (off the grid, past the table, not a number) goes through `eta` one by one.
-#[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use super::{EtaTable, NEVER};
-    use std::arch::x86_64::*;
-
-    #[target_feature(enable = "avx,avx2")]
-    pub(super) fn etas_f32(table: &EtaTable, t: f64, last: &[f64], out: &mut [f32]) {
-        let n = last.len().min(out.len());
-        let whole = n - n % 4;
-        let entries = &table.etas[..];
-        let (vt, vinv) = (_mm256_set1_pd(t), _mm256_set1_pd(table.inv_instant));
-        let (half, neg_half, close) = (
-            _mm256_set1_pd(0.5),
-            _mm256_set1_pd(-0.5),
-            _mm256_set1_pd(1e-6),
-        );
-        // below the table's length (at most 2^16): the gap's whole part indexes it
-        let len = _mm256_set1_pd(entries.len() as f64);
-        let (never, one) = (_mm256_set1_pd(NEVER), _mm256_set1_pd(1.0));
-        let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
-        for c in (0..whole).step_by(4) {
-            // SAFETY: c + 4 <= n, within both slices
-            let l = unsafe { _mm256_loadu_pd(last.as_ptr().add(c)) };
-            let is_never = _mm256_cmp_pd::<_CMP_EQ_OQ>(l, never);
-            let gap = _mm256_mul_pd(_mm256_sub_pd(vt, l), vinv);
-            let rounded = _mm256_add_pd(gap, half);
-            let in_table = _mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_GT_OQ>(gap, neg_half),
-                _mm256_cmp_pd::<_CMP_LT_OQ>(rounded, len),
-            );
-            // truncation as `as u32` does it, for values in 0 .. 2^16
-            let g = _mm256_cvttpd_epi32(_mm256_and_pd(rounded, in_table));
-            let off = _mm256_and_pd(_mm256_sub_pd(gap, _mm256_cvtepi32_pd(g)), abs);
-            let fast = _mm256_and_pd(in_table, _mm256_cmp_pd::<_CMP_LE_OQ>(off, close));
-            let ok = _mm256_or_pd(fast, is_never);
-            if _mm256_movemask_pd(ok) != 0b1111 {
-                for k in c..c + 4 {
-                    out[k] = table.eta(t, last[k]) as f32;
-                }
-                continue;
-            }
-            // SAFETY: the gathered indices are below the table's length
-            // (lanes outside it index 0: masked to 0 above)
-            let e = unsafe {
-                _mm256_mask_i32gather_pd::<8>(
-                    one,
-                    entries.as_ptr(),
-                    g,
-                    _mm256_andnot_pd(is_never, fast),
-                )
-            };
-            let v = _mm256_cvtpd_ps(_mm256_blendv_pd(e, one, is_never));
-            // SAFETY: c + 4 <= n = at most out.len()
-            unsafe { _mm_storeu_ps(out.as_mut_ptr().add(c), v) };
-        }
-        for k in whole..n {
-            out[k] = table.eta(t, last[k]) as f32;
-        }
-    }
-}
-
 /// Last-scan times of every cell of a grid: the global map or one agent's `U_i`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScanMap {
@@ -307,42 +227,6 @@ mod tests {
         for g in [(1u64 << 32) - 1, 1 << 32, 1 << 40] {
             let t = g as f64 * 1e-3;
             assert_eq!(long.eta(t, 0.0), eta(t, 0.0, 1e3), "{g}");
-        }
-    }
-
-    #[test]
-    fn vector_etas_are_the_tables() {
-        // Times on the grid, off it, never, NaN, infinite, past the table,
-        // after t and -0.0, in groups of four mixing them and a tail: each
-        // the value of `eta` as f32 (where the CPU has the vector path).
-        for (h, tau) in [(0.125, 10.0), (0.1, 3.0), (1e-3, 1e3)] {
-            let table = EtaTable::new(h, tau);
-            let t = 1234.0 * h;
-            let mut last: Vec<f64> = (0..=1300).map(|g| t - g as f64 * h).collect();
-            last.extend([
-                NEVER,
-                f64::NAN,
-                f64::INFINITY,
-                -0.0,
-                0.0,
-                t + h,
-                t + 0.3 * h,
-            ]);
-            last.extend([t - 1e5 * h, t - 7e4 * h, -1e300, t - 0.5 * h, t - 1e-9]);
-            let mut x = 0x9E37_79B9_7F4A_7C15u64;
-            for _ in 0..4000 {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                last.push(last[(x % last.len() as u64) as usize]);
-            }
-            let mut out = vec![0f32; last.len()];
-            if !table.etas_f32(t, &last, &mut out) {
-                continue;
-            }
-            for (l, o) in last.iter().zip(&out) {
-                assert_eq!(o.to_bits(), (table.eta(t, *l) as f32).to_bits(), "{l} {h}");
-            }
         }
     }
 
