@@ -259,27 +259,11 @@ fn time_left(sim: &Simulator) -> f32 {
     (1.0 - sim.step_count() as f64 / c.max_steps as f64).max(0.0) as f32
 }
 
-/// Appends `eta` of every cell at `t`, from the cells' last-scan times, as `f32`:
-/// a chunk of cells at a time from [`EtaTable::etas_f32`] where it computes
-/// them, else cell by cell, where neighbouring cells are often scanned at
-/// the same instant (or never): a run of equal times reuses the value of its
-/// first cell instead of looking it up again (the same value, as `eta`
-/// depends on the time alone).
+/// Appends `eta` of every cell at `t`, from the cells' last-scan times, as `f32`.
+/// Neighbouring cells are often scanned at the same instant (or never): a run
+/// of equal times reuses the value of its first cell instead of looking it up
+/// again (the same value, as `eta` depends on the time alone).
 fn push_map_etas(table: &EtaTable, t: f64, last_scan: &[f64], out: &mut impl Extend<f32>) {
-    const CHUNK: usize = 64;
-    let mut etas = [0f32; CHUNK];
-    // the first chunk tells (whether the CPU has the vector path) for them all
-    let chunked = last_scan.chunks(CHUNK).all(|cells| {
-        let etas = &mut etas[..cells.len()];
-        let done = table.etas_f32(t, cells, etas);
-        if done {
-            out.extend(etas.iter().copied());
-        }
-        done
-    });
-    if chunked {
-        return;
-    }
     let Some(&first) = last_scan.first() else {
         return;
     };
