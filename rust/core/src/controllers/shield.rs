@@ -23,6 +23,10 @@ const STEERS: [f64; 9] = [-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0];
 /// Speeds of the fallback list besides the asked one, normalised: top, half
 /// and the slowest (`v_min`, a stop without reverse).
 const SPEEDS: [f64; 3] = [1.0, 0.0, -1.0];
+/// Room, m, beyond one step and a full-lock circle's diameter, that makes any
+/// control safe without checking it: far above the checks' own margins
+/// (0.1 m at the edges, 0.15 m for live circles).
+const FAR_MARGIN: f64 = 1.0;
 
 /// The safety filter of one config's car (see the module docs).
 #[derive(Debug, Clone)]
@@ -31,6 +35,7 @@ pub struct Shield {
     v_min: f64,
     v_max: f64,
     phi_max: f64,
+    dt: f64,
     /// Normalised candidates of the current decision, nearest first.
     candidates: Vec<(f64, [f64; 2])>,
 }
@@ -42,6 +47,7 @@ impl Shield {
             v_min: config.v_min,
             v_max: config.v_max,
             phi_max: config.phi_max,
+            dt: config.dt,
             candidates: Vec::with_capacity(STEERS.len() * (SPEEDS.len() + 1) + 4),
         }
     }
@@ -62,7 +68,15 @@ impl Shield {
     /// `wanted`, or `None` when `wanted` is safe and is kept as it is.
     pub fn safe(&mut self, pose: Pose, wanted: [f64; 2]) -> Option<[f64; 2]> {
         let wanted = wanted.map(|a| a.clamp(-1.0, 1.0));
-        if self.checker.is_safe(pose, self.control(wanted), 1, 1) {
+        let control = self.control(wanted);
+        // Far from everything a step ends within |v| dt of the pose and its
+        // circle within one diameter of that: safe, as the checks would find
+        // (most steps of an episode; the checks are the filter's cost).
+        let reach = control.v.abs() * self.dt + 2.0 * self.checker.radius() + FAR_MARGIN;
+        if reach.is_finite() && self.checker.world().clearance(pose.position()) >= reach {
+            return None;
+        }
+        if self.checker.is_safe(pose, control, 1, 1) {
             return None;
         }
         self.candidates.clear();
@@ -178,6 +192,31 @@ mod tests {
         assert!(chosen[1] != 0.0, "it steers: {chosen:?}");
         let control = s.control(chosen);
         assert!(s.checker.is_safe(pose, control, 1, 1));
+    }
+
+    #[test]
+    fn the_far_test_agrees_with_the_checks() {
+        // wherever the shortcut keeps a control, the full checks keep it too
+        let mut s = shield();
+        let mut kept = 0;
+        for k in 0..4000 {
+            let (x, y) = (1.0 + (k % 80) as f64 * 1.86, 1.0 + (k / 80) as f64 * 1.96);
+            let pose = Pose::new(x, y, k as f64 * 0.37);
+            let wanted = [
+                ((k * 7) % 21) as f64 / 10.0 - 1.0,
+                ((k * 3) % 21) as f64 / 10.0 - 1.0,
+            ];
+            let control = s.control(wanted);
+            let reach = control.v.abs() * s.dt + 2.0 * s.checker.radius() + FAR_MARGIN;
+            if s.checker.world().clearance(pose.position()) >= reach {
+                kept += 1;
+                assert!(
+                    s.checker.is_safe(pose, control, 1, 1),
+                    "{pose:?} {wanted:?}"
+                );
+            }
+        }
+        assert!(kept > 1000);
     }
 
     #[test]
