@@ -37,21 +37,14 @@ from typing import Any
 
 from coopsearch_env.config import CoopSearchConfig
 
-# the option types and parser of the scripts beside this one (the same rules for the same options)
+# the option types and parser of the scripts beside this one (the same rules for the same options),
+# and train.py's list of the episode metrics it logs (here per iteration, from the last infos)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_log import METRICS
 from script_options import ErrorParser, config_overrides, require
 from script_options import non_negative_number as _number
 from script_options import positive_int as _positive
 
-#: Episode metrics logged per iteration (from the last step's infos).
-METRICS = (
-    "mean_uncertainty",
-    "agent_collisions",
-    "obstacle_collisions",
-    "coverage",
-    "targets_detected",
-    "planner_share",
-)
 #: What the script imports (module, what for, what installs it).
 NEEDS = (
     ("ray.rllib.algorithms.ppo", "RLlib's PPO", "ray[rllib]"),
