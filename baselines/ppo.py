@@ -517,12 +517,13 @@ class LeanPPO:
         self._returns[:] = 0.0
 
     # -------------------------------------------------------------------- rollout
-    def _rollout_actor(self) -> _core.LearnedActor | None:
-        """The actor's current weights in the core's MLP (one fixed summation order, AVX2),
-        its head scaled down by :data:`_HEAD_SCALE` (a power of two: exact) so that the
-        core's clip to ``[-1, 1]`` leaves the Gaussian's mean alone; ``None`` where the core
-        refuses the weights (beyond its limits), and the rollout runs torch's actor."""
-        linears = [m for m in self.net.actor if isinstance(m, nn.Linear)] + [self.net.action_head]
+    def _in_core(self, hidden: nn.Sequential, head: nn.Linear) -> _core.LearnedActor | None:
+        """A network's current weights (``hidden`` layers, then ``head``) in the core's MLP
+        (one fixed summation order, AVX2, the rows shared among rayon's threads), its head
+        divided by :data:`_HEAD_SCALE` (a power of two: exact) so that the core's clip to
+        ``[-1, 1]`` leaves the outputs alone; ``None`` where the core refuses the weights
+        (beyond its limits), and torch runs the network."""
+        linears = [m for m in hidden if isinstance(m, nn.Linear)] + [head]
         weights = [m.weight.detach().cpu().numpy().astype(np.float32) for m in linears]
         biases = [m.bias.detach().cpu().numpy().astype(np.float32) for m in linears]
         weights[-1] = weights[-1] / np.float32(_HEAD_SCALE)
@@ -533,14 +534,23 @@ class LeanPPO:
         except ValueError:
             return None
 
+    @staticmethod
+    def _core_outputs(network: _core.LearnedActor | None, x: np.ndarray) -> np.ndarray | None:
+        """The core network's outputs of the rows ``x`` scaled back, or ``None`` where it has
+        none or one of them reaches the scaled head's limit (torch computes those)."""
+        if network is None:
+            return None
+        out = network.forward(x)
+        if not float(np.max(np.abs(out), initial=0.0)) < 1.0:
+            return None
+        out *= np.float32(_HEAD_SCALE)
+        return out
+
     def _mean(self, actor: _core.LearnedActor | None, x: np.ndarray) -> np.ndarray:
-        """The Gaussian's mean ``(slots, action_dim)`` of the inputs ``x``: the core's, or
-        torch's where a mean reaches the scaled head's limit (or the core has no actor)."""
-        if actor is not None:
-            mean = actor.forward(x)
-            if float(np.max(np.abs(mean))) < 1.0:
-                mean *= np.float32(_HEAD_SCALE)
-                return mean
+        """The Gaussian's mean ``(slots, action_dim)`` of the inputs ``x``, in the core."""
+        mean = self._core_outputs(actor, x)
+        if mean is not None:
+            return mean
         with torch.no_grad():
             return self.net.mean(torch.from_numpy(x).to(self.device)).cpu().numpy()
 
@@ -559,7 +569,7 @@ class LeanPPO:
         if self._row:  # the last rollout's next observation starts this one
             self._inputs_np[0] = self._inputs_np[self._row]
             self._starts_np[0] = self._starts_np[self._row]
-        actor = self._rollout_actor()
+        actor = self._in_core(self.net.actor, self.net.action_head)
         log_std = self.net.log_std.detach().cpu().numpy().astype(np.float32)
         std = np.exp(log_std)
         inv_std = np.exp(-log_std)
@@ -625,11 +635,17 @@ class LeanPPO:
                 self._cuts.append((t, step.cut_slots, self._inputs(step.cut_obs, update=False)))
         self.timings["inference_s"] += clock() - start
 
-    def _values(self, x: torch.Tensor) -> torch.Tensor:
-        """The critic on many rows ``x``, in blocks that stay in the cache."""
-        out = torch.empty(len(x), device=self.device)
-        for first in range(0, len(x), _VALUE_BLOCK):
-            out[first : first + _VALUE_BLOCK] = self.net.value(x[first : first + _VALUE_BLOCK])
+    def _values(self, x: np.ndarray, critic: _core.LearnedActor | None) -> torch.Tensor:
+        """The critic's values of the rows ``x``: in the core on the CPU (``critic``), else
+        in torch, in blocks that stay in the cache."""
+        values = self._core_outputs(critic, x)
+        if values is not None:
+            return torch.from_numpy(values[:, 0])
+        out = torch.empty(len(x))
+        with torch.no_grad():
+            for first in range(0, len(x), _VALUE_BLOCK):
+                rows = torch.from_numpy(x[first : first + _VALUE_BLOCK]).to(self.device)
+                out[first : first + _VALUE_BLOCK] = self.net.value(rows).cpu()
         return out
 
     def _value_rollout(self) -> None:
@@ -640,19 +656,19 @@ class LeanPPO:
             return
         start = time.perf_counter()
         t, n = self.s.n_steps, self.slots
-        with torch.no_grad():
-            x = torch.from_numpy(self._inputs_np).to(self.device)
-            values = self._values(x.reshape((t + 1) * n, -1)).cpu()
-            self.buf_values = values[: t * n].reshape(t, n)
-            self._last_values = values[t * n :]
-            if self._cuts:
-                rows = torch.from_numpy(np.concatenate([c[2] for c in self._cuts]))
-                tails = self._values(rows.to(self.device)).cpu()
-                steps = np.concatenate([np.full(len(c[1]), c[0]) for c in self._cuts])
-                slots = np.concatenate([c[1] for c in self._cuts])
-                self.buf_rewards[torch.from_numpy(steps), torch.from_numpy(slots)] += (
-                    self.s.gamma * tails
-                )
+        critic = None
+        if self.device.type == "cpu":
+            critic = self._in_core(self.net.critic, self.net.value_head)
+        values = self._values(self._inputs_np.reshape((t + 1) * n, -1), critic)
+        self.buf_values = values[: t * n].reshape(t, n)
+        self._last_values = values[t * n :]
+        if self._cuts:
+            tails = self._values(np.concatenate([c[2] for c in self._cuts]), critic)
+            steps = np.concatenate([np.full(len(c[1]), c[0]) for c in self._cuts])
+            slots = np.concatenate([c[1] for c in self._cuts])
+            self.buf_rewards[torch.from_numpy(steps), torch.from_numpy(slots)] += (
+                self.s.gamma * tails
+            )
         self._cuts = []
         self._valued = True
         self.timings["inference_s"] += time.perf_counter() - start
