@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -54,7 +55,17 @@ from coopsearch_env import _core
 from coopsearch_env.learned import LearnedWeights, ObsLayout, egocentric_features
 from coopsearch_env.vector import CoopSearchVectorEnv
 
-__all__ = ["EnvMix", "LeanPPO", "MixStep", "PPOSettings", "RunningMeanStd", "gae", "ppo_loss"]
+__all__ = [
+    "EnvMix",
+    "LeanPPO",
+    "MixStep",
+    "PPOSettings",
+    "RunningMeanStd",
+    "gae",
+    "policy_loss",
+    "ppo_loss",
+    "value_loss",
+]
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 #: The rollout's actor head runs in the core divided by this power of two, and its output is
@@ -158,6 +169,41 @@ def gae(
     return advantages, advantages + values
 
 
+def policy_loss(
+    log_prob: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    entropy: torch.Tensor,
+    clip_range: float,
+    ent_coef: float,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The actor's part of :func:`ppo_loss`: the clipped surrogate on the minibatch-normalised
+    advantages minus ``ent_coef`` times the mean entropy, and its parts (``policy``,
+    ``entropy``: minus the mean entropy, as SB3 logs it; ``approx_kl``; ``clip_fraction``)."""
+    if advantages.numel() > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    log_ratio = log_prob - old_log_prob
+    ratio = torch.exp(log_ratio)
+    surrogate = torch.min(
+        advantages * ratio, advantages * torch.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range)
+    )
+    policy = -surrogate.mean()
+    entropy_loss = -entropy.mean()
+    with torch.no_grad():
+        parts = {
+            "policy": policy.detach(),
+            "entropy": entropy_loss.detach(),
+            "approx_kl": torch.mean((ratio - 1.0) - log_ratio),
+            "clip_fraction": torch.mean((torch.abs(ratio - 1.0) > clip_range).float()),
+        }
+    return policy + ent_coef * entropy_loss, parts
+
+
+def value_loss(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
+    """The critic's part of :func:`ppo_loss` (before ``vf_coef``): the value MSE."""
+    return torch.mean(torch.square(returns - values))
+
+
 def ppo_loss(
     log_prob: torch.Tensor,
     old_log_prob: torch.Tensor,
@@ -172,27 +218,13 @@ def ppo_loss(
     """PPO's loss on one minibatch: the clipped surrogate on the minibatch-normalised
     advantages, ``vf_coef`` times the value MSE, minus ``ent_coef`` times the mean entropy.
     Returns the loss and its parts (``policy``, ``value``, ``entropy``: minus the mean
-    entropy, as SB3 logs it; ``approx_kl``; ``clip_fraction``)."""
-    if advantages.numel() > 1:
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    log_ratio = log_prob - old_log_prob
-    ratio = torch.exp(log_ratio)
-    surrogate = torch.min(
-        advantages * ratio, advantages * torch.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range)
-    )
-    policy = -surrogate.mean()
-    value = torch.mean(torch.square(returns - values))
-    entropy_loss = -entropy.mean()
-    loss = policy + ent_coef * entropy_loss + vf_coef * value
-    with torch.no_grad():
-        parts = {
-            "policy": policy.detach(),
-            "value": value.detach(),
-            "entropy": entropy_loss.detach(),
-            "approx_kl": torch.mean((ratio - 1.0) - log_ratio),
-            "clip_fraction": torch.mean((torch.abs(ratio - 1.0) > clip_range).float()),
-        }
-    return loss, parts
+    entropy, as SB3 logs it; ``approx_kl``; ``clip_fraction``). The actor's parameters get
+    their gradient from :func:`policy_loss` alone and the critic's from :func:`value_loss`
+    alone, which is how :meth:`LeanPPO.update` computes them, one beside the other."""
+    actor, parts = policy_loss(log_prob, old_log_prob, advantages, entropy, clip_range, ent_coef)
+    value = value_loss(values, returns)
+    parts["value"] = value.detach()
+    return actor + vf_coef * value, parts
 
 
 def _mlp(sizes: list[int], activation: type[nn.Module], gain: float) -> nn.Sequential:
@@ -473,6 +505,7 @@ class LeanPPO:
         self._act = np.empty((n, a), dtype=np.float32)
         self._noise = torch.empty((n, a))
         self._noise_np = self._noise.numpy()
+        self._beside = ThreadPoolExecutor(1, thread_name_prefix="lean-ppo-critic")
 
     # -------------------------------------------------------------------- observations
     def _inputs(self, obs: np.ndarray, update: bool, out: np.ndarray | None = None) -> np.ndarray:
@@ -704,31 +737,40 @@ class LeanPPO:
         x_buffer = torch.empty((s.batch_size, obs.shape[1]), device=device)
         sums: dict[str, list[torch.Tensor]] = {}
         stop = False
+
+        def critic_step(x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+            value = value_loss(net.value(x), target)
+            (s.vf_coef * value).backward()  # type: ignore[no-untyped-call]
+            return value.detach()
+
+        # The two networks share no parameter, so each gets its gradient from its own part of
+        # the loss: the critic's on a second thread while this one does the actor's (with
+        # torch on one thread; the same gradients, bit for bit, as one backward pass).
+        beside = self._beside if torch.get_num_threads() == 1 else None
         for _ in range(s.n_epochs):
             order = torch.from_numpy(self.rng.permutation(size)).to(device)
             for first in range(0, size, s.batch_size):
                 idx = order[first : first + s.batch_size]
                 x = torch.index_select(obs, 0, idx, out=x_buffer[: len(idx)])  # no allocation
-                mean, values = net.mean(x), net.value(x)
-                loss, parts = ppo_loss(
-                    net.log_prob(actions[idx], mean),
+                self.optimizer.zero_grad(set_to_none=True)
+                target = returns[idx]
+                critic = beside.submit(critic_step, x, target) if beside else None
+                actor, parts = policy_loss(
+                    net.log_prob(actions[idx], net.mean(x)),
                     old_log_prob[idx],
                     advantages[idx],
-                    values,
-                    returns[idx],
                     net.entropy(),
                     s.clip_range,
                     s.ent_coef,
-                    s.vf_coef,
                 )
-                if s.target_kl is not None and float(parts["approx_kl"]) > 1.5 * s.target_kl:
+                early = s.target_kl is not None and float(parts["approx_kl"]) > 1.5 * s.target_kl
+                if not early and not critic_only:
+                    actor.backward()  # type: ignore[no-untyped-call]
+                parts["value"] = critic.result() if critic else critic_step(x, target)
+                if early:  # the gradients are left unused
                     sums.setdefault("approx_kl", []).append(parts["approx_kl"])
                     stop = True
                     break
-                if critic_only:
-                    loss = s.vf_coef * torch.mean(torch.square(returns[idx] - values))
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()  # type: ignore[no-untyped-call]
                 if s.freeze_controls:
                     self._keep_controls()
                 nn.utils.clip_grad_norm_(net.parameters(), s.max_grad_norm, foreach=True)

@@ -95,6 +95,49 @@ def test_the_clipped_loss_equals_a_hand_computed_value() -> None:
     assert float(loss) == pytest.approx(expected, abs=1e-6)
 
 
+def test_each_networks_part_of_the_loss_gives_the_whole_losss_gradients_bit_for_bit() -> None:
+    """The update backpropagates the actor's part of the loss and the critic's separately, the
+    critic's on another thread: the gradients are those of the whole loss, bit for bit."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    torch.manual_seed(0)
+    net = ppo.ActorCritic(9, 2, (32, 32), "tanh", -0.5)
+    g = torch.Generator().manual_seed(1)
+    x, actions = torch.randn(64, 9, generator=g), torch.randn(64, 2, generator=g)
+    old, advantages, returns = (torch.randn(64, generator=g) for _ in range(3))
+    coefs = {"clip_range": 0.2, "ent_coef": 0.01}
+
+    def gradients() -> list[torch.Tensor]:
+        out = [p.grad.clone() for p in net.parameters() if p.grad is not None]
+        net.zero_grad(set_to_none=True)
+        return out
+
+    log_prob = net.log_prob(actions, net.mean(x))
+    loss, parts = ppo.ppo_loss(
+        log_prob, old, advantages, net.value(x), returns, net.entropy(), vf_coef=0.5, **coefs
+    )
+    loss.backward()
+    whole = gradients()
+
+    def critic() -> torch.Tensor:
+        value = ppo.value_loss(net.value(x), returns)
+        (0.5 * value).backward()
+        return value
+
+    with ThreadPoolExecutor(1) as pool:
+        beside = pool.submit(critic)
+        actor, actor_parts = ppo.policy_loss(
+            net.log_prob(actions, net.mean(x)), old, advantages, net.entropy(), **coefs
+        )
+        actor.backward()
+        value = beside.result()
+    split = gradients()
+    assert len(whole) == len(split) == len(list(net.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(whole, split, strict=True))
+    assert torch.equal(parts["value"], value.detach())
+    assert all(torch.equal(parts[k], v) for k, v in actor_parts.items())
+
+
 def test_log_prob_and_entropy_are_the_diagonal_gaussians() -> None:
     net = ppo.ActorCritic(5, 3, (8,), "tanh", -0.3)
     x = torch.randn(7, 5, generator=torch.Generator().manual_seed(0))
