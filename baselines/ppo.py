@@ -466,9 +466,12 @@ class LeanPPO:
         if settings.gate_log_std is not None and self.action_dim == 3:
             with torch.no_grad():
                 self.net.log_std[2] = settings.gate_log_std
-        # foreach: the same steps as the per-parameter loop, bit for bit, in fewer calls
+        # one fused kernel on the CPU (Adam's step to float32 rounding, 0.4 against 1.0 ms
+        # of the foreach steps per minibatch); foreach, the same bits as the per-parameter
+        # loop in fewer calls, on a GPU
+        fused = {"fused": True} if self.device.type == "cpu" else {"foreach": True}
         self.optimizer = torch.optim.Adam(
-            self.net.parameters(), lr=settings.learning_rate, eps=1e-5, foreach=True
+            self.net.parameters(), lr=settings.learning_rate, eps=1e-5, **fused
         )
         self.noise = torch.Generator()  # the action noise, drawn on the CPU
         self.noise.manual_seed(seed + 1)
