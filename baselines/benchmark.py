@@ -63,6 +63,7 @@ from coopsearch_env import _core
 from coopsearch_env.seeding import seed_argument
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling script_options
+import repeated
 from script_options import require
 
 #: Episode length used for every environment, so resets cost the same share of the time.
@@ -295,6 +296,14 @@ def main(argv: list[str] | None = None) -> int:
         help=f"sub-environments of the batched cases ({VECTOR_ENVS}; {QUICK_VECTOR_ENVS} "
         "with --quick)",
     )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="measure everything this many times, one whole round after another; the table and "
+        "benchmark.json give each figure's median over the rounds, with a 95 %% bootstrap "
+        "interval of that median (every round in benchmark_rounds.json)",
+    )
     parser.add_argument("--seed", type=seed_argument, default=0)
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
@@ -305,22 +314,42 @@ def main(argv: list[str] | None = None) -> int:
         args.vector_steps = QUICK_VECTOR_STEPS if args.quick else VECTOR_STEPS
     if args.num_envs is None:
         args.num_envs = QUICK_VECTOR_ENVS if args.quick else VECTOR_ENVS
-    if min(args.steps, args.vector_steps, args.num_envs, *args.agents) < 1:
-        parser.error("--steps, --vector-steps, --num-envs and --agents must be positive")
+    if min(args.steps, args.vector_steps, args.num_envs, args.repeats, *args.agents) < 1:
+        parser.error("--steps, --vector-steps, --num-envs, --repeats and --agents must be positive")
     try:
         # before the first case: mpe2 is needed by every team size's comparison (VMAS and
         # stable-baselines3 are measured where installed, skipped with a note otherwise)
         require([("mpe2", MPE_PURPOSE, "[bench]")], BenchmarkError)
-        rows = measure(
-            args.agents, args.steps, args.seed, args.quick, args.num_envs, args.vector_steps
-        )
+        rounds = []
+        for k in range(args.repeats):
+            if args.repeats > 1:
+                print(f"round {k + 1} of {args.repeats}; load {load_average()}", flush=True)
+            rounds.append(
+                measure(
+                    args.agents, args.steps, args.seed, args.quick, args.num_envs, args.vector_steps
+                )
+            )
     except BenchmarkError as exc:
         print(f"benchmark.py: {exc}", file=sys.stderr)
         return 1
+    rows = repeated.medians(rounds)
     report(rows)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.repeats > 1:
+        spread = repeated.intervals(rounds)
+        for row, interval in zip(rows, spread, strict=True):
+            row["rounds"] = args.repeats
+            row["ci95"] = interval
+        report_intervals(rows)
+        (args.out / "benchmark_rounds.json").write_text(json.dumps(rounds, indent=2))
+    print(f"load at the end: {load_average()}")
     (args.out / "benchmark.json").write_text(json.dumps(rows, indent=2))
     return 0
+
+
+def load_average() -> str:
+    """``uptime``'s three load averages, to print beside the figures."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def measure(
@@ -462,6 +491,37 @@ def report(rows: list[dict[str, Any]]) -> None:
                 f"{n:>3} {'VMAS discovery (CPU)':<34} {vmas:>12,.0f} {vmas * n:>14,.0f} "
                 f"{1.0:>7.1f} {vmas / r['parallel_env_steps_per_s']:>14.1f}"
             )
+
+
+def _figure(row: dict[str, Any], ci: dict[str, Any], key: str, fmt: str) -> str:
+    return repeated.with_interval(row[key], ci[key], fmt)
+
+
+def report_intervals(rows: list[dict[str, Any]]) -> None:
+    """The headline figures of ``--repeats`` rows: median [95 % bootstrap interval]."""
+    print(f"\nMedian of {rows[0]['rounds']} rounds [95 % bootstrap interval of the median]:")
+    for r in rows:
+        ci = r["ci95"]
+        print(f"n = {r['n_agents']}:")
+        for key, label, fmt in (
+            ("parallel_env_agent_steps_per_s", "ParallelEnv agent-steps/s", ",.0f"),
+            ("core_agent_steps_per_s", "core alone agent-steps/s", ",.0f"),
+            ("core_obs_agent_steps_per_s", "core with observations agent-steps/s", ",.0f"),
+            ("mpe2_simple_spread_steps_per_s", "mpe2 simple_spread steps/s", ",.0f"),
+            ("speedup_vs_mpe2", "ParallelEnv x mpe2", ".1f"),
+            ("idc_team_steps_per_s", "every agent on IDC, env steps/s", ",.0f"),
+            ("vmas_discovery_steps_per_s", "VMAS discovery env steps/s", ",.0f"),
+            ("sb3_agent_steps_per_s", "SB3 adapter rollout agent-steps/s", ",.0f"),
+        ):
+            if r[key] is not None:
+                print(f"  {label:<42} {repeated.with_interval(r[key], ci[key], fmt)}")
+        for v, v_ci in zip(r["vector_env"], ci["vector_env"], strict=True):
+            case = f"vector env {v['num_threads']} thread(s), copy={v['copy']}"
+            line = f"  {case:<42} {_figure(v, v_ci, 'env_steps_per_s', ',.0f')} env-steps/s"
+            line += f", of core+obs {_figure(v, v_ci, 'share_of_core_obs', '.0%')}"
+            if v["speedup_vs_vmas"] is not None:
+                line += f", x VMAS {_figure(v, v_ci, 'speedup_vs_vmas', '.1f')}"
+            print(line)
 
 
 if __name__ == "__main__":

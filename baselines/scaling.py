@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,7 @@ if str(BASELINES) not in sys.path:
     sys.path.insert(0, str(BASELINES))
 
 import benchmark  # noqa: E402  (the timing helpers, one copy)
+import repeated  # noqa: E402
 
 import coopsearch_env  # noqa: E402
 from coopsearch_env import _core  # noqa: E402
@@ -43,6 +45,8 @@ AGENTS = (3, 6, 12, 24, 48)
 GRIDS = ((20, 10), (40, 20), (80, 40), (160, 80))
 #: Side of a cell (m) at the default config: 100 m x 50 m over 20 x 10 cells.
 CELL_M = 5.0
+#: The figures of a row, in the table's order.
+RATES = ("core_obs", "vector_env", "planner")
 
 
 def _grid(text: str) -> tuple[int, int]:
@@ -110,16 +114,17 @@ def measure(args: argparse.Namespace) -> list[dict[str, Any]]:
     return rows
 
 
-def table(rows: list[dict[str, Any]]) -> str:
+def table(rows: list[dict[str, Any]], spread: list[dict[str, Any]] | None = None) -> str:
+    """The rows as markdown; with ``spread`` (``repeated.intervals`` of the rounds) each figure
+    is its median with the 95 % bootstrap interval."""
     lines = [
         "| axis | value | core with observations | vector env, 1 thread | every agent on IDC |",
         "|---|---|---:|---:|---:|",
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['axis']} | {r['value']} | {r['core_obs']:,.0f} | {r['vector_env']:,.0f} | "
-            f"{r['planner']:,.0f} |"
-        )
+    for k, r in enumerate(rows):
+        ci = spread[k] if spread is not None else dict.fromkeys(RATES)
+        core, vector, planner = (repeated.with_interval(r[key], ci[key]) for key in RATES)
+        lines.append(f"| {r['axis']} | {r['value']} | {core} | {vector} | {planner} |")
     return "\n".join(lines)
 
 
@@ -133,16 +138,36 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results/scaling"))
     parser.add_argument("--quick", action="store_true", help="a few steps, two sizes (CI)")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="measure every case this many times, one whole round after another; the table gives "
+        "each figure's median with a 95 %% bootstrap interval of that median",
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.agents, args.grids = [3, 6], [(20, 10), (40, 20)]
         args.steps, args.vector_steps, args.num_envs = 200, 5, 16
-    if min(args.agents) < 1 or min(args.steps, args.vector_steps, args.num_envs) < 1:
-        parser.error("--agents, --steps, --vector-steps and --num-envs must be at least 1")
-    rows = measure(args)
+    if min(args.agents) < 1 or min(args.steps, args.vector_steps, args.num_envs, args.repeats) < 1:
+        parser.error(
+            "--agents, --steps, --vector-steps, --num-envs and --repeats must be at least 1"
+        )
+    rounds = []
+    for k in range(args.repeats):
+        if args.repeats > 1:
+            load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+            print(f"round {k + 1} of {args.repeats}; load {load}", flush=True)
+        rounds.append(measure(args))
+    rows = repeated.medians(rounds)
+    spread = repeated.intervals(rounds) if args.repeats > 1 else None
     print()
-    print(table(rows))
+    print(table(rows, spread))
     args.out.mkdir(parents=True, exist_ok=True)
+    if spread is not None:
+        for row, interval in zip(rows, spread, strict=True):
+            row["rounds"] = args.repeats
+            row["ci95"] = interval
     (args.out / "scaling.json").write_text(json.dumps(rows, indent=2) + "\n")
     return 0
 
