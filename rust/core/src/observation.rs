@@ -259,22 +259,19 @@ fn time_left(sim: &Simulator) -> f32 {
     (1.0 - sim.step_count() as f64 / c.max_steps as f64).max(0.0) as f32
 }
 
-/// Appends `eta` of every cell at `t`, from the cells' last-scan times, as `f32`.
-/// Neighbouring cells are often scanned at the same instant (or never): a run
-/// of equal times reuses the value of its first cell instead of looking it up
-/// again (the same value, as `eta` depends on the time alone).
+/// Appends `eta` of every cell at `t`, from the cells' last-scan times, as
+/// `f32` ([`EtaTable::etas_f32_into`], a chunk of cells at a time).
 fn push_map_etas(table: &EtaTable, t: f64, last_scan: &[f64], out: &mut impl Extend<f32>) {
-    let Some(&first) = last_scan.first() else {
-        return;
-    };
-    let mut previous = (first.to_bits(), table.eta(t, first) as f32);
-    out.extend(last_scan.iter().map(|&last| {
-        if last.to_bits() != previous.0 {
-            previous = (last.to_bits(), table.eta(t, last) as f32);
-        }
-        previous.1
-    }));
+    let mut buf = [0f32; MAP_CHUNK];
+    for lasts in last_scan.chunks(MAP_CHUNK) {
+        let etas = &mut buf[..lasts.len()];
+        table.etas_f32_into(t, lasts, etas);
+        out.extend(etas.iter().copied());
+    }
 }
+
+/// Cells of a map converted at a time (the default grid's 200 in one go).
+const MAP_CHUNK: usize = 256;
 
 /// Appends agent `agent`'s observation to `out` (a `Vec`, or a [`SliceWriter`]
 /// over an output buffer).
@@ -461,7 +458,7 @@ mod tests {
     use crate::Config;
 
     #[test]
-    fn runs_of_equal_scan_times_give_each_cell_its_own_eta() {
+    fn map_etas_give_each_cell_its_own_eta() {
         use crate::uncertainty::NEVER;
         let (h, tau) = (0.125, 10.0);
         let table = EtaTable::new(h, tau);
@@ -490,6 +487,17 @@ mod tests {
         }
         push_map_etas(&table, t, &[], &mut got);
         assert_eq!(got.len(), want.len());
+        // several chunks, the last one short
+        let long: Vec<f64> = (0..2 * MAP_CHUNK + 13)
+            .map(|k| last[k % last.len()])
+            .collect();
+        let mut got = Vec::new();
+        push_map_etas(&table, t, &long, &mut got);
+        let want: Vec<u32> = long
+            .iter()
+            .map(|&l| (table.eta(t, l) as f32).to_bits())
+            .collect();
+        assert_eq!(got.iter().map(|g| g.to_bits()).collect::<Vec<_>>(), want);
     }
 
     #[test]

@@ -136,6 +136,98 @@ impl EtaTable {
     }
 }
 
+impl EtaTable {
+    /// `eta(t, last) as f32` of every `last` of `lasts` into `out` (of the same
+    /// length): the bits of [`EtaTable::eta`] cell by cell, four cells at a
+    /// time in AVX2 where the CPU has it (the observations' maps).
+    pub fn etas_f32_into(&self, t: f64, lasts: &[f64], out: &mut [f32]) {
+        assert_eq!(lasts.len(), out.len(), "one output per last-scan time");
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX and AVX2, checked just above.
+            unsafe { avx2::etas_f32_into(self, t, lasts, out) };
+            return;
+        }
+        for (o, &last) in out.iter_mut().zip(lasts) {
+            *o = self.eta(t, last) as f32;
+        }
+    }
+}
+
+/// [`EtaTable::etas_f32_into`] four cells to a vector, eight at a time: the
+/// gap and its check are [`EtaTable::eta`]'s float64 operations on vectors,
+/// the entry gathered from the table; eight cells of which any would not be
+/// read from the table (nor be "never") go through `eta` one by one, as the
+/// last `len % 8`.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{EtaTable, NEVER};
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx,avx2")]
+    pub(super) fn etas_f32_into(table: &EtaTable, t: f64, lasts: &[f64], out: &mut [f32]) {
+        let entries = &table.etas;
+        let (vt, vinv, half) = (
+            _mm256_set1_pd(t),
+            _mm256_set1_pd(table.inv_instant),
+            _mm256_set1_pd(0.5),
+        );
+        let (ones, never, tolerance) = (
+            _mm256_set1_pd(1.0),
+            _mm256_set1_pd(NEVER),
+            _mm256_set1_pd(1e-6),
+        );
+        // the table's length, at most 2^16: exactly an f64 and an i32
+        let top = _mm256_set1_pd(entries.len() as f64);
+        let magnitude = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+        // Lanes that `eta` reads from the table, with their entries' indices.
+        // `(gap + 0.5) as u32` is the truncation `g` where `gap + 0.5` lies in
+        // 0 .. len; `|gap - g| <= 1e-6` fails wherever it lies in -2^31 .. 0
+        // (there `g - gap` is at least 0.5) and where the conversion fails
+        // (`g = -2^31`, or NaN), and implies `gap > -0.5`; so the lanes are
+        // those below `top` within the tolerance, every index in 0 .. len.
+        let lookup = |last: __m256d| {
+            let gap = _mm256_mul_pd(_mm256_sub_pd(vt, last), vinv);
+            let rounded = _mm256_add_pd(gap, half);
+            let g = _mm256_cvttpd_epi32(rounded);
+            let off = _mm256_and_pd(_mm256_sub_pd(gap, _mm256_cvtepi32_pd(g)), magnitude);
+            let entry = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(rounded, top),
+                _mm256_cmp_pd::<_CMP_LE_OQ>(off, tolerance),
+            );
+            let known = _mm256_or_pd(entry, _mm256_cmp_pd::<_CMP_EQ_OQ>(last, never));
+            (g, entry, known)
+        };
+        let mut cells = lasts.chunks_exact(8).zip(out.chunks_exact_mut(8));
+        for (last8, out8) in &mut cells {
+            // SAFETY: 8 values in each chunk; a gathered lane's index is below
+            // the table's length, the other lanes are masked off (and keep 1,
+            // the `eta` of never scanned).
+            unsafe {
+                let (a, b) = (
+                    _mm256_loadu_pd(last8.as_ptr()),
+                    _mm256_loadu_pd(last8.as_ptr().add(4)),
+                );
+                let ((ga, entry_a, known_a), (gb, entry_b, known_b)) = (lookup(a), lookup(b));
+                if _mm256_movemask_pd(_mm256_and_pd(known_a, known_b)) != 0b1111 {
+                    for (o, &last) in out8.iter_mut().zip(last8) {
+                        *o = table.eta(t, last) as f32;
+                    }
+                    continue;
+                }
+                let eta_a = _mm256_mask_i32gather_pd::<8>(ones, entries.as_ptr(), ga, entry_a);
+                let eta_b = _mm256_mask_i32gather_pd::<8>(ones, entries.as_ptr(), gb, entry_b);
+                _mm_storeu_ps(out8.as_mut_ptr(), _mm256_cvtpd_ps(eta_a));
+                _mm_storeu_ps(out8.as_mut_ptr().add(4), _mm256_cvtpd_ps(eta_b));
+            }
+        }
+        let done = lasts.len() - lasts.len() % 8;
+        for (o, &last) in out[done..].iter_mut().zip(&lasts[done..]) {
+            *o = table.eta(t, last) as f32;
+        }
+    }
+}
+
 /// Last-scan times of every cell of a grid: the global map or one agent's `U_i`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScanMap {
@@ -227,6 +319,47 @@ mod tests {
         for g in [(1u64 << 32) - 1, 1 << 32, 1 << 40] {
             let t = g as f64 * 1e-3;
             assert_eq!(long.eta(t, 0.0), eta(t, 0.0, 1e3), "{g}");
+        }
+    }
+
+    #[test]
+    fn etas_in_bulk_are_each_cells_eta() {
+        // On the instant grid, never scanned, off the grid, NaN, zeros of
+        // either sign, times after `t`, gaps past a saturating table and past
+        // one that falls back to `exp`; every length of the tail.
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for (h, tau) in [(0.125, 10.0), (1e-3, 1e3), (0.5, 0.01)] {
+            let table = EtaTable::new(h, tau);
+            let t = 3000.0 * h;
+            let mut lasts = Vec::new();
+            for k in 0..4000 {
+                lasts.push(match next() % 9 {
+                    0 => NEVER,
+                    1 => t - (next() % 70_000) as f64 * h,
+                    2 => f64::from_bits(next()),
+                    3 => t - (next() % 40) as f64 * h + 1e-9,
+                    4 => [0.0, -0.0, t, f64::NAN, f64::INFINITY][k % 5],
+                    5 => t + (next() % 8) as f64 * h,
+                    _ => t - (next() % 3200) as f64 * h,
+                });
+            }
+            for len in [0, 1, 2, 3, 4, 5, 7, 8, 200, lasts.len()] {
+                for start in [0, 1, 3] {
+                    let lasts = &lasts[start.min(lasts.len() - len)..][..len];
+                    let mut got = vec![f32::NAN; len];
+                    table.etas_f32_into(t, lasts, &mut got);
+                    for (g, &l) in got.iter().zip(lasts) {
+                        let want = table.eta(t, l) as f32;
+                        assert_eq!(g.to_bits(), want.to_bits(), "last {l:e}: {g} {want}");
+                    }
+                }
+            }
         }
     }
 
