@@ -49,14 +49,16 @@ impl Grid {
     }
 
     /// The columns and rows `(x0, x1, y0, y1)` (inclusive) of the cells whose
-    /// centres may lie within `radius` of `p`: those within `radius` along each axis.
+    /// centres may lie within `radius` of `p`: those within `radius` along
+    /// each axis (a first index past the last, or a last one below the
+    /// first, where there are none).
     #[inline]
     fn box_within(&self, p: Vec2, radius: f64) -> (i64, i64, i64, i64) {
         let range = |centre: f64, size: f64, count: usize| {
             // Centres are at (i + 0.5) * size; keep those in [centre - r, centre + r].
-            let lo = ceil_whole((centre - radius) / size - 0.5).max(0.0);
-            let hi = floor_whole((centre + radius) / size - 0.5).min(count as f64 - 1.0);
-            (lo as i64, hi as i64)
+            let lo = first_index((centre - radius) / size - 0.5, count);
+            let hi = last_index((centre + radius) / size - 0.5, count);
+            (lo, hi)
         };
         let (x0, x1) = range(p.x, self.cell_w, self.nx);
         let (y0, y1) = range(p.y, self.cell_h, self.ny);
@@ -123,38 +125,39 @@ impl Grid {
     }
 }
 
-/// Below this size every `f64` is a whole number.
-const WHOLE: f64 = 4_503_599_627_370_496.0; // 2^52
-
-/// `x.ceil()` up to the sign of a zero, by truncation: without SSE4.1 `ceil`
-/// is a software routine of some 30 instructions, and a scan calls it for
+/// `ceil(q).max(0) as i64`, the first of `count` indices at or after `q`,
+/// where that is below `count`; `count` (past the last) where it is not.
+/// Without SSE4.1 `ceil` is a software routine of some 30 instructions and
+/// the saturating conversion another five; a scan takes four of these for
 /// every agent at every sensing instant.
 #[inline]
-fn ceil_whole(x: f64) -> f64 {
-    if x.abs() < WHOLE {
-        let t = x as i64 as f64;
-        if t < x {
-            t + 1.0
-        } else {
-            t
-        }
+fn first_index(q: f64, count: usize) -> i64 {
+    if q >= count as f64 {
+        return count as i64;
+    }
+    if q > 0.0 {
+        // SAFETY: q lies in (0, count), count at most a grid side (4096):
+        // finite and far inside the range of i64.
+        let t = unsafe { q.to_int_unchecked::<i64>() };
+        t + ((t as f64) < q) as i64
     } else {
-        x // whole already, infinite or NaN
+        0 // at most 0, or NaN: `ceil(q).max(0)` is 0
     }
 }
 
-/// `x.floor()` up to the sign of a zero, as [`ceil_whole`].
+/// `floor(q).min(count - 1) as i64`, the last of `count` indices at or
+/// before `q`, where that is 0 or more; -1 (before the first) where it is not.
 #[inline]
-fn floor_whole(x: f64) -> f64 {
-    if x.abs() < WHOLE {
-        let t = x as i64 as f64;
-        if t > x {
-            t - 1.0
-        } else {
-            t
-        }
+fn last_index(q: f64, count: usize) -> i64 {
+    let last = count as i64 - 1;
+    if q < 0.0 {
+        return -1;
+    }
+    if q < last as f64 {
+        // SAFETY: q lies in [0, count - 1): finite and far inside the range of i64.
+        unsafe { q.to_int_unchecked::<i64>() }
     } else {
-        x
+        last // at least the last, or NaN: `floor(q).min(last)` is the last
     }
 }
 
@@ -163,38 +166,58 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rounding_by_truncation_matches_ceil_and_floor() {
+    fn box_indices_are_the_clamped_ceil_and_floor() {
+        // As indices of a box of `count` cells: the first exactly
+        // `ceil(q).max(0)` and the last `floor(q).min(count - 1)` wherever
+        // those lie within the cells, and past the last / before the first
+        // exactly where they do not (an empty box either way).
         let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5, -2.5, 1e-300, -1e-300];
-        values.extend([WHOLE - 0.5, -(WHOLE - 0.5), WHOLE, -WHOLE, 1e300, -1e300]);
-        values.extend([f64::INFINITY, f64::NEG_INFINITY, f64::MAX, f64::MIN]);
+        values.extend([
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN,
+        ]);
+        values.extend([
+            f64::NAN,
+            4095.0,
+            4095.5,
+            4096.0,
+            4096.5,
+            19.0,
+            19.5,
+            20.0,
+            9.0,
+            9.5,
+        ]);
         let mut x = 0x9E37_79B9_7F4A_7C15u64;
         for _ in 0..100_000 {
             x ^= x << 13;
             x ^= x >> 7;
             x ^= x << 17;
-            values.push((x >> 11) as f64 / (1u64 << 53) as f64 * 400.0 - 200.0);
+            values.push((x >> 11) as f64 / (1u64 << 53) as f64 * 60.0 - 20.0);
+            values.push(((x >> 11) % 100) as f64 * 0.5 - 10.0); // whole and half values
             values.push(f64::from_bits(x)); // any finite or not
         }
-        for &v in &values {
-            if v.is_nan() {
-                assert!(ceil_whole(v).is_nan() && floor_whole(v).is_nan());
-                continue;
+        for count in [1usize, 3, 10, 20, 4096] {
+            let top = count as i64 - 1;
+            for &q in &values {
+                let (first, last) = (first_index(q, count), last_index(q, count));
+                let ceil = q.ceil().max(0.0);
+                if ceil <= top as f64 {
+                    assert_eq!(first, ceil as i64, "{q:e} of {count}");
+                } else {
+                    assert_eq!(first, count as i64, "{q:e} of {count}");
+                }
+                let floor = q.floor().min(top as f64);
+                if floor >= 0.0 {
+                    assert_eq!(last, floor as i64, "{q:e} of {count}");
+                } else {
+                    assert_eq!(last, -1, "{q:e} of {count}");
+                }
             }
-            // equal as numbers (a zero's sign may differ) and as the indices drawn from them
-            assert!(
-                ceil_whole(v) == v.ceil() && floor_whole(v) == v.floor(),
-                "{v:e}"
-            );
-            assert_eq!(
-                ceil_whole(v).max(0.0) as i64,
-                v.ceil().max(0.0) as i64,
-                "{v:e}"
-            );
-            assert_eq!(
-                floor_whole(v).min(9.0) as i64,
-                v.floor().min(9.0) as i64,
-                "{v:e}"
-            );
         }
     }
 
