@@ -595,16 +595,13 @@ impl Simulator {
         let mut hits = std::mem::take(&mut self.scratch.hits);
         hits.clear();
         for (i, &p) in positions.iter().enumerate() {
-            for (k, target) in self.targets.iter().enumerate() {
-                if (p - target).norm() > radius {
-                    continue;
-                }
+            for_targets_within(p, &self.targets, radius, |k| {
                 if p_detect < 1.0 && self.detection_rng.random::<f64>() >= p_detect {
-                    continue;
+                    return;
                 }
                 hits.push((k, i));
                 self.scratch.detectors_of_target[k] += 1;
-            }
+            });
         }
         for &(k, i) in &hits {
             let before = self.target_table.eta(t, self.target_last[k]);
@@ -912,6 +909,104 @@ impl Simulator {
                 phi: rng.random_range(-cfg.phi_max..=cfg.phi_max),
             })
             .collect()
+    }
+}
+
+/// Calls `visit` with the index of every target not farther than `radius`
+/// from `p`, in index order: those where `(p - target).norm() > radius`
+/// fails, with nalgebra's `norm` of a 2-vector, `sqrt(dx * dx + dy * dy)`;
+/// four targets at a time in AVX2 where the CPU has it (the same float64
+/// operations on vectors).
+#[inline]
+fn for_targets_within(p: Vec2, targets: &[Vec2], radius: f64, mut visit: impl FnMut(usize)) {
+    let m = targets.len();
+    let mut k = 0;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        while k + 4 <= m {
+            // SAFETY: the CPU has AVX and AVX2, checked just above.
+            let mut far = unsafe { avx2::farther(p, &targets[k..k + 4], radius) };
+            while far != 0b1111 {
+                let lane = (!far).trailing_zeros();
+                visit(k + lane as usize);
+                far |= 1 << lane;
+            }
+            k += 4;
+        }
+    }
+    for (k, target) in targets.iter().enumerate().skip(k) {
+        let (dx, dy) = (p.x - target.x, p.y - target.y);
+        if (dx * dx + dy * dy).sqrt() > radius {
+            continue;
+        }
+        visit(k);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use crate::geometry::Vec2;
+    use std::arch::x86_64::*;
+
+    /// Bit `j` set where target `j` of the four lies farther than `radius`
+    /// from `p`. A `Vec2` is two `f64`, `x` then `y` (nalgebra's
+    /// `Matrix<f64, U2, U1, ArrayStorage>` is `repr(C)` over `[[f64; 2]; 1]`),
+    /// so the four are eight `f64` in a row.
+    #[target_feature(enable = "avx,avx2")]
+    pub(super) fn farther(p: Vec2, targets: &[Vec2], radius: f64) -> u32 {
+        assert!(targets.len() >= 4);
+        const _: () = assert!(std::mem::size_of::<Vec2>() == 16);
+        let at = targets.as_ptr().cast::<f64>();
+        // SAFETY: the four targets are eight f64 from `at` (above).
+        let (a, b) = unsafe { (_mm256_loadu_pd(at), _mm256_loadu_pd(at.add(4))) };
+        let me = _mm256_setr_pd(p.x, p.y, p.x, p.y);
+        let (da, db) = (_mm256_sub_pd(me, a), _mm256_sub_pd(me, b));
+        // (x0^2 + y0^2, x2^2 + y2^2, x1^2 + y1^2, x3^2 + y3^2), back in target order
+        let sums = _mm256_hadd_pd(_mm256_mul_pd(da, da), _mm256_mul_pd(db, db));
+        let squares = _mm256_permute4x64_pd::<0b11_01_10_00>(sums);
+        let norm = _mm256_sqrt_pd(squares);
+        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(norm, _mm256_set1_pd(radius))) as u32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn targets_within_are_those_whose_norm_is_not_beyond_the_radius() {
+        // Random targets about a point, some at exactly the radius, NaN and
+        // infinite coordinates: the visited indices, in order, are those that
+        // `(p - target).norm() > radius` keeps, for every count of targets.
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut uniform = |lo: f64, hi: f64| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            lo + (hi - lo) * ((x >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        for round in 0..2000 {
+            let p = Vec2::new(uniform(0.0, 150.0), uniform(0.0, 100.0));
+            let radius = [20.0, 0.0, 3.0, 1e5][round % 4];
+            let m = round % 23;
+            let mut targets: Vec<Vec2> = (0..m)
+                .map(|_| Vec2::new(uniform(-10.0, 160.0), uniform(-10.0, 110.0)))
+                .collect();
+            if m > 2 {
+                targets[0] = p + Vec2::new(radius, 0.0);
+                targets[1] = p - Vec2::new(0.0, radius);
+                targets[2] = Vec2::new(f64::NAN, p.y);
+            }
+            if m > 5 {
+                targets[5] = Vec2::new(f64::INFINITY, 1.0);
+            }
+            let mut got = Vec::new();
+            for_targets_within(p, &targets, radius, |k| got.push(k));
+            let want: Vec<usize> = (0..m)
+                .filter(|&k| (p - targets[k]).norm() <= radius || (p - targets[k]).norm().is_nan())
+                .collect();
+            assert_eq!(got, want, "{p:?} {radius} {targets:?}");
+        }
     }
 }
 
