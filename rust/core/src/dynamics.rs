@@ -191,6 +191,11 @@ impl Arc {
         self.start
     }
 
+    /// The sine and cosine of the start heading (`start.theta.sin_cos()`).
+    pub(crate) fn start_sin_cos(&self) -> (f64, f64) {
+        (self.start_sin, self.start_cos)
+    }
+
     /// Speed along the arc, m/s.
     pub fn speed(&self) -> f64 {
         self.speed

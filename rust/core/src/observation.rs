@@ -221,6 +221,18 @@ fn heading_of(theta: f64) -> (u64, f32, f32) {
     (theta.to_bits(), theta.cos() as f32, theta.sin() as f32)
 }
 
+/// [`heading_of`] every agent's true heading, from the sine and cosine the
+/// simulator kept ([`Simulator::heading_sin_cos`]: `sin_cos` is `sin` and `cos`).
+fn true_headings(sim: &Simulator) -> Vec<(u64, f32, f32)> {
+    let poses = sim.poses();
+    (0..poses.len())
+        .map(|i| {
+            let (sin, cos) = sim.heading_sin_cos(i);
+            (poses[i].theta.to_bits(), cos as f32, sin as f32)
+        })
+        .collect()
+}
+
 /// The cosine and sine of heading `theta`, from `known` (the agents' true
 /// headings, [`heading_of`] each) when it is agent `agent`'s there.
 #[inline]
@@ -406,7 +418,7 @@ impl Extend<f32> for SliceWriter<'_> {
 /// Writes every agent's observation, row after row, into `out` (`n * obs_dim`).
 pub fn write_observations(sim: &Simulator, out: &mut [f32]) {
     let mut writer = SliceWriter::new(out);
-    let known: Vec<_> = sim.poses().iter().map(|p| heading_of(p.theta)).collect();
+    let known = true_headings(sim);
     for i in 0..sim.config().n_agents {
         write_observation_with(sim, i, &known, &mut writer);
     }
@@ -417,7 +429,7 @@ pub fn write_observations(sim: &Simulator, out: &mut [f32]) {
 pub fn observations(sim: &Simulator) -> Vec<f32> {
     let n = sim.config().n_agents;
     let mut out = Vec::with_capacity(n * obs_dim(sim));
-    let known: Vec<_> = sim.poses().iter().map(|p| heading_of(p.theta)).collect();
+    let known = true_headings(sim);
     for i in 0..n {
         write_observation_with(sim, i, &known, &mut out);
     }

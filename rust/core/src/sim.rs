@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 pub use crate::action::AgentAction;
 use crate::action::{ActionDecoder, Actions};
 use crate::config::{Config, MapSharing};
-use crate::dynamics::{Arc, Control, Pose};
+use crate::dynamics::{yaw_rate, Arc, Control, Pose};
 use crate::error::{CoreError, Result};
 use crate::geometry::Vec2;
 use crate::grid::Grid;
@@ -83,6 +83,9 @@ struct Scratch {
     /// Each agent's arc and drive of the step.
     arcs: Vec<Arc>,
     drives: Vec<Drive>,
+    /// Each agent's heading after the last step, its bits with their sine
+    /// and cosine, where the drive had them ([`Simulator::heading_sin_cos`]).
+    headings: Vec<Option<(u64, f64, f64)>>,
     /// Each agent's uncertainty removed and target strength earned in the step.
     removed: Vec<f64>,
     strength: Vec<f64>,
@@ -397,10 +400,20 @@ impl Simulator {
         // The step's own lists are the scratch's, reused from step to step.
         let mut arcs = std::mem::take(&mut self.scratch.arcs);
         arcs.clear();
-        arcs.extend((0..n).map(|i| Arc::new(self.poses[i], controls[i], wheelbase)));
+        arcs.extend((0..n).map(|i| {
+            let (pose, control) = (self.poses[i], controls[i]);
+            let omega = yaw_rate(control, wheelbase);
+            Arc::with_parts(pose, control.v, omega, self.heading_sin_cos(i))
+        }));
         let mut drives = std::mem::take(&mut self.scratch.drives);
         drives.clear();
-        drives.extend(arcs.iter().map(|arc| self.world.drive_arc(arc, dt)));
+        let mut headings = std::mem::take(&mut self.scratch.headings);
+        headings.clear();
+        drives.extend(arcs.iter().map(|arc| {
+            let (drive, sin_cos) = self.world.drive_arc_sin_cos(arc, dt);
+            headings.push(sin_cos.map(|(sin, cos)| (drive.end.theta.to_bits(), sin, cos)));
+            drive
+        }));
         self.prepare_scratch();
         let mut out = StepOutcome {
             rewards: Vec::new(), // set by assign_rewards
@@ -469,6 +482,7 @@ impl Simulator {
         task::assign_rewards(&self.config, &removed, &strength, &mut out);
         let s = &mut self.scratch;
         (s.arcs, s.drives, s.removed, s.strength) = (arcs, drives, removed, strength);
+        s.headings = headings;
         Ok(out)
     }
 
@@ -747,6 +761,16 @@ impl Simulator {
         &self.poses
     }
 
+    /// `theta.sin_cos()` of agent `agent`'s heading: kept from the drive that
+    /// ended there where it had them (the same function of the same bits).
+    pub fn heading_sin_cos(&self, agent: usize) -> (f64, f64) {
+        let theta = self.poses[agent].theta;
+        match self.scratch.headings.get(agent) {
+            Some(&Some((bits, sin, cos))) if bits == theta.to_bits() => (sin, cos),
+            _ => theta.sin_cos(),
+        }
+    }
+
     pub fn controls(&self) -> &[Control] {
         &self.controls
     }
@@ -972,6 +996,42 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kept_headings_are_the_sine_and_cosine_of_the_poses() {
+        // Open field, obstacles and reversing: after every step each agent's
+        // kept sine and cosine are `theta.sin_cos()` bit for bit, and most
+        // steps keep them (the drive had them).
+        let obstacles = Config::preset("cluttered").unwrap();
+        for config in [
+            Config::default(),
+            Config {
+                v_min: -2.0,
+                n_agents: 9,
+                ..obstacles
+            },
+        ] {
+            let mut sim = Simulator::new(config).unwrap();
+            sim.reset(5).unwrap();
+            let mut rng = crate::rng::stream(5, Stream::Controls);
+            let mut kept = 0;
+            for _ in 0..300 {
+                let controls = sim.random_controls(&mut rng);
+                sim.step(&controls).unwrap();
+                for (i, pose) in sim.poses().iter().enumerate() {
+                    let (sin, cos) = pose.theta.sin_cos();
+                    let got = sim.heading_sin_cos(i);
+                    assert_eq!(
+                        (got.0.to_bits(), got.1.to_bits()),
+                        (sin.to_bits(), cos.to_bits())
+                    );
+                    kept += matches!(sim.scratch.headings[i], Some((b, _, _)) if b == pose.theta.to_bits())
+                        as usize;
+                }
+            }
+            assert!(kept > 300 * sim.config().n_agents / 2, "{kept}");
+        }
+    }
 
     #[test]
     fn targets_within_are_those_whose_norm_is_not_beyond_the_radius() {

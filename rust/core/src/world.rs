@@ -27,6 +27,9 @@ pub struct World {
     bounds: Vec<(Vec2, f64)>,
 }
 
+/// A pose and, where known, the sine and cosine of its heading.
+type PoseSinCos = (Pose, Option<(f64, f64)>);
+
 /// Where a drive ended.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Drive {
@@ -83,9 +86,10 @@ impl World {
 
     /// `is_free(arc.at(t).position())`, from the position within a bound
     /// where that settles it, and then `None` for the pose when the point is
-    /// free (for the caller to compute if it needs it), else from the exact pose.
+    /// free (for the caller to compute if it needs it), else from the exact
+    /// pose (with its heading's sine and cosine where `at` had them).
     #[inline(always)]
-    fn probe(&self, arc: &Arc, near: Option<&NearStart>, t: f64) -> (bool, Option<Pose>) {
+    fn probe(&self, arc: &Arc, near: Option<&NearStart>, t: f64) -> (bool, Option<PoseSinCos>) {
         if let Some(near) = near {
             if let Some(p) = near.position(t) {
                 if let Some(free) = self.is_free_within(p, near.bound) {
@@ -93,8 +97,8 @@ impl World {
                 }
             }
         }
-        let pose = arc.at(t);
-        (self.is_free(pose.position()), Some(pose))
+        let (pose, sin_cos) = arc.at_with_sin_cos(t);
+        (self.is_free(pose.position()), Some((pose, sin_cos)))
     }
 
     /// True when nothing lies within `reach` of `p`: any motion shorter than
@@ -177,27 +181,42 @@ impl World {
 
     /// [`World::drive`] along a prepared arc.
     pub fn drive_arc(&self, arc: &Arc, duration: f64) -> Drive {
+        self.drive_arc_sin_cos(arc, duration).0
+    }
+
+    /// [`World::drive_arc`], with the sine and cosine of the end pose's
+    /// heading where they came on the way (`theta.sin_cos()` exactly: those
+    /// of [`Arc::at_with_sin_cos`], or the arc's start).
+    pub(crate) fn drive_arc_sin_cos(
+        &self,
+        arc: &Arc,
+        duration: f64,
+    ) -> (Drive, Option<(f64, f64)>) {
         let (start, speed) = (arc.start(), arc.speed().abs());
         if self.clear_within(start.position(), speed * duration) {
-            return Drive {
-                end: arc.at(duration),
+            let (end, sin_cos) = arc.at_with_sin_cos(duration);
+            let drive = Drive {
+                end,
                 time: duration,
                 blocked: false,
             };
+            return (drive, sin_cos);
         }
+        let start_sin_cos = Some(arc.start_sin_cos());
         if !self.is_free(start.position()) {
-            return Drive {
+            let drive = Drive {
                 end: start,
                 time: 0.0,
                 blocked: true,
             };
+            return (drive, start_sin_cos);
         }
         // A circle repeats itself after one turn: when the first turn is free,
         // so is the rest, so the march never covers more than one turn (a
         // straight or wide arc meets a wall within the area's size), whatever
         // the duration.
         let horizon = duration.min(arc.turn_period());
-        let (mut free_time, mut pose) = (0.0, start);
+        let (mut free_time, mut pose, mut sin_cos) = (0.0, start, start_sin_cos);
         let near = arc.near_start();
         loop {
             // An advance shorter than the clearance cannot leave free space; once
@@ -211,19 +230,21 @@ impl World {
             let next = (free_time + advance / speed).min(horizon);
             let (free, candidate) = self.probe(arc, near.as_ref(), next);
             if free {
-                let candidate = candidate.unwrap_or_else(|| arc.at(next));
+                let candidate = candidate.unwrap_or_else(|| arc.at_with_sin_cos(next));
                 if next >= horizon {
-                    return Drive {
-                        end: if horizon < duration {
-                            arc.at(duration)
-                        } else {
-                            candidate
-                        },
+                    let (end, end_sin_cos) = if horizon < duration {
+                        arc.at_with_sin_cos(duration)
+                    } else {
+                        candidate
+                    };
+                    let drive = Drive {
+                        end,
                         time: duration,
                         blocked: false,
                     };
+                    return (drive, end_sin_cos);
                 }
-                (free_time, pose) = (next, candidate);
+                (free_time, (pose, sin_cos)) = (next, candidate);
                 continue;
             }
             // The boundary lies in (free_time, next): bisect, keeping the free side.
@@ -237,19 +258,20 @@ impl World {
                     (true, mid_pose) => {
                         free_time = mid;
                         pose_at_free_time = mid_pose.is_some();
-                        pose = mid_pose.unwrap_or(pose);
+                        (pose, sin_cos) = mid_pose.unwrap_or((pose, sin_cos));
                     }
                     (false, _) => blocked_time = mid,
                 }
             }
             if !pose_at_free_time {
-                pose = arc.at(free_time);
+                (pose, sin_cos) = arc.at_with_sin_cos(free_time);
             }
-            return Drive {
+            let drive = Drive {
                 end: pose,
                 time: free_time,
                 blocked: true,
             };
+            return (drive, sin_cos);
         }
     }
 
