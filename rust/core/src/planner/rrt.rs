@@ -350,27 +350,40 @@ impl<'a> Rrt<'a> {
         }
     }
 
-    /// Fills `edge_states` with the states after each of `steps` steps of
-    /// `control` (yaw rate `omega`) from `start`, whose heading's sine and
-    /// cosine are `sin_cos`: exactly as the environment reaches them.
-    fn drive_edge(
+    /// Checks the edge of `steps` steps of `control` (yaw rate `omega`) from
+    /// `start`, whose heading's sine and cosine are `sin_cos`, with
+    /// [`Rrt::edge_is_free`], driving its states (exactly as the environment
+    /// reaches them) only as far as the check reads them: a refused edge
+    /// rarely needs them all, and one proved free from its start needs none.
+    /// When it is free and `keep` is set, `edge_states` ends up holding all
+    /// its states and `edge_end_sin_cos` the sine and cosine of the last one's
+    /// heading.
+    fn check_edge(
         &mut self,
         start: Pose,
         sin_cos: (f64, f64),
         control: Control,
         omega: f64,
         steps: usize,
-    ) {
-        self.edge_states.clear();
-        self.edge_end_sin_cos = push_steps(
+        keep: bool,
+    ) -> bool {
+        let mut states = std::mem::take(&mut self.edge_states);
+        states.clear();
+        let mut edge = Driven {
             start,
-            sin_cos,
-            control.v,
+            speed: control.v,
             omega,
-            self.car.dt,
+            dt: self.car.dt,
             steps,
-            &mut self.edge_states,
-        );
+            states: &mut states,
+            sin_cos,
+        };
+        let free = self.edge_is_free_in(start, control, &mut edge);
+        if free && keep {
+            self.edge_end_sin_cos = edge.finish();
+        }
+        self.edge_states = states;
+        free
     }
 
     /// The metric of nearest-node search: `dx^2 + dy^2 + (w * wrap(dtheta))^2` (squared).
@@ -450,8 +463,7 @@ impl<'a> Rrt<'a> {
         let mut added = 0;
         for k in 0..self.n_extremes {
             let (control, omega) = self.extremes[k];
-            self.drive_edge(root, sin_cos, control, omega, steps);
-            if self.edge_is_free(root, control, &self.edge_states) {
+            if self.check_edge(root, sin_cos, control, omega, steps, true) {
                 tree.push(0, control, &self.edge_states, self.edge_end_sin_cos);
                 added += 1;
             }
@@ -500,9 +512,7 @@ impl<'a> Rrt<'a> {
             .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         for rank in 0..self.order.len() {
             let (control, steps, omega) = self.edges[self.order[rank].1];
-            // The states exactly as the environment reaches them, step by step.
-            self.drive_edge(start, (start_sin, start_cos), control, omega, steps);
-            if self.edge_is_free(start, control, &self.edge_states) {
+            if self.check_edge(start, (start_sin, start_cos), control, omega, steps, true) {
                 return Some(tree.push(from, control, &self.edge_states, self.edge_end_sin_cos));
             }
         }
@@ -525,8 +535,7 @@ impl<'a> Rrt<'a> {
         };
         order.iter().any(|&k| {
             let (control, omega) = self.extremes[k];
-            self.drive_edge(pose, sin_cos, control, omega, steps);
-            self.edge_is_free(pose, control, &self.edge_states)
+            self.check_edge(pose, sin_cos, control, omega, steps, false)
         })
     }
 
@@ -575,25 +584,35 @@ impl<'a> Rrt<'a> {
     /// clearance and refuses the edge once it would come closer than
     /// `NEAR + MIN_PROGRESS`. Refusing is always safe; accepting is a proof.
     pub fn edge_is_free(&self, start: Pose, control: Control, states: &[Pose]) -> bool {
+        self.edge_is_free_in(start, control, &mut &states[..])
+    }
+
+    /// [`Rrt::edge_is_free`] reading the states from `states` by index, in
+    /// order, and only those that a verdict needs (never the last one unless
+    /// a step must be checked from it).
+    fn edge_is_free_in(&self, start: Pose, control: Control, states: &mut impl EdgeStates) -> bool {
         let world = self.world;
         let (dt, speed) = (self.car.dt, control.v.abs());
         let step_length = speed * dt;
+        let len = states.steps();
         let (mut done, mut from) = (0, start);
-        while done < states.len() && !self.keeps_near(from.position()) {
+        while done < len && !self.keeps_near(from.position()) {
             let arc = Arc::new(from, control, self.car.wheelbase);
             if world.drive_arc(&arc, dt).blocked {
                 return false;
             }
             done += 1;
-            from = states[done - 1];
+            if done < len {
+                from = states.state(done - 1);
+            }
         }
-        while done < states.len() {
-            let need = step_length * (states.len() - done) as f64;
+        while done < len {
+            let need = step_length * (len - done) as f64;
             let room = self.room(from.position(), need + NEAR) - NEAR;
             // A saturating cast, which truncates: the floor of every
             // non-negative ratio, 0 for negative ones and NaN, all the steps
             // for a standing car.
-            let free_steps = ((room / step_length) as usize).min(states.len() - done);
+            let free_steps = ((room / step_length) as usize).min(len - done);
             if free_steps == 0 {
                 // Less than one step of room: march along this step's arc.
                 let arc = Arc::new(from, control, self.car.wheelbase);
@@ -613,9 +632,78 @@ impl<'a> Rrt<'a> {
             } else {
                 done += free_steps;
             }
-            from = states[done - 1];
+            if done < len {
+                from = states.state(done - 1);
+            }
         }
         true
+    }
+}
+
+/// An edge's states as [`Rrt::edge_is_free`] reads them: state `k` is the
+/// one after step `k + 1`, read in increasing `k`.
+trait EdgeStates {
+    /// Steps of the edge.
+    fn steps(&self) -> usize;
+    fn state(&mut self, k: usize) -> Pose;
+}
+
+impl EdgeStates for &[Pose] {
+    fn steps(&self) -> usize {
+        self.len()
+    }
+
+    fn state(&mut self, k: usize) -> Pose {
+        self[k]
+    }
+}
+
+/// An edge driven only as far as it is read, into `states`: the same
+/// `push_steps` from the same state and sine and cosine, so the states are
+/// those of driving the whole edge at once, bit for bit.
+struct Driven<'b> {
+    start: Pose,
+    speed: f64,
+    omega: f64,
+    dt: f64,
+    steps: usize,
+    states: &'b mut Vec<Pose>,
+    /// The sine and cosine of the last driven state's heading (the start's
+    /// before the first step).
+    sin_cos: (f64, f64),
+}
+
+impl Driven<'_> {
+    /// Drives the rest of the edge; returns the sine and cosine of the last
+    /// state's heading.
+    fn finish(&mut self) -> (f64, f64) {
+        if self.steps > 0 {
+            self.state(self.steps - 1);
+        }
+        self.sin_cos
+    }
+}
+
+impl EdgeStates for Driven<'_> {
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn state(&mut self, k: usize) -> Pose {
+        let have = self.states.len();
+        if k >= have {
+            let from = self.states.last().copied().unwrap_or(self.start);
+            self.sin_cos = push_steps(
+                from,
+                self.sin_cos,
+                self.speed,
+                self.omega,
+                self.dt,
+                k + 1 - have,
+                self.states,
+            );
+        }
+        self.states[k]
     }
 }
 
@@ -764,6 +852,58 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn edges_driven_as_read_get_the_verdicts_of_whole_edges() {
+        // Edges from poses near, against and inside obstacles and walls,
+        // forwards and backwards: the verdict of an edge driven only as far
+        // as its check reads it is that of the whole edge driven first, and
+        // a free edge ends up with all its states and its end's sine and cosine.
+        let obstacles = vec![
+            Obstacle::circle([70.0, 45.0], 6.0),
+            Obstacle::rect([20.0, 20.0], [30.0, 24.0]),
+        ];
+        let (world, car, settings, _) = setup(obstacles);
+        let car = Car { v_min: -3.0, ..car };
+        let mut rrt = Rrt::new(&world, car, settings);
+        let mut rng = stream_at(12, Stream::Planner as u64);
+        let (mut free, mut refused) = (0, 0);
+        for k in 0..4000 {
+            let (cx, cy) = [(70.0, 45.0), (25.0, 22.0), (1.0, 50.0), (75.0, 99.5)][k % 4];
+            let start = Pose::new(
+                cx + uniform_in(&mut rng, -9.0, 9.0),
+                cy + uniform_in(&mut rng, -9.0, 9.0),
+                uniform_in(&mut rng, -3.2, 3.2),
+            );
+            let control = Control {
+                v: uniform_in(&mut rng, car.v_min, car.v_max),
+                phi: uniform_in(&mut rng, -car.phi_max, car.phi_max),
+            };
+            let steps = 1 + k % 6;
+            let omega = yaw_rate(control, car.wheelbase);
+            let sin_cos = start.theta.sin_cos();
+            let mut whole = Vec::new();
+            let end = push_steps(start, sin_cos, control.v, omega, car.dt, steps, &mut whole);
+            let want = rrt.edge_is_free(start, control, &whole);
+            let got = rrt.check_edge(start, sin_cos, control, omega, steps, true);
+            assert_eq!(got, want, "edge {k}");
+            if want {
+                assert_eq!(rrt.edge_states, whole, "edge {k}");
+                assert_eq!(rrt.edge_end_sin_cos, end, "edge {k}");
+                free += 1;
+            } else {
+                refused += 1;
+            }
+            assert_eq!(
+                rrt.check_edge(start, sin_cos, control, omega, steps, false),
+                want
+            );
+        }
+        assert!(
+            free > 500 && refused > 500,
+            "{free} free, {refused} refused"
+        );
     }
 
     #[test]
