@@ -597,7 +597,7 @@ impl<'a> Rrt<'a> {
         let len = states.steps();
         let (mut done, mut from) = (0, start);
         while done < len && !self.keeps_near(from.position()) {
-            let arc = Arc::new(from, control, self.car.wheelbase);
+            let arc = states.arc(done, from, control, self.car.wheelbase);
             if world.drive_arc(&arc, dt).blocked {
                 return false;
             }
@@ -615,7 +615,7 @@ impl<'a> Rrt<'a> {
             let free_steps = ((room / step_length) as usize).min(len - done);
             if free_steps == 0 {
                 // Less than one step of room: march along this step's arc.
-                let arc = Arc::new(from, control, self.car.wheelbase);
+                let arc = states.arc(done, from, control, self.car.wheelbase);
                 let mut room = room;
                 let mut t = 0.0;
                 loop {
@@ -646,6 +646,12 @@ trait EdgeStates {
     /// Steps of the edge.
     fn steps(&self) -> usize;
     fn state(&mut self, k: usize) -> Pose;
+
+    /// `Arc::new(from, control, wheelbase)`, where `from` is the state after
+    /// `done` steps (the start for 0).
+    fn arc(&self, _done: usize, from: Pose, control: Control, wheelbase: f64) -> Arc {
+        Arc::new(from, control, wheelbase)
+    }
 }
 
 impl EdgeStates for &[Pose] {
@@ -704,6 +710,16 @@ impl EdgeStates for Driven<'_> {
             );
         }
         self.states[k]
+    }
+
+    /// From the yaw rate and the sine and cosine at hand when `from` is the
+    /// last state driven (or the start): the values `Arc::new` computes.
+    fn arc(&self, done: usize, from: Pose, control: Control, wheelbase: f64) -> Arc {
+        if done == self.states.len() {
+            Arc::with_parts(from, self.speed, self.omega, self.sin_cos)
+        } else {
+            Arc::new(from, control, wheelbase)
+        }
     }
 }
 
