@@ -36,8 +36,7 @@ pub fn rrt_guess_in<R: Rng + ?Sized>(
 ) -> (Vec<Pose>, usize) {
     tree.reset(from);
     rrt.grow(tree, sampler, nodes, Growth::Branch, rng);
-    let (states, _) = tree.branch(tree.len() - 1);
-    (states, tree.len() - 1)
+    (tree.branch_states(tree.len() - 1), tree.len() - 1)
 }
 
 /// The neighbour keeps its perceived heading and speed (clamped to the car's

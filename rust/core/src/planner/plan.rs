@@ -200,10 +200,13 @@ pub fn plan<R: Rng + ?Sized>(
     if picks.is_empty() {
         return fallback(input, &car, nodes_expanded);
     }
-    let branches: Vec<(Vec<Pose>, Vec<Control>)> = picks.iter().map(|&k| tree.branch(k)).collect();
+    // A branch's steps are its end node's depth; only the chosen one's
+    // controls are needed, and they are made once it is chosen.
+    let branches: Vec<Vec<Pose>> = picks.iter().map(|&k| tree.branch_states(k)).collect();
+    let steps: Vec<usize> = picks.iter().map(|&k| tree.nodes()[k].depth).collect();
 
     // 3. One guessed trajectory per perceived neighbour.
-    let horizon = branches.iter().map(|b| b.1.len()).max().unwrap_or(0);
+    let horizon = steps.iter().copied().max().unwrap_or(0);
     let mut guess_tree = scratch.guess_tree.take();
     let guesses: Vec<Vec<Pose>> = input
         .perceived
@@ -225,23 +228,24 @@ pub fn plan<R: Rng + ?Sized>(
     // 4. Score every candidate against the guesses; the argmax is driven.
     let removal_rates: Vec<f64> = picks
         .iter()
-        .zip(&branches)
-        .map(|(&k, (_, controls))| removal_rate(gains[k], controls.len(), grid.len(), cfg.dt))
+        .zip(&steps)
+        .map(|(&k, &steps)| removal_rate(gains[k], steps, grid.len(), cfg.dt))
         .collect();
     let mut scorer = Scorer::new(rules.score, &guesses);
     let scores: Vec<f64> = branches
         .iter()
         .zip(&removal_rates)
-        .map(|((states, _), &rate)| scorer.score(states, rate))
+        .map(|(states, &rate)| scorer.score(states, rate))
         .collect();
     let best = argmax(&scores);
+    let controls = tree.branch_controls(picks[best]);
 
     scratch.put_back(eta, sampler, tree, guess_tree);
     Plan {
-        controls: branches[best].1.clone(),
-        chosen: branches[best].0.clone(),
+        controls,
+        chosen: branches[best].clone(),
         chosen_index: Some(best),
-        candidates: branches.into_iter().map(|b| b.0).collect(),
+        candidates: branches,
         scores,
         removal_rates,
         guesses,
@@ -384,6 +388,8 @@ struct Scorer {
     pairwise: bool,
     evaluations: usize,
     row: Vec<f64>,
+    /// The candidate's positions.
+    points: Vec<Vec2>,
     buffer: Vec<Vec2>,
     hull: Vec<Vec2>,
 }
@@ -403,6 +409,7 @@ impl Scorer {
             pairwise: rule.cost == PlannerCost::Frechet || rule.separation > 0.0,
             evaluations: 0,
             row: Vec::new(),
+            points: Vec::new(),
             buffer: Vec::new(),
             hull: Vec::new(),
         }
@@ -415,7 +422,9 @@ impl Scorer {
         if self.guesses.is_empty() {
             return if rule.rate_alone { rate } else { 0.0 };
         }
-        let points = positions(states);
+        let mut points = std::mem::take(&mut self.points);
+        points.clear();
+        points.extend(states.iter().map(Pose::position));
         let mut score = rule.uncertainty * rate;
         if self.pairwise {
             self.evaluations += self.guesses.len();
@@ -450,6 +459,7 @@ impl Scorer {
                 .fold(f64::INFINITY, f64::min);
             score += rule.separation * closest.min(radius) / radius;
         }
+        self.points = points;
         score
     }
 }

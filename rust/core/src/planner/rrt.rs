@@ -233,19 +233,32 @@ impl Tree {
     /// The root-to-`node` branch: the state at every step (root first) and the
     /// control of every step (one fewer).
     pub fn branch(&self, node: usize) -> (Vec<Pose>, Vec<Control>) {
-        // Filled from the leaf back: every edge's steps end at its node's depth.
-        let depth = self.nodes[node].depth;
-        let mut states = vec![self.root(); depth + 1];
-        let mut controls = vec![Control::default(); depth];
+        (self.branch_states(node), self.branch_controls(node))
+    }
+
+    /// The states of [`Tree::branch`] alone.
+    pub fn branch_states(&self, node: usize) -> Vec<Pose> {
+        // Filled from the node back: every edge's steps end at its node's depth.
+        let mut states = vec![self.root(); self.nodes[node].depth + 1];
         let mut k = node;
         while k != 0 {
             let n = &self.nodes[k];
-            let first = n.depth - n.steps;
-            states[first + 1..=n.depth].copy_from_slice(self.edge_states(k));
-            controls[first..n.depth].fill(n.control);
+            states[n.depth - n.steps + 1..=n.depth].copy_from_slice(self.edge_states(k));
             k = n.parent;
         }
-        (states, controls)
+        states
+    }
+
+    /// The controls of [`Tree::branch`] alone.
+    pub fn branch_controls(&self, node: usize) -> Vec<Control> {
+        let mut controls = vec![Control::default(); self.nodes[node].depth];
+        let mut k = node;
+        while k != 0 {
+            let n = &self.nodes[k];
+            controls[n.depth - n.steps..n.depth].fill(n.control);
+            k = n.parent;
+        }
+        controls
     }
 
     /// Number of children of every node.
