@@ -12,7 +12,7 @@ use crate::perception::Perceived;
 use crate::uncertainty::ScanMap;
 use crate::world::World;
 
-use super::frechet::discrete_frechet_below;
+use super::frechet::{discrete_frechet_below, discrete_frechet_upper_bound};
 use super::gain::branch_gains;
 use super::guess::{constant_velocity_guess, rrt_guess_in};
 use super::hull::{convex_hull_into, polygon_area};
@@ -432,8 +432,11 @@ impl Scorer {
         match rule.cost {
             PlannerCost::Frechet => {
                 // Exact min over the guesses: each distance is abandoned as
-                // soon as it provably cannot beat the nearest so far.
-                let mut nearest = f64::INFINITY;
+                // soon as it provably cannot beat the nearest so far, which
+                // starts at the greedy coupling's cost with the first guess
+                // (an upper bound of its distance from the programme's own
+                // squared distances, so the min keeps every bit).
+                let mut nearest = discrete_frechet_upper_bound(&points, &self.guesses[0]);
                 for g in &self.guesses {
                     nearest =
                         nearest.min(discrete_frechet_below(&points, g, nearest, &mut self.row));
