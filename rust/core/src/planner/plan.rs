@@ -660,22 +660,25 @@ fn random_leaves<R: Rng + ?Sized>(tree: &Tree, d: usize, rng: &mut R) -> Vec<usi
 fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> Vec<usize> {
     let nodes = tree.nodes();
     let counts = tree.child_counts();
-    // Gain per step of the branch (uncertainty removed per unit time), each
-    // computed once rather than at every comparison of the sorts.
-    let rates: Vec<f64> = gains
-        .iter()
-        .zip(nodes)
-        .map(|(g, n)| g / n.depth.max(1) as f64)
-        .collect();
-    let rank = |a: &usize, b: &usize| {
-        rates[*b]
-            .total_cmp(&rates[*a])
-            .then(nodes[*b].depth.cmp(&nodes[*a].depth))
-            .then(a.cmp(b))
+    // Each node's rank as one integer key, made once rather than at every
+    // comparison of the sorts: gain per step of the branch (uncertainty
+    // removed per unit time) descending in `total_cmp`'s order, then depth
+    // descending, then index ascending. The keys are distinct (the index is
+    // in them), so the sorted order is the one ranking.
+    let key = |k: usize| {
+        let rate = gains[k] / nodes[k].depth.max(1) as f64;
+        (descending(rate), std::cmp::Reverse(nodes[k].depth), k)
     };
-    let (mut leaves, mut inner): (Vec<usize>, Vec<usize>) =
-        (1..tree.len()).partition(|&k| counts[k] == 0);
-    leaves.sort_unstable_by(rank);
+    let mut leaves = Vec::with_capacity(nodes.len());
+    let mut inner = Vec::with_capacity(nodes.len());
+    for k in 1..nodes.len() {
+        if counts[k] == 0 {
+            leaves.push(key(k));
+        } else {
+            inner.push(k);
+        }
+    }
+    leaves.sort_unstable();
     // Best first: live leaves, live inner nodes, then the dead ends in the same
     // order; liveness is checked lazily, only until d live nodes are found
     // (and the inner nodes are ranked only when the leaves fall short).
@@ -687,15 +690,16 @@ fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> V
             dead.push(k);
         }
     };
-    for &k in &leaves {
+    for &(_, _, k) in &leaves {
         if picks.len() == d {
             break;
         }
         consider(k, &mut picks);
     }
     if picks.len() < d {
-        inner.sort_unstable_by(rank);
-        for &k in &inner {
+        let mut inner: Vec<_> = inner.into_iter().map(key).collect();
+        inner.sort_unstable();
+        for &(_, _, k) in &inner {
             if picks.len() == d {
                 break;
             }
@@ -707,6 +711,19 @@ fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> V
         return dead;
     }
     picks
+}
+
+/// A key whose ascending order is `x`'s descending order under
+/// [`f64::total_cmp`] (its bits made monotone, as `total_cmp` does, then
+/// complemented).
+fn descending(x: f64) -> u64 {
+    let bits = x.to_bits();
+    let monotone = if bits >> 63 == 1 {
+        !bits
+    } else {
+        bits | 1 << 63
+    };
+    !monotone
 }
 
 /// One step when no edge can leave the start: stop if the car can, otherwise
@@ -800,6 +817,36 @@ mod tests {
         assert_eq!(paper.guess_nodes, base.nodes);
         assert!(!paper.root_extremes && paper.candidates == CandidateRule::RandomLeaves);
         assert!(with(PlannerVariant::Tuned, None).root_extremes);
+    }
+
+    #[test]
+    fn descending_keys_order_as_total_cmp_reversed() {
+        let values = [
+            f64::NEG_INFINITY,
+            -1e300,
+            -1.0,
+            -f64::MIN_POSITIVE,
+            -1e-310,
+            -0.0,
+            0.0,
+            1e-310,
+            f64::MIN_POSITIVE,
+            0.5,
+            1.0,
+            1e300,
+            f64::INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        for a in values {
+            for b in values {
+                assert_eq!(
+                    descending(a).cmp(&descending(b)),
+                    b.total_cmp(&a),
+                    "{a} {b}"
+                );
+            }
+        }
     }
 
     #[test]
