@@ -12,7 +12,7 @@ use crate::perception::Perceived;
 use crate::uncertainty::ScanMap;
 use crate::world::World;
 
-use super::frechet::discrete_frechet_below;
+use super::frechet::{discrete_frechet_below, discrete_frechet_upper_bound};
 use super::gain::branch_gains;
 use super::guess::{constant_velocity_guess, rrt_guess_in};
 use super::hull::{convex_hull_into, polygon_area};
@@ -200,10 +200,13 @@ pub fn plan<R: Rng + ?Sized>(
     if picks.is_empty() {
         return fallback(input, &car, nodes_expanded);
     }
-    let branches: Vec<(Vec<Pose>, Vec<Control>)> = picks.iter().map(|&k| tree.branch(k)).collect();
+    // A branch's steps are its end node's depth; only the chosen one's
+    // controls are needed, and they are made once it is chosen.
+    let branches: Vec<Vec<Pose>> = picks.iter().map(|&k| tree.branch_states(k)).collect();
+    let steps: Vec<usize> = picks.iter().map(|&k| tree.nodes()[k].depth).collect();
 
     // 3. One guessed trajectory per perceived neighbour.
-    let horizon = branches.iter().map(|b| b.1.len()).max().unwrap_or(0);
+    let horizon = steps.iter().copied().max().unwrap_or(0);
     let mut guess_tree = scratch.guess_tree.take();
     let guesses: Vec<Vec<Pose>> = input
         .perceived
@@ -225,23 +228,24 @@ pub fn plan<R: Rng + ?Sized>(
     // 4. Score every candidate against the guesses; the argmax is driven.
     let removal_rates: Vec<f64> = picks
         .iter()
-        .zip(&branches)
-        .map(|(&k, (_, controls))| removal_rate(gains[k], controls.len(), grid.len(), cfg.dt))
+        .zip(&steps)
+        .map(|(&k, &steps)| removal_rate(gains[k], steps, grid.len(), cfg.dt))
         .collect();
     let mut scorer = Scorer::new(rules.score, &guesses);
     let scores: Vec<f64> = branches
         .iter()
         .zip(&removal_rates)
-        .map(|((states, _), &rate)| scorer.score(states, rate))
+        .map(|(states, &rate)| scorer.score(states, rate))
         .collect();
     let best = argmax(&scores);
+    let controls = tree.branch_controls(picks[best]);
 
     scratch.put_back(eta, sampler, tree, guess_tree);
     Plan {
-        controls: branches[best].1.clone(),
-        chosen: branches[best].0.clone(),
+        controls,
+        chosen: branches[best].clone(),
         chosen_index: Some(best),
-        candidates: branches.into_iter().map(|b| b.0).collect(),
+        candidates: branches,
         scores,
         removal_rates,
         guesses,
@@ -384,6 +388,8 @@ struct Scorer {
     pairwise: bool,
     evaluations: usize,
     row: Vec<f64>,
+    /// The candidate's positions.
+    points: Vec<Vec2>,
     buffer: Vec<Vec2>,
     hull: Vec<Vec2>,
 }
@@ -403,6 +409,7 @@ impl Scorer {
             pairwise: rule.cost == PlannerCost::Frechet || rule.separation > 0.0,
             evaluations: 0,
             row: Vec::new(),
+            points: Vec::new(),
             buffer: Vec::new(),
             hull: Vec::new(),
         }
@@ -415,7 +422,9 @@ impl Scorer {
         if self.guesses.is_empty() {
             return if rule.rate_alone { rate } else { 0.0 };
         }
-        let points = positions(states);
+        let mut points = std::mem::take(&mut self.points);
+        points.clear();
+        points.extend(states.iter().map(Pose::position));
         let mut score = rule.uncertainty * rate;
         if self.pairwise {
             self.evaluations += self.guesses.len();
@@ -423,8 +432,11 @@ impl Scorer {
         match rule.cost {
             PlannerCost::Frechet => {
                 // Exact min over the guesses: each distance is abandoned as
-                // soon as it provably cannot beat the nearest so far.
-                let mut nearest = f64::INFINITY;
+                // soon as it provably cannot beat the nearest so far, which
+                // starts at the greedy coupling's cost with the first guess
+                // (an upper bound of its distance from the programme's own
+                // squared distances, so the min keeps every bit).
+                let mut nearest = discrete_frechet_upper_bound(&points, &self.guesses[0]);
                 for g in &self.guesses {
                     nearest =
                         nearest.min(discrete_frechet_below(&points, g, nearest, &mut self.row));
@@ -450,6 +462,7 @@ impl Scorer {
                 .fold(f64::INFINITY, f64::min);
             score += rule.separation * closest.min(radius) / radius;
         }
+        self.points = points;
         score
     }
 }
@@ -647,22 +660,25 @@ fn random_leaves<R: Rng + ?Sized>(tree: &Tree, d: usize, rng: &mut R) -> Vec<usi
 fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> Vec<usize> {
     let nodes = tree.nodes();
     let counts = tree.child_counts();
-    // Gain per step of the branch (uncertainty removed per unit time), each
-    // computed once rather than at every comparison of the sorts.
-    let rates: Vec<f64> = gains
-        .iter()
-        .zip(nodes)
-        .map(|(g, n)| g / n.depth.max(1) as f64)
-        .collect();
-    let rank = |a: &usize, b: &usize| {
-        rates[*b]
-            .total_cmp(&rates[*a])
-            .then(nodes[*b].depth.cmp(&nodes[*a].depth))
-            .then(a.cmp(b))
+    // Each node's rank as one integer key, made once rather than at every
+    // comparison of the sorts: gain per step of the branch (uncertainty
+    // removed per unit time) descending in `total_cmp`'s order, then depth
+    // descending, then index ascending. The keys are distinct (the index is
+    // in them), so the sorted order is the one ranking.
+    let key = |k: usize| {
+        let rate = gains[k] / nodes[k].depth.max(1) as f64;
+        (descending(rate), std::cmp::Reverse(nodes[k].depth), k)
     };
-    let (mut leaves, mut inner): (Vec<usize>, Vec<usize>) =
-        (1..tree.len()).partition(|&k| counts[k] == 0);
-    leaves.sort_unstable_by(rank);
+    let mut leaves = Vec::with_capacity(nodes.len());
+    let mut inner = Vec::with_capacity(nodes.len());
+    for k in 1..nodes.len() {
+        if counts[k] == 0 {
+            leaves.push(key(k));
+        } else {
+            inner.push(k);
+        }
+    }
+    leaves.sort_unstable();
     // Best first: live leaves, live inner nodes, then the dead ends in the same
     // order; liveness is checked lazily, only until d live nodes are found
     // (and the inner nodes are ranked only when the leaves fall short).
@@ -674,15 +690,16 @@ fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> V
             dead.push(k);
         }
     };
-    for &k in &leaves {
+    for &(_, _, k) in &leaves {
         if picks.len() == d {
             break;
         }
         consider(k, &mut picks);
     }
     if picks.len() < d {
-        inner.sort_unstable_by(rank);
-        for &k in &inner {
+        let mut inner: Vec<_> = inner.into_iter().map(key).collect();
+        inner.sort_unstable();
+        for &(_, _, k) in &inner {
             if picks.len() == d {
                 break;
             }
@@ -694,6 +711,19 @@ fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> V
         return dead;
     }
     picks
+}
+
+/// A key whose ascending order is `x`'s descending order under
+/// [`f64::total_cmp`] (its bits made monotone, as `total_cmp` does, then
+/// complemented).
+fn descending(x: f64) -> u64 {
+    let bits = x.to_bits();
+    let monotone = if bits >> 63 == 1 {
+        !bits
+    } else {
+        bits | 1 << 63
+    };
+    !monotone
 }
 
 /// One step when no edge can leave the start: stop if the car can, otherwise
@@ -787,6 +817,36 @@ mod tests {
         assert_eq!(paper.guess_nodes, base.nodes);
         assert!(!paper.root_extremes && paper.candidates == CandidateRule::RandomLeaves);
         assert!(with(PlannerVariant::Tuned, None).root_extremes);
+    }
+
+    #[test]
+    fn descending_keys_order_as_total_cmp_reversed() {
+        let values = [
+            f64::NEG_INFINITY,
+            -1e300,
+            -1.0,
+            -f64::MIN_POSITIVE,
+            -1e-310,
+            -0.0,
+            0.0,
+            1e-310,
+            f64::MIN_POSITIVE,
+            0.5,
+            1.0,
+            1e300,
+            f64::INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        for a in values {
+            for b in values {
+                assert_eq!(
+                    descending(a).cmp(&descending(b)),
+                    b.total_cmp(&a),
+                    "{a} {b}"
+                );
+            }
+        }
     }
 
     #[test]
