@@ -33,9 +33,11 @@ use crate::targets::Motion;
 use crate::uncertainty::{EtaTable, ScanMap, NEVER};
 use crate::world::{Drive, World};
 
+mod memory;
 mod snapshot;
 pub mod task;
 
+pub use memory::{MemoryPart, StepScratch};
 pub use task::RewardTerms;
 
 /// Controls may exceed their range by this (relative) rounding slack; they are clamped.
@@ -66,7 +68,9 @@ struct ActivePlan {
     done: usize,
 }
 
-/// Reused buffers of the step (not part of the state).
+/// Reused buffers of the step (not part of the state). Nothing in them
+/// carries from one step to the next, so the vector env lends every
+/// sub-environment a thread steps the same one ([`StepScratch`]).
 #[derive(Debug, Clone, Default)]
 struct Scratch {
     /// `(agent, first cell, end cell)`: the scans of the current instant, one

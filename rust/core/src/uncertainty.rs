@@ -108,6 +108,16 @@ impl EtaTable {
         Arc::ptr_eq(&self.etas, &other.etas)
     }
 
+    /// Heap bytes of the entries (with the `Arc`'s two counts).
+    pub fn heap_bytes(&self) -> usize {
+        2 * std::mem::size_of::<usize>() + std::mem::size_of_val(&*self.etas)
+    }
+
+    /// How many tables read these entries (this one included).
+    pub fn holders(&self) -> usize {
+        Arc::strong_count(&self.etas)
+    }
+
     /// No entries (a placeholder before the config is known).
     pub fn is_empty(&self) -> bool {
         self.etas.is_empty()

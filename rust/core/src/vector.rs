@@ -8,6 +8,8 @@
 //! seeded by [`episode_seed`]. Every sub-environment owns its random streams,
 //! so the results never depend on the number of threads.
 
+use std::cell::Cell;
+
 use rayon::prelude::*;
 
 pub use crate::action::Actions;
@@ -18,7 +20,7 @@ use crate::metrics::Metrics;
 use crate::observation::{
     obs_dim, obs_dim_of, state_dim, write_observations, write_state, SliceWriter,
 };
-use crate::sim::Simulator;
+use crate::sim::{Simulator, StepScratch};
 
 /// Reward terms per agent in the `terms` buffer (one per name of `TERM_NAMES`).
 const TERMS: usize = crate::sim::task::TERM_NAMES.len();
@@ -436,6 +438,24 @@ fn check_num_envs(num_envs: usize) -> Result<()> {
     Ok(())
 }
 
+thread_local! {
+    /// The step scratch this thread lends the sub-environments it steps.
+    static SCRATCH: Cell<StepScratch> = Cell::new(StepScratch::default());
+}
+
+/// `f` on `env` with this thread's step scratch lent to it. The scratch is
+/// taken out of the thread's cell for the call, so a call nested in it (a
+/// planner's parallel decisions may run another sub-environment's step on
+/// this thread) gets an empty one of its own rather than this one.
+fn with_thread_scratch<R>(env: &mut Simulator, f: impl FnOnce(&mut Simulator) -> R) -> R {
+    let mut scratch = SCRATCH.take();
+    env.swap_scratch(&mut scratch);
+    let out = f(env);
+    env.swap_scratch(&mut scratch);
+    SCRATCH.set(scratch);
+    out
+}
+
 /// One sub-environment's share of the buffers.
 struct Slot<'a> {
     obs: &'a mut [f32],
@@ -492,7 +512,9 @@ impl VectorSim {
                 return Err(CoreError::config("num_threads", t, "None or 1 to 1024"));
             }
         }
-        let template = Simulator::new(config)?;
+        let mut template = Simulator::new(config)?;
+        // The sub-environments borrow a thread's step scratch: none gets a copy.
+        template.swap_scratch(&mut StepScratch::default());
         let core_bytes = core_bytes_per_env(&template);
         check_memory(
             num_envs,
@@ -600,7 +622,7 @@ impl VectorSim {
                 .zip(obs.par_chunks_mut(chunk))
                 .zip(seeds.par_iter())
                 .map(|((env, out), &seed)| {
-                    env.reset(seed)?;
+                    with_thread_scratch(env, |env| env.reset(seed))?;
                     write_observations(env, out);
                     Ok(())
                 })
@@ -635,7 +657,8 @@ impl VectorSim {
                 .filter(|(i, _)| mask[*i])
                 .map(|(i, ((env, out), episode))| {
                     *episode += 1;
-                    env.reset(episode_seed(first[i], *episode))?;
+                    let seed = episode_seed(first[i], *episode);
+                    with_thread_scratch(env, |env| env.reset(seed))?;
                     write_observations(env, out);
                     Ok(())
                 })
@@ -679,7 +702,9 @@ impl VectorSim {
                 .zip(self.pending_reset.par_iter_mut())
                 .enumerate()
                 .map(|(i, ((((env, slot), actions), episode), pending))| {
-                    step_one(env, slot, actions, autoreset, first[i], episode, pending)
+                    with_thread_scratch(env, |env| {
+                        step_one(env, slot, actions, autoreset, first[i], episode, pending)
+                    })
                 })
                 .collect()
         });
