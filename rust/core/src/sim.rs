@@ -11,6 +11,8 @@
 //! time order, so a fast agent does not skip cells and a cell scanned twice in
 //! a step is rewarded for the uncertainty that regrew in between.
 
+use std::sync::Arc as Shared;
+
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -97,8 +99,9 @@ struct Scratch {
 pub struct Simulator {
     /// Stored as JSON: the compact binary format cannot read the tagged
     /// obstacle enum back (the world's obstacles are stored likewise).
+    /// Shared by the simulators cloned from one (the vector env's).
     #[serde(with = "config_as_json")]
-    config: Config,
+    config: Shared<Config>,
     grid: Grid,
     started: bool,
     seed: u64,
@@ -110,11 +113,12 @@ pub struct Simulator {
     /// The cluster centres of the `hotspots` scenario (empty without clusters).
     hotspots: Vec<Vec2>,
     /// The prior map, probability of a target per cell (derived from the
-    /// centres, not stored).
+    /// centres, not stored; a flat one is shared by clones).
     #[serde(skip)]
-    prior: Vec<f64>,
-    /// The motion of moving targets (`None` for static targets).
-    motion: Option<Motion>,
+    prior: Shared<[f64]>,
+    /// The motion of moving targets (`None` for static targets; boxed, so
+    /// that static ones do not hold its room).
+    motion: Option<Box<Motion>>,
     global: ScanMap,
     /// `U_i`; unused (empty) under `map_sharing = "global"`.
     agent_maps: Vec<ScanMap>,
@@ -133,7 +137,7 @@ pub struct Simulator {
     /// The plan each agent on the planner is following.
     active_plans: Vec<Option<ActivePlan>>,
     /// The latest decision of each agent, for inspection and drawing.
-    last_plans: Vec<Option<Plan>>,
+    last_plans: Vec<Option<Box<Plan>>>,
     /// The episode's obstacles (generated per episode with `clutter_count`),
     /// stored as JSON like the config (after the fields whose byte layout
     /// the untrusted-state tests read); the area comes from the config.
@@ -147,9 +151,10 @@ pub struct Simulator {
     /// Target strength by whole instants (`tau_target`).
     #[serde(skip)]
     target_table: EtaTable,
-    /// Reads the agents' normalised actions (derived from the config, not stored).
+    /// Reads the agents' normalised actions (derived from the config, not
+    /// stored; shared like it).
     #[serde(skip)]
-    decoder: ActionDecoder,
+    decoder: Shared<ActionDecoder>,
 }
 
 impl Simulator {
@@ -174,7 +179,7 @@ impl Simulator {
             controls: vec![Control::default(); n],
             targets: Vec::new(),
             hotspots: Vec::new(),
-            prior: Vec::new(),
+            prior: Shared::default(),
             motion: None,
             global: ScanMap::new(cells),
             agent_maps,
@@ -191,8 +196,8 @@ impl Simulator {
             scratch: Scratch::default(),
             eta_table: EtaTable::default(),
             target_table: EtaTable::default(),
-            decoder: ActionDecoder::of(&config),
-            config,
+            decoder: Shared::new(ActionDecoder::of(&config)),
+            config: Shared::new(config),
         };
         sim.reset(0)?;
         sim.started = false;
@@ -241,10 +246,10 @@ impl Simulator {
         self.poses = poses;
         self.targets = targets;
         if !(hotspots.is_empty() && self.hotspots.is_empty() && !self.prior.is_empty()) {
-            self.prior = prior_map(&self.config, &self.world, &self.grid, &hotspots);
+            self.prior = prior_map(&self.config, &self.world, &self.grid, &hotspots).into();
         }
         self.hotspots = hotspots;
-        self.motion = motion;
+        self.motion = motion.map(Box::new);
         self.controls.fill(Control::default());
         self.global.reset();
         self.agent_maps.iter_mut().for_each(ScanMap::reset);
@@ -380,7 +385,7 @@ impl Simulator {
                 controls: plan.controls.clone(),
                 done: 0,
             });
-            self.last_plans[i] = Some(plan);
+            self.last_plans[i] = Some(Box::new(plan));
         }
         for i in 0..self.config.n_agents {
             if !on_planner[i] {
@@ -770,7 +775,7 @@ impl Simulator {
 
     /// The motion state of moving targets (`None` for static ones).
     pub fn target_motion(&self) -> Option<&Motion> {
-        self.motion.as_ref()
+        self.motion.as_deref()
     }
 
     /// Where agent `agent` knows target `target` to be: where it last detected
@@ -799,7 +804,7 @@ impl Simulator {
 
     /// The latest IDC decision of `agent` (`None` before it first used the planner).
     pub fn last_plan(&self, agent: usize) -> Option<&Plan> {
-        self.last_plans.get(agent).and_then(Option::as_ref)
+        self.last_plans.get(agent).and_then(Option::as_deref)
     }
 
     /// What agent `agent` knows when it plans, as the IDC planner takes it
@@ -900,10 +905,10 @@ impl Simulator {
         sim.world = World::new(c.width, c.height, obstacles);
         (sim.eta_table, sim.target_table) =
             EtaTable::pair(c.dt / c.scan_substeps as f64, c.tau, c.tau_target);
-        sim.decoder = ActionDecoder::of(c);
+        sim.decoder = Shared::new(ActionDecoder::of(c));
         sim.check_state().map_err(CoreError::Serialization)?;
         let c = &sim.config;
-        sim.prior = prior_map(c, &sim.world, &sim.grid, &sim.hotspots);
+        sim.prior = prior_map(c, &sim.world, &sim.grid, &sim.hotspots).into();
         Ok(sim)
     }
 
@@ -941,15 +946,17 @@ mod obstacles_as_json {
 
 /// Serialises the config as a JSON string inside the binary state.
 mod config_as_json {
-    use super::Config;
+    use super::{Config, Shared};
     use serde::{Deserialize, Deserializer, Serializer};
 
-    pub fn serialize<S: Serializer>(config: &Config, s: S) -> Result<S::Ok, S::Error> {
+    pub fn serialize<S: Serializer>(config: &Shared<Config>, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_str(&config.to_json())
     }
 
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Config, D::Error> {
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Shared<Config>, D::Error> {
         let text = String::deserialize(d)?;
-        Config::from_json(&text).map_err(serde::de::Error::custom)
+        Config::from_json(&text)
+            .map(Shared::new)
+            .map_err(serde::de::Error::custom)
     }
 }

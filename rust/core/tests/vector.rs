@@ -586,3 +586,39 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
         assert_eq!(out.bits(), twin_out.bits(), "{mode:?}");
     }
 }
+
+#[test]
+fn sub_environments_share_what_their_config_fixes_and_hold_no_step_scratch() {
+    // Stepped on 2 threads with the planner: the config, the action decoder,
+    // the flat prior and the eta tables are one copy among the 4
+    // sub-environments (and the template they were cloned from, now gone);
+    // the step scratch is the threads', not theirs.
+    let c = config(6);
+    let mut v = vector(&c, 4, ActionMode::Hybrid, Autoreset::SameStep, 2);
+    let mut out = Out::new(&v);
+    reset(&mut v, &mut out);
+    let mut script = Script { state: 5 };
+    for step in 0..8 {
+        let batch = Batch::of(&mut script, &v, step);
+        v.step(batch.actions(), out.buffers()).unwrap();
+    }
+    for i in 0..4 {
+        for part in v.env(i).unwrap().memory_parts() {
+            match part.name {
+                "config" | "action decoder" | "prior" | "eta tables" => {
+                    assert_eq!(part.holders, 4, "{i}: {part:?}")
+                }
+                name if name.starts_with("step scratch") => {
+                    assert_eq!(part.heap, 0, "{i}: {part:?}")
+                }
+                _ => assert_eq!(part.holders, 1, "{i}: {part:?}"),
+            }
+        }
+    }
+    // A single simulator holds its own of each.
+    let single = fresh(&c, 3);
+    let parts = single.memory_parts();
+    assert!(parts.iter().all(|p| p.holders == 1), "{parts:?}");
+    let scratch = parts.iter().filter(|p| p.name.starts_with("step scratch"));
+    assert!(scratch.map(|p| p.heap).sum::<usize>() > 0);
+}

@@ -1,10 +1,14 @@
 //! What a simulator holds in memory, part by part: the vector env's figures
 //! per sub-environment (`examples/vector_memory`) and its memory estimate.
 
-use std::mem::size_of;
+use std::mem::{size_of, size_of_val};
 
-use super::Simulator;
+use super::{Shared, Simulator};
+use crate::action::ActionDecoder;
+use crate::config::Config;
 use crate::geometry::Obstacle;
+use crate::planner::Plan;
+use crate::targets::Motion;
 
 /// Heap bytes of a list's capacity.
 fn cap<T>(v: &Vec<T>) -> usize {
@@ -43,7 +47,8 @@ impl Simulator {
         let m = &self.metrics;
         let series = &m.series;
         let motion = self.motion.as_ref().map_or(0, |mo| {
-            cap(&mo.headings)
+            size_of::<Motion>()
+                + cap(&mo.headings)
                 + cap(&mo.waypoints)
                 + cap(&mo.trails)
                 + mo.trails.iter().map(cap).sum::<usize>()
@@ -61,7 +66,8 @@ impl Simulator {
             .iter()
             .flatten()
             .map(|p| {
-                cap(&p.controls)
+                size_of::<Plan>()
+                    + cap(&p.controls)
                     + cap(&p.chosen)
                     + cap(&p.candidates)
                     + p.candidates.iter().map(cap).sum::<usize>()
@@ -75,10 +81,18 @@ impl Simulator {
         let (cells, k) = (self.grid.len(), self.config.scan_substeps);
         let mut parts = vec![
             own("struct", size_of::<Simulator>()),
-            own(
-                "config",
-                obstacles(&self.config.obstacles) + cap(&self.config.start_poses),
-            ),
+            MemoryPart {
+                name: "config",
+                heap: size_of::<Config>()
+                    + obstacles(&self.config.obstacles)
+                    + cap(&self.config.start_poses),
+                holders: Shared::strong_count(&self.config),
+            },
+            MemoryPart {
+                name: "action decoder",
+                heap: size_of::<ActionDecoder>(),
+                holders: Shared::strong_count(&self.decoder),
+            },
             // with the world's bounding circle of each obstacle (collected exactly)
             own(
                 "world",
@@ -89,7 +103,11 @@ impl Simulator {
                 "poses, controls, targets, hotspots",
                 cap(&self.poses) + cap(&self.controls) + cap(&self.targets) + cap(&self.hotspots),
             ),
-            own("prior", cap(&self.prior)),
+            MemoryPart {
+                name: "prior",
+                heap: size_of_val(&*self.prior),
+                holders: Shared::strong_count(&self.prior),
+            },
             own("target motion", motion),
             own("global map", cap(&self.global.last_scan)),
             own(
