@@ -534,7 +534,8 @@ pub(crate) fn check_rows(obs: &[f32], width: usize) -> Result<usize> {
             obs.len()
         )));
     }
-    if let Some(at) = obs.iter().position(|v| !v.is_finite()) {
+    if !all_finite(obs) {
+        let at = obs.iter().position(|v| !v.is_finite()).unwrap_or(0);
         return Err(CoreError::Policy(format!(
             "observation {} entry {} is {}; observations must be finite",
             at / width,
@@ -543,6 +544,17 @@ pub(crate) fn check_rows(obs: &[f32], width: usize) -> Result<usize> {
         )));
     }
     Ok(obs.len() / width)
+}
+
+/// Whether every entry is finite: 32 entries a step with no branch on each (the
+/// compiler makes it a few vector compares), about 8 times fewer instructions than
+/// a search for the first entry that is not.
+fn all_finite(values: &[f32]) -> bool {
+    let (chunks, rest) = values.as_chunks::<32>();
+    chunks
+        .iter()
+        .all(|c| c.iter().fold(true, |ok, v| ok & v.is_finite()))
+        && rest.iter().all(|v| v.is_finite())
 }
 
 #[cfg(test)]
@@ -821,6 +833,27 @@ mod tests {
             message.contains("observation 0 entry 7 is NaN"),
             "{message}"
         );
+    }
+
+    #[test]
+    fn the_first_entry_that_is_not_finite_is_named_wherever_it_lies() {
+        // inside the 32-entry steps of the check and in the entries after them
+        let (width, rows) = (37, 5);
+        let obs: Vec<f32> = (0..width * rows).map(|i| i as f32 - 50.0).collect();
+        assert_eq!(check_rows(&obs, width).unwrap(), rows);
+        for at in [0, 31, 32, 100, 159, 160, 170, width * rows - 1] {
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                let mut o = obs.clone();
+                o[at] = bad;
+                if at + 3 < o.len() {
+                    o[at + 3] = f32::NAN; // a later one is not named
+                }
+                let message = check_rows(&o, width).unwrap_err().to_string();
+                let want = format!("observation {} entry {} is {bad};", at / width, at % width);
+                assert!(message.contains(&want), "{message} / {want}");
+            }
+        }
+        assert!(check_rows(&[f32::MAX, -f32::MAX, f32::MIN_POSITIVE], 3).is_ok());
     }
 
     #[test]
