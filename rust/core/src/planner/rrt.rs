@@ -410,6 +410,14 @@ impl<'a> Rrt<'a> {
     pub fn nearest(&self, tree: &Tree, target: Pose) -> usize {
         let mut best = (f64::INFINITY, 0);
         for (k, n) in tree.nodes.iter().enumerate() {
+            // `distance_sq` adds the heading's square (never negative) to
+            // the position's, and rounding never makes that sum smaller: a
+            // node whose position alone is no nearer cannot win, so its
+            // heading (a wrap, often a `floor`) is never needed.
+            let (dx, dy) = (n.pose.x - target.x, n.pose.y - target.y);
+            if dx * dx + dy * dy >= best.0 {
+                continue;
+            }
             let d = self.distance_sq(n.pose, target);
             if d < best.0 {
                 best = (d, k);
@@ -933,6 +941,47 @@ mod tests {
             free > 500 && refused > 500,
             "{free} free, {refused} refused"
         );
+    }
+
+    #[test]
+    fn nearest_is_the_first_least_distance() {
+        // Against a scan of every node: positions and headings that tie,
+        // headings across the wrap, NaN in a node and in the target.
+        let (world, car, settings, _) = setup(vec![]);
+        let rrt = Rrt::new(&world, car, settings);
+        let mut rng = stream_at(13, Stream::Planner as u64);
+        let mut tree = Tree::new(Pose::new(10.0, 10.0, 3.1));
+        for k in 0..40 {
+            let pose = match k % 5 {
+                0 => Pose::new(10.0, 10.0, -3.1),
+                1 => Pose::new(f64::NAN, 12.0, 0.5),
+                _ => Pose::new(
+                    uniform_in(&mut rng, 0.0, 30.0).round(),
+                    uniform_in(&mut rng, 0.0, 30.0).round(),
+                    uniform_in(&mut rng, -3.2, 3.2),
+                ),
+            };
+            tree.push(0, Control::default(), &[pose], pose.theta.sin_cos());
+        }
+        for k in 0..2000 {
+            let target = Pose::new(
+                uniform_in(&mut rng, -5.0, 35.0).round(),
+                if k == 7 {
+                    f64::NAN
+                } else {
+                    uniform_in(&mut rng, -5.0, 35.0)
+                },
+                uniform_in(&mut rng, -7.0, 7.0),
+            );
+            let mut best = (f64::INFINITY, 0);
+            for (j, n) in tree.nodes().iter().enumerate() {
+                let d = rrt.distance_sq(n.pose, target);
+                if d < best.0 {
+                    best = (d, j);
+                }
+            }
+            assert_eq!(rrt.nearest(&tree, target), best.1, "{target:?}");
+        }
     }
 
     #[test]
