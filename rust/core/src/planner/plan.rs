@@ -671,8 +671,8 @@ fn pick_candidates(rrt: &mut Rrt<'_>, tree: &Tree, gains: &[f64], d: usize) -> V
     };
     let mut leaves = Vec::with_capacity(nodes.len());
     let mut inner = Vec::with_capacity(nodes.len());
-    for k in 1..nodes.len() {
-        if counts[k] == 0 {
+    for (k, &children) in counts.iter().enumerate().skip(1) {
+        if children == 0 {
             leaves.push(key(k));
         } else {
             inner.push(k);
