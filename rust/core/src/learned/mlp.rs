@@ -15,10 +15,14 @@
 //! The kernel stores each output's weights as a row padded with zeros to whole
 //! lanes, so that the eight lane sums of one output and one row are the eight
 //! entries of one vector and a step of the sum is a vector multiply and a
-//! vector add of eight consecutive inputs. It takes [`ROW_GROUP`] rows and two
-//! outputs at a time (a smaller group of rows, more outputs), loading each
-//! weight vector once for all the rows of the group, and combines the lanes
-//! with horizontal adds that pair them as above.
+//! vector add of eight consecutive inputs. It takes [`ROW_GROUP`] rows and one
+//! output at a time, the rows' input vectors first gathered step by step (the
+//! eight inputs `8i..8i + 8` of every row of the group side by side), so that
+//! a step loads the output's weight vector once for all the rows and reads
+//! each input vector straight into its multiply; the rows left over go in
+//! groups of eight and four the same way, then at most three rows with more
+//! outputs at a time. The lanes are combined with horizontal adds that pair
+//! them as above.
 //! That is only a schedule (the operations of each sum are the ones above, in
 //! that order), so any grouping of rows gives the same bits. Where the CPU has
 //! AVX2 (detected at run time) the kernel is AVX intrinsics and `tanh` is
@@ -46,8 +50,9 @@ pub const MAX_PARAMETERS: usize = 1 << 23;
 pub const MAX_ABS_PARAMETER: f32 = 1e6;
 /// Largest observation clip.
 pub const MAX_OBS_CLIP: f64 = 1e6;
-/// Rows the kernel takes at a time, each weight loaded once for all of them.
-pub const ROW_GROUP: usize = 4;
+/// Rows the kernel takes at a time, each weight loaded once for all of them
+/// (twelve accumulators, the weight and a product fill 14 of the 16 AVX registers).
+pub const ROW_GROUP: usize = 12;
 /// Rows a thread takes at a time; smaller batches run on the calling thread.
 const BLOCK_ROWS: usize = 64;
 
@@ -230,43 +235,105 @@ impl Dense {
     }
 
     /// `rows` padded rows of `x` (zero padding) into rows of `y`
-    /// (`padded(outputs)` entries each, the padding set to zero).
-    fn apply(&self, x: &[f32], rows: usize, y: &mut [f32]) {
+    /// (`padded(outputs)` entries each, the padding set to zero); `gathered` is
+    /// room for the kernel's own layout of a group's inputs.
+    fn apply(&self, x: &[f32], rows: usize, y: &mut [f32], gathered: &mut Vec<Lanes>) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX and AVX2, checked just above.
-            unsafe { self.apply_avx2(x, rows, y) };
+            unsafe { self.apply_avx2(x, rows, y, gathered) };
             return;
         }
-        self.apply_in::<false>(x, rows, y);
+        self.apply_in::<false>(x, rows, y, gathered);
     }
 
     /// [`Dense::apply`] in AVX2 (the same operations, 256-bit vectors).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,avx2")]
-    fn apply_avx2(&self, x: &[f32], rows: usize, y: &mut [f32]) {
-        self.apply_in::<true>(x, rows, y);
+    fn apply_avx2(&self, x: &[f32], rows: usize, y: &mut [f32], gathered: &mut Vec<Lanes>) {
+        self.apply_in::<true>(x, rows, y, gathered);
     }
 
-    /// The kernel: [`ROW_GROUP`] rows at a time, then the rows left in one smaller
-    /// group (each row's bits do not depend on its group); with `AVX` its sums and
-    /// `tanh` in AVX2 intrinsics (only where the CPU has AVX2), else in portable code.
+    /// The kernel: [`ROW_GROUP`] rows at a time, then the rows left in groups of 8
+    /// and 4 the same way and the last three or fewer with more outputs at a time
+    /// (each row's bits do not depend on its group); with `AVX` its sums and `tanh`
+    /// in AVX2 intrinsics (only where the CPU has AVX2), else in portable code.
     #[inline(always)]
-    fn apply_in<const AVX: bool>(&self, x: &[f32], rows: usize, y: &mut [f32]) {
+    fn apply_in<const AVX: bool>(
+        &self,
+        x: &[f32],
+        rows: usize,
+        y: &mut [f32],
+        gathered: &mut Vec<Lanes>,
+    ) {
         let (xs, ys) = (padded(self.inputs), padded(self.outputs));
-        let mut xg = x[..rows * xs].chunks_exact(ROW_GROUP * xs);
-        let mut yg = y[..rows * ys].chunks_exact_mut(ROW_GROUP * ys);
-        // outputs at a time: 8 accumulator vectors or more in flight, to hide the
-        // latency of the adds
-        for (x, y) in (&mut xg).zip(&mut yg) {
-            self.group::<ROW_GROUP, 2, AVX>(x, y);
+        let (mut x, mut y) = (&x[..rows * xs], &mut y[..rows * ys]);
+        // the next `n` rows of `x` and of `y`
+        let mut take = |n: usize| {
+            let (xa, xr) = x.split_at(n * xs);
+            let (ya, yr) = std::mem::take(&mut y).split_at_mut(n * ys);
+            (x, y) = (xr, yr);
+            (xa, ya)
+        };
+        for _ in 0..rows / ROW_GROUP {
+            let (x, y) = take(ROW_GROUP);
+            self.gathered_group::<ROW_GROUP, AVX>(x, y, gathered);
         }
-        let (x, y) = (xg.remainder(), yg.into_remainder());
-        match rows % ROW_GROUP {
+        let left = rows % ROW_GROUP;
+        if left >= 8 {
+            let (x, y) = take(8);
+            self.gathered_group::<8, AVX>(x, y, gathered);
+        }
+        if left % 8 >= 4 {
+            let (x, y) = take(4);
+            self.gathered_group::<4, AVX>(x, y, gathered);
+        }
+        // (more outputs at a time: 8 accumulator vectors or more in flight, to hide
+        // the latency of the adds)
+        let (x, y) = take(left % 4);
+        match left % 4 {
             1 => self.group::<1, 8, AVX>(x, y),
             2 => self.group::<2, 4, AVX>(x, y),
             3 => self.group::<3, 3, AVX>(x, y),
             _ => {}
+        }
+    }
+
+    /// `R` rows of `x` into `R` rows of `y`, one output at a time, the rows' input
+    /// vectors gathered first into `gathered`: step `i` holds vector `i` of each row,
+    /// in row order, so that the kernel walks one array.
+    #[inline(always)]
+    fn gathered_group<const R: usize, const AVX: bool>(
+        &self,
+        x: &[f32],
+        y: &mut [f32],
+        gathered: &mut Vec<Lanes>,
+    ) {
+        let (xs, ys) = (padded(self.inputs), padded(self.outputs));
+        let steps = xs / LANES;
+        if gathered.len() < steps * R {
+            gathered.resize(steps * R, [0.0; LANES]);
+        }
+        let rows: [&[Lanes]; R] = std::array::from_fn(|r| x[r * xs..(r + 1) * xs].as_chunks().0);
+        let gathered = gathered[..steps * R].as_chunks_mut::<R>().0;
+        for (i, step) in gathered.iter_mut().enumerate() {
+            *step = std::array::from_fn(|r| rows[r][i]);
+        }
+        // each row's outputs as a slice of `outputs` entries: no bound to check per entry
+        let outputs = self.outputs;
+        let mut out_rows = y.chunks_exact_mut(ys).map(|row| &mut row[..outputs]);
+        let mut out: [&mut [f32]; R] =
+            std::array::from_fn(|_| out_rows.next().expect("a group's rows"));
+        for o in 0..outputs {
+            let w = self.weights[o * xs..(o + 1) * xs].as_chunks().0;
+            let sums = gathered_sums::<R, AVX>(w, gathered, self.bias[o]);
+            for (row, &v) in out.iter_mut().zip(&sums) {
+                row[o] = v;
+            }
+        }
+        for row in y.chunks_exact_mut(ys) {
+            row[self.outputs..].fill(0.0);
+            self.activation.apply_row::<AVX>(row);
         }
     }
 
@@ -308,6 +375,39 @@ impl Dense {
 /// output and one row.
 type Lanes = [f32; LANES];
 
+/// The lanes of one sum combined in the documented order.
+#[inline(always)]
+fn combine(a: Lanes) -> f32 {
+    ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
+}
+
+/// The pre-activations `[r]`, `sum + b`, of one output `w` (a padded weight row)
+/// and the `R` rows of a gathered group (`x[i][r]`: vector `i` of row `r`), each sum
+/// in the documented order; in AVX intrinsics with `AVX`.
+#[inline(always)]
+fn gathered_sums<const R: usize, const AVX: bool>(
+    w: &[Lanes],
+    x: &[[Lanes; R]],
+    b: f32,
+) -> [f32; R] {
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY: `AVX` is only set by `Dense::apply` where the CPU has AVX2.
+        return unsafe { avx::gathered_sums(w, x, b) };
+    }
+    let x = &x[..w.len()];
+    // lane `l` of each adds `w * x` over the inputs `l, l + 8, ...` in order, from +0.0
+    let mut acc = [[0.0f32; LANES]; R];
+    for (wv, xv) in w.iter().zip(x) {
+        for (a, xv) in acc.iter_mut().zip(xv) {
+            for l in 0..LANES {
+                a[l] += wv[l] * xv[l];
+            }
+        }
+    }
+    acc.map(|a| combine(a) + b)
+}
+
 /// The pre-activations `[q][r]`, `sum + b[q]`, of outputs `w[q]` (padded weight
 /// rows) and rows `x[r]` (padded input rows of the same length), each sum in the
 /// documented order; in AVX intrinsics with `AVX`.
@@ -337,9 +437,7 @@ fn sums<const O: usize, const R: usize, const AVX: bool>(
             }
         }
     }
-    std::array::from_fn(|q| {
-        acc[q].map(|a| (((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))) + b[q])
-    })
+    std::array::from_fn(|q| acc[q].map(|a| combine(a) + b[q]))
 }
 
 /// The kernel's sums in AVX intrinsics: each a separate multiply and add of
@@ -372,6 +470,40 @@ mod avx {
         let mut out = [0.0; 4];
         // SAFETY: `out` has room for the 4 float32 an unaligned 128-bit store writes.
         unsafe { _mm_storeu_ps(out.as_mut_ptr(), _mm_add_ps(halves, _mm_set1_ps(b))) };
+        out
+    }
+
+    /// [`super::gathered_sums`] in AVX: per step one load of the weights and, for
+    /// each row, a multiply that reads the row's input vector and an add.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    pub(super) fn gathered_sums<const R: usize>(w: &[Lanes], x: &[[Lanes; R]], b: f32) -> [f32; R] {
+        const { assert!(R.is_multiple_of(4), "reductions take four rows") };
+        let mut acc = [_mm256_setzero_ps(); R];
+        let step = |acc: &mut [__m256; R], w: &Lanes, x: &[Lanes; R]| {
+            let wv = load(w);
+            for (a, x) in acc.iter_mut().zip(x) {
+                *a = _mm256_add_ps(*a, _mm256_mul_ps(wv, load(x)));
+            }
+        };
+        // two steps an iteration, in order (half the loop's own instructions)
+        let ((w2, w1), (x2, x1)) = (w.as_chunks::<2>(), x[..w.len()].as_chunks::<2>());
+        for (w, x) in w2.iter().zip(x2) {
+            step(&mut acc, &w[0], &x[0]);
+            step(&mut acc, &w[1], &x[1]);
+        }
+        for (w, x) in w1.iter().zip(x1) {
+            step(&mut acc, w, x);
+        }
+        let mut out = [0.0; R];
+        for (o, a) in out
+            .as_chunks_mut::<4>()
+            .0
+            .iter_mut()
+            .zip(acc.as_chunks::<4>().0)
+        {
+            *o = reduce(*a, b);
+        }
         out
     }
 
@@ -590,7 +722,7 @@ impl Mlp {
         let (inputs, stride) = (self.input_dim(), padded(self.input_dim()));
         let widest = self.layers.iter().map(|l| padded(l.outputs)).max();
         let size = rows * stride.max(widest.unwrap_or(0));
-        SCRATCH.with_borrow_mut(|(x, y)| {
+        SCRATCH.with_borrow_mut(|(x, y, gathered)| {
             // (reused between calls: every entry a layer reads is written first)
             for buffer in [&mut *x, &mut *y] {
                 if buffer.len() < size {
@@ -606,7 +738,7 @@ impl Mlp {
                 padding.fill(0.0);
             }
             for layer in &self.layers {
-                layer.apply(x, rows, y);
+                layer.apply(x, rows, y, gathered);
                 std::mem::swap(x, y);
             }
             let stride = padded(width);
@@ -620,9 +752,10 @@ impl Mlp {
 }
 
 thread_local! {
-    /// The rows of a layer's input and output, kept between the calls of a thread.
-    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const {
-        std::cell::RefCell::new((Vec::new(), Vec::new()))
+    /// The rows of a layer's input and output and the kernel's gathered inputs,
+    /// kept between the calls of a thread.
+    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>, Vec<Lanes>)> = const {
+        std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new()))
     };
 }
 
@@ -755,7 +888,7 @@ mod tests {
         let mut padded_x = x.clone();
         padded_x.resize(16, 0.0);
         let mut y = vec![0.0; 8];
-        layer.apply(&padded_x, 1, &mut y);
+        layer.apply(&padded_x, 1, &mut y, &mut Vec::new());
         assert_eq!(y[0].to_bits(), want.to_bits());
         assert!(y[1..].iter().all(|&v| v == 0.0));
     }
@@ -809,7 +942,8 @@ mod tests {
                 let b = values(outputs, 6, 0.5);
                 let layer = Dense::new(0, &w, &[outputs, inputs], &b, &[outputs], act).unwrap();
                 let (xs, ys) = (padded(inputs), padded(outputs));
-                for rows in [1, 2, 3, 4, 5, 7, 8, 9, 13] {
+                // every path: the groups of 12, of 8, of 4 and each smaller one after them
+                for rows in [1, 2, 3, 4, 5, 7, 8, 9, 12, 13, 16, 19, 22, 23, 24, 30] {
                     let mut x = values(rows * xs, 7 + rows as u64, 2.0);
                     x.iter_mut().step_by(3).for_each(|v| *v *= 1e4);
                     for row in x.chunks_exact_mut(xs) {
@@ -820,8 +954,9 @@ mod tests {
                         f(&mut y);
                         y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>()
                     };
-                    let fast = run(&|y| layer.apply(&x, rows, y));
-                    assert_eq!(fast, run(&|y| layer.apply_in::<false>(&x, rows, y)));
+                    let fast = run(&|y| layer.apply(&x, rows, y, &mut Vec::new()));
+                    let portable = run(&|y| layer.apply_in::<false>(&x, rows, y, &mut Vec::new()));
+                    assert_eq!(fast, portable, "{inputs} -> {outputs} {act}, {rows} rows");
                     for (r, got) in fast.chunks_exact(ys).enumerate() {
                         let want = scalar_layer(&w, &b, act, inputs, &x[r * xs..]);
                         let want: Vec<u32> = want.iter().map(|v| v.to_bits()).collect();
