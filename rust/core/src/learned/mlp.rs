@@ -314,10 +314,11 @@ impl Dense {
         if gathered.len() < steps * R {
             gathered.resize(steps * R, [0.0; LANES]);
         }
-        let rows: [&[Lanes]; R] = std::array::from_fn(|r| x[r * xs..(r + 1) * xs].as_chunks().0);
         let gathered = gathered[..steps * R].as_chunks_mut::<R>().0;
-        for (i, step) in gathered.iter_mut().enumerate() {
-            *step = std::array::from_fn(|r| rows[r][i]);
+        for (r, row) in x.chunks_exact(xs).enumerate() {
+            for (step, v) in gathered.iter_mut().zip(row.as_chunks().0) {
+                step[r] = *v;
+            }
         }
         // each row's outputs as a slice of `outputs` entries: no bound to check per entry
         let outputs = self.outputs;
