@@ -282,20 +282,24 @@ impl Egocentric {
         out: &mut [f32],
         prior_out: &mut [f32],
     ) {
-        let mut sums = [0.0f64; BINS];
-        let mut counts = [0u32; BINS];
-        let mut weighted = [0.0f64; BINS];
+        let mut sums = [0.0f64; BIN_SLOTS];
+        let mut counts = [0u32; BIN_SLOTS];
+        let mut weighted = [0.0f64; BIN_SLOTS];
         let cells = self.layout.cells();
         let mut bins = [0u8; BIN_CHUNK];
         for first in (0..cells).step_by(BIN_CHUNK) {
             let bins = &mut bins[..BIN_CHUNK.min(cells - first)];
             self.bins(px, py, c, s, first, bins);
-            for (k, &bin) in (first..).zip(&*bins) {
-                let (bin, e) = (usize::from(bin), f64::from(eta[k]));
+            let eta = &eta[first..first + bins.len()];
+            // (without a prior, `eta` stands in for it, never read)
+            let p = prior.map_or(eta, |p| &p[first..first + bins.len()]);
+            for ((&bin, &e), &p) in bins.iter().zip(eta).zip(p) {
+                // (a bin is below BINS: the mask changes none, it only spares a bound check)
+                let (bin, e) = (usize::from(bin) % BIN_SLOTS, f64::from(e));
                 sums[bin] += e;
                 counts[bin] += 1;
-                if let Some(p) = prior {
-                    weighted[bin] += e * f64::from(p[k]);
+                if prior.is_some() {
+                    weighted[bin] += e * f64::from(p);
                 }
             }
         }
@@ -362,6 +366,8 @@ impl Egocentric {
 
 /// Cells whose bins are found before their values are added up.
 const BIN_CHUNK: usize = 64;
+/// Room for the sums of every bin: the power of two at or above `BINS`.
+const BIN_SLOTS: usize = BINS.next_power_of_two();
 
 /// The bin of the cell centred at `(x, y)` for an agent at `(px, py)` heading
 /// `(c, s)`, with the squared ring edges `ring2`.
