@@ -20,8 +20,8 @@
 //! eight inputs `8i..8i + 8` of every row of the group side by side), so that
 //! a step loads the output's weight vector once for all the rows and reads
 //! each input vector straight into its multiply; the rows left over go in
-//! groups of eight and four the same way, then at most three rows with more
-//! outputs at a time. The lanes are combined with horizontal adds that pair
+//! groups of eight, six or four the same way, then at most three rows with
+//! more outputs at a time. The lanes are combined with horizontal adds that pair
 //! them as above.
 //! That is only a schedule (the operations of each sum are the ones above, in
 //! that order), so any grouping of rows gives the same bits. Where the CPU has
@@ -254,8 +254,8 @@ impl Dense {
         self.apply_in::<true>(x, rows, y, gathered);
     }
 
-    /// The kernel: [`ROW_GROUP`] rows at a time, then the rows left in groups of 8
-    /// and 4 the same way and the last three or fewer with more outputs at a time
+    /// The kernel: [`ROW_GROUP`] rows at a time, then the rows left in groups of 8,
+    /// 6 or 4 the same way and the last three or fewer with more outputs at a time
     /// (each row's bits do not depend on its group); with `AVX` its sums and `tanh`
     /// in AVX2 intrinsics (only where the CPU has AVX2), else in portable code.
     #[inline(always)]
@@ -279,19 +279,25 @@ impl Dense {
             let (x, y) = take(ROW_GROUP);
             self.gathered_group::<ROW_GROUP, AVX>(x, y, gathered);
         }
-        let left = rows % ROW_GROUP;
+        let mut left = rows % ROW_GROUP;
         if left >= 8 {
             let (x, y) = take(8);
             self.gathered_group::<8, AVX>(x, y, gathered);
+            left -= 8;
         }
-        if left % 8 >= 4 {
+        if left >= 6 {
+            let (x, y) = take(6);
+            self.gathered_group::<6, AVX>(x, y, gathered);
+            left -= 6;
+        } else if left >= 4 {
             let (x, y) = take(4);
             self.gathered_group::<4, AVX>(x, y, gathered);
+            left -= 4;
         }
         // (more outputs at a time: 8 accumulator vectors or more in flight, to hide
         // the latency of the adds)
-        let (x, y) = take(left % 4);
-        match left % 4 {
+        let (x, y) = take(left);
+        match left {
             1 => self.group::<1, 8, AVX>(x, y),
             2 => self.group::<2, 4, AVX>(x, y),
             3 => self.group::<3, 3, AVX>(x, y),
@@ -479,7 +485,6 @@ mod avx {
     #[inline]
     #[target_feature(enable = "avx")]
     pub(super) fn gathered_sums<const R: usize>(w: &[Lanes], x: &[[Lanes; R]], b: f32) -> [f32; R] {
-        const { assert!(R.is_multiple_of(4), "reductions take four rows") };
         let mut acc = [_mm256_setzero_ps(); R];
         let step = |acc: &mut [__m256; R], w: &Lanes, x: &[Lanes; R]| {
             let wv = load(w);
@@ -496,14 +501,14 @@ mod avx {
         for (w, x) in w1.iter().zip(x1) {
             step(&mut acc, w, x);
         }
+        // four rows a reduction, the last one's missing rows filled with its first
         let mut out = [0.0; R];
-        for (o, a) in out
-            .as_chunks_mut::<4>()
-            .0
-            .iter_mut()
-            .zip(acc.as_chunks::<4>().0)
-        {
-            *o = reduce(*a, b);
+        for (o, a) in out.chunks_mut(4).zip(acc.chunks(4)) {
+            let sums = reduce(
+                std::array::from_fn(|j| a.get(j).copied().unwrap_or(a[0])),
+                b,
+            );
+            o.copy_from_slice(&sums[..o.len()]);
         }
         out
     }
@@ -943,8 +948,10 @@ mod tests {
                 let b = values(outputs, 6, 0.5);
                 let layer = Dense::new(0, &w, &[outputs, inputs], &b, &[outputs], act).unwrap();
                 let (xs, ys) = (padded(inputs), padded(outputs));
-                // every path: the groups of 12, of 8, of 4 and each smaller one after them
-                for rows in [1, 2, 3, 4, 5, 7, 8, 9, 12, 13, 16, 19, 22, 23, 24, 30] {
+                // every path: the groups of 12, 8, 6, 4 and each smaller one after them
+                for rows in [
+                    1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 13, 16, 18, 19, 22, 23, 24, 30,
+                ] {
                     let mut x = values(rows * xs, 7 + rows as u64, 2.0);
                     x.iter_mut().step_by(3).for_each(|v| *v *= 1e4);
                     for row in x.chunks_exact_mut(xs) {
