@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::MAX_SUBSTEPS;
-use crate::uncertainty::{eta_integrals_from_decays, ScanMap, NEVER};
+use crate::uncertainty::{eta_integrals_from_decays, NEVER};
 
 /// `gap as f64 * instant`: the length of a gap of `gap` instants. Converted
 /// through `i64`, one instruction instead of the unsigned conversion's six:
@@ -190,8 +190,7 @@ impl Metrics {
     /// `until` and marked scanned, at `t` in `last` too, and its share set to
     /// its `eta` just before the scan over `scanners * total`; each scanned
     /// cell's share (set now or by an earlier scanner at this instant) is
-    /// added to its agent's `removed`, and its time in the agent's own map
-    /// (`own[agent]`, where there is one) set to `t`. `scanners` is left all zero. The same
+    /// added to its agent's `removed`. `scanners` is left all zero. The same
     /// arithmetic as [`Metrics::integrate_cell`] and [`Metrics::mark_scanned`]
     /// cell by cell, without an index check per cell.
     #[allow(clippy::too_many_arguments)]
@@ -202,7 +201,6 @@ impl Metrics {
         t: f64,
         total: f64,
         last: &mut [f64],
-        own: &mut [ScanMap],
         scanners: &mut [u32],
         shares: &mut [f64],
         removed: &mut [f64],
@@ -212,7 +210,7 @@ impl Metrics {
         if std::arch::is_x86_feature_detected!("avx2") && cells.gap_decay.len() <= MAX_SUBSTEPS + 1
         {
             // SAFETY: the CPU has AVX and AVX2, checked just above.
-            unsafe { avx2::scan_runs(&mut cells, runs, until, t, total, own, removed) };
+            unsafe { avx2::scan_runs(&mut cells, runs, until, t, total, removed) };
             return;
         }
         for &(agent, start, end) in runs {
@@ -220,9 +218,6 @@ impl Metrics {
                 start <= end && end <= cells.len(),
                 "a scan run outside the grid"
             );
-            if let Some(map) = own.get_mut(agent) {
-                map.last_scan[start..end].fill(t);
-            }
             let mut sum = removed[agent];
             for c in start..end {
                 sum += cells.scan(c, until, t, total);
@@ -505,7 +500,7 @@ impl<'a> ScanCells<'a> {
 /// cell order.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{gap_length, Metrics, ScanCells, ScanMap};
+    use super::{gap_length, Metrics, ScanCells};
     use crate::config::MAX_SUBSTEPS;
     use std::arch::x86_64::*;
 
@@ -526,7 +521,6 @@ mod avx2 {
         until: u64,
         t: f64,
         total: f64,
-        own: &mut [ScanMap],
         removed: &mut [f64],
     ) {
         let top = cells.gap_decay.len() - 1;
@@ -556,10 +550,6 @@ mod avx2 {
         let n = cells.len();
         for &(agent, start, end) in runs {
             assert!(start <= end && end <= n, "a scan run outside the grid");
-            let own_last = own.get_mut(agent).map(|map| {
-                assert_eq!(map.last_scan.len(), n, "an own map of the grid's size");
-                map.last_scan.as_mut_ptr()
-            });
             let mut sum = removed[agent];
             let mut c = start;
             while c < end {
@@ -572,9 +562,6 @@ mod avx2 {
                     let mask = _mm256_loadu_si256(LANES.as_ptr().add(4 - len).cast());
                     let mask32 = _mm_loadu_si128(LANES32.as_ptr().add(4 - len).cast());
                     let maskd = _mm256_castsi256_pd(mask);
-                    if let Some(own_last) = own_last {
-                        _mm256_maskstore_pd(own_last.add(c), mask, vt);
-                    }
                     let last = cells.last.as_mut_ptr().add(c);
                     let first = _mm256_and_pd(
                         _mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_maskload_pd(last, mask), vt),
@@ -779,9 +766,6 @@ mod tests {
         let (mut scanners, mut shares_f, mut shares_s) =
             (vec![0u32; cells], vec![0.0; cells], vec![0.0; cells]);
         let (mut removed_f, mut removed_s) = (vec![0.0; 3], vec![0.0; 3]);
-        // agents 0 and 1 keep their own maps, agent 2 none
-        let mut own_f = vec![ScanMap::new(cells); 2];
-        let mut own_s = own_f.clone();
         let mut x = 0x9E37_79B9_7F4A_7C15u64;
         let mut next = |n: usize| {
             x ^= x << 13;
@@ -803,9 +787,6 @@ mod tests {
             }
             // the cell-by-cell reference (the scan before runs)
             for &(agent, a, b) in &runs {
-                if let Some(map) = own_s.get_mut(agent) {
-                    (a..b).for_each(|c| map.mark(c, t));
-                }
                 for c in a..b {
                     if last_s[c] < t {
                         let eta = 1.0 - slow.integrate_cell(c, until);
@@ -822,14 +803,12 @@ mod tests {
                 t,
                 cells as f64,
                 &mut last_f,
-                &mut own_f,
                 &mut scanners,
                 &mut shares_f,
                 &mut removed_f,
             );
             assert!(scanners.iter().all(|&n| n == 0));
             assert_eq!(fast, slow, "instant {until}");
-            assert_eq!(own_f, own_s, "instant {until}");
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&last_f), bits(&last_s));
             assert_eq!(bits(&shares_f), bits(&shares_s));

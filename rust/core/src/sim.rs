@@ -569,20 +569,23 @@ impl Simulator {
         runs.clear();
         let scanners = &mut self.scratch.scanners_of_cell;
         for (i, &p) in positions.iter().enumerate() {
+            let mut own_map = self.agent_maps.get_mut(i);
             self.grid.for_rows_within(p, radius, |run| {
                 scanners[run.clone()].iter_mut().for_each(|n| *n += 1);
+                if let Some(map) = own_map.as_mut() {
+                    map.last_scan[run.clone()].fill(t);
+                }
                 runs.push((i, run.start, run.end));
             });
         }
         // The first scanner of a cell at this instant takes its eta, shared
-        // among its scanners; each scanner earns its share and marks its own map.
+        // among its scanners; each scanner earns its share.
         self.metrics.scan_runs(
             &runs,
             instant,
             t,
             cells,
             &mut self.global.last_scan,
-            &mut self.agent_maps,
             &mut self.scratch.scanners_of_cell,
             &mut self.scratch.removed_of_cell,
             removed,
