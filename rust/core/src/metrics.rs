@@ -9,7 +9,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::MAX_SUBSTEPS;
 use crate::uncertainty::{eta_integrals_from_decays, NEVER};
 
 /// `gap as f64 * instant`: the length of a gap of `gap` instants. Converted
@@ -205,22 +204,39 @@ impl Metrics {
         shares: &mut [f64],
         removed: &mut [f64],
     ) {
-        let mut cells = ScanCells::of(self, last, scanners, shares);
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && cells.gap_decay.len() <= MAX_SUBSTEPS + 1
-        {
-            // SAFETY: the CPU has AVX and AVX2, checked just above.
-            unsafe { avx2::scan_runs(&mut cells, runs, until, t, total, removed) };
-            return;
-        }
+        let (instant, tau) = (self.instant, self.tau);
+        let n = self.eta_integral.len();
+        let (i1, i2) = (&mut self.eta_integral[..n], &mut self.eta_sq_integral[..n]);
+        let (from, decay) = (&mut self.integrated_until[..n], &mut self.decay_until[..n]);
+        let ever = &mut self.ever_scanned[..n];
+        let (last, scanners, shares) = (&mut last[..n], &mut scanners[..n], &mut shares[..n]);
         for &(agent, start, end) in runs {
-            assert!(
-                start <= end && end <= cells.len(),
-                "a scan run outside the grid"
-            );
+            assert!(start <= end && end <= n, "a scan run outside the grid");
             let mut sum = removed[agent];
             for c in start..end {
-                sum += cells.scan(c, until, t, total);
+                let scanned_by = std::mem::take(&mut scanners[c]);
+                if last[c] < t {
+                    let mut e1 = decay[c];
+                    if until > from[c] {
+                        let gap = until - from[c];
+                        let factor = match self.gap_decay.get(gap as usize) {
+                            Some(&f) => f,
+                            None => (-(gap as f64) * instant / tau).exp(),
+                        };
+                        let e0 = decay[c];
+                        e1 = e0 * factor;
+                        let span = gap_length(gap, instant);
+                        let (a, b) = eta_integrals_from_decays(span, e0, e1, tau);
+                        i1[c] += a;
+                        i2[c] += b;
+                        from[c] = until;
+                    }
+                    shares[c] = (1.0 - e1) / (scanned_by as f64 * total);
+                    ever[c] = true;
+                    decay[c] = 1.0;
+                    last[c] = t;
+                }
+                sum += shares[c];
             }
             removed[agent] = sum;
         }
@@ -421,230 +437,15 @@ impl Metrics {
     }
 }
 
-/// The per-cell arrays of [`Metrics::scan_runs`], cut to the grid's length.
-struct ScanCells<'a> {
-    i1: &'a mut [f64],
-    i2: &'a mut [f64],
-    from: &'a mut [u64],
-    decay: &'a mut [f64],
-    ever: &'a mut [bool],
-    last: &'a mut [f64],
-    scanners: &'a mut [u32],
-    shares: &'a mut [f64],
-    gap_decay: &'a [f64],
-    instant: f64,
-    tau: f64,
-}
-
-impl<'a> ScanCells<'a> {
-    fn of(
-        m: &'a mut Metrics,
-        last: &'a mut [f64],
-        scanners: &'a mut [u32],
-        shares: &'a mut [f64],
-    ) -> Self {
-        let n = m.eta_integral.len();
-        ScanCells {
-            i1: &mut m.eta_integral[..n],
-            i2: &mut m.eta_sq_integral[..n],
-            from: &mut m.integrated_until[..n],
-            decay: &mut m.decay_until[..n],
-            ever: &mut m.ever_scanned[..n],
-            last: &mut last[..n],
-            scanners: &mut scanners[..n],
-            shares: &mut shares[..n],
-            gap_decay: &m.gap_decay,
-            instant: m.instant,
-            tau: m.tau,
-        }
-    }
-
-    fn len(&self) -> usize {
-        self.i1.len()
-    }
-
-    /// One scanner's scan of cell `c` (below [`ScanCells::len`]): the cell,
-    /// if not yet scanned at `t`, integrated to `until` and marked scanned,
-    /// its share set; the cell's share.
-    #[inline(always)]
-    fn scan(&mut self, c: usize, until: u64, t: f64, total: f64) -> f64 {
-        let scanned_by = std::mem::take(&mut self.scanners[c]);
-        if self.last[c] < t {
-            let mut e1 = self.decay[c];
-            if until > self.from[c] {
-                let gap = until - self.from[c];
-                let factor = match self.gap_decay.get(gap as usize) {
-                    Some(&f) => f,
-                    None => (-(gap as f64) * self.instant / self.tau).exp(),
-                };
-                let e0 = self.decay[c];
-                e1 = e0 * factor;
-                let span = gap_length(gap, self.instant);
-                let (a, b) = eta_integrals_from_decays(span, e0, e1, self.tau);
-                self.i1[c] += a;
-                self.i2[c] += b;
-                self.from[c] = until;
-            }
-            self.shares[c] = (1.0 - e1) / (scanned_by as f64 * total);
-            self.ever[c] = true;
-            self.decay[c] = 1.0;
-            self.last[c] = t;
-        }
-        self.shares[c]
-    }
-}
-
 /// [`Metrics::integrate_all`] four cells at a time: the same float64
 /// operations in the same order on vectors (a gap of 0 leaving the cell as
 /// it is by a blend instead of a branch), the etas added up one by one in
 /// cell order.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{gap_length, Metrics, ScanCells};
+    use super::{gap_length, Metrics};
     use crate::config::MAX_SUBSTEPS;
     use std::arch::x86_64::*;
-
-    /// Lanes `0 .. len` of four, for `len` in `0 ..= 4`: from index `4 - len`.
-    const LANES: [i64; 8] = [-1, -1, -1, -1, 0, 0, 0, 0];
-    const LANES32: [i32; 8] = [-1, -1, -1, -1, 0, 0, 0, 0];
-
-    /// [`Metrics::scan_runs`] four cells of a run at a time: the same float64
-    /// operations as [`ScanCells::scan`] on vectors (the first-scanned cells'
-    /// lanes written by masked stores), the shares added to the agent's sum
-    /// one by one in cell order; four cells of which any first-scanned one's
-    /// gap lies outside the decay table go through `scan` one by one. Needs a
-    /// table of at most `MAX_SUBSTEPS + 1` gaps.
-    #[target_feature(enable = "avx,avx2")]
-    pub(super) fn scan_runs(
-        cells: &mut ScanCells<'_>,
-        runs: &[(usize, usize, usize)],
-        until: u64,
-        t: f64,
-        total: f64,
-        removed: &mut [f64],
-    ) {
-        let top = cells.gap_decay.len() - 1;
-        assert!(top <= MAX_SUBSTEPS);
-        // gap_length of every gap of the table, as the lanes read it
-        let mut spans = [0.0; MAX_SUBSTEPS + 1];
-        for (g, span) in spans.iter_mut().enumerate().take(top + 1) {
-            *span = gap_length(g as u64, cells.instant);
-        }
-        let tau = cells.tau;
-        let (vt, vtotal, ones, zero) = (
-            _mm256_set1_pd(t),
-            _mm256_set1_pd(total),
-            _mm256_set1_pd(1.0),
-            _mm256_setzero_pd(),
-        );
-        let (vtau, vtwo_tau, vhalf_tau) = (
-            _mm256_set1_pd(tau),
-            _mm256_set1_pd(2.0 * tau),
-            _mm256_set1_pd(0.5 * tau),
-        );
-        let (vuntil, vtop, izero) = (
-            _mm256_set1_epi64x(until as i64),
-            _mm256_set1_epi64x(top as i64),
-            _mm256_setzero_si256(),
-        );
-        let n = cells.len();
-        for &(agent, start, end) in runs {
-            assert!(start <= end && end <= n, "a scan run outside the grid");
-            let mut sum = removed[agent];
-            let mut c = start;
-            while c < end {
-                let len = (end - c).min(4);
-                // SAFETY: lanes 0 .. len are cells c .. c + len, below n in
-                // every array; the other lanes are masked off (neither read
-                // nor written); a gathered lane's gap indexes both tables
-                // (checked before the gathers).
-                unsafe {
-                    let mask = _mm256_loadu_si256(LANES.as_ptr().add(4 - len).cast());
-                    let mask32 = _mm_loadu_si128(LANES32.as_ptr().add(4 - len).cast());
-                    let maskd = _mm256_castsi256_pd(mask);
-                    let last = cells.last.as_mut_ptr().add(c);
-                    let first = _mm256_and_pd(
-                        _mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_maskload_pd(last, mask), vt),
-                        maskd,
-                    );
-                    let firsts = _mm256_movemask_pd(first);
-                    let scanners = cells.scanners.as_mut_ptr().add(c).cast::<i32>();
-                    if firsts != 0 {
-                        let from = cells.from.as_mut_ptr().add(c).cast::<i64>();
-                        let gap = _mm256_sub_epi64(vuntil, _mm256_maskload_epi64(from, mask));
-                        let outside = _mm256_or_si256(
-                            _mm256_cmpgt_epi64(gap, vtop),
-                            _mm256_cmpgt_epi64(izero, gap),
-                        );
-                        if _mm256_testz_si256(outside, _mm256_castpd_si256(first)) == 0 {
-                            for k in c..c + len {
-                                sum += cells.scan(k, until, t, total);
-                            }
-                            c += len;
-                            continue;
-                        }
-                        let scanned_by = _mm256_cvtepi32_pd(_mm_maskload_epi32(scanners, mask32));
-                        // first-scanned and integrated: `until > from`
-                        let integrate = _mm256_and_pd(
-                            first,
-                            _mm256_castsi256_pd(_mm256_cmpgt_epi64(gap, izero)),
-                        );
-                        let factor = _mm256_mask_i64gather_pd::<8>(
-                            ones,
-                            cells.gap_decay.as_ptr(),
-                            gap,
-                            first,
-                        );
-                        let span = _mm256_mask_i64gather_pd::<8>(zero, spans.as_ptr(), gap, first);
-                        let decay = cells.decay.as_mut_ptr().add(c);
-                        let e0 = _mm256_maskload_pd(decay, mask);
-                        let e1 = _mm256_blendv_pd(e0, _mm256_mul_pd(e0, factor), integrate);
-                        let drop = _mm256_sub_pd(e0, e1);
-                        let a = _mm256_sub_pd(span, _mm256_mul_pd(vtau, drop));
-                        let squares = _mm256_sub_pd(_mm256_mul_pd(e0, e0), _mm256_mul_pd(e1, e1));
-                        let b = _mm256_add_pd(
-                            _mm256_sub_pd(span, _mm256_mul_pd(vtwo_tau, drop)),
-                            _mm256_mul_pd(vhalf_tau, squares),
-                        );
-                        let wrote = _mm256_castpd_si256(integrate);
-                        let i1 = cells.i1.as_mut_ptr().add(c);
-                        _mm256_maskstore_pd(
-                            i1,
-                            wrote,
-                            _mm256_add_pd(_mm256_maskload_pd(i1, mask), a),
-                        );
-                        let i2 = cells.i2.as_mut_ptr().add(c);
-                        _mm256_maskstore_pd(
-                            i2,
-                            wrote,
-                            _mm256_add_pd(_mm256_maskload_pd(i2, mask), b),
-                        );
-                        _mm256_maskstore_epi64(from, wrote, vuntil);
-                        let share = _mm256_div_pd(
-                            _mm256_sub_pd(ones, e1),
-                            _mm256_mul_pd(scanned_by, vtotal),
-                        );
-                        let scan = _mm256_castpd_si256(first);
-                        _mm256_maskstore_pd(cells.shares.as_mut_ptr().add(c), scan, share);
-                        _mm256_maskstore_pd(decay, scan, ones);
-                        _mm256_maskstore_pd(last, scan, vt);
-                        let mut lanes = firsts as u32;
-                        while lanes != 0 {
-                            cells.ever[c + lanes.trailing_zeros() as usize] = true;
-                            lanes &= lanes - 1;
-                        }
-                    }
-                    // every scanner count of the run taken
-                    _mm_maskstore_epi32(scanners, mask32, _mm_setzero_si128());
-                }
-                for &share in &cells.shares[c..c + len] {
-                    sum += share;
-                }
-                c += len;
-            }
-            removed[agent] = sum;
-        }
-    }
 
     /// `None`, changing nothing, unless every cell's gap to `until` is within
     /// the decay table (`0 ..= scan_substeps` instants, as at a step end).
