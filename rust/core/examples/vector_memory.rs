@@ -11,10 +11,11 @@
 //! from 64 to 4,096 sub-environments (two fresh processes; `parts`: without it).
 //!
 //! `vector_memory rate [num_envs = 1024] [rounds = 3] [steps = 400] ['<config json>']`:
-//! `rounds` interleaved rounds of a single simulator (steps with every
-//! observation written, as `step_profile` and `bench_core` do) and of the
-//! vector env on one thread (`steps` batched steps), agent-steps per second
-//! of each and their ratio.
+//! `rounds` interleaved rounds of a single simulator (`num_envs * steps / 2`
+//! steps with every observation written, as `step_profile` and `bench_core`
+//! do) and of the vector env on one thread (`steps` batched steps),
+//! agent-steps per second of each and their ratio, in wall time and in the
+//! CPU time of the process's threads (which a busy machine disturbs less).
 //!
 //! `vector_memory vector [num_envs = 1024] [steps = 400] ['<config json>']` and
 //! `vector_memory single [steps = 409600] ['<config json>']`: one of the two
@@ -194,6 +195,17 @@ fn kib(bytes: f64) -> String {
     format!("{:.1} KiB", bytes / 1024.0)
 }
 
+/// CPU seconds this process's threads have run (the scheduler's count, in
+/// ns: a busy machine's waits for a core do not count).
+fn cpu_seconds() -> f64 {
+    let tasks = std::fs::read_dir("/proc/self/task").expect("/proc/self/task");
+    let ns: u64 = tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
+        .filter_map(|text| text.split_whitespace().next()?.parse::<u64>().ok())
+        .sum();
+    ns as f64 * 1e-9
+}
+
 fn resident_bytes() -> usize {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     let kib: usize = status
@@ -300,14 +312,15 @@ fn rss_growth(json: Option<&String>, n: Option<usize>, steps: usize) {
     );
 }
 
-/// Seconds for `steps` single-simulator steps with observations, as `bench_core`.
-fn single(config: &Config, steps: usize, controls_seed: u64) -> f64 {
+/// Wall and CPU seconds for `steps` single-simulator steps with
+/// observations, as `bench_core`.
+fn single(config: &Config, steps: usize, controls_seed: u64) -> (f64, f64) {
     let mut sim = Simulator::new(config.clone()).expect("config");
     sim.reset(3).expect("reset");
     let mut rng = stream(controls_seed, Stream::Controls);
     let controls: Vec<_> = (0..steps).map(|_| sim.random_controls(&mut rng)).collect();
     let mut out = vec![0f32; config.n_agents * obs_dim(&sim)];
-    let start = Instant::now();
+    let (start, cpu) = (Instant::now(), cpu_seconds());
     for (k, c) in controls.iter().enumerate() {
         if sim.is_done() {
             sim.reset(3 + k as u64).expect("reset");
@@ -315,21 +328,22 @@ fn single(config: &Config, steps: usize, controls_seed: u64) -> f64 {
         sim.step(c).expect("step");
         write_observations(&sim, &mut out);
     }
-    let seconds = start.elapsed().as_secs_f64();
+    let seconds = (start.elapsed().as_secs_f64(), cpu_seconds() - cpu);
     std::hint::black_box(&out);
     seconds
 }
 
-/// Seconds for `steps` batched steps of `e` sub-environments on one thread.
-fn batched(config: &Config, e: usize, steps: usize) -> f64 {
+/// Wall and CPU seconds for `steps` batched steps of `e` sub-environments
+/// on one thread.
+fn batched(config: &Config, e: usize, steps: usize) -> (f64, f64) {
     let (mut v, mut out) = vector(config, e, Autoreset::NextStep);
     let actions = random_actions(e * config.n_agents * 2, steps.min(32));
-    let start = Instant::now();
+    let (start, cpu) = (Instant::now(), cpu_seconds());
     for s in 0..steps {
         let a = &actions[s % actions.len()];
         v.step(Actions::Continuous(a), out.buffers()).expect("step");
     }
-    let seconds = start.elapsed().as_secs_f64();
+    let seconds = (start.elapsed().as_secs_f64(), cpu_seconds() - cpu);
     std::hint::black_box(out.obs());
     seconds
 }
@@ -381,21 +395,33 @@ fn main() {
             let (e, rounds, steps) = (num(1, 1024), num(2, 3), num(3, 400));
             let config = control_config(json, None);
             let n = config.n_agents as f64;
-            let mut ratios = Vec::new();
+            let (mut wall, mut cpu) = (Vec::new(), Vec::new());
+            let single_steps = e * steps / 2;
             for round in 0..rounds {
-                let s = single(&config, e * steps / 8, round as u64);
-                let single_rate = n * (e * steps / 8) as f64 / s;
+                let s = single(&config, single_steps, round as u64);
                 let b = batched(&config, e, steps);
-                let vector_rate = n * (e * steps) as f64 / b;
-                ratios.push(vector_rate / single_rate);
+                let single_rate = |t: f64| n * single_steps as f64 / t;
+                let vector_rate = |t: f64| n * (e * steps) as f64 / t;
+                wall.push(vector_rate(b.0) / single_rate(s.0));
+                cpu.push(vector_rate(b.1) / single_rate(s.1));
                 println!(
-                    "round {round}: single {single_rate:.0} agent-steps/s, vector ({e} envs, \
-                     1 thread) {vector_rate:.0}: {:.1} %",
-                    100.0 * vector_rate / single_rate
+                    "round {round}: single {:.0} agent-steps/s ({:.0} per CPU second), vector \
+                     ({e} envs, 1 thread) {:.0} ({:.0}): {:.1} % ({:.1} % in CPU time)",
+                    single_rate(s.0),
+                    single_rate(s.1),
+                    vector_rate(b.0),
+                    vector_rate(b.1),
+                    100.0 * wall[round],
+                    100.0 * cpu[round]
                 );
             }
-            ratios.sort_by(f64::total_cmp);
-            println!("median {:.1} %", 100.0 * ratios[ratios.len() / 2]);
+            wall.sort_by(f64::total_cmp);
+            cpu.sort_by(f64::total_cmp);
+            println!(
+                "median {:.1} % ({:.1} % in CPU time)",
+                100.0 * wall[rounds / 2],
+                100.0 * cpu[rounds / 2]
+            );
         }
         "vector" => {
             let (e, steps) = (num(1, 1024), num(2, 400));

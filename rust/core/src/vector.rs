@@ -456,6 +456,23 @@ fn with_thread_scratch<R>(env: &mut Simulator, f: impl FnOnce(&mut Simulator) ->
     out
 }
 
+/// `f` of every item, on `pool`'s threads; on the calling thread itself
+/// where `direct` (a pool of one thread would only hand the work to its
+/// thread and wait for it, and a busy machine can be slow to wake that one).
+/// The results in the order of the items.
+fn map_items<T: Send, R: Send>(
+    pool: &rayon::ThreadPool,
+    direct: bool,
+    items: Vec<T>,
+    f: impl Fn(T) -> R + Sync + Send,
+) -> Vec<R> {
+    if direct {
+        items.into_iter().map(f).collect()
+    } else {
+        pool.install(|| items.into_par_iter().map(f).collect())
+    }
+}
+
 /// One sub-environment's share of the buffers.
 struct Slot<'a> {
     obs: &'a mut [f32],
@@ -616,17 +633,17 @@ impl VectorSim {
         }
         self.check_len("observations", obs.len(), e * self.n_agents * self.obs_dim)?;
         let chunk = self.n_agents * self.obs_dim;
-        let results: Vec<Result<()>> = self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .zip(obs.par_chunks_mut(chunk))
-                .zip(seeds.par_iter())
-                .map(|((env, out), &seed)| {
-                    with_thread_scratch(env, |env| env.reset(seed))?;
-                    write_observations(env, out);
-                    Ok(())
-                })
-                .collect()
+        let direct = self.single_thread();
+        let items: Vec<_> = self
+            .envs
+            .iter_mut()
+            .zip(obs.chunks_mut(chunk))
+            .zip(seeds)
+            .collect();
+        let results = map_items(&self.pool, direct, items, |((env, out), &seed)| {
+            with_thread_scratch(env, |env| env.reset(seed))?;
+            write_observations(env, out);
+            Ok(())
         });
         // A reset that fails (no free start in an over-full world) fails for
         // every seed alike, since `new` placed this config once already.
@@ -647,23 +664,28 @@ impl VectorSim {
         self.check_len("mask", mask.len(), e)?;
         self.check_len("observations", obs.len(), e * self.n_agents * self.obs_dim)?;
         let chunk = self.n_agents * self.obs_dim;
-        let (first, episodes) = (&self.first_seeds, &mut self.episodes);
-        let results: Vec<Result<()>> = self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .zip(obs.par_chunks_mut(chunk))
-                .zip(episodes.par_iter_mut())
-                .enumerate()
-                .filter(|(i, _)| mask[*i])
-                .map(|(i, ((env, out), episode))| {
-                    *episode += 1;
-                    let seed = episode_seed(first[i], *episode);
-                    with_thread_scratch(env, |env| env.reset(seed))?;
-                    write_observations(env, out);
-                    Ok(())
-                })
-                .collect()
-        });
+        let direct = self.single_thread();
+        let items: Vec<_> = self
+            .envs
+            .iter_mut()
+            .zip(obs.chunks_mut(chunk))
+            .zip(self.episodes.iter_mut())
+            .zip(&self.first_seeds)
+            .zip(mask)
+            .filter(|(_, &reset)| reset)
+            .collect();
+        let results = map_items(
+            &self.pool,
+            direct,
+            items,
+            |((((env, out), episode), &first), _)| {
+                *episode += 1;
+                let seed = episode_seed(first, *episode);
+                with_thread_scratch(env, |env| env.reset(seed))?;
+                write_observations(env, out);
+                Ok(())
+            },
+        );
         for (i, &reset) in mask.iter().enumerate() {
             if reset {
                 self.pending_reset[i] = false;
@@ -689,24 +711,25 @@ impl VectorSim {
                 )));
             }
         }
-        let slots = slots(out, n, d, k);
         let autoreset = self.autoreset;
-        let pool = &self.pool;
-        let first = &self.first_seeds;
-        let results: Vec<Result<()>> = pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .zip(slots)
-                .zip(decoded.par_chunks(n))
-                .zip(self.episodes.par_iter_mut())
-                .zip(self.pending_reset.par_iter_mut())
-                .enumerate()
-                .map(|(i, ((((env, slot), actions), episode), pending))| {
-                    with_thread_scratch(env, |env| {
-                        step_one(env, slot, actions, autoreset, first[i], episode, pending)
-                    })
-                })
-                .collect()
+        // The planner's decisions run in parallel on the pool: a batch that
+        // may plan goes there even with one thread.
+        let plans = decoded.iter().any(|a| matches!(a, AgentAction::Planner));
+        let direct = self.single_thread() && !plans;
+        let items: Vec<_> = self
+            .envs
+            .iter_mut()
+            .zip(slots(out, n, d, k))
+            .zip(decoded.chunks(n))
+            .zip(self.episodes.iter_mut())
+            .zip(self.pending_reset.iter_mut())
+            .zip(&self.first_seeds)
+            .collect();
+        let results = map_items(&self.pool, direct, items, |item| {
+            let (((((env, slot), actions), episode), pending), &first) = item;
+            with_thread_scratch(env, |env| {
+                step_one(env, slot, actions, autoreset, first, episode, pending)
+            })
         });
         results.into_iter().collect()
     }
@@ -715,13 +738,20 @@ impl VectorSim {
     pub fn write_states(&self, out: &mut [f32]) -> Result<()> {
         self.check_started("state()")?;
         self.check_len("states", out.len(), self.envs.len() * self.state_dim)?;
-        self.pool.install(|| {
-            self.envs
-                .par_iter()
-                .zip(out.par_chunks_mut(self.state_dim))
-                .for_each(|(env, row)| write_state(env, &mut SliceWriter::new(row)));
+        let items: Vec<_> = self
+            .envs
+            .iter()
+            .zip(out.chunks_mut(self.state_dim))
+            .collect();
+        map_items(&self.pool, self.single_thread(), items, |(env, row)| {
+            write_state(env, &mut SliceWriter::new(row))
         });
         Ok(())
+    }
+
+    /// Whether the pool has one thread (its work can run on the caller's).
+    fn single_thread(&self) -> bool {
+        self.pool.current_num_threads() == 1
     }
 
     /// Every action decoded, or an error naming the first bad one.

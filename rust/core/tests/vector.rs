@@ -329,9 +329,12 @@ fn run(c: &Config, mode: ActionMode, autoreset: Autoreset, threads: usize) -> Ve
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
     let c = config(4);
+    // One thread steps a batch without the planner on the calling thread,
+    // one with it on its pool; more threads always on the pool.
     for (mode, autoreset) in [
         (ActionMode::Hybrid, Autoreset::SameStep),
         (ActionMode::Discrete, Autoreset::NextStep),
+        (ActionMode::Control, Autoreset::NextStep),
     ] {
         let one = run(&c, mode, autoreset, 1);
         for threads in [2, 3, 8] {
