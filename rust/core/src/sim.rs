@@ -99,9 +99,11 @@ struct Scratch {
 pub struct Simulator {
     /// Stored as JSON: the compact binary format cannot read the tagged
     /// obstacle enum back (the world's obstacles are stored likewise).
-    /// Shared by the simulators cloned from one (the vector env's).
+    /// Held in place, not shared behind an `Arc` as the decoder is: the
+    /// observation writer's loops read its fields, and through a pointer
+    /// they are read again after every write (0.5 % more instructions a step).
     #[serde(with = "config_as_json")]
-    config: Shared<Config>,
+    config: Config,
     grid: Grid,
     started: bool,
     seed: u64,
@@ -197,7 +199,7 @@ impl Simulator {
             eta_table: EtaTable::default(),
             target_table: EtaTable::default(),
             decoder: Shared::new(ActionDecoder::of(&config)),
-            config: Shared::new(config),
+            config,
         };
         sim.reset(0)?;
         sim.started = false;
@@ -946,17 +948,15 @@ mod obstacles_as_json {
 
 /// Serialises the config as a JSON string inside the binary state.
 mod config_as_json {
-    use super::{Config, Shared};
+    use super::Config;
     use serde::{Deserialize, Deserializer, Serializer};
 
-    pub fn serialize<S: Serializer>(config: &Shared<Config>, s: S) -> Result<S::Ok, S::Error> {
+    pub fn serialize<S: Serializer>(config: &Config, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_str(&config.to_json())
     }
 
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Shared<Config>, D::Error> {
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Config, D::Error> {
         let text = String::deserialize(d)?;
-        Config::from_json(&text)
-            .map(Shared::new)
-            .map_err(serde::de::Error::custom)
+        Config::from_json(&text).map_err(serde::de::Error::custom)
     }
 }

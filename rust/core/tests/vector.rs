@@ -592,8 +592,8 @@ fn refused_calls_leave_every_sub_environment_unchanged() {
 
 #[test]
 fn sub_environments_share_what_their_config_fixes_and_hold_no_step_scratch() {
-    // Stepped on 2 threads with the planner: the config, the action decoder,
-    // the flat prior and the eta tables are one copy among the 4
+    // Stepped on 2 threads with the planner: the action decoder, the flat
+    // prior and the eta tables are one copy among the 4
     // sub-environments (and the template they were cloned from, now gone);
     // the step scratch is the threads', not theirs.
     let c = config(6);
@@ -608,7 +608,7 @@ fn sub_environments_share_what_their_config_fixes_and_hold_no_step_scratch() {
     for i in 0..4 {
         for part in v.env(i).unwrap().memory_parts() {
             match part.name {
-                "config" | "action decoder" | "prior" | "eta tables" => {
+                "action decoder" | "prior" | "eta tables" => {
                     assert_eq!(part.holders, 4, "{i}: {part:?}")
                 }
                 name if name.starts_with("step scratch") => {

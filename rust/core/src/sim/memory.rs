@@ -5,7 +5,6 @@ use std::mem::{size_of, size_of_val};
 
 use super::{Shared, Simulator};
 use crate::action::ActionDecoder;
-use crate::config::Config;
 use crate::geometry::Obstacle;
 use crate::planner::Plan;
 use crate::targets::Motion;
@@ -81,13 +80,10 @@ impl Simulator {
         let (cells, k) = (self.grid.len(), self.config.scan_substeps);
         let mut parts = vec![
             own("struct", size_of::<Simulator>()),
-            MemoryPart {
-                name: "config",
-                heap: size_of::<Config>()
-                    + obstacles(&self.config.obstacles)
-                    + cap(&self.config.start_poses),
-                holders: Shared::strong_count(&self.config),
-            },
+            own(
+                "config",
+                obstacles(&self.config.obstacles) + cap(&self.config.start_poses),
+            ),
             MemoryPart {
                 name: "action decoder",
                 heap: size_of::<ActionDecoder>(),
