@@ -192,11 +192,9 @@ mod tests {
             9.0,
             9.5,
         ]);
-        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut draws = crate::rng::XorShift::new(0x9E37_79B9_7F4A_7C15);
         for _ in 0..100_000 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
+            let x = draws.next_u64();
             values.push((x >> 11) as f64 / (1u64 << 53) as f64 * 60.0 - 20.0);
             values.push(((x >> 11) % 100) as f64 * 0.5 - 10.0); // whole and half values
             values.push(f64::from_bits(x)); // any finite or not
@@ -267,13 +265,8 @@ mod tests {
         // Grids with square, wide and tall cells; centres on cell centres,
         // edges and corners, off the area, random; radii from below half a
         // cell to past the area, and the exact distances of centres (ties).
-        let mut x = 0x2545_F491_4F6C_DD1Du64;
-        let mut uniform = |lo: f64, hi: f64| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            lo + (hi - lo) * ((x >> 11) as f64 / (1u64 << 53) as f64)
-        };
+        let mut draws = crate::rng::XorShift::new(0x2545_F491_4F6C_DD1D);
+        let mut uniform = |lo: f64, hi: f64| draws.uniform(lo, hi);
         let grids = [
             Grid::new(150.0, 100.0, 20, 10),
             Grid::new(160.0, 80.0, 160, 80),

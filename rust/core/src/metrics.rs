@@ -567,13 +567,8 @@ mod tests {
         let (mut scanners, mut shares_f, mut shares_s) =
             (vec![0u32; cells], vec![0.0; cells], vec![0.0; cells]);
         let (mut removed_f, mut removed_s) = (vec![0.0; 3], vec![0.0; 3]);
-        let mut x = 0x9E37_79B9_7F4A_7C15u64;
-        let mut next = |n: usize| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x % n as u64) as usize
-        };
+        let mut draws = crate::rng::XorShift::new(0x9E37_79B9_7F4A_7C15);
+        let mut next = |n: usize| (draws.next_u64() % n as u64) as usize;
         for until in (1..40u64).chain([57, 58, 90]) {
             let t = until as f64 * instant;
             let mut runs = Vec::new();

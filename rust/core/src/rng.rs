@@ -36,6 +36,38 @@ pub fn stream_at(seed: u64, number: u64) -> ChaCha8Rng {
     rng
 }
 
+/// The unit tests' random cases: xorshift64 (13, 7, 17), so that a test's
+/// cases are fixed by its seed alone, whatever `rand`'s algorithms become.
+#[cfg(test)]
+pub(crate) struct XorShift(u64);
+
+#[cfg(test)]
+impl XorShift {
+    /// A stream from a nonzero `seed`.
+    pub(crate) fn new(seed: u64) -> XorShift {
+        XorShift(seed)
+    }
+
+    /// The next state, every bit of it.
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        let x = &mut self.0;
+        *x ^= *x << 13;
+        *x ^= *x >> 7;
+        *x ^= *x << 17;
+        *x
+    }
+
+    /// A uniform value in `[0, 1)` from the next state's top 53 bits.
+    pub(crate) fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// A uniform value in `[lo, hi)`.
+    pub(crate) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -50,5 +82,23 @@ mod tests {
         assert_eq!(a, c);
         let d: u64 = stream(8, Stream::Spawn).random();
         assert_ne!(a, d);
+    }
+
+    #[test]
+    fn the_test_stream_is_xorshift64() {
+        // the first states from 1, worked by hand: 1 ^ 1 << 13 = 0x2001, then
+        // ^ >> 7 (0x40) = 0x2041, then ^ << 17 = 0x4082_2041
+        let mut x = XorShift::new(1);
+        assert_eq!(x.next_u64(), 0x4082_2041);
+        let mut y = XorShift::new(1);
+        y.next_u64();
+        let mut z = XorShift::new(1);
+        let state = {
+            z.next_u64();
+            z.next_u64()
+        };
+        assert_eq!(y.unit(), (state >> 11) as f64 / (1u64 << 53) as f64);
+        let u = XorShift::new(7).uniform(-3.0, 5.0);
+        assert!((-3.0..5.0).contains(&u));
     }
 }

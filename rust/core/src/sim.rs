@@ -1049,13 +1049,8 @@ mod tests {
         // Random targets about a point, some at exactly the radius, NaN and
         // infinite coordinates: the visited indices, in order, are those that
         // `(p - target).norm() > radius` keeps, for every count of targets.
-        let mut x = 0x2545_F491_4F6C_DD1Du64;
-        let mut uniform = |lo: f64, hi: f64| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            lo + (hi - lo) * ((x >> 11) as f64 / (1u64 << 53) as f64)
-        };
+        let mut draws = crate::rng::XorShift::new(0x2545_F491_4F6C_DD1D);
+        let mut uniform = |lo: f64, hi: f64| draws.uniform(lo, hi);
         for round in 0..2000 {
             let p = Vec2::new(uniform(0.0, 150.0), uniform(0.0, 100.0));
             let radius = [20.0, 0.0, 3.0, 1e5][round % 4];

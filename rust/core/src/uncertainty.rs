@@ -337,13 +337,8 @@ mod tests {
         // On the instant grid, never scanned, off the grid, NaN, zeros of
         // either sign, times after `t`, gaps past a saturating table and past
         // one that falls back to `exp`; every length of the tail.
-        let mut x = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut draws = crate::rng::XorShift::new(0x2545_F491_4F6C_DD1D);
+        let mut next = || draws.next_u64();
         for (h, tau) in [(0.125, 10.0), (1e-3, 1e3), (0.5, 0.01)] {
             let table = EtaTable::new(h, tau);
             let t = 3000.0 * h;

@@ -501,13 +501,8 @@ mod tests {
         // do), in the open and among the preset's obstacles, forwards and in
         // reverse, down to tiny steering angles: every drive bit for bit the
         // exact march's.
-        let mut x = 0x2545_F491_4F6C_DD1Du64;
-        let mut uniform = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut draws = crate::rng::XorShift::new(0x2545_F491_4F6C_DD1Du64);
+        let mut uniform = move || draws.unit();
         let (mut blocked, mut drives) = (0, 0);
         for obstacles in [vec![], preset_obstacles()] {
             let w = World::new(150.0, 100.0, obstacles);
@@ -548,13 +543,8 @@ mod tests {
 
     #[test]
     fn near_start_positions_are_within_their_bound() {
-        let mut x = 0x9E37_79B9_7F4A_7C15u64;
-        let mut uniform = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut draws = crate::rng::XorShift::new(0x9E37_79B9_7F4A_7C15u64);
+        let mut uniform = move || draws.unit();
         let mut answered = 0;
         for k in 0..20_000 {
             let scale = [1.0, 150.0, 1e6][k % 3];
