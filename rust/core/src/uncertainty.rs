@@ -349,7 +349,20 @@ mod tests {
                     1 => t - (next() % 70_000) as f64 * h,
                     2 => f64::from_bits(next()),
                     3 => t - (next() % 40) as f64 * h + 1e-9,
-                    4 => [0.0, -0.0, t, f64::NAN, f64::INFINITY][k % 5],
+                    // fixed edges: zeros, now, NaN, infinities, half an instant
+                    // (the rounding's tie), a hair off the grid, far past it
+                    4 => [
+                        0.0,
+                        -0.0,
+                        t,
+                        f64::NAN,
+                        f64::INFINITY,
+                        -1e300,
+                        t - 0.5 * h,
+                        t + 0.3 * h,
+                        t - 1e-9,
+                        t - 1e5 * h,
+                    ][k % 10],
                     5 => t + (next() % 8) as f64 * h,
                     _ => t - (next() % 3200) as f64 * h,
                 });
