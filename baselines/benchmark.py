@@ -323,7 +323,9 @@ def main(argv: list[str] | None = None) -> int:
         rounds = []
         for k in range(args.repeats):
             if args.repeats > 1:
-                print(f"round {k + 1} of {args.repeats}; load {load_average()}", flush=True)
+                print(
+                    f"round {k + 1} of {args.repeats}; load {repeated.load_average()}", flush=True
+                )
             rounds.append(
                 measure(
                     args.agents, args.steps, args.seed, args.quick, args.num_envs, args.vector_steps
@@ -342,14 +344,9 @@ def main(argv: list[str] | None = None) -> int:
             row["ci95"] = interval
         report_intervals(rows)
         (args.out / "benchmark_rounds.json").write_text(json.dumps(rounds, indent=2))
-    print(f"load at the end: {load_average()}")
+    print(f"load at the end: {repeated.load_average()}")
     (args.out / "benchmark.json").write_text(json.dumps(rows, indent=2))
     return 0
-
-
-def load_average() -> str:
-    """``uptime``'s three load averages, to print beside the figures."""
-    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def measure(

@@ -10,6 +10,7 @@ are leaves too, so their medians compare cases measured side by side.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -60,6 +61,12 @@ def intervals(rounds: Sequence[Any]) -> Any:
     if _is_figure(first) and all(_is_figure(r) for r in rounds):
         return list(median_interval(rounds))
     return None
+
+
+def load_average() -> str:
+    """The machine's load averages over 1, 5 and 15 minutes, as ``uptime`` gives them, to print
+    beside the figures."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def with_interval(value: float, interval: Sequence[float] | None, fmt: str = ",.0f") -> str:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -156,8 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     rounds = []
     for k in range(args.repeats):
         if args.repeats > 1:
-            load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
-            print(f"round {k + 1} of {args.repeats}; load {load}", flush=True)
+            print(f"round {k + 1} of {args.repeats}; load {repeated.load_average()}", flush=True)
         rounds.append(measure(args))
     rows = repeated.medians(rounds)
     spread = repeated.intervals(rounds) if args.repeats > 1 else None

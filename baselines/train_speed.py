@@ -38,7 +38,6 @@ stable-baselines3, supersuit), imported before anything runs (supersuit only wit
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -50,6 +49,7 @@ if str(BASELINES) not in sys.path:
     sys.path.insert(0, str(BASELINES))
 
 import learners  # noqa: E402
+import repeated  # noqa: E402
 import train  # noqa: E402
 from script_options import positive_int, require  # noqa: E402
 
@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{lean_args.batch_size} x {lean_args.n_epochs} epochs (lr {lean_args.learning_rate:g}), "
         f"{args.num_envs} sub-environments x {config.n_agents} agents = {slots} slots, "
         f"action_mode {config.action_mode}, features {args.features}, torch threads "
-        f"{args.torch_threads}, ~{args.seconds:g} s each; load {load()}",
+        f"{args.torch_threads}, ~{args.seconds:g} s each; load {repeated.load_average()}",
         flush=True,
     )
     rounds: dict[str, list[dict[str, Any]]] = {}
@@ -272,13 +272,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{collect / rollout:.1f}x | {r['rollout_share']:.0%} | {r['iterations']:.0f} |"
         )
     print_breakdown(results)
-    print(f"\nload at the end {load()}")
+    print(f"\nload at the end {repeated.load_average()}")
     return 0
-
-
-def load() -> str:
-    """The machine's load averages over 1, 5 and 15 minutes, as ``uptime`` gives them."""
-    return ", ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def median_round(runs: list[dict[str, Any]]) -> dict[str, Any]:
